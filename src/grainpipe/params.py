@@ -1,0 +1,399 @@
+"""Model parameters, their validation, and initial conditions.
+
+The model is that of Ellingsen, Gjerden, Grøva & Hansen, "Model for density waves in
+gravity-driven granular flow in narrow pipes" (the paper in ``shared/paper``): ``N`` point
+grains (or rods of length ``d``) on a periodic line of length ``L``, gravity ``g`` pulling
+towards ``x = 0``, and the collision rule of the paper's eq. (1) with the grain-grain
+restitution ``mu`` and the grain-wall restitution ``nu``.
+
+Units are arbitrary (the paper's Fig. 1 uses ``L = 1``, ``g = 0.01``, ``N = 100``). Results
+depend on ``g`` and the density ``rho = N / L`` only through the velocity scale
+``sqrt(g / rho)`` and the time scale ``1 / sqrt(rho g)``.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import warnings
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .errors import GrainpipeWarning, ParameterError
+
+__all__ = [
+    "Constant",
+    "Given",
+    "Normal",
+    "Params",
+    "Uniform",
+    "VelocityInit",
+    "initial_state",
+    "parse_velocities",
+]
+
+POSITION_SCHEMES = ("equidistant", "random")
+
+
+def _real(name: str, value: Any, *, low: float | None = None, high: float | None = None,
+          low_open: bool = False, high_open: bool = False) -> float:
+    """Return ``value`` as a finite float, or raise a ParameterError naming it."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ParameterError(f"{name} must be a real number, got {value!r}")
+    x = float(value)
+    if not math.isfinite(x):
+        raise ParameterError(f"{name} must be finite, got {x!r}")
+    if low is not None and (x < low or (low_open and x == low)):
+        raise ParameterError(f"{name} must be {'>' if low_open else '>='} {low:g}, got {x!r}")
+    if high is not None and (x > high or (high_open and x == high)):
+        raise ParameterError(f"{name} must be {'<' if high_open else '<='} {high:g}, got {x!r}")
+    return x
+
+
+def _integer(name: str, value: Any, *, low: int | None = None) -> int:
+    """Return ``value`` as an int, or raise a ParameterError naming it."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        else:
+            raise ParameterError(f"{name} must be an integer, got {value!r}")
+    n = int(value)
+    if low is not None and n < low:
+        raise ParameterError(f"{name} must be >= {low}, got {n}")
+    return n
+
+
+# --------------------------------------------------------------------------------------
+# initial velocity distributions
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Uniform:
+    """Initial velocities uniform on ``[low, high]`` (the paper's Fig. 1: ``[0, 1]``)."""
+
+    low: float = 0.0
+    high: float = 1.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "low", _real("velocities low", self.low))
+        object.__setattr__(self, "high", _real("velocities high", self.high))
+        if self.high < self.low:
+            raise ParameterError(
+                f"uniform velocities need low <= high, got low={self.low!r}, high={self.high!r}")
+
+    def sample(self, rng: np.random.Generator, N: int) -> np.ndarray:
+        return rng.uniform(self.low, self.high, N)
+
+    def spec(self) -> str:
+        return f"uniform:{self.low!r},{self.high!r}"
+
+
+@dataclass(frozen=True)
+class Normal:
+    """Initial velocities drawn from a normal distribution ``N(mean, std**2)``."""
+
+    mean: float = 0.0
+    std: float = 1.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "mean", _real("velocities mean", self.mean))
+        object.__setattr__(self, "std", _real("velocities std", self.std, low=0.0))
+
+    def sample(self, rng: np.random.Generator, N: int) -> np.ndarray:
+        return rng.normal(self.mean, self.std, N)
+
+    def spec(self) -> str:
+        return f"normal:{self.mean!r},{self.std!r}"
+
+
+@dataclass(frozen=True)
+class Constant:
+    """All grains start with the same velocity ``value`` (no collisions ever occur)."""
+
+    value: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "value", _real("velocities value", self.value))
+
+    def sample(self, rng: np.random.Generator, N: int) -> np.ndarray:
+        return np.full(N, self.value)
+
+    def spec(self) -> str:
+        return f"constant:{self.value!r}"
+
+
+@dataclass(frozen=True)
+class Given:
+    """Initial velocities given explicitly, one per grain (grain 0 is the lowest)."""
+
+    values: tuple[float, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        try:
+            arr = np.asarray(self.values, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise ParameterError(f"initial velocities must be numbers: {exc}") from None
+        if arr.ndim != 1:
+            raise ParameterError(
+                f"initial velocities must be a 1-d sequence, got shape {arr.shape}")
+        bad = np.flatnonzero(~np.isfinite(arr))
+        if bad.size:
+            raise ParameterError(
+                f"initial velocities must be finite; velocity of grain {bad[0]} is {arr[bad[0]]!r}")
+        object.__setattr__(self, "values", tuple(float(a) for a in arr))
+
+    def sample(self, rng: np.random.Generator, N: int) -> np.ndarray:
+        if len(self.values) != N:
+            raise ParameterError(
+                f"{len(self.values)} initial velocities given for N={N} grains")
+        return np.array(self.values, dtype=float)
+
+    def spec(self) -> list[float]:
+        return list(self.values)
+
+
+VelocityInit = Uniform | Normal | Constant | Given
+
+_SCHEMES = {"uniform": (Uniform, 2), "normal": (Normal, 2), "constant": (Constant, 1)}
+
+
+def parse_velocities(spec: Any) -> VelocityInit:
+    """Turn a velocity specification into a :data:`VelocityInit`.
+
+    Parameters
+    ----------
+    spec : str, VelocityInit or sequence of float
+        ``"uniform:LOW,HIGH"``, ``"normal:MEAN,STD"``, ``"constant:VALUE"``, one of the
+        distribution objects, or one velocity per grain.
+    """
+    if isinstance(spec, Uniform | Normal | Constant | Given):
+        return spec
+    if isinstance(spec, str):
+        name, _, args = spec.partition(":")
+        name = name.strip().lower()
+        if name not in _SCHEMES:
+            raise ParameterError(
+                f"unknown velocity distribution {spec!r}; allowed: "
+                "'uniform:LOW,HIGH', 'normal:MEAN,STD', 'constant:VALUE'")
+        cls, nargs = _SCHEMES[name]
+        parts = [p for p in args.split(",") if p.strip()] if args else []
+        if parts and len(parts) != nargs:
+            raise ParameterError(
+                f"velocity distribution {spec!r} takes {nargs} number(s) after ':'")
+        try:
+            values = [float(p) for p in parts]
+        except ValueError:
+            raise ParameterError(f"velocity distribution {spec!r}: arguments must be numbers") \
+                from None
+        return cls(*values)
+    if isinstance(spec, np.ndarray | list | tuple):
+        return Given(spec)
+    raise ParameterError(
+        f"initial velocities must be a distribution name or an array, got {spec!r}")
+
+
+def _check_positions(positions: Any, N: int, L: float, d: float) -> str | tuple[float, ...]:
+    """Validate a position scheme name or an explicit array of initial positions."""
+    if isinstance(positions, str):
+        if positions not in POSITION_SCHEMES:
+            raise ParameterError(
+                f"positions must be one of {', '.join(POSITION_SCHEMES)} or an array; "
+                f"got {positions!r}")
+        return positions
+    try:
+        x = np.asarray(positions, dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError(f"positions must be a scheme name or numbers, got {positions!r}") \
+            from None
+    if x.shape != (N,):
+        raise ParameterError(f"positions must have shape ({N},), got {x.shape}")
+    if not np.all(np.isfinite(x)) or x.min() < 0 or x.max() >= L:
+        raise ParameterError(f"positions must be finite and in [0, L={L!r})")
+    gaps = np.append(np.diff(x), x[0] + L - x[-1])
+    if np.any(gaps < d) or np.any(gaps[:-1] <= 0):
+        i = int(np.argmin(gaps))
+        raise ParameterError(
+            f"positions must increase with gaps >= d={d!r} (periodic); the gap above grain "
+            f"{i} is {gaps[i]!r}")
+    return tuple(float(a) for a in x)
+
+
+# --------------------------------------------------------------------------------------
+# parameters
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Params:
+    """Parameters of one simulation of the paper's model.
+
+    Give the pipe length ``L`` or the density ``rho = N / L`` (or neither: ``L = 1``, the
+    paper's value); both are then available, consistent with each other.
+
+    Parameters
+    ----------
+    N : int
+        Number of grains, ``>= 2``.
+    mu : float
+        Grain-grain coefficient of restitution of the relative velocity, in ``[0, 1]``.
+        ``mu = 0`` makes contacts permanent and needs the TC model (``t_c > 0``).
+    nu : float
+        Grain-wall coefficient of restitution of the pair's centre-of-mass velocity, in
+        ``[0, 1]``. ``nu = 1`` is allowed with a warning: nothing then removes the momentum
+        gravity supplies, so there is no steady state.
+    L : float, optional
+        Pipe length (> 0), periodic. Default 1, or ``N / rho`` if ``rho`` is given.
+    rho : float, optional
+        Number density ``N / L`` (> 0), instead of ``L``.
+    g : float
+        Gravitational acceleration (>= 0), pulling towards ``x = 0``. Default 0.01 (paper).
+    d : float
+        Grain diameter (>= 0, ``N d < L``); neighbours touch at separation ``d``. The paper
+        uses ``d = 0``.
+    seed : int
+        Seed of the random initial condition (``numpy.random.default_rng``).
+    positions : {"equidistant", "random"} or sequence of float
+        Initial positions: equally spaced ``x_i = i L / N`` (paper), uniformly random
+        without overlap, or given (``N`` increasing values in ``[0, L)``, neighbours at
+        least ``d`` apart, also across the periodic wrap).
+    velocities : str, VelocityInit or array
+        Initial velocities; default ``Uniform(0, 1)`` as in the paper's Fig. 1.
+        See :func:`parse_velocities`.
+    t_c : float
+        Duration of the TC model (Luding & McNamara 1998), >= 0. A collision within ``t_c``
+        of either grain's previous collision is elastic (``mu = nu = 1``). 0 switches it off.
+    """
+
+    N: int
+    mu: float
+    nu: float
+    L: float | None = None
+    rho: float | None = None
+    g: float = 0.01
+    d: float = 0.0
+    seed: int = 0
+    positions: Any = "equidistant"
+    velocities: Any = field(default_factory=Uniform)
+    t_c: float = 0.0
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        N = _integer("N (number of grains)", self.N, low=2)
+        set_(self, "N", N)
+        set_(self, "mu", _real("mu", self.mu, low=0.0, high=1.0))
+        set_(self, "nu", _real("nu", self.nu, low=0.0, high=1.0))
+        set_(self, "g", _real("g (gravity)", self.g, low=0.0))
+        set_(self, "d", _real("d (grain diameter)", self.d, low=0.0))
+        set_(self, "seed", _integer("seed", self.seed, low=0))
+        set_(self, "t_c", _real("t_c (TC model duration)", self.t_c, low=0.0))
+        if self.L is None and self.rho is None:
+            L = 1.0
+        elif self.rho is None:
+            L = _real("L (pipe length)", self.L, low=0.0, low_open=True)
+        else:
+            rho = _real("rho (density)", self.rho, low=0.0, low_open=True)
+            L = N / rho
+            if self.L is not None:
+                L_given = _real("L (pipe length)", self.L, low=0.0, low_open=True)
+                if not math.isclose(L_given, L, rel_tol=1e-12):
+                    raise ParameterError(
+                        f"L={L_given!r} and rho={rho!r} disagree for N={N} (N/rho={L!r}); "
+                        "give only one of them")
+                L = L_given
+            if not math.isfinite(L) or L <= 0:
+                raise ParameterError(f"rho={rho!r} gives an unusable pipe length L={L!r}")
+        set_(self, "L", L)
+        set_(self, "rho", N / L)
+        if not N * self.d < L:
+            raise ParameterError(
+                f"grains do not fit: N*d = {N}*{self.d!r} = {N * self.d!r} must be < L={L!r}")
+        set_(self, "positions", _check_positions(self.positions, N, L, self.d))
+        vel = parse_velocities(self.velocities)
+        if isinstance(vel, Given) and len(vel.values) != N:
+            raise ParameterError(f"{len(vel.values)} initial velocities given for N={N} grains")
+        set_(self, "velocities", vel)
+        if self.mu == 0.0 and self.t_c == 0.0:
+            raise ParameterError(
+                "mu=0 makes every contact permanent: a grain hitting a resting cluster starts "
+                "an infinite cascade of collisions in zero time. Use mu > 0, or enable the TC "
+                "model with t_c > 0")
+        if self.nu == 1.0:
+            warnings.warn(
+                "nu=1: collisions remove no momentum, so the mean velocity grows without "
+                "bound and no steady state exists", GrainpipeWarning, stacklevel=3)
+
+    # derived quantities ---------------------------------------------------------------
+    @property
+    def velocity_scale(self) -> float:
+        """Natural velocity unit ``sqrt(g / rho)`` (nan for ``g = 0``)."""
+        return math.sqrt(self.g / self.rho) if self.g > 0 else math.nan
+
+    @property
+    def time_scale(self) -> float:
+        """Natural time unit ``1 / sqrt(rho g)`` (nan for ``g = 0``)."""
+        return 1.0 / math.sqrt(self.rho * self.g) if self.g > 0 else math.nan
+
+    def replace(self, **changes: Any) -> Params:
+        """Return a copy with some fields changed (``L``/``rho`` re-resolved)."""
+        data = self.to_dict()
+        if "rho" in changes and "L" not in changes:
+            data.pop("L")
+        if "L" in changes and "rho" not in changes:
+            data.pop("rho")
+        if "N" in changes and not {"L", "rho"} & changes.keys():
+            data.pop("L")  # keep the density fixed when only N changes
+        data.update(changes)
+        return Params(**data)
+
+    # serialisation --------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-Python (JSON/TOML-serialisable) form; inverse of ``Params(**d)``."""
+        return {
+            "N": self.N, "mu": self.mu, "nu": self.nu, "L": self.L, "rho": self.rho,
+            "g": self.g, "d": self.d, "seed": self.seed,
+            "positions": self.positions if isinstance(self.positions, str)
+            else list(self.positions),
+            "velocities": self.velocities.spec(), "t_c": self.t_c,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Params:
+        """Build from :meth:`to_dict` output, rejecting unknown keys."""
+        known = set(cls.__dataclass_fields__)
+        unknown = set(data) - known
+        if unknown:
+            raise ParameterError(
+                f"unknown parameter(s) {', '.join(sorted(unknown))}; "
+                f"allowed: {', '.join(sorted(known))}")
+        return cls(**data)
+
+
+def initial_state(params: Params) -> tuple[np.ndarray, np.ndarray]:
+    """Initial positions and velocities of the grains.
+
+    Returns
+    -------
+    x : ndarray, shape (N,)
+        Positions in ``[0, L)``, increasing with the grain index, gaps ``>= d``.
+    v : ndarray, shape (N,)
+        Velocities (positive upwards).
+
+    Notes
+    -----
+    The generator ``numpy.random.default_rng(seed)`` draws the positions first (for
+    ``positions="random"``), then the velocities, so a seed fixes the whole initial state.
+    """
+    N, L, d = params.N, params.L, params.d
+    rng = np.random.default_rng(params.seed)
+    if not isinstance(params.positions, str):
+        x = np.array(params.positions, dtype=float)
+    elif params.positions == "equidistant":
+        x = np.arange(N) * (L / N)
+    else:
+        free = L - N * d
+        x = np.sort(rng.uniform(0.0, free, N)) + np.arange(N) * d
+    v = params.velocities.sample(rng, N).astype(float)
+    return x, v
