@@ -1,0 +1,319 @@
+"""Event-driven kernel of the paper's model (numba only: arrays and floats in, arrays out).
+
+Nothing here does I/O or knows about higher-level objects; :mod:`grainpipe.simulation`
+owns the arrays and calls these functions.
+
+State layout
+------------
+Grains are labelled ``0 .. N-1`` from the bottom up and keep their labels for ever (they
+never pass each other). Positions are kept *unwrapped within one frame*:
+``x[0] < x[1] < ... < x[N-1] < x[0] + L``; the periodic image of grain 0 sits above grain
+``N-1``. Pair ``j`` is (lower grain ``j``, upper grain ``j+1 mod N``); its gap is
+``x[j+1] - x[j] - d`` (plus ``L`` for ``j = N-1``).
+
+Every grain carries a lazy clock: ``(x[i], v[i])`` hold its state at local time
+``tc[i]``; at local time ``t`` it is at ``x[i] + dt (v[i] - g dt / 2)`` with velocity
+``v[i] - g dt``, ``dt = t - tc[i]``. Gravity is common to all grains, so the gap of a
+pair changes linearly in time and collision times are exact divisions.
+
+The event queue is a tournament tree over the ``N`` pairs: ``P`` (a power of two >= N)
+leaves at ``qt[P + j]`` (predicted collision time of pair ``j``, local, ``inf`` if none)
+and ``qk[P + j] = j``; each internal node ``i`` holds the earlier of its children
+``2i, 2i+1`` (ties to the left), so the root ``qt[1], qk[1]`` is the next event.
+
+Every ``rebase_every`` collisions, and whenever a colliding grain has drifted out of
+``[-2L, 4L]``, the time origin moves to the current event and all positions move by a
+whole number of pipe lengths (so ``0 <= x[0] < L``), keeping doubles small for runs of
+any length. The absolute time is ``epoch_hi + epoch_lo + t_local``
+(a compensated sum) and the unwrapped position is ``x - shifts * L``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# float scalars ``fs``
+F_TNOW = 0  # current local time
+F_EPOCH_HI = 1  # absolute time of the local origin, high part
+F_EPOCH_LO = 2  # ... low part (compensated sum)
+F_MLOSS_HI = 3  # sum over collisions of (1 - nu_eff) (v_a + v_b), high part
+F_MLOSS_LO = 4  # ... low part
+F_BLOCK_T0 = 5  # absolute time at the start of the current collapse-detection block
+F_SPAN_SUM = 6  # sum of the spans of completed blocks
+NF = 8
+
+# integer scalars ``ic``
+I_EVENTS = 0  # collisions processed
+I_SINCE_REBASE = 1  # collisions since the last rebase
+I_SHIFTS = 2  # pipe lengths added to all positions so far
+I_BLOCK_COUNT = 3  # collisions in the current collapse-detection block
+I_BLOCKS = 4  # completed blocks
+I_ELASTIC = 5  # collisions made elastic by the TC model
+I_REBASES = 6  # number of rebases
+I_RECENT = 7  # write position in the ``recent`` ring
+NI = 8
+
+RECENT = 32  # pairs of the most recent collisions kept for collapse diagnostics
+
+# status codes returned by ``advance``
+REACHED_TIME = 0
+REACHED_MAX_EVENTS = 1
+COLLAPSE = 2
+NO_MORE_EVENTS = 3
+
+
+def tree_size(N: int) -> int:
+    """Number of leaves ``P`` of the tournament tree: the smallest power of two >= N."""
+    P = 1
+    while P < N:
+        P *= 2
+    return P
+
+
+@njit(cache=True, inline="always")
+def _two_sum(a, b):
+    s = a + b
+    bb = s - a
+    return s, (a - (s - bb)) + (b - bb)
+
+
+@njit(cache=True, inline="always")
+def collide(va, vb, mu, nu):
+    """Post-collision velocities of the upper grain ``a`` and the lower grain ``b``.
+
+    The paper's eq. (1): ``v_a' = (nu-mu)/2 v_a + (nu+mu)/2 v_b`` and
+    ``v_b' = (nu+mu)/2 v_a + (nu-mu)/2 v_b``, evaluated as centre-of-mass velocity times
+    ``nu`` plus / minus half the relative velocity times ``-mu``. For approaching grains
+    (``v_a < v_b``) this guarantees ``v_a' >= v_b'`` in floating point (rounding is
+    monotone), so the pair never re-collides through round-off.
+    """
+    cm = 0.5 * nu * (va + vb)
+    h = 0.5 * mu * (vb - va)
+    return cm + h, cm - h
+
+
+@njit(cache=True, inline="always")
+def _predict(j, t, x, v, tc, N, L, g, d):
+    """Local time of the next collision of pair ``j`` seen from local time ``t``."""
+    b = j
+    a = j + 1
+    if a == N:
+        a = 0
+    dtb = t - tc[b]
+    dta = t - tc[a]
+    w = (v[a] - g * dta) - (v[b] - g * dtb)
+    if w >= 0.0:
+        return np.inf
+    gap = (x[a] + dta * (v[a] - 0.5 * g * dta)) - (x[b] + dtb * (v[b] - 0.5 * g * dtb)) - d
+    if a == 0:
+        gap += L
+    if gap <= 0.0:
+        return t
+    return t + gap / (-w)
+
+
+@njit(cache=True, inline="always")
+def _set_leaf(j, te, qt, qk, P):
+    """Set the time of leaf ``j`` and replay the matches up to the root."""
+    i = P + j
+    qt[i] = te
+    i >>= 1
+    while i >= 1:
+        left = 2 * i
+        right = left + 1
+        if qt[left] <= qt[right]:
+            nt = qt[left]
+            nk = qk[left]
+        else:
+            nt = qt[right]
+            nk = qk[right]
+        if qt[i] == nt and qk[i] == nk:
+            break
+        qt[i] = nt
+        qk[i] = nk
+        i >>= 1
+
+
+@njit(cache=True)
+def build_queue(x, v, tc, qt, qk, N, L, g, d, t):
+    """Predict every pair from local time ``t`` and build the tournament tree."""
+    P = qt.shape[0] // 2
+    for j in range(P):
+        qk[P + j] = j
+        qt[P + j] = _predict(j, t, x, v, tc, N, L, g, d) if j < N else np.inf
+    for i in range(P - 1, 0, -1):
+        left = 2 * i
+        right = left + 1
+        if qt[left] <= qt[right]:
+            qt[i] = qt[left]
+            qk[i] = qk[left]
+        else:
+            qt[i] = qt[right]
+            qk[i] = qk[right]
+
+
+@njit(cache=True)
+def _rebase(te, x, v, tc, tlast, qt, fs, ic, N, L, g):
+    """Move the local time origin to ``te`` and shift positions by whole pipe lengths."""
+    for i in range(N):
+        dt = te - tc[i]
+        x[i] += dt * (v[i] - 0.5 * g * dt)
+        v[i] -= g * dt
+        tc[i] = 0.0
+        tlast[i] -= te
+    shift = math.floor(x[0] / L)
+    if shift != 0.0:
+        s = shift * L
+        for i in range(N):
+            x[i] -= s
+        ic[I_SHIFTS] -= np.int64(shift)
+    for i in range(1, qt.shape[0]):
+        qt[i] -= te
+    hi, err = _two_sum(fs[F_EPOCH_HI], te)
+    fs[F_EPOCH_HI] = hi
+    fs[F_EPOCH_LO] += err
+    fs[F_TNOW] = 0.0
+    ic[I_SINCE_REBASE] = 0
+    ic[I_REBASES] += 1
+
+
+@njit(cache=True)
+def advance(x, v, tc, tlast, qt, qk, fs, ic, recent,
+            L, g, d, mu, nu, t_c, rebase_every, block, collapse_ratio,
+            t_until, max_events, log_t, log_k, log_va, log_vb):
+    """Process collisions in time order up to absolute time ``t_until``.
+
+    Parameters
+    ----------
+    x, v, tc, tlast : float64 arrays, shape (N,)
+        Grain positions, velocities, clocks and last-collision times (local time).
+    qt, qk : float64 / int64 arrays, shape (2P,)
+        Tournament tree of predicted pair collisions.
+    fs, ic : float64 array (NF,), int64 array (NI,)
+        Scalar state (see the ``F_*`` and ``I_*`` indices).
+    recent : int64 array (RECENT,)
+        Ring of the pairs of the latest collisions (diagnostics).
+    L, g, d, mu, nu, t_c : float
+        Model parameters (``t_c = 0``: TC model off).
+    rebase_every, block : int
+        Collisions between rebases; collisions per collapse-detection block.
+    collapse_ratio : float
+        A block spanning less than ``collapse_ratio`` times the mean span of the earlier
+        blocks is a collapse.
+    t_until : float
+        Absolute time to stop at (may be ``inf`` when ``max_events`` bounds the call).
+    max_events : int
+        Stop after this many collisions in this call.
+    log_t, log_k, log_va, log_vb : arrays
+        If non-empty, the first collisions of this call are logged there: absolute time,
+        pair index, pre-collision velocities of the upper (a) and lower (b) grain.
+
+    Returns
+    -------
+    status : int
+        ``REACHED_TIME`` (the current time is then ``t_until``), ``REACHED_MAX_EVENTS``,
+        ``COLLAPSE`` or ``NO_MORE_EVENTS`` (the current time is then that of the last
+        collision).
+    n : int
+        Collisions processed in this call.
+    """
+    N = x.shape[0]
+    P = qt.shape[0] // 2
+    nlog = log_t.shape[0]
+    tcm = t_c > 0.0
+    t_loc = (t_until - fs[F_EPOCH_HI]) - fs[F_EPOCH_LO]
+    n = 0
+    status = REACHED_TIME
+    while True:
+        if n >= max_events:
+            status = REACHED_MAX_EVENTS
+            break
+        te = qt[1]
+        if te > t_loc:
+            if t_loc > fs[F_TNOW]:
+                fs[F_TNOW] = t_loc
+            break
+        if te == np.inf:
+            status = NO_MORE_EVENTS
+            break
+        k = qk[1]
+        b = k
+        a = k + 1
+        if a == N:
+            a = 0
+        dtb = te - tc[b]
+        xb = x[b] + dtb * (v[b] - 0.5 * g * dtb)
+        vb = v[b] - g * dtb
+        dta = te - tc[a]
+        va = v[a] - g * dta
+        xa = xb + d
+        if a == 0:
+            xa -= L
+        mu_e = mu
+        nu_e = nu
+        if tcm:
+            if te - tlast[a] < t_c or te - tlast[b] < t_c:
+                mu_e = 1.0
+                nu_e = 1.0
+                ic[I_ELASTIC] += 1
+            tlast[a] = te
+            tlast[b] = te
+        va_new, vb_new = collide(va, vb, mu_e, nu_e)
+        x[a] = xa
+        v[a] = va_new
+        tc[a] = te
+        x[b] = xb
+        v[b] = vb_new
+        tc[b] = te
+        hi, err = _two_sum(fs[F_MLOSS_HI], (1.0 - nu_e) * (va + vb))
+        fs[F_MLOSS_HI] = hi
+        fs[F_MLOSS_LO] += err
+        fs[F_TNOW] = te
+        if n < nlog:
+            log_t[n] = fs[F_EPOCH_HI] + (fs[F_EPOCH_LO] + te)
+            log_k[n] = k
+            log_va[n] = va
+            log_vb[n] = vb
+        recent[ic[I_RECENT]] = k
+        ic[I_RECENT] = (ic[I_RECENT] + 1) % RECENT
+        n += 1
+        ic[I_EVENTS] += 1
+
+        # the colliding pair now separates (v_a' - v_b' = -mu (v_a - v_b) >= 0 exactly,
+        # by monotone rounding of cm +- h); its neighbours are re-predicted
+        _set_leaf(k, np.inf, qt, qk, P)
+        km = k - 1 if k > 0 else N - 1
+        _set_leaf(km, _predict(km, te, x, v, tc, N, L, g, d), qt, qk, P)
+        if a != km:
+            _set_leaf(a, _predict(a, te, x, v, tc, N, L, g, d), qt, qk, P)
+
+        ic[I_BLOCK_COUNT] += 1
+        if ic[I_BLOCK_COUNT] >= block:
+            t_abs = fs[F_EPOCH_HI] + (fs[F_EPOCH_LO] + te)
+            span = t_abs - fs[F_BLOCK_T0]
+            nb = ic[I_BLOCKS]
+            if nb > 0 and span < collapse_ratio * (fs[F_SPAN_SUM] / nb):
+                status = COLLAPSE
+                break
+            fs[F_SPAN_SUM] += span
+            ic[I_BLOCKS] = nb + 1
+            fs[F_BLOCK_T0] = t_abs
+            ic[I_BLOCK_COUNT] = 0
+
+        ic[I_SINCE_REBASE] += 1
+        if ic[I_SINCE_REBASE] >= rebase_every or xb < -2.0 * L or xb > 4.0 * L:
+            _rebase(te, x, v, tc, tlast, qt, fs, ic, N, L, g)
+            t_loc = (t_until - fs[F_EPOCH_HI]) - fs[F_EPOCH_LO]
+    return status, n
+
+
+@njit(cache=True)
+def state_at(x, v, tc, g, t, out_x, out_v):
+    """Positions (same frame as ``x``) and velocities of all grains at local time ``t``."""
+    for i in range(x.shape[0]):
+        dt = t - tc[i]
+        out_x[i] = x[i] + dt * (v[i] - 0.5 * g * dt)
+        out_v[i] = v[i] - g * dt

@@ -1,0 +1,380 @@
+"""The simulation state and its run / checkpoint API.
+
+>>> from grainpipe import Params, Simulation
+>>> sim = Simulation(Params(N=100, mu=0.55, nu=0.65, L=1.0, g=0.01, seed=1))
+>>> sim.run(until=100.0).time
+100.0
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import _kernel as K
+from ._version import __version__
+from .errors import CheckpointError, CollapseError, ParameterError, SimulationError
+from .params import Params, initial_state
+
+__all__ = ["EventLog", "Simulation"]
+
+CHECKPOINT_FORMAT = "grainpipe-checkpoint"
+CHECKPOINT_VERSION = 1
+
+#: collisions per kernel call; between calls Python can react to Ctrl-C
+_CHUNK = 1 << 22
+_NO_LIMIT = np.int64(2**62)
+_EMPTY_F = np.zeros(0)
+_EMPTY_I = np.zeros(0, dtype=np.int64)
+_STATE_ARRAYS = ("x", "v", "tc", "tlast", "qt", "qk", "fs", "ic", "recent")
+
+
+@dataclass(frozen=True)
+class EventLog:
+    """Collisions in the order processed.
+
+    Attributes
+    ----------
+    time : ndarray, shape (n,)
+        Absolute collision times.
+    pair : ndarray of int, shape (n,)
+        Pair index ``j``: lower grain ``j`` collided with upper grain ``(j + 1) % N``.
+    v_upper, v_lower : ndarray, shape (n,)
+        Velocities of the upper (``a``) and lower (``b``) grain just before the collision.
+    """
+
+    time: np.ndarray
+    pair: np.ndarray
+    v_upper: np.ndarray
+    v_lower: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.time.shape[0])
+
+
+class Simulation:
+    """Exact event-driven simulation of the paper's model.
+
+    Parameters
+    ----------
+    params : Params
+        Model parameters and initial condition.
+    rebase_every : int, optional
+        Collisions between moves of the time origin and position frame (keeps doubles
+        small in long runs). Default ``max(4 N, 1024)``.
+    collapse_block : int
+        Collisions per block of the inelastic-collapse detector (default 10 000).
+    collapse_ratio : float
+        A block of ``collapse_block`` collisions that spans less than this fraction of the
+        mean span of the earlier blocks raises :class:`~grainpipe.errors.CollapseError`
+        (default 1e-6). In a collapse the spans shrink geometrically to zero, so any small
+        ratio detects it within a few blocks; nothing physical changes the collision rate
+        by such a factor.
+
+    Notes
+    -----
+    Time, positions and velocities are those of the paper: ``x`` up, ``v < 0`` falling,
+    grain 0 the lowest at the start, labels preserved (grains never pass each other).
+    """
+
+    def __init__(self, params: Params, *, rebase_every: int | None = None,
+                 collapse_block: int = 10_000, collapse_ratio: float = 1e-6):
+        if not isinstance(params, Params):
+            raise ParameterError(f"Simulation needs a Params object, got {type(params).__name__}")
+        self._params = params
+        N = params.N
+        if rebase_every is None:
+            rebase_every = max(4 * N, 1024)
+        self._rebase_every = _positive_int("rebase_every", rebase_every)
+        self._block = _positive_int("collapse_block", collapse_block)
+        if not (isinstance(collapse_ratio, int | float) and 0 < collapse_ratio < 1):
+            raise ParameterError(f"collapse_ratio must be in (0, 1), got {collapse_ratio!r}")
+        self._ratio = float(collapse_ratio)
+        x, v = initial_state(params)
+        P = K.tree_size(N)
+        self.x = x
+        self.v = v
+        self.tc = np.zeros(N)
+        self.tlast = np.full(N, -np.inf)
+        self.qt = np.empty(2 * P)
+        self.qk = np.empty(2 * P, dtype=np.int64)
+        self.fs = np.zeros(K.NF)
+        self.ic = np.zeros(K.NI, dtype=np.int64)
+        self.recent = np.full(K.RECENT, -1, dtype=np.int64)
+        p = params
+        K.build_queue(self.x, self.v, self.tc, self.qt, self.qk, N, p.L, p.g, p.d, 0.0)
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def params(self) -> Params:
+        """The parameters this simulation was started with."""
+        return self._params
+
+    @property
+    def N(self) -> int:
+        return self._params.N
+
+    @property
+    def time(self) -> float:
+        """Current simulated time."""
+        fs = self.fs
+        return float(fs[K.F_EPOCH_HI] + (fs[K.F_EPOCH_LO] + fs[K.F_TNOW]))
+
+    @property
+    def events(self) -> int:
+        """Number of collisions processed so far."""
+        return int(self.ic[K.I_EVENTS])
+
+    @property
+    def elastic_events(self) -> int:
+        """Collisions made elastic by the TC model so far."""
+        return int(self.ic[K.I_ELASTIC])
+
+    def _state_now(self) -> tuple[np.ndarray, np.ndarray]:
+        xs = np.empty(self.N)
+        vs = np.empty(self.N)
+        K.state_at(self.x, self.v, self.tc, self._params.g, self.fs[K.F_TNOW], xs, vs)
+        return xs, vs
+
+    @property
+    def positions(self) -> np.ndarray:
+        """Positions at the current time, wrapped into ``[0, L)``; shape (N,)."""
+        L = self._params.L
+        xs = np.mod(self._state_now()[0], L)
+        xs[xs >= L] = 0.0
+        return xs
+
+    @property
+    def unwrapped_positions(self) -> np.ndarray:
+        """Positions at the current time without the periodic wrap; shape (N,).
+
+        ``unwrapped_positions[i] - initial position`` is the displacement of grain ``i``.
+        """
+        return self._state_now()[0] - self.ic[K.I_SHIFTS] * self._params.L
+
+    @property
+    def mean_position(self) -> float:
+        """Mean unwrapped position (centre of mass) at the current time."""
+        return float(np.mean(self._state_now()[0]) - self.ic[K.I_SHIFTS] * self._params.L)
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """Velocities at the current time; shape (N,)."""
+        return self._state_now()[1]
+
+    @property
+    def momentum(self) -> float:
+        """Total momentum ``sum_i v_i`` (unit grain mass) at the current time."""
+        return float(np.sum(self._state_now()[1]))
+
+    @property
+    def momentum_loss(self) -> float:
+        """``sum over collisions of (1 - nu)(v_a + v_b)`` (pre-collision velocities).
+
+        With it the momentum identity reads
+        ``P(t) - P(0) = -N g t - momentum_loss`` (exactly, up to round-off).
+        """
+        return float(self.fs[K.F_MLOSS_HI] + self.fs[K.F_MLOSS_LO])
+
+    # ------------------------------------------------------------------ running
+    def _advance(self, t_until: float, max_events: int, log: tuple | None = None):
+        p = self._params
+        if log is None:
+            log = (_EMPTY_F, _EMPTY_I, _EMPTY_F, _EMPTY_F)
+        status, n = K.advance(
+            self.x, self.v, self.tc, self.tlast, self.qt, self.qk, self.fs, self.ic,
+            self.recent, p.L, p.g, p.d, p.mu, p.nu, p.t_c, self._rebase_every, self._block,
+            self._ratio, float(t_until), np.int64(max_events), *log)
+        if status == K.COLLAPSE:
+            self._raise_collapse()
+        if n > 0:
+            k = int(self.recent[(self.ic[K.I_RECENT] - 1) % K.RECENT])
+            a = (k + 1) % self.N
+            values = (self.time, self.x[k], self.x[a], self.v[k], self.v[a])
+            if not all(math.isfinite(z) for z in values):
+                raise SimulationError(
+                    f"the simulation left the double-precision range after {self.events} "
+                    f"collisions (time {self.time:g}, grains {k} and {a}): positions, "
+                    "velocities or times overflowed; check the initial velocities and g")
+        return status, n
+
+    def _raise_collapse(self):
+        pairs = [int(k) for k in self.recent if k >= 0]
+        grains = sorted({g for k in pairs for g in (k, (k + 1) % self.N)})
+        nb = max(int(self.ic[K.I_BLOCKS]), 1)
+        span = self.time - float(self.fs[K.F_BLOCK_T0])
+        raise CollapseError(self.time, self.events, tuple(grains), span,
+                            float(self.fs[K.F_SPAN_SUM]) / nb, self._block)
+
+    def run(self, until: float) -> Simulation:
+        """Process every collision up to time ``until`` and stop there.
+
+        Raises
+        ------
+        CollapseError
+            If inelastic collapse is detected (state stays consistent, at the last collision).
+        """
+        until = _time("until", until)
+        if until < self.time:
+            raise ParameterError(
+                f"until={until!r} is before the current time {self.time!r}; "
+                "a simulation cannot run backwards")
+        while True:
+            status, _ = self._advance(until, _CHUNK)
+            if status != K.REACHED_MAX_EVENTS:
+                return self
+
+    def advance(self, dt: float) -> Simulation:
+        """Run for a further time ``dt >= 0``."""
+        dt = _time("dt", dt)
+        if dt < 0:
+            raise ParameterError(f"dt must be >= 0, got {dt!r}")
+        return self.run(self.time + dt)
+
+    def step(self, n: int = 1) -> Simulation:
+        """Process the next ``n`` collisions; the time becomes that of the last one.
+
+        Stops early if no collision will ever happen again.
+        """
+        n = _positive_int("n", n, allow_zero=True)
+        while n > 0:
+            status, done = self._advance(np.inf, min(n, _CHUNK))
+            n -= done
+            if status == K.NO_MORE_EVENTS:
+                break
+        return self
+
+    def record_events(self, n: int) -> EventLog:
+        """Process the next ``n`` collisions and return them as an :class:`EventLog`."""
+        n = _positive_int("n", n, allow_zero=True)
+        log = (np.empty(n), np.empty(n, dtype=np.int64), np.empty(n), np.empty(n))
+        done = 0
+        while done < n:
+            view = tuple(a[done:] for a in log)
+            status, k = self._advance(np.inf, min(n - done, _CHUNK), view)
+            done += k
+            if status == K.NO_MORE_EVENTS:
+                break
+        return EventLog(*(a[:done] for a in log))
+
+    # ------------------------------------------------------------------ checkpoints
+    def _meta(self) -> dict:
+        return {
+            "format": CHECKPOINT_FORMAT,
+            "version": CHECKPOINT_VERSION,
+            "grainpipe_version": __version__,
+            "params": self._params.to_dict(),
+            "rebase_every": self._rebase_every,
+            "collapse_block": self._block,
+            "collapse_ratio": self._ratio,
+        }
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write an exact checkpoint to ``path`` (atomically: temp file + rename).
+
+        A simulation loaded from it produces bitwise the same future collisions as this one.
+        """
+        path = Path(path)
+        if path.is_dir():
+            raise CheckpointError(f"checkpoint path {str(path)!r} is a directory")
+        parent = path.parent if str(path.parent) else Path(".")
+        if not parent.is_dir():
+            raise CheckpointError(f"cannot write checkpoint {str(path)!r}: "
+                                  f"directory {str(parent)!r} does not exist")
+        arrays = {name: getattr(self, name) for name in _STATE_ARRAYS}
+        arrays["meta"] = np.array(json.dumps(self._meta()))
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent)
+        except OSError as exc:
+            raise CheckpointError(f"cannot write checkpoint {str(path)!r}: {exc.strerror}") \
+                from None
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                np.savez(fh, **arrays)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, path)
+        except OSError as exc:
+            raise CheckpointError(f"cannot write checkpoint {str(path)!r}: {exc}") from None
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> Simulation:
+        """Read a checkpoint written by :meth:`save`.
+
+        Raises
+        ------
+        CheckpointError
+            If the file is missing, damaged, not a grainpipe checkpoint, or of a newer format.
+        """
+        path = Path(path)
+        if not path.exists():
+            raise CheckpointError(f"no checkpoint at {str(path)!r}")
+        if path.is_dir():
+            raise CheckpointError(f"checkpoint path {str(path)!r} is a directory")
+        what = f"{str(path)!r} is damaged or not a grainpipe checkpoint"
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                if "meta" not in z.files:
+                    raise CheckpointError(f"{what} (no metadata)")
+                meta = json.loads(str(z["meta"]))
+                if not isinstance(meta, dict) or meta.get("format") != CHECKPOINT_FORMAT:
+                    raise CheckpointError(f"{what} (foreign file)")
+                version = meta.get("version")
+                if not isinstance(version, int) or version > CHECKPOINT_VERSION:
+                    raise CheckpointError(
+                        f"{str(path)!r} has checkpoint format version {version!r}; this "
+                        f"grainpipe ({__version__}) reads versions up to {CHECKPOINT_VERSION}")
+                arrays = {name: z[name] for name in _STATE_ARRAYS}
+        except CheckpointError:
+            raise
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile,
+                json.JSONDecodeError) as exc:
+            raise CheckpointError(f"{what}: {exc}") from None
+        try:
+            params = Params.from_dict(meta["params"])
+            sim = cls.__new__(cls)
+            sim._params = params
+            sim._rebase_every = int(meta["rebase_every"])
+            sim._block = int(meta["collapse_block"])
+            sim._ratio = float(meta["collapse_ratio"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise CheckpointError(f"{what} (bad metadata: {exc})") from None
+        N, P = params.N, K.tree_size(params.N)
+        expected = {"x": (N, "f"), "v": (N, "f"), "tc": (N, "f"), "tlast": (N, "f"),
+                    "qt": (2 * P, "f"), "qk": (2 * P, "i"), "fs": (K.NF, "f"),
+                    "ic": (K.NI, "i"), "recent": (K.RECENT, "i")}
+        for name, (size, kind) in expected.items():
+            a = arrays[name]
+            if a.shape != (size,) or a.dtype.kind != kind or a.dtype.itemsize != 8:
+                raise CheckpointError(f"{what} (array {name!r} has shape {a.shape}, "
+                                      f"dtype {a.dtype}; expected ({size},) of 8-byte {kind})")
+            setattr(sim, name, np.ascontiguousarray(a))
+        return sim
+
+
+def _time(name: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
+        raise ParameterError(f"{name} must be a number, got {value!r}")
+    t = float(value)
+    if not math.isfinite(t):
+        raise ParameterError(f"{name} must be finite, got {t!r}")
+    return t
+
+
+def _positive_int(name: str, value, allow_zero: bool = False) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        raise ParameterError(f"{name} must be an integer, got {value!r}")
+    if value < 0 or (value == 0 and not allow_zero):
+        raise ParameterError(f"{name} must be {'>= 0' if allow_zero else '> 0'}, got {value}")
+    return int(value)

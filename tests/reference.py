@@ -1,0 +1,75 @@
+"""A slow, obviously-correct reference implementation of the model, in pure Python.
+
+Written independently of ``grainpipe._kernel``: every event advances *all* grains to the
+event time, the collision rule is the paper's eq. (1) as printed, and the event queue is
+a ``heapq`` with lazy invalidation (each pair carries a version number; stale entries are
+skipped when popped). No rebasing, no tournament tree, no lazy clocks.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+
+
+class ReferenceSimulation:
+    """Pure-Python event-driven simulation of N grains on a periodic line.
+
+    Grain ``i`` has position ``x[i]`` (unwrapped: ``x[0] < ... < x[N-1] < x[0] + L``) and
+    velocity ``v[i]``. Pair ``j`` is lower grain ``j`` and upper grain ``(j + 1) % N``.
+    """
+
+    def __init__(self, x, v, L, g, mu, nu, d=0.0, t=0.0):
+        self.x = [float(a) for a in x]
+        self.v = [float(a) for a in v]
+        self.N = len(self.x)
+        self.L, self.g, self.mu, self.nu, self.d = float(L), float(g), float(mu), float(nu), \
+            float(d)
+        self.t = float(t)
+        self.heap: list[tuple[float, int, int]] = []
+        self.version = [0] * self.N
+        for j in range(self.N):
+            self._schedule(j)
+
+    def _schedule(self, j: int) -> None:
+        self.version[j] += 1
+        b, a = j, (j + 1) % self.N
+        w = self.v[a] - self.v[b]  # upper minus lower: negative when approaching
+        if w < 0:
+            gap = self.x[a] - self.x[b] - self.d + (self.L if a == 0 else 0.0)
+            heapq.heappush(self.heap, (self.t + max(gap, 0.0) / -w, j, self.version[j]))
+
+    def next_event(self):
+        """Process the next collision; return (time, pair, v_upper_before, v_lower_before)."""
+        while True:
+            if not self.heap:
+                return None
+            t, j, ver = heapq.heappop(self.heap)
+            if ver == self.version[j]:
+                break
+        dt = t - self.t
+        for i in range(self.N):
+            self.x[i] += self.v[i] * dt - 0.5 * self.g * dt * dt
+            self.v[i] -= self.g * dt
+        self.t = t
+        b, a = j, (j + 1) % self.N
+        va, vb = self.v[a], self.v[b]
+        mu, nu = self.mu, self.nu
+        self.v[a] = 0.5 * (nu - mu) * va + 0.5 * (nu + mu) * vb
+        self.v[b] = 0.5 * (nu + mu) * va + 0.5 * (nu - mu) * vb
+        for jj in {(j - 1) % self.N, j, (j + 1) % self.N}:
+            self._schedule(jj)
+        return t, j, va, vb
+
+    def run_events(self, n: int):
+        """Process ``n`` collisions and return their (time, pair, v_a, v_b) tuples."""
+        out = []
+        for _ in range(n):
+            ev = self.next_event()
+            if ev is None:
+                break
+            out.append(ev)
+        return out
+
+    def kinetic_energy(self) -> float:
+        return 0.5 * math.fsum(v * v for v in self.v)
