@@ -1,0 +1,61 @@
+"""Kernel throughput measurement (what ``grainpipe bench`` prints)."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from .errors import ParameterError
+from .params import Params
+from .simulation import Simulation
+
+__all__ = ["bench_kernel", "warm_up"]
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's cache) the kernel; return the seconds it took."""
+    t0 = time.perf_counter()
+    Simulation(Params(N=3, mu=0.5, nu=0.9, seed=0)).step(10)
+    return time.perf_counter() - t0
+
+
+def bench_kernel(N: int, *, t_end: float | None = None, events: int | None = None,
+                 mu: float = 0.5, nu: float = 0.9, seed: int = 1, L: float = 1.0,
+                 g: float = 0.01, t_c: float = 0.0, repeat: int = 1) -> dict[str, Any]:
+    """Time the event loop of one simulation from the paper's initial condition.
+
+    Equidistant positions, velocities uniform on ``[0, 1]``; the simulation runs to time
+    ``t_end`` or for ``events`` collisions (exactly one of them). Compilation and set-up
+    are excluded from the timing.
+
+    Returns
+    -------
+    dict
+        ``grains, mu, nu, seed, events, wall_s, events_per_s`` (medians over ``repeat``
+        runs) and ``compile_s`` (first call of the kernel in this process).
+    """
+    if (t_end is None) == (events is None):
+        raise ParameterError("give exactly one of t_end and events")
+    if repeat < 1:
+        raise ParameterError(f"repeat must be >= 1, got {repeat}")
+    compile_s = warm_up()
+    params = Params(N=N, mu=mu, nu=nu, seed=seed, L=L, g=g, t_c=t_c)
+    walls, counts = [], []
+    for _ in range(repeat):
+        sim = Simulation(params)
+        t0 = time.perf_counter()
+        if t_end is not None:
+            sim.run(t_end)
+        else:
+            sim.step(events)
+        walls.append(time.perf_counter() - t0)
+        counts.append(sim.events)
+    order = sorted(range(repeat), key=lambda i: walls[i])
+    med = order[(repeat - 1) // 2]
+    wall = walls[med]
+    return {
+        "grains": N, "mu": mu, "nu": nu, "seed": seed, "length": L, "gravity": g,
+        "events": counts[med], "wall_s": wall,
+        "events_per_s": counts[med] / wall if wall > 0 else float("inf"),
+        "repeat": repeat, "compile_s": compile_s,
+    }

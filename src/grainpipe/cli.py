@@ -1,0 +1,181 @@
+"""Command line: parse, delegate, print. Exit status 2 for bad input, 3 for inelastic collapse.
+
+Run ``grainpipe --help`` or ``grainpipe COMMAND --help`` for the options.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import warnings
+from collections.abc import Sequence
+from typing import Any, NoReturn
+
+from ._version import __version__
+from .config import RUN_KEYS, load_config, resolve
+from .errors import CollapseError, GrainpipeError, GrainpipeWarning
+
+EXIT_USAGE = 2
+EXIT_COLLAPSE = 3
+
+
+class _Parser(argparse.ArgumentParser):
+    """ArgumentParser whose errors are one line on stderr and exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _fail(message: str, status: int = EXIT_USAGE) -> NoReturn:
+    sys.stderr.write(f"grainpipe: error: {message}\n")
+    raise SystemExit(status)
+
+
+def _add_run(sub) -> None:
+    p = sub.add_parser(
+        "run", help="thermalize, then measure flow rate and collision rate",
+        description="Run one simulation of the paper's model: discard t_therm, then measure "
+                    "time averages over t_run. Options override the --config file, which "
+                    "overrides the defaults shown.")
+    p.add_argument("--config", metavar="FILE", help="TOML file with any of the keys below "
+                   "(names as the options, with _ or -); unknown keys are rejected")
+    flags = {"mu": "--mu", "nu": "--nu", "grains": "--grains", "length": "--length",
+             "density": "--density", "gravity": "--gravity", "diameter": "--diameter",
+             "seed": "--seed", "positions": "--positions", "velocities": "--velocities",
+             "tc": "--tc", "t_therm": "--t-therm", "t_run": "--t-run"}
+    types = {"real": float, "int": int, "str": str}
+    for key, flag in flags.items():
+        kind, default, text = RUN_KEYS[key]
+        shown = "" if default is None else f" (default {default})"
+        kwargs: dict[str, Any] = {"type": types[kind], "default": None, "dest": key,
+                                  "help": text + shown}
+        if key == "positions":
+            kwargs["choices"] = ["equidistant", "random"]
+        p.add_argument(flag, **kwargs)
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of a "
+                   "summary")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _add_bench(sub) -> None:
+    p = sub.add_parser(
+        "bench", help="measure kernel speed (events per second)",
+        description="Time the event loop from the paper's initial condition (equidistant "
+                    "grains, velocities uniform on [0, 1]); compilation is excluded.")
+    p.add_argument("--grains", type=int, default=1000, help="number of grains N (default 1000)")
+    stop = p.add_mutually_exclusive_group()
+    stop.add_argument("--t-end", type=float, default=None,
+                      help="simulated time to run to")
+    stop.add_argument("--events", type=int, default=None,
+                      help="number of collisions to run (default 5000000 if no --t-end)")
+    p.add_argument("--mu", type=float, default=0.5, help="default 0.5")
+    p.add_argument("--nu", type=float, default=0.9, help="default 0.9")
+    p.add_argument("--seed", type=int, default=1, help="default 1")
+    p.add_argument("--length", type=float, default=1.0, help="pipe length L (default 1)")
+    p.add_argument("--gravity", type=float, default=0.01, help="g (default 0.01)")
+    p.add_argument("--tc", type=float, default=1e-9,
+                   help="TC-model duration (default 1e-9, so that collapse cannot stop a "
+                        "benchmark; 0 = off)")
+    p.add_argument("--repeat", type=int, default=3, help="runs; the median is reported "
+                   "(default 3)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="grainpipe",
+        description="Exact event-driven simulation of gravity-driven granular flow in a narrow "
+                    "pipe (1D model with grain-grain restitution mu and grain-wall "
+                    "restitution nu).")
+    parser.add_argument("--version", action="version", version=f"grainpipe {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+    _add_run(sub)
+    _add_bench(sub)
+    return parser
+
+
+def _params_from(values: dict[str, Any]):
+    from .params import Params
+
+    for key in ("mu", "nu"):
+        if values[key] is None:
+            _fail(f"--{key} is required (on the command line or in the config file)")
+    return Params(N=values["grains"], mu=values["mu"], nu=values["nu"], L=values["length"],
+                  rho=values["density"], g=values["gravity"], d=values["diameter"],
+                  seed=values["seed"], positions=values["positions"],
+                  velocities=values["velocities"], t_c=values["tc"])
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from .experiment import run_experiment
+
+    config = load_config(args.config, RUN_KEYS) if args.config else {}
+    values = resolve(RUN_KEYS, config, {k: getattr(args, k) for k in RUN_KEYS})
+    params = _params_from(values)
+    result = run_experiment(params, values["t_therm"], values["t_run"],
+                            progress=not (args.quiet or args.json))
+    d = result.to_dict()
+    if args.json:
+        print(json.dumps(d))
+        return 0
+    print(f"grainpipe {__version__}: N={d['grains']} L={d['length']:g} rho={d['density']:g} "
+          f"g={d['gravity']:g} mu={d['mu']:g} nu={d['nu']:g} seed={d['seed']}"
+          + (f" t_c={d['t_c']:g}" if d["t_c"] else ""))
+    print(f"  thermalization {d['t_therm']:g}, measurement {d['t_run']:g} time units")
+    print(f"  collisions       {d['events']} (measured), {d['events_total']} (total)")
+    print(f"  mean velocity    {d['mean_velocity']:.6g}")
+    print(f"  flow rate        {d['flow_rate']:.6g} grains per unit time (downward > 0)")
+    print(f"  collision rate   {d['collision_rate']:.6g} per grain per unit time")
+    if d["t_c"]:
+        print(f"  elastic (TC)     {d['elastic_events']} collisions")
+    print(f"  wall time        {d['wall_s']:.2f} s")
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from .benchmark import bench_kernel
+
+    events = args.events if args.events is not None or args.t_end is not None else 5_000_000
+    if events is not None and events < 1:
+        _fail(f"--events must be >= 1, got {events}")
+    if args.t_end is not None and not args.t_end > 0:
+        _fail(f"--t-end must be > 0, got {args.t_end}")
+    r = bench_kernel(args.grains, t_end=args.t_end, events=events, mu=args.mu, nu=args.nu,
+                     seed=args.seed, L=args.length, g=args.gravity, t_c=args.tc,
+                     repeat=args.repeat)
+    if args.json:
+        print(json.dumps(r))
+    else:
+        print(f"N={r['grains']}  events={r['events']}  wall={r['wall_s']:.3f} s  "
+              f"events/s={r['events_per_s']:.3e}  (median of {r['repeat']}; "
+              f"compile/cache load {r['compile_s']:.2f} s)")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``grainpipe`` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    commands = {"run": _cmd_run, "bench": _cmd_bench}
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", GrainpipeWarning)
+        warnings.showwarning = _show_warning
+        try:
+            return commands[args.command](args)
+        except CollapseError as exc:
+            _fail(str(exc), EXIT_COLLAPSE)
+        except GrainpipeError as exc:
+            _fail(str(exc))
+        except KeyboardInterrupt:
+            sys.stderr.write("grainpipe: interrupted\n")
+            return 130
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    sys.stderr.write(f"grainpipe: warning: {message}\n")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,91 @@
+"""TOML configuration files: read, check against the allowed keys, merge with defaults.
+
+Keys are the command-line option names with ``_`` or ``-`` (``t_therm`` or ``t-therm``).
+Unknown keys are rejected, so a typo never silently falls back to a default.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from .errors import ConfigError
+
+__all__ = ["RUN_KEYS", "load_config", "resolve"]
+
+#: key -> (type description, default, help) for ``grainpipe run``
+RUN_KEYS: dict[str, tuple[str, Any, str]] = {
+    "mu": ("real", None, "grain-grain restitution coefficient, in [0, 1] (required)"),
+    "nu": ("real", None, "grain-wall restitution coefficient, in [0, 1] (required)"),
+    "grains": ("int", 100, "number of grains N"),
+    "length": ("real", None, "pipe length L (default 1, or N/density)"),
+    "density": ("real", None, "number density rho = N/L, instead of length"),
+    "gravity": ("real", 0.01, "gravitational acceleration g"),
+    "diameter": ("real", 0.0, "grain diameter d (contact at separation d)"),
+    "seed": ("int", 1, "seed of the initial condition"),
+    "positions": ("str", "equidistant", "initial positions: equidistant or random"),
+    "velocities": ("str", "uniform:0,1",
+                   "initial velocities: uniform:LOW,HIGH, normal:MEAN,STD or constant:V"),
+    "tc": ("real", 0.0, "TC-model duration t_c (0 = off)"),
+    "t_therm": ("real", 1000.0, "thermalization time, discarded"),
+    "t_run": ("real", 5000.0, "measurement time"),
+}
+
+
+def _check_type(key: str, value: Any, kind: str, where: str) -> Any:
+    if kind == "real":
+        ok = isinstance(value, int | float) and not isinstance(value, bool)
+        if ok and not math.isfinite(value):
+            raise ConfigError(f"{where}: {key} must be finite, got {value!r}")
+    elif kind == "int":
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    else:
+        ok = isinstance(value, str)
+    if not ok:
+        raise ConfigError(f"{where}: {key} must be {'a' if kind != 'int' else 'an'} "
+                          f"{ {'real': 'number', 'int': 'integer', 'str': 'string'}[kind]}, "
+                          f"got {value!r}")
+    return value
+
+
+def load_config(path: str | Path, keys: dict[str, tuple[str, Any, str]]) -> dict[str, Any]:
+    """Read a TOML file and check its keys and value types against ``keys``.
+
+    Raises
+    ------
+    ConfigError
+        If the file is missing, is not valid TOML, or holds an unknown key or a value of
+        the wrong type.
+    """
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"config file {str(path)!r} does not exist") from None
+    except IsADirectoryError:
+        raise ConfigError(f"config file {str(path)!r} is a directory") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"cannot read config file {str(path)!r}: {exc}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {str(path)!r} is not valid TOML: {exc}") from None
+    out: dict[str, Any] = {}
+    for raw_key, value in data.items():
+        key = raw_key.replace("-", "_")
+        if key not in keys:
+            raise ConfigError(
+                f"{path}: unknown key {raw_key!r}; allowed: {', '.join(sorted(keys))}")
+        out[key] = _check_type(raw_key, value, keys[key][0], str(path))
+    return out
+
+
+def resolve(keys: dict[str, tuple[str, Any, str]], config: dict[str, Any],
+            cli: dict[str, Any]) -> dict[str, Any]:
+    """Defaults, overridden by the config file, overridden by options given on the CLI."""
+    values = {key: spec[1] for key, spec in keys.items()}
+    values.update(config)
+    values.update({k: v for k, v in cli.items() if v is not None})
+    return values
