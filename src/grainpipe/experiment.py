@@ -121,7 +121,8 @@ def run_experiment(params: Params, t_therm: float = 1000.0, t_run: float = 5000.
                 f"{name} must be a finite number {'> 0' if low_open else '>= 0'}, got {value!r}")
     wall0 = _time.perf_counter()
     sim = Simulation(params)
-    bar = tqdm(total=t_therm + t_run, unit="t", desc="simulating", disable=not progress,
+    # disable=None: no bar when standard error is not a terminal
+    bar = tqdm(total=t_therm + t_run, unit="t", desc="simulating", disable=None,
                dynamic_ncols=True, leave=False) if progress else None
     try:
         _run_to(sim, float(t_therm), bar)
