@@ -43,7 +43,16 @@ F_MLOSS_HI = 3  # sum over collisions of (1 - nu_eff) (v_a + v_b), high part
 F_MLOSS_LO = 4  # ... low part
 F_BLOCK_T0 = 5  # absolute time at the start of the current collapse-detection block
 F_SPAN_SUM = 6  # sum of the spans of completed blocks
-NF = 8
+F_TP = 7  # local time at which F_P and F_S2 hold
+F_P = 8  # total momentum sum_i v_i at local time F_TP
+F_S2 = 9  # sum_i v_i**2 at local time F_TP
+NF = 12
+
+# model parameters ``pf`` and engine settings ``pi``
+P_L, P_G, P_D, P_MU, P_NU, P_TC, P_RATIO = range(7)
+NPF = 7
+Q_REBASE, Q_BLOCK = range(2)
+NPI = 2
 
 # integer scalars ``ic``
 I_EVENTS = 0  # collisions processed
@@ -157,13 +166,21 @@ def build_queue(x, v, tc, qt, qk, N, L, g, d, t):
 
 @njit(cache=True)
 def _rebase(te, x, v, tc, tlast, qt, fs, ic, N, L, g):
-    """Move the local time origin to ``te`` and shift positions by whole pipe lengths."""
+    """Move the local time origin to ``te``, shift positions by whole pipe lengths, and
+    recompute the running sums of ``v`` and ``v**2`` exactly."""
+    p = 0.0
+    s2 = 0.0
     for i in range(N):
         dt = te - tc[i]
         x[i] += dt * (v[i] - 0.5 * g * dt)
         v[i] -= g * dt
         tc[i] = 0.0
         tlast[i] -= te
+        p += v[i]
+        s2 += v[i] * v[i]
+    fs[F_P] = p
+    fs[F_S2] = s2
+    fs[F_TP] = 0.0
     shift = math.floor(x[0] / L)
     if shift != 0.0:
         s = shift * L
@@ -181,8 +198,7 @@ def _rebase(te, x, v, tc, tlast, qt, fs, ic, N, L, g):
 
 
 @njit(cache=True)
-def advance(x, v, tc, tlast, qt, qk, fs, ic, recent,
-            L, g, d, mu, nu, t_c, rebase_every, block, collapse_ratio,
+def advance(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
             t_until, max_events, log_t, log_k, log_va, log_vb):
     """Process collisions in time order up to absolute time ``t_until``.
 
@@ -190,19 +206,20 @@ def advance(x, v, tc, tlast, qt, qk, fs, ic, recent,
     ----------
     x, v, tc, tlast : float64 arrays, shape (N,)
         Grain positions, velocities, clocks and last-collision times (local time).
+    side : int8 array, shape (N,)
+        Side of each grain's last collision: -1 with the grain below, +1 with the grain
+        above, 0 none yet.
     qt, qk : float64 / int64 arrays, shape (2P,)
         Tournament tree of predicted pair collisions.
     fs, ic : float64 array (NF,), int64 array (NI,)
         Scalar state (see the ``F_*`` and ``I_*`` indices).
     recent : int64 array (RECENT,)
         Ring of the pairs of the latest collisions (diagnostics).
-    L, g, d, mu, nu, t_c : float
-        Model parameters (``t_c = 0``: TC model off).
-    rebase_every, block : int
+    pf : float64 array (NPF,)
+        ``L, g, d, mu, nu, t_c`` (``t_c = 0``: TC model off) and the collapse ratio: a
+        block spanning less than it times the mean span of the earlier blocks is a collapse.
+    pi : int64 array (NPI,)
         Collisions between rebases; collisions per collapse-detection block.
-    collapse_ratio : float
-        A block spanning less than ``collapse_ratio`` times the mean span of the earlier
-        blocks is a collapse.
     t_until : float
         Absolute time to stop at (may be ``inf`` when ``max_events`` bounds the call).
     max_events : int
@@ -220,6 +237,15 @@ def advance(x, v, tc, tlast, qt, qk, fs, ic, recent,
     n : int
         Collisions processed in this call.
     """
+    L = pf[P_L]
+    g = pf[P_G]
+    d = pf[P_D]
+    mu = pf[P_MU]
+    nu = pf[P_NU]
+    t_c = pf[P_TC]
+    collapse_ratio = pf[P_RATIO]
+    rebase_every = pi[Q_REBASE]
+    block = pi[Q_BLOCK]
     N = x.shape[0]
     P = qt.shape[0] // 2
     nlog = log_t.shape[0]
@@ -262,6 +288,14 @@ def advance(x, v, tc, tlast, qt, qk, fs, ic, recent,
             tlast[a] = te
             tlast[b] = te
         va_new, vb_new = collide(va, vb, mu_e, nu_e)
+        dtp = te - fs[F_TP]
+        p_old = fs[F_P]
+        fs[F_P] = p_old - N * g * dtp + (va_new + vb_new) - (va + vb)
+        fs[F_S2] += (dtp * (N * g * g * dtp - 2.0 * g * p_old)
+                     + (va_new * va_new + vb_new * vb_new) - (va * va + vb * vb))
+        fs[F_TP] = te
+        side[a] = -1
+        side[b] = 1
         x[a] = xa
         v[a] = va_new
         tc[a] = te
@@ -308,6 +342,133 @@ def advance(x, v, tc, tlast, qt, qk, fs, ic, recent,
             _rebase(te, x, v, tc, tlast, qt, fs, ic, N, L, g)
             t_loc = (t_until - fs[F_EPOCH_HI]) - fs[F_EPOCH_LO]
     return status, n
+
+
+@njit(cache=True, inline="always")
+def _pos(i, t, x, v, tc, g):
+    dt = t - tc[i]
+    return x[i] + dt * (v[i] - 0.5 * g * dt)
+
+
+@njit(cache=True)
+def _below(z, t, x, v, tc, g):
+    """Number of grains whose frame position at local time ``t`` is below ``z``.
+
+    Frame positions increase with the grain index, so this is a binary search with
+    O(log N) lazy position evaluations.
+    """
+    lo = 0
+    hi = x.shape[0]
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if _pos(mid, t, x, v, tc, g) < z:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True)
+def window_count(t, x, v, tc, g, L, lo, length):
+    """Grains with wrapped position in ``[lo, lo + length)`` (mod L) at local time ``t``.
+
+    ``0 <= lo < L`` and ``0 < length <= L``. O(log N).
+    """
+    y0 = _pos(0, t, x, v, tc, g)
+    a = lo + L * math.ceil((y0 - lo) / L)
+    if a < y0:
+        a += L
+    elif a >= y0 + L:
+        a -= L
+    top = y0 + L
+    b = a + length
+    n = _below(min(b, top), t, x, v, tc, g) - _below(a, t, x, v, tc, g)
+    if b > top:
+        n += _below(b - L, t, x, v, tc, g)
+    return n
+
+
+@njit(cache=True)
+def crossing_count(t, x, v, tc, g, L, x0, shifts):
+    """``sum_i floor((u_i - x0) / L)`` over the unwrapped positions ``u_i`` at time ``t``.
+
+    Its decrease between two times is the net number of grains that crossed the
+    cross-section ``x0`` downwards. O(log N): all frame positions lie in one period.
+    """
+    N = x.shape[0]
+    y0 = _pos(0, t, x, v, tc, g)
+    m = math.floor((y0 - x0) / L)
+    above = N - _below(x0 + (m + 1) * L, t, x, v, tc, g)
+    return np.int64(N * m + above) - N * shifts
+
+
+@njit(cache=True)
+def sample(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
+           t_start, dt, k0, n, win_lo, win_len, x_cross,
+           out_t, out_p, out_s2, out_ev, out_cnt, out_cross,
+           snap_x, snap_v, snap_side, hist, hist_lo, hist_hi):
+    """Run to the sample times ``t_start + (k0 + k) dt`` (absolute, ``0 <= k < n``),
+    observing at each.
+
+    The dynamics is exactly that of :func:`advance` (observation changes no state that
+    the event loop reads). Per sample, O(log N): time, total momentum ``sum v``,
+    ``sum v**2``, collisions so far, the grain count in the window ``[win_lo, win_lo +
+    win_len)`` and :func:`crossing_count` at ``x_cross``. If ``snap_x`` has rows, O(N):
+    wrapped positions, velocities and last-collision sides of all grains. If ``hist`` has
+    bins, O(N): velocities binned on ``[hist_lo, hist_hi)`` into ``hist[0]`` (all),
+    ``hist[1]`` (last collision with the grain below), ``hist[2]`` (with the grain above);
+    the first and last bins also take the values beyond the range.
+
+    Returns
+    -------
+    status : int
+        As :func:`advance`; anything but ``REACHED_TIME`` stops sampling.
+    k : int
+        Samples taken.
+    """
+    N = x.shape[0]
+    L = pf[P_L]
+    g = pf[P_G]
+    nsnap = snap_x.shape[0]
+    nbins = hist.shape[1]
+    width = (hist_hi - hist_lo) / nbins if nbins > 0 else 1.0
+    e0 = log0 = np.zeros(0)
+    i0 = np.zeros(0, dtype=np.int64)
+    for k in range(n):
+        status, _ = advance(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
+                            t_start + (k0 + k) * dt, np.int64(2**62), log0, i0, e0, e0)
+        if status != REACHED_TIME:
+            return status, k
+        t = fs[F_TNOW]
+        dtp = t - fs[F_TP]
+        out_t[k] = fs[F_EPOCH_HI] + (fs[F_EPOCH_LO] + t)
+        out_p[k] = fs[F_P] - N * g * dtp
+        out_s2[k] = fs[F_S2] + dtp * (N * g * g * dtp - 2.0 * g * fs[F_P])
+        out_ev[k] = ic[I_EVENTS]
+        out_cnt[k] = window_count(t, x, v, tc, g, L, win_lo, win_len)
+        out_cross[k] = crossing_count(t, x, v, tc, g, L, x_cross, ic[I_SHIFTS])
+        if k < nsnap or nbins > 0:
+            for i in range(N):
+                ddt = t - tc[i]
+                vi = v[i] - g * ddt
+                if k < nsnap:
+                    xi = (x[i] + ddt * (v[i] - 0.5 * g * ddt)) % L
+                    snap_x[k, i] = xi if xi < L else 0.0
+                    snap_v[k, i] = vi
+                    snap_side[k, i] = side[i]
+                if nbins > 0:
+                    f = (vi - hist_lo) / width
+                    j = 0
+                    if f >= nbins:
+                        j = nbins - 1
+                    elif f > 0:
+                        j = int(f)
+                    hist[0, j] += 1
+                    if side[i] < 0:
+                        hist[1, j] += 1
+                    elif side[i] > 0:
+                        hist[2, j] += 1
+    return REACHED_TIME, n
 
 
 @njit(cache=True)

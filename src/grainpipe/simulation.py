@@ -21,9 +21,10 @@ import numpy as np
 from . import _kernel as K
 from ._version import __version__
 from .errors import CheckpointError, CollapseError, ParameterError, SimulationError
+from .interrupt import check as _check_interrupt
 from .params import Params, initial_state
 
-__all__ = ["EventLog", "Simulation"]
+__all__ = ["EventLog", "Samples", "Simulation"]
 
 CHECKPOINT_FORMAT = "grainpipe-checkpoint"
 CHECKPOINT_VERSION = 1
@@ -33,7 +34,7 @@ _CHUNK = 1 << 22
 _NO_LIMIT = np.int64(2**62)
 _EMPTY_F = np.zeros(0)
 _EMPTY_I = np.zeros(0, dtype=np.int64)
-_STATE_ARRAYS = ("x", "v", "tc", "tlast", "qt", "qk", "fs", "ic", "recent")
+_STATE_ARRAYS = ("x", "v", "tc", "tlast", "side", "qt", "qk", "fs", "ic", "recent")
 
 
 @dataclass(frozen=True)
@@ -57,6 +58,58 @@ class EventLog:
 
     def __len__(self) -> int:
         return int(self.time.shape[0])
+
+
+@dataclass(frozen=True)
+class Samples:
+    """Observations at equally spaced times (see :meth:`Simulation.iter_samples`).
+
+    Attributes
+    ----------
+    time : ndarray, shape (n,)
+        Sample times.
+    momentum : ndarray, shape (n,)
+        ``sum_i v_i`` (so ``v_av = momentum / N``).
+    sum_v2 : ndarray, shape (n,)
+        ``sum_i v_i**2`` (twice the kinetic energy, unit masses).
+    events : ndarray of int, shape (n,)
+        Collisions processed up to the sample time.
+    window_count : ndarray of int, shape (n,)
+        Grains in the window ``[lo, lo + length)`` (mod L).
+    crossings : ndarray of int, shape (n,)
+        ``sum_i floor((u_i - x0) / L)`` over unwrapped positions ``u_i``; its decrease is
+        the net number of downward crossings of the cross-section ``x0``.
+    positions, velocities : ndarray, shape (n, N), or None
+        Snapshots (positions wrapped into ``[0, L)``), if requested.
+    side : ndarray of int8, shape (n, N), or None
+        Side of each grain's last collision (-1 below, +1 above, 0 none), with snapshots.
+    """
+
+    time: np.ndarray
+    momentum: np.ndarray
+    sum_v2: np.ndarray
+    events: np.ndarray
+    window_count: np.ndarray
+    crossings: np.ndarray
+    positions: np.ndarray | None = None
+    velocities: np.ndarray | None = None
+    side: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return int(self.time.shape[0])
+
+    def without_snapshots(self) -> Samples:
+        """The scalar series only."""
+        return Samples(self.time, self.momentum, self.sum_v2, self.events, self.window_count,
+                       self.crossings)
+
+    @classmethod
+    def concatenate(cls, parts: list[Samples]) -> Samples:
+        """Join consecutive chunks."""
+        def cat(name):
+            arrays = [getattr(p, name) for p in parts]
+            return None if arrays[0] is None else np.concatenate(arrays)
+        return cls(*(cat(f) for f in cls.__dataclass_fields__))
 
 
 class Simulation:
@@ -103,13 +156,23 @@ class Simulation:
         self.v = v
         self.tc = np.zeros(N)
         self.tlast = np.full(N, -np.inf)
+        self.side = np.zeros(N, dtype=np.int8)
         self.qt = np.empty(2 * P)
         self.qk = np.empty(2 * P, dtype=np.int64)
         self.fs = np.zeros(K.NF)
         self.ic = np.zeros(K.NI, dtype=np.int64)
         self.recent = np.full(K.RECENT, -1, dtype=np.int64)
+        with np.errstate(over="ignore"):  # absurd velocities are reported when they matter
+            self.fs[K.F_P] = np.sum(v)
+            self.fs[K.F_S2] = np.sum(v * v)
+        self._set_engine_arrays()
         p = params
         K.build_queue(self.x, self.v, self.tc, self.qt, self.qk, N, p.L, p.g, p.d, 0.0)
+
+    def _set_engine_arrays(self) -> None:
+        p = self._params
+        self.pf = np.array([p.L, p.g, p.d, p.mu, p.nu, p.t_c, self._ratio])
+        self.pi = np.array([self._rebase_every, self._block], dtype=np.int64)
 
     # ------------------------------------------------------------------ properties
     @property
@@ -174,6 +237,25 @@ class Simulation:
         """Total momentum ``sum_i v_i`` (unit grain mass) at the current time."""
         return float(np.sum(self._state_now()[1]))
 
+    def window_count(self, lo: float, length: float) -> int:
+        """Grains with wrapped position in ``[lo, lo + length)`` (mod L) now; O(log N)."""
+        p = self._params
+        length = _time("window length", length)
+        if not 0 < length <= p.L:
+            raise ParameterError(f"window length must be in (0, L={p.L!r}], got {length!r}")
+        return int(K.window_count(self.fs[K.F_TNOW], self.x, self.v, self.tc, p.g, p.L,
+                                  _time("window start", lo) % p.L, length))
+
+    def crossings(self, x0: float = 0.0) -> int:
+        """``sum_i floor((u_i - x0) / L)`` over the unwrapped positions now; O(log N).
+
+        Its decrease between two times is the net number of downward crossings of the
+        cross-section at ``x0``.
+        """
+        p = self._params
+        return int(K.crossing_count(self.fs[K.F_TNOW], self.x, self.v, self.tc, p.g, p.L,
+                                    _time("cross_section", x0) % p.L, self.ic[K.I_SHIFTS]))
+
     @property
     def momentum_loss(self) -> float:
         """``sum over collisions of (1 - nu)(v_a + v_b)`` (pre-collision velocities).
@@ -184,14 +266,21 @@ class Simulation:
         return float(self.fs[K.F_MLOSS_HI] + self.fs[K.F_MLOSS_LO])
 
     # ------------------------------------------------------------------ running
+    @property
+    def _state(self) -> tuple:
+        """The kernel's state arguments, in its order."""
+        return (self.x, self.v, self.tc, self.tlast, self.side, self.qt, self.qk, self.fs,
+                self.ic, self.recent, self.pf, self.pi)
+
     def _advance(self, t_until: float, max_events: int, log: tuple | None = None):
-        p = self._params
         if log is None:
             log = (_EMPTY_F, _EMPTY_I, _EMPTY_F, _EMPTY_F)
-        status, n = K.advance(
-            self.x, self.v, self.tc, self.tlast, self.qt, self.qk, self.fs, self.ic,
-            self.recent, p.L, p.g, p.d, p.mu, p.nu, p.t_c, self._rebase_every, self._block,
-            self._ratio, float(t_until), np.int64(max_events), *log)
+        status, n = K.advance(*self._state, float(t_until), np.int64(max_events), *log)
+        self._check(status, n)
+        return status, n
+
+    def _check(self, status: int, n: int) -> None:
+        """Raise on collapse or on a state that left the double range."""
         if status == K.COLLAPSE:
             self._raise_collapse()
         if n > 0:
@@ -203,7 +292,6 @@ class Simulation:
                     f"the simulation left the double-precision range after {self.events} "
                     f"collisions (time {self.time:g}, grains {k} and {a}): positions, "
                     "velocities or times overflowed; check the initial velocities and g")
-        return status, n
 
     def _raise_collapse(self):
         pairs = [int(k) for k in self.recent if k >= 0]
@@ -230,6 +318,7 @@ class Simulation:
             status, _ = self._advance(until, _CHUNK)
             if status != K.REACHED_MAX_EVENTS:
                 return self
+            _check_interrupt()
 
     def advance(self, dt: float) -> Simulation:
         """Run for a further time ``dt >= 0``."""
@@ -249,6 +338,7 @@ class Simulation:
             n -= done
             if status == K.NO_MORE_EVENTS:
                 break
+            _check_interrupt()
         return self
 
     def record_events(self, n: int) -> EventLog:
@@ -263,6 +353,83 @@ class Simulation:
             if status == K.NO_MORE_EVENTS:
                 break
         return EventLog(*(a[:done] for a in log))
+
+    def iter_samples(self, dt: float, n: int, *, window: tuple[float, float] | None = None,
+                     cross_section: float = 0.0, snapshots: bool = False,
+                     histogram: np.ndarray | None = None,
+                     histogram_range: tuple[float, float] = (0.0, 1.0),
+                     chunk: int = 4096):
+        """Run through ``n`` sample times ``t0 + dt, t0 + 2 dt, ...`` (``t0`` = current time),
+        yielding :class:`Samples` in chunks of at most ``chunk``.
+
+        Observing changes nothing in the dynamics: the collisions are those of an
+        unobserved run. Without snapshots and histogram the cost per sample is O(log N).
+
+        Parameters
+        ----------
+        dt : float
+            Sampling interval (> 0).
+        n : int
+            Number of samples.
+        window : (lo, length), optional
+            Window for the grain count; default ``(0, L / 10)`` (the paper's Fig. 4).
+        cross_section : float
+            Position ``x0`` of the cross-section whose crossings are counted.
+        snapshots : bool
+            Also record positions, velocities and last-collision sides of all grains.
+        histogram : int64 array, shape (3, nbins), optional
+            Velocity counts to add to, over ``histogram_range``: all grains, grains whose
+            last collision was with the grain below, with the grain above.
+        chunk : int
+            Samples per kernel call (memory per chunk, responsiveness to Ctrl-C).
+        """
+        p = self._params
+        dt = _time("dt", dt)
+        if not dt > 0:
+            raise ParameterError(f"sampling interval dt must be > 0, got {dt!r}")
+        n = _positive_int("n", n, allow_zero=True)
+        lo, length = (0.0, p.L / 10) if window is None else window
+        lo, length = _time("window start", lo), _time("window length", length)
+        if not 0 < length <= p.L:
+            raise ParameterError(f"window length must be in (0, L={p.L!r}], got {length!r}")
+        lo %= p.L
+        x0 = _time("cross_section", cross_section) % p.L
+        if histogram is None:
+            hist = np.zeros((3, 0), dtype=np.int64)
+            h_lo = h_hi = 0.0
+        else:
+            hist = histogram
+            if hist.ndim != 2 or hist.shape[0] != 3 or hist.dtype != np.int64:
+                raise ParameterError("histogram must be an int64 array of shape (3, nbins)")
+            h_lo, h_hi = (float(histogram_range[0]), float(histogram_range[1]))
+            if not h_hi > h_lo:
+                raise ParameterError(f"histogram range must be increasing, got "
+                                     f"{histogram_range!r}")
+        t0 = self.time
+        N = self.N
+        done = 0
+        while done < n:
+            m = min(chunk, n - done)
+            out = (np.empty(m), np.empty(m), np.empty(m), np.empty(m, dtype=np.int64),
+                   np.empty(m, dtype=np.int64), np.empty(m, dtype=np.int64))
+            rows = m if snapshots else 0
+            snap = (np.empty((rows, N)), np.empty((rows, N)),
+                    np.empty((rows, N), dtype=np.int8))
+            status, k = K.sample(*self._state, t0, dt, done + 1, m, lo, length, x0, *out, *snap,
+                                 hist, h_lo, h_hi)
+            self._check(status, k)  # with a finite target only a collapse stops early
+            done += k
+            parts = [a[:k] for a in out] + ([a[:k] for a in snap] if snapshots else [None] * 3)
+            yield Samples(*parts)
+            _check_interrupt()
+
+    def sample(self, dt: float, n: int, **kwargs) -> Samples:
+        """All of :meth:`iter_samples` at once, as one :class:`Samples`."""
+        parts = list(self.iter_samples(dt, n, **kwargs))
+        if not parts:
+            empty_i = np.empty(0, dtype=np.int64)
+            return Samples(np.empty(0), np.empty(0), np.empty(0), empty_i, empty_i, empty_i)
+        return Samples.concatenate(parts)
 
     # ------------------------------------------------------------------ checkpoints
     def _meta(self) -> dict:
@@ -348,17 +515,18 @@ class Simulation:
             sim._rebase_every = int(meta["rebase_every"])
             sim._block = int(meta["collapse_block"])
             sim._ratio = float(meta["collapse_ratio"])
+            sim._set_engine_arrays()
         except (KeyError, TypeError, ValueError) as exc:
             raise CheckpointError(f"{what} (bad metadata: {exc})") from None
         N, P = params.N, K.tree_size(params.N)
-        expected = {"x": (N, "f"), "v": (N, "f"), "tc": (N, "f"), "tlast": (N, "f"),
-                    "qt": (2 * P, "f"), "qk": (2 * P, "i"), "fs": (K.NF, "f"),
-                    "ic": (K.NI, "i"), "recent": (K.RECENT, "i")}
-        for name, (size, kind) in expected.items():
+        expected = {"x": (N, "f8"), "v": (N, "f8"), "tc": (N, "f8"), "tlast": (N, "f8"),
+                    "side": (N, "i1"), "qt": (2 * P, "f8"), "qk": (2 * P, "i8"),
+                    "fs": (K.NF, "f8"), "ic": (K.NI, "i8"), "recent": (K.RECENT, "i8")}
+        for name, (size, dtype) in expected.items():
             a = arrays[name]
-            if a.shape != (size,) or a.dtype.kind != kind or a.dtype.itemsize != 8:
+            if a.shape != (size,) or a.dtype != np.dtype(dtype):
                 raise CheckpointError(f"{what} (array {name!r} has shape {a.shape}, "
-                                      f"dtype {a.dtype}; expected ({size},) of 8-byte {kind})")
+                                      f"dtype {a.dtype}; expected ({size},) of {dtype})")
             setattr(sim, name, np.ascontiguousarray(a))
         return sim
 
