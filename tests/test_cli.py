@@ -11,7 +11,8 @@ from grainpipe.cli import main
 RUN = ["run", "--mu", "0.55", "--nu", "0.65", "--grains", "100", "--length", "1",
        "--gravity", "0.01", "--seed", "1", "--t-therm", "100", "--t-run", "500"]
 RUN_KEYS = {"mu", "nu", "grains", "length", "gravity", "seed", "t_therm", "t_run", "events",
-            "mean_velocity", "flow_rate", "collision_rate", "wall_s"}
+            "mean_velocity", "flow_rate", "collision_rate", "wall_s", "mean_velocity_err",
+            "flow_rate_err", "t_steady", "steady", "cross_section_flux"}
 
 
 def _json(capsys, argv):
@@ -27,6 +28,27 @@ def test_run_json_has_the_documented_keys(capsys):
     assert r["flow_rate"] == pytest.approx(-100 * r["mean_velocity"])
     assert r["mean_velocity"] < 0 < r["events"]
     assert r["collision_rate"] == pytest.approx(2 * r["events"] / (100 * 500))
+
+
+def test_run_detects_thermalization_by_default(capsys):
+    r = _json(capsys, ["run", "--mu", "0.55", "--nu", "0.65", "--t-run", "500", "--json"])
+    assert r["steady"] is True and 0 < r["t_steady"] <= r["t_therm"]
+    r2 = _json(capsys, ["run", "--mu", "0.55", "--nu", "0.65", "--t-run", "500",
+                        "--t-therm", "auto", "--json"])
+    assert r2["t_therm"] == r["t_therm"] and r2["events"] == r["events"]
+
+
+def test_run_records(tmp_path, capsys):
+    path = tmp_path / "r.nc"
+    r = _json(capsys, [*RUN, "--record", str(path), "--sample-dt", "0.5", "--json"])
+    assert r["recording"] == str(path) and r["sample_dt"] == 0.5
+    import xarray as xr
+
+    with xr.open_dataset(path) as ds:
+        assert ds.sizes["time"] == 1000 and ds.attrs["seed"] == 1
+    with pytest.raises(SystemExit) as info:
+        main([*RUN, "--record", str(path), "--json"])
+    assert info.value.code == 2 and "exists" in capsys.readouterr().err
 
 
 def test_run_is_deterministic_and_density_option(capsys):
@@ -59,6 +81,7 @@ def test_config_file_and_override(tmp_path, capsys):
     ("mu = 0.5\nnu = 0.6\ngrains = 1.5\n", "grains must be an integer"),
     ("mu = 0.5\nnu = \n", "not valid TOML"),
     ("mu = 0.5\nnu = nan\n", "nu must be finite"),
+    ("mu = 0.5\nnu = 0.6\nt_therm = 'later'\n", "t_therm must be a number or 'auto'"),
 ])
 def test_bad_config_files(tmp_path, capsys, text, match):
     cfg = tmp_path / "run.toml"
@@ -79,6 +102,10 @@ def test_bad_config_files(tmp_path, capsys, text, match):
     (["run", "--mu", "0.5", "--nu", "0.6", "--diameter", "0.5"], "grains do not fit"),
     (["run", "--mu", "0.5", "--nu", "0.6", "--t-run", "0"], "t_run must be"),
     (["run", "--mu", "0.5", "--nu", "0.6", "--t-therm", "-1"], "t_therm must be"),
+    (["run", "--mu", "0.5", "--nu", "0.6", "--t-therm", "soon"], "a number or 'auto'"),
+    (["run", "--mu", "0.5", "--nu", "0.6", "--sample-dt", "0"], "sample_dt must be"),
+    (["run", "--mu", "0.5", "--nu", "0.6", "--record", "/no/dir/x.nc"], "does not exist"),
+    (["recover", "/no/such.nc"], "nothing to recover"),
     (["run", "--mu", "0", "--nu", "0.6"], "mu=0 makes every contact permanent"),
     (["run", "--mu", "0.5", "--nu", "0.6", "--velocities", "gauss"], "unknown velocity"),
     (["run", "--mu", "0.5", "--nu", "0.6", "--positions", "grid"], "invalid choice"),

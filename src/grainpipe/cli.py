@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import warnings
 from collections.abc import Sequence
@@ -15,6 +16,7 @@ from typing import Any, NoReturn
 from ._version import __version__
 from .config import RUN_KEYS, load_config, resolve
 from .errors import CollapseError, GrainpipeError, GrainpipeWarning
+from .interrupt import interruptible
 
 EXIT_USAGE = 2
 EXIT_COLLAPSE = 3
@@ -43,8 +45,9 @@ def _add_run(sub) -> None:
     flags = {"mu": "--mu", "nu": "--nu", "grains": "--grains", "length": "--length",
              "density": "--density", "gravity": "--gravity", "diameter": "--diameter",
              "seed": "--seed", "positions": "--positions", "velocities": "--velocities",
-             "tc": "--tc", "t_therm": "--t-therm", "t_run": "--t-run"}
-    types = {"real": float, "int": int, "str": str}
+             "tc": "--tc", "t_therm": "--t-therm", "t_run": "--t-run",
+             "sample_dt": "--sample-dt", "record": "--record"}
+    types = {"real": float, "int": int, "str": str, "real|auto": _real_or_auto}
     for key, flag in flags.items():
         kind, default, text = RUN_KEYS[key]
         shown = "" if default is None else f" (default {default})"
@@ -53,9 +56,30 @@ def _add_run(sub) -> None:
         if key == "positions":
             kwargs["choices"] = ["equidistant", "random"]
         p.add_argument(flag, **kwargs)
+    p.add_argument("--overwrite", action="store_true",
+                   help="let --record replace an existing file")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a "
                    "summary")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _real_or_auto(text: str):
+    if text == "auto":
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or 'auto', got {text!r}") \
+            from None
+
+
+def _add_recover(sub) -> None:
+    p = sub.add_parser(
+        "recover", help="merge the parts of a recording whose run was killed",
+        description="A run killed outright (kill -9) leaves its recording as complete part "
+                    "files in PATH.parts/; this merges them into PATH (attribute "
+                    "complete = 0).")
+    p.add_argument("path", help="the recording's path, as given to --record")
 
 
 def _add_bench(sub) -> None:
@@ -93,6 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     _add_run(sub)
     _add_bench(sub)
+    _add_recover(sub)
     return parser
 
 
@@ -114,8 +139,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
     config = load_config(args.config, RUN_KEYS) if args.config else {}
     values = resolve(RUN_KEYS, config, {k: getattr(args, k) for k in RUN_KEYS})
     params = _params_from(values)
-    result = run_experiment(params, values["t_therm"], values["t_run"],
-                            progress=not (args.quiet or args.json))
+    try:
+        result = run_experiment(params, values["t_therm"], values["t_run"],
+                                sample_dt=values["sample_dt"], record=values["record"],
+                                overwrite=args.overwrite,
+                                progress=not (args.quiet or args.json))
+    except KeyboardInterrupt:
+        if values["record"] and os.path.exists(values["record"]):
+            sys.stderr.write(f"grainpipe: interrupted; {values['record']} holds the "
+                             "snapshots recorded so far (attribute complete = 0)\n")
+        raise
     d = result.to_dict()
     if args.json:
         print(json.dumps(d))
@@ -123,14 +156,37 @@ def _cmd_run(args: argparse.Namespace) -> int:
     print(f"grainpipe {__version__}: N={d['grains']} L={d['length']:g} rho={d['density']:g} "
           f"g={d['gravity']:g} mu={d['mu']:g} nu={d['nu']:g} seed={d['seed']}"
           + (f" t_c={d['t_c']:g}" if d["t_c"] else ""))
-    print(f"  thermalization {d['t_therm']:g}, measurement {d['t_run']:g} time units")
+    therm = f"{d['t_therm']:g}"
+    if d["t_steady"] is not None:
+        therm += (f" (detected: transient over by t={d['t_steady']:g})" if d["steady"] else
+                  " (NOT steady within the detection budget: averages may be biased)")
+    print(f"  thermalization   {therm}")
+    print(f"  measurement      {d['t_run']:g} time units, {d['samples']} samples")
     print(f"  collisions       {d['events']} (measured), {d['events_total']} (total)")
-    print(f"  mean velocity    {d['mean_velocity']:.6g}")
-    print(f"  flow rate        {d['flow_rate']:.6g} grains per unit time (downward > 0)")
-    print(f"  collision rate   {d['collision_rate']:.6g} per grain per unit time")
+    print(f"  mean velocity    {d['mean_velocity']:.6g} +- {d['mean_velocity_err']:.2g}")
+    print(f"  flow rate        {d['flow_rate']:.6g} +- {d['flow_rate_err']:.2g} grains per "
+          "unit time (downward > 0)")
+    print(f"  cross-section    {d['cross_section_flux']:.6g} +- "
+          f"{d['cross_section_flux_err']:.2g} (counted crossings of x = 0)")
+    print(f"  collision rate   {d['collision_rate']:.6g} +- {d['collision_rate_err']:.2g} "
+          "per grain per unit time")
+    print(f"  kinetic energy   {d['kinetic_energy']:.6g} (centre of mass "
+          f"{d['kinetic_energy_cm']:.6g}, fluctuations {d['kinetic_energy_fluct']:.6g})")
+    if not d["errors_reliable"]:
+        print("  note: the run is shorter than 50 correlation times; error bars are rough")
     if d["t_c"]:
         print(f"  elastic (TC)     {d['elastic_events']} collisions")
+    if d["recording"]:
+        print(f"  recording        {d['recording']}")
     print(f"  wall time        {d['wall_s']:.2f} s")
+    return 0
+
+
+def _cmd_recover(args: argparse.Namespace) -> int:
+    from .io import recover_recording
+
+    path = recover_recording(args.path)
+    print(f"recovered {path}")
     return 0
 
 
@@ -158,8 +214,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``grainpipe`` console script."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    commands = {"run": _cmd_run, "bench": _cmd_bench}
-    with warnings.catch_warnings():
+    commands = {"run": _cmd_run, "bench": _cmd_bench, "recover": _cmd_recover}
+    with warnings.catch_warnings(), interruptible():
         warnings.simplefilter("always", GrainpipeWarning)
         warnings.showwarning = _show_warning
         try:

@@ -29,13 +29,19 @@ RUN_KEYS: dict[str, tuple[str, Any, str]] = {
     "velocities": ("str", "uniform:0,1",
                    "initial velocities: uniform:LOW,HIGH, normal:MEAN,STD or constant:V"),
     "tc": ("real", 0.0, "TC-model duration t_c (0 = off)"),
-    "t_therm": ("real", 1000.0, "thermalization time, discarded"),
+    "t_therm": ("real|auto", "auto", "thermalization time, discarded, or 'auto' to detect "
+                "the end of the transient (MSER on v_av and collision rate)"),
     "t_run": ("real", 5000.0, "measurement time"),
+    "sample_dt": ("real", None, "sampling interval of the measurement and recording "
+                  "(default 0.1/sqrt(rho g))"),
+    "record": ("str", None, "stream snapshots of the measurement to this netCDF file"),
 }
 
 
 def _check_type(key: str, value: Any, kind: str, where: str) -> Any:
-    if kind == "real":
+    if kind == "real|auto" and value == "auto":
+        return value
+    if kind in ("real", "real|auto"):
         ok = isinstance(value, int | float) and not isinstance(value, bool)
         if ok and not math.isfinite(value):
             raise ConfigError(f"{where}: {key} must be finite, got {value!r}")
@@ -44,9 +50,9 @@ def _check_type(key: str, value: Any, kind: str, where: str) -> Any:
     else:
         ok = isinstance(value, str)
     if not ok:
-        raise ConfigError(f"{where}: {key} must be {'a' if kind != 'int' else 'an'} "
-                          f"{ {'real': 'number', 'int': 'integer', 'str': 'string'}[kind]}, "
-                          f"got {value!r}")
+        what = {"real": "a number", "real|auto": "a number or 'auto'", "int": "an integer",
+                "str": "a string"}[kind]
+        raise ConfigError(f"{where}: {key} must be {what}, got {value!r}")
     return value
 
 
