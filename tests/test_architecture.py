@@ -3,13 +3,16 @@
 import ast
 from pathlib import Path
 
+import pytest
+
 import grainpipe
 
 ALLOWED = {"__future__", "math", "numpy", "numba"}
 
 
-def test_kernel_imports_only_numeric_modules():
-    src = Path(grainpipe.__file__).with_name("_kernel.py").read_text()
+@pytest.mark.parametrize("module", ["_kernel.py", "_wave_kernel.py"])
+def test_kernel_imports_only_numeric_modules(module):
+    src = Path(grainpipe.__file__).with_name(module).read_text()
     imported = set()
     for node in ast.walk(ast.parse(src)):
         if isinstance(node, ast.Import):

@@ -16,7 +16,7 @@ def test_conclusion_rough_pipe_flows_two_to_three_times_faster():
     rates = {}
     for nu in (0.5, 0.7):
         r = run_experiment(Params(N=1000, rho=100, g=0.01, mu=0.3, nu=nu, seed=1),
-                           t_therm=2000, t_run=10_000)
+                           t_therm=2000, t_run=10_000, waves=False)
         assert r.flow_rate > 0
         rates[nu] = r.flow_rate
     assert 2.0 <= rates[0.5] / rates[0.7] <= 3.0

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import warnings
@@ -58,8 +59,10 @@ def _add_run(sub) -> None:
         p.add_argument(flag, **kwargs)
     p.add_argument("--overwrite", action="store_true",
                    help="let --record replace an existing file")
+    p.add_argument("--no-waves", action="store_true",
+                   help="skip density-wave tracking (it needs snapshots of all grains)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a "
-                   "summary")
+                   "summary (infinite values as the string \"inf\", undefined ones as null)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -142,7 +145,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     try:
         result = run_experiment(params, values["t_therm"], values["t_run"],
                                 sample_dt=values["sample_dt"], record=values["record"],
-                                overwrite=args.overwrite,
+                                overwrite=args.overwrite, waves=not args.no_waves,
                                 progress=not (args.quiet or args.json))
     except KeyboardInterrupt:
         if values["record"] and os.path.exists(values["record"]):
@@ -151,7 +154,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         raise
     d = result.to_dict()
     if args.json:
-        print(json.dumps(d))
+        print(dumps_json(d))
         return 0
     print(f"grainpipe {__version__}: N={d['grains']} L={d['length']:g} rho={d['density']:g} "
           f"g={d['gravity']:g} mu={d['mu']:g} nu={d['nu']:g} seed={d['seed']}"
@@ -172,6 +175,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
           "per grain per unit time")
     print(f"  kinetic energy   {d['kinetic_energy']:.6g} (centre of mass "
           f"{d['kinetic_energy_cm']:.6g}, fluctuations {d['kinetic_energy_fluct']:.6g})")
+    if d["n_waves"] is not None:
+        nw = d["grains_per_wave"]
+        print(f"  density waves    {d['n_waves']:.3g} +- {d['n_waves_err']:.2g} on average "
+              f"({d['regime']}); N_w = "
+              + ("inf (no wave)" if nw == float("inf") else
+                 f"{nw:.4g} +- {d['grains_per_wave_err']:.2g} grains per wave")
+              + ("" if d["wave_tracks"] == 0 else
+                 f"; wave velocity {d['wave_velocity']:.4g}, {d['wave_size']:.3g} grains "
+                 "inside a wave"))
     if not d["errors_reliable"]:
         print("  note: the run is shorter than 50 correlation times; error bars are rough")
     if d["t_c"]:
@@ -188,6 +200,17 @@ def _cmd_recover(args: argparse.Namespace) -> int:
     path = recover_recording(args.path)
     print(f"recovered {path}")
     return 0
+
+
+def _json_value(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        return None if math.isnan(v) else ("inf" if v > 0 else "-inf")
+    return v
+
+
+def dumps_json(d: dict) -> str:
+    """Strict JSON: infinities as the strings "inf" / "-inf", NaN as null."""
+    return json.dumps({k: _json_value(v) for k, v in d.items()}, allow_nan=False)
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:

@@ -75,6 +75,18 @@ class RunResult:
         Collisions made elastic by the TC model (whole run).
     wall_s : float
         Wall-clock seconds of the whole run.
+    n_waves, n_waves_err : float
+        Time-averaged number of density waves (:mod:`grainpipe.waves`) and its error.
+    grains_per_wave, grains_per_wave_err : float
+        ``N_w = N / n_waves`` (``inf`` without waves).
+    wave_velocity, wave_size : float
+        Mean velocity of the waves and mean number of grains inside one (nan without).
+    wave_fraction : float
+        Fraction of the time with at least one wave.
+    regime : str
+        ``"flocculent"`` (waves at least half of the time) or ``"gaseous"``.
+    wave_tracks : int
+        Number of distinct waves seen.
     recording : str or None
         Path of the snapshot recording, if any.
     """
@@ -115,6 +127,15 @@ class RunResult:
     samples: int
     elastic_events: int
     wall_s: float
+    n_waves: float | None = None
+    n_waves_err: float | None = None
+    grains_per_wave: float | None = None
+    grains_per_wave_err: float | None = None
+    wave_velocity: float | None = None
+    wave_size: float | None = None
+    wave_fraction: float | None = None
+    regime: str | None = None
+    wave_tracks: int | None = None
     recording: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
@@ -134,7 +155,7 @@ def _check_time(name: str, value, *, positive: bool) -> float:
 def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float = 5000.0, *,
                    sample_dt: float | None = None, record: str | None = None,
                    overwrite: bool = False, progress: bool = False,
-                   t_therm_max: float | None = None) -> RunResult:
+                   t_therm_max: float | None = None, waves: bool = True) -> RunResult:
     """Thermalize, then measure over ``t_run``.
 
     Parameters
@@ -158,6 +179,8 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
         Progress bars (with ETA) on standard error, if it is a terminal.
     t_therm_max : float, optional
         Budget of the automatic detection (its default: 2e4 natural time units).
+    waves : bool
+        Track density waves (needs snapshots of all grains: O(N) per sample).
 
     Returns
     -------
@@ -197,16 +220,34 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
             params, t_therm=t_start, t_run=t_run, sample_dt=sample_dt,
             t_steady=t_steady), overwrite=overwrite)
     measurement = Measurement(sample_dt=sample_dt)
+    sinks = []
+    if recorder is not None:
+        sinks.append(recorder.append)
+    wave_analysis = None
+    if waves:
+        from .observables import default_sample_dt
+        from .waves import WaveAnalysis
+
+        wave_analysis = WaveAnalysis()
+        wave_analysis.start(sim, sample_dt or default_sample_dt(sim))
+        sinks.append(wave_analysis.feed)
+
+    def on_chunk(chunk):
+        for sink in sinks:
+            sink(chunk)
+
     complete = False
     try:
         with bar(t_run, "measuring") as b:
             measurement.compute(sim, t_run, progress=b.update,
-                                on_chunk=None if recorder is None else recorder.append)
+                                on_chunk=on_chunk if sinks else None)
         complete = True
     finally:
         if recorder is not None:
             recorder.close(complete=complete, t_end=sim.time, events=sim.events)
     m = measurement.results()
+    if wave_analysis is not None:
+        m |= wave_analysis.results()
     return RunResult(
         mu=params.mu, nu=params.nu, grains=params.N, length=params.L, density=params.rho,
         gravity=params.g, diameter=params.d, seed=params.seed, t_c=params.t_c,

@@ -1,0 +1,471 @@
+"""Density waves: detection in snapshots, tracking through time, N_w and wave velocities.
+
+Definition (reasoning in ``docs/waves.md``). A *cluster* in a snapshot is a maximal run of
+at least ``min_size`` consecutive grains whose locally averaged gaps (the mean of
+``window`` consecutive surface gaps) are below ``gap_factor`` times the mean free gap
+``(L - N d) / N``. Clusters in consecutive snapshots
+are linked when they share at least half of the smaller one's grains (grains never pass
+each other, so a cluster's members are a contiguous range of labels, and a wave sampled
+often enough keeps most of its members from one snapshot to the next); when clusters split
+or merge, the link with most shared grains continues the track, and a track may stay
+undetected for ``memory`` before it ends. A *density wave* is a track that
+
+* lives at least ``min_lifetime`` (default 10 natural time units ``1/sqrt(rho g)``), and
+* is traversed: at least ``min_turnover`` times its mean size in grains left it at the
+  bottom while it lived (grains enter from above, cross, and leave below).
+
+Chance clusters of a gas dissolve within a few collision times and are not traversed; a
+rigid block falling as one is not traversed either. The number of waves at a time is the
+number of wave tracks alive then, and ``N_w = N / <number of waves>`` (the paper's
+definition; infinite when no wave exists).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ParameterError
+from .simulation import Simulation
+from .stats import mean_with_error
+
+__all__ = ["WaveAnalysis", "WaveTracker", "find_clusters"]
+
+
+def find_clusters(x: np.ndarray, L: float, threshold: float, min_size: int, d: float = 0.0,
+                  window: int = 5):
+    """Clusters of one snapshot.
+
+    A pair of neighbours is *dense* when the mean of the ``window`` surface gaps centred on
+    it is below ``threshold``; a cluster is a maximal run of dense pairs, grown at each end
+    over raw gaps below ``threshold`` (at most ``window // 2`` pairs, and never more than
+    half-way to the next cluster: the running mean erodes the edges of a tight cluster),
+    whose dense core joins at least ``min_size`` grains. Averaging over a few gaps makes the
+    test robust to the alternating gaps inside a wave (grains there travel in loose pairs) and to
+    single wide gaps.
+
+    Parameters
+    ----------
+    x : ndarray, shape (N,)
+        Wrapped positions, indexed by grain label (labels are in cyclic order).
+    L : float
+        Pipe length.
+    threshold : float
+        Largest mean surface gap inside a cluster.
+    min_size : int
+        Fewest grains in a cluster.
+    d : float
+        Grain diameter.
+    window : int
+        Odd number of gaps averaged (1: no averaging).
+
+    Returns
+    -------
+    start : ndarray of int
+        Label of the lowest grain of each cluster, increasing.
+    size : ndarray of int
+        Grains in each cluster (the cluster is labels ``start .. start + size - 1`` mod N).
+    centre : ndarray
+        Mean position of the members, wrapped into ``[0, L)``.
+    """
+    N = x.shape[0]
+    gaps = (np.roll(x, -1) - x) % L - d  # surface gap above grain i
+    h = min(window // 2, (N - 1) // 2)
+    if h > 0:
+        ext = np.concatenate((gaps[N - h:], gaps, gaps[:h]))
+        c = np.concatenate(([0.0], np.cumsum(ext)))
+        local = (c[2 * h + 1:] - c[:-2 * h - 1]) / (2 * h + 1)
+    else:
+        local = gaps
+    small = local < threshold
+    empty = np.zeros(0, dtype=np.int64)
+    if not small.any():
+        return empty, empty, np.zeros(0)
+    if small.all():  # the whole ring is dense: one cluster
+        return np.array([0]), np.array([N]), np.array([float(np.mean(x))])
+    k = int(np.argmin(small))  # a wide gap: start the scan just above it
+    rolled = np.roll(small, -(k + 1))
+    raw = np.roll(gaps, -(k + 1))
+    edges = np.diff(np.concatenate(([0], rolled.astype(np.int8), [0])))
+    run_start = np.flatnonzero(edges == 1)  # first dense pair, in rolled gap indices
+    run_end = np.flatnonzero(edges == -1)  # one past the last dense pair
+    # the running mean erodes up to h pairs at each edge of a tight cluster: grow each run
+    # back over raw gaps below the threshold, by at most h pairs and half the stretch of
+    # sparse pairs that separates it from its neighbour
+    core = run_end - run_start + 1  # grains joined by the dense pairs
+    before = run_start - np.concatenate(([run_end[-1] - N], run_end[:-1]))
+    after = np.concatenate((run_start[1:], [run_start[0] + N])) - run_end
+    for r in range(run_start.size):
+        for _ in range(min(h, before[r] // 2)):
+            if raw[(run_start[r] - 1) % N] < threshold:
+                run_start[r] -= 1
+            else:
+                break
+        for _ in range(min(h, after[r] // 2)):
+            if raw[run_end[r] % N] < threshold:
+                run_end[r] += 1
+            else:
+                break
+    sizes = run_end - run_start + 1  # a run of m pairs joins m + 1 grains
+    keep = core >= min_size
+    start = (run_start[keep] + k + 1) % N
+    size = sizes[keep]
+    order = np.argsort(start)
+    start, size = start[order].astype(np.int64), size[order].astype(np.int64)
+    # unwrapped positions along the labels, twice round, and their prefix sums
+    u = x[0] + np.concatenate(([0.0], np.cumsum(gaps + d)))[:N]
+    u2 = np.concatenate((u, u + L))
+    cu = np.concatenate(([0.0], np.cumsum(u2)))
+    centre = ((cu[start + size] - cu[start]) / size) % L
+    return start, size, centre
+
+
+def _overlap(s1: int, n1: int, s2: int, n2: int, N: int) -> int:
+    """Grains shared by the cyclic label ranges [s1, s1+n1) and [s2, s2+n2)."""
+    shared = 0
+    for shift in (-N, 0, N):
+        lo = max(s1, s2 + shift)
+        hi = min(s1 + n1, s2 + shift + n2)
+        if hi > lo:
+            shared += hi - lo
+    return min(shared, n1, n2)
+
+
+@dataclass
+class _Track:
+    id: int
+    birth: float
+    birth_index: int
+    start: int  # current lowest label
+    size: int
+    centre: float  # current wrapped centre
+    last: float = 0.0
+    last_index: int = 0
+    samples: int = 1
+    size_sum: float = 0.0
+    displacement: float = 0.0  # of the centre, unwrapped
+    turnover: int = 0  # grains that left at the bottom (net)
+
+
+class WaveTracker:
+    """Streaming wave tracking; feed snapshots in time order with :meth:`update`.
+
+    Parameters
+    ----------
+    N, L, d : model size
+    rho : float
+        Number density (sets the mean free gap).
+    gap_factor : float
+        Cluster threshold on the locally averaged gap, in units of the mean free gap
+        (default 0.5: at least twice the mean density).
+    min_size : int
+        Fewest grains in a cluster (default 5).
+    min_lifetime : float
+        Shortest lifetime of a wave (time units).
+    min_turnover : float
+        Fewest grains, in units of the wave's mean size, that must leave a wave at its
+        bottom during its life (default 1).
+    window : int
+        Gaps averaged for the local density (odd, default 5).
+    memory : float
+        How long a track may go undetected and still be continued (time units).
+    """
+
+    def __init__(self, N: int, L: float, d: float, *, min_lifetime: float,
+                 gap_factor: float = 0.5, min_size: int = 5, min_turnover: float = 1.0,
+                 window: int = 5, memory: float = 0.0):
+        for name, value, ok in (("gap_factor", gap_factor, 0 < gap_factor < 1),
+                                ("min_lifetime", min_lifetime, min_lifetime >= 0),
+                                ("min_turnover", min_turnover, min_turnover >= 0),
+                                ("memory", memory, memory >= 0)):
+            if not (isinstance(value, int | float) and math.isfinite(value) and ok):
+                raise ParameterError(f"{name}={value!r} is out of range")
+        if not isinstance(min_size, int) or min_size < 2:
+            raise ParameterError(f"min_size must be an integer >= 2, got {min_size!r}")
+        if not isinstance(window, int) or window < 1 or window % 2 == 0:
+            raise ParameterError(f"window must be an odd integer >= 1, got {window!r}")
+        self.window = window
+        self.N, self.L, self.d = N, L, d
+        self.threshold = gap_factor * (L - N * d) / N
+        self.gap_factor, self.min_size = gap_factor, min_size
+        self.min_lifetime, self.min_turnover = float(min_lifetime), float(min_turnover)
+        self.memory = float(memory)
+        self._dt_seen = math.inf
+        self.times: list[float] = []
+        self._active: list[_Track] = []
+        self._done: list[_Track] = []
+        self._next_id = 0
+
+    def update(self, t: float, x: np.ndarray) -> None:
+        """Add the snapshot ``x`` (wrapped positions by label) at time ``t``."""
+        self.update_clusters(t, *find_clusters(x, self.L, self.threshold, self.min_size,
+                                               self.d, self.window))
+
+    def update_many(self, times: np.ndarray, X: np.ndarray) -> None:
+        """Add the snapshots ``X`` (shape (m, N)) at ``times`` (compiled cluster search)."""
+        from ._wave_kernel import clusters_batch
+
+        row, start, size, centre = clusters_batch(
+            np.ascontiguousarray(X, dtype=np.float64), float(self.L), float(self.threshold),
+            int(self.min_size), float(self.d), int(self.window))
+        bounds = np.searchsorted(row, np.arange(len(times) + 1))
+        for r, t in enumerate(times):
+            a, b = bounds[r], bounds[r + 1]
+            self.update_clusters(float(t), start[a:b], size[a:b], centre[a:b])
+
+    def update_clusters(self, t: float, start: np.ndarray, size: np.ndarray,
+                        centre: np.ndarray) -> None:
+        """Link the clusters of the snapshot at time ``t`` (see :func:`find_clusters`)."""
+        N, L = self.N, self.L
+        index = len(self.times)
+        self.times.append(float(t))
+        prev = self._active
+        # candidate links: clusters sharing grains with a track's label range. A track not
+        # seen in the last snapshot (dormant, for at most ``memory``) is matched against
+        # its range shifted by its turnover rate and widened by a quarter of its size.
+        best_for_new = [-1] * start.size
+        best_share = [0] * start.size
+        if prev:
+            ranges = []
+            for tr in prev:
+                gap = t - tr.last
+                if gap <= 1.5 * self._dt_seen:
+                    ranges.append((tr.start, tr.size))
+                else:
+                    life = tr.last - tr.birth
+                    rate = max(tr.turnover / life, 0.0) if life > 0 else 0.0
+                    tol = max(1, tr.size // 4)
+                    ranges.append((tr.start + round(rate * gap) - tol, tr.size + 2 * tol))
+            pstart = np.array([r[0] for r in ranges])
+            reach = max(r[1] for r in ranges)
+            for j in range(start.size):
+                near = np.flatnonzero(np.abs((pstart - start[j] + N // 2) % N - N // 2)
+                                      <= size[j] + reach)
+                for i in near:
+                    sh = _overlap(int(start[j]), int(size[j]), int(ranges[i][0]) % N,
+                                  ranges[i][1], N)
+                    # a link needs half of the smaller cluster in common (chance clusters
+                    # of a gas overlap a little, a wave keeps most of its members)
+                    if 2 * sh >= min(int(size[j]), prev[i].size) and sh > best_share[j]:
+                        best_share[j], best_for_new[j] = sh, int(i)
+        # each track continues into the new cluster sharing most with it; a cluster that
+        # shares most with an already claimed track (a split) starts a new track
+        claim: dict[int, int] = {}
+        for j, i in enumerate(best_for_new):
+            if i >= 0 and (i not in claim or best_share[j] > best_share[claim[i]]):
+                claim[i] = j
+        active = []
+        continued = set()
+        for i, tr in enumerate(prev):
+            if i in claim:
+                j = claim[i]
+                ds = (int(start[j]) - tr.start + N // 2) % N - N // 2
+                dc = (centre[j] - tr.centre + L / 2) % L - L / 2
+                tr.turnover += ds
+                tr.displacement += dc
+                tr.start, tr.size, tr.centre = int(start[j]), int(size[j]), float(centre[j])
+                tr.last, tr.last_index = float(t), index
+                tr.samples += 1
+                tr.size_sum += size[j]
+                active.append(tr)
+                continued.add(j)
+            elif t - tr.last <= self.memory:
+                active.append(tr)  # dormant
+            else:
+                self._done.append(tr)
+        for j in range(start.size):
+            if j not in continued:
+                active.append(_Track(self._next_id, float(t), index, int(start[j]),
+                                     int(size[j]), float(centre[j]), float(t), index, 1,
+                                     float(size[j])))
+                self._next_id += 1
+        self._active = active
+        if index > 0:
+            self._dt_seen = min(self._dt_seen, t - self.times[-2])
+
+    def tracks(self):
+        """All tracks so far (ended and alive) as a list of dicts."""
+        out = []
+        for tr in self._done + self._active:
+            life = tr.last - tr.birth
+            mean_size = tr.size_sum / tr.samples
+            out.append({
+                "id": tr.id, "birth": tr.birth, "death": tr.last, "lifetime": life,
+                "birth_index": tr.birth_index, "death_index": tr.last_index,
+                "mean_size": mean_size, "turnover": tr.turnover,
+                "velocity": tr.displacement / life if life > 0 else math.nan,
+                "is_wave": bool(life >= self.min_lifetime
+                                and tr.turnover >= self.min_turnover * mean_size),
+            })
+        out.sort(key=lambda r: r["id"])
+        return out
+
+
+class WaveAnalysis:
+    """Density waves of a running simulation (freud pattern: configure, compute, read).
+
+    Parameters
+    ----------
+    sample_dt : float, optional
+        Snapshot interval; default 0.1 natural time units (``1 / sqrt(rho g)``).
+    gap_factor, min_size, min_turnover, window : see :class:`WaveTracker`
+    min_lifetime : float, optional
+        Default 10 natural time units.
+    memory : float, optional
+        Default 0.5 natural time units.
+
+    Examples
+    --------
+    >>> w = WaveAnalysis().compute(sim, duration=2000.0)     # doctest: +SKIP
+    >>> w.n_waves, w.n_waves_err, w.grains_per_wave, w.wave_velocity, w.regime
+    """
+
+    def __init__(self, sample_dt: float | None = None, *, gap_factor: float = 0.5,
+                 min_size: int = 5, min_lifetime: float | None = None,
+                 min_turnover: float = 1.0, window: int = 5, memory: float | None = None):
+        self.sample_dt = sample_dt
+        self.window = window
+        self.memory = memory
+        self.gap_factor = gap_factor
+        self.min_size = min_size
+        self.min_lifetime = min_lifetime
+        self.min_turnover = min_turnover
+        self._tracker: WaveTracker | None = None
+
+    def _scale(self, sim: Simulation) -> float:
+        ts = sim.params.time_scale
+        return ts if math.isfinite(ts) else 1.0
+
+    def start(self, sim: Simulation, sample_dt: float | None = None) -> WaveTracker:
+        """Set up the tracker for ``sim`` (for feeding snapshots yourself)."""
+        p = sim.params
+        ts = self._scale(sim)
+        self._dt = sample_dt or self.sample_dt or 0.1 * ts
+        self._N = p.N
+        self._tracker = WaveTracker(
+            p.N, p.L, p.d, gap_factor=self.gap_factor, min_size=self.min_size,
+            min_lifetime=10.0 * ts if self.min_lifetime is None else self.min_lifetime,
+            min_turnover=self.min_turnover, window=self.window,
+            memory=0.5 * ts if self.memory is None else self.memory)
+        return self._tracker
+
+    def feed(self, chunk) -> None:
+        """Add a chunk of :class:`~grainpipe.simulation.Samples` with snapshots."""
+        self._tracker.update_many(chunk.time, chunk.positions)
+
+    def compute(self, sim: Simulation, duration: float, *, progress=None) -> WaveAnalysis:
+        """Run ``sim`` for ``duration``, tracking waves; returns ``self``."""
+        if not (isinstance(duration, int | float) and math.isfinite(duration)
+                and duration > 0):
+            raise ParameterError(f"duration must be a finite number > 0, got {duration!r}")
+        self.start(sim)
+        n = math.floor(duration / self._dt + 1e-9)
+        if n < 2:
+            raise ParameterError(f"duration {duration!r} holds fewer than 2 snapshots")
+        rows = max(1, min(4096, (32 << 20) // (17 * sim.N)))
+        for chunk in sim.iter_samples(self._dt, n, snapshots=True, chunk=rows):
+            self.feed(chunk)
+            if progress is not None:
+                progress(len(chunk) * self._dt)
+        return self
+
+    # ------------------------------------------------------------------ results
+    def _need(self) -> WaveTracker:
+        if self._tracker is None or not self._tracker.times:
+            raise ParameterError("call compute(sim, duration) first")
+        return self._tracker
+
+    @property
+    def table(self):
+        """Every track (waves and discarded clusters) as a ``pandas.DataFrame``.
+
+        Columns: ``id, birth, death, lifetime, mean_size, turnover, velocity, is_wave``.
+        """
+        import pandas as pd
+
+        tr = self._need()
+        df = pd.DataFrame(tr.tracks(), columns=[
+            "id", "birth", "death", "lifetime", "birth_index", "death_index", "mean_size",
+            "turnover", "velocity", "is_wave"])
+        return df.set_index("id")
+
+    @property
+    def waves(self):
+        """The wave tracks only (``table[table.is_wave]``)."""
+        t = self.table
+        return t[t["is_wave"]]
+
+    @property
+    def wave_count(self) -> np.ndarray:
+        """Number of waves alive at each snapshot; shape (snapshots,)."""
+        tr = self._need()
+        n = len(tr.times)
+        diff = np.zeros(n + 1, dtype=np.int64)
+        for r in tr.tracks():
+            if r["is_wave"]:
+                diff[r["birth_index"]] += 1
+                diff[r["death_index"] + 1] -= 1
+        return np.cumsum(diff[:-1])
+
+    @property
+    def times(self) -> np.ndarray:
+        return np.asarray(self._need().times)
+
+    @property
+    def n_waves(self) -> float:
+        """Time-averaged number of waves."""
+        return float(np.mean(self.wave_count))
+
+    @property
+    def n_waves_err(self) -> float:
+        c = self.wave_count.astype(float)
+        return mean_with_error(c).err if c.size > 1 and np.ptp(c) > 0 else 0.0
+
+    @property
+    def grains_per_wave(self) -> float:
+        """``N_w = N / <number of waves>``; ``inf`` when no wave exists."""
+        m = self.n_waves
+        return self._N / m if m > 0 else math.inf
+
+    @property
+    def grains_per_wave_err(self) -> float:
+        m = self.n_waves
+        return self._N * self.n_waves_err / m**2 if m > 0 else math.nan
+
+    @property
+    def wave_velocity(self) -> float:
+        """Mean velocity of the waves (lifetime-weighted); nan without waves."""
+        w = self.waves
+        if w.empty:
+            return math.nan
+        return float(np.average(w["velocity"], weights=w["lifetime"]))
+
+    @property
+    def wave_size(self) -> float:
+        """Mean number of grains inside a wave (lifetime-weighted); nan without waves."""
+        w = self.waves
+        if w.empty:
+            return math.nan
+        return float(np.average(w["mean_size"], weights=w["lifetime"]))
+
+    @property
+    def wave_fraction(self) -> float:
+        """Fraction of snapshots with at least one wave."""
+        return float(np.mean(self.wave_count > 0))
+
+    @property
+    def regime(self) -> str:
+        """``"flocculent"`` if waves are present at least half of the time, else
+        ``"gaseous"``."""
+        return "flocculent" if self.wave_fraction >= 0.5 else "gaseous"
+
+    def results(self) -> dict:
+        """Scalar results (the ``grainpipe run --json`` wave keys)."""
+        return {"n_waves": self.n_waves, "n_waves_err": self.n_waves_err,
+                "grains_per_wave": self.grains_per_wave,
+                "grains_per_wave_err": self.grains_per_wave_err,
+                "wave_velocity": self.wave_velocity, "wave_size": self.wave_size,
+                "wave_fraction": self.wave_fraction, "regime": self.regime,
+                "wave_tracks": int(self.waves.shape[0])}

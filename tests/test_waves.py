@@ -1,0 +1,136 @@
+"""Density waves: synthetic planted clusters, gases without waves, and the paper's claims."""
+
+import math
+
+import numpy as np
+import pytest
+
+from grainpipe import ParameterError, Params, Simulation
+from grainpipe._wave_kernel import clusters_batch
+from grainpipe.waves import WaveAnalysis, WaveTracker, find_clusters
+
+L, N = 1.0, 300
+
+
+def planted(t, rng, K=3, size=15, v_wave=-0.02, flux=4.0, spacing=1e-4):
+    """A snapshot with K dense clusters moving at v_wave, grains flowing through them
+    (the lowest member label advances at ``flux`` grains per unit time), uniform random
+    gas in between. Returns wrapped positions by label."""
+    shift = int(flux * t)  # label turnover
+    x = np.empty(N)
+    per = N // K
+    for k in range(K):
+        lo = (k * per + shift) % N  # first label of cluster k
+        c = k / K * L + v_wave * t  # bottom of cluster k (unwrapped)
+        members = (lo + np.arange(size)) % N
+        x[members] = c + spacing * np.arange(size)
+        # gas grains up to the next cluster
+        nxt = c + L / K
+        gas = (lo + size + np.arange(per - size)) % N
+        top = c + spacing * size
+        x[gas] = np.sort(rng.uniform(top + 0.02, nxt - 0.02, gas.size))
+    return x % L
+
+
+def _tracker(**kw):
+    # the defaults of WaveAnalysis in natural time units, for snapshots 0.1 apart
+    return WaveTracker(N, L, 0.0, min_lifetime=kw.pop("min_lifetime", 10.0),
+                       memory=kw.pop("memory", 0.5), **kw)
+
+
+def test_planted_waves_are_recovered():
+    rng = np.random.default_rng(0)
+    tr = _tracker()
+    times = np.arange(0.0, 60.0, 0.1)
+    tr.update_many(times, np.array([planted(t, rng) for t in times]))
+    waves = [r for r in tr.tracks() if r["is_wave"]]
+    assert len(waves) == 3
+    for w in waves:
+        assert w["mean_size"] == pytest.approx(15, abs=1)
+        assert w["velocity"] == pytest.approx(-0.02, rel=0.02)
+        assert w["lifetime"] == pytest.approx(60.0 - 0.1, abs=0.2)
+        assert w["turnover"] == pytest.approx(4.0 * 59.9, abs=2)
+
+
+def test_compiled_and_reference_cluster_search_agree():
+    rng = np.random.default_rng(1)
+    X = np.array([planted(t, rng) for t in np.arange(0, 5, 0.5)])
+    X[3] = np.sort(rng.uniform(0, L, N))  # plus a uniform gas
+    thr = 0.5 * L / N
+    row, start, size, centre = clusters_batch(X, L, thr, 5, 0.0, 5)
+    for r in range(X.shape[0]):
+        s, n, c = find_clusters(X[r], L, thr, 5, 0.0, 5)
+        np.testing.assert_array_equal(start[row == r], s)
+        np.testing.assert_array_equal(size[row == r], n)
+        np.testing.assert_allclose(centre[row == r], c)
+
+
+def test_uniform_random_gas_has_no_waves():
+    rng = np.random.default_rng(2)
+    tr = _tracker()
+    times = np.arange(0.0, 300.0, 0.1)
+    # independent snapshots: chance clusters never persist (measured: the longest chain
+    # of chance links lives 4.3 time units here, against 10 required)
+    tr.update_many(times, np.array([np.sort(rng.uniform(0, L, N)) for _ in times]))
+    assert len(tr.tracks()) > 1000
+    assert not any(r["is_wave"] for r in tr.tracks())
+    assert max(r["lifetime"] for r in tr.tracks()) < 7.0
+    # a gas drifting rigidly: clusters persist, but no grain flows through them
+    base = np.sort(rng.uniform(0, L, N))
+    tr2 = _tracker()
+    times = np.arange(0.0, 100.0, 0.1)
+    tr2.update_many(times, np.array([np.sort((base - 0.05 * t) % L) for t in times]))
+    assert any(r["lifetime"] > 50 for r in tr2.tracks())
+    assert not any(r["is_wave"] for r in tr2.tracks())
+
+
+def test_no_persistent_waves_in_the_gaseous_regime():
+    sim = Simulation(Params(N=200, rho=100, mu=0.8, nu=0.3, seed=1)).run(300.0)
+    w = WaveAnalysis().compute(sim, 1000.0)
+    assert w.n_waves == 0 and w.grains_per_wave == math.inf and w.regime == "gaseous"
+    assert math.isnan(w.wave_velocity)
+    assert len(w.table) > 50  # chance clusters were seen, and rejected
+
+
+def test_waves_in_the_flocculent_regime_and_their_table():
+    sim = Simulation(Params(N=200, rho=100, mu=0.3, nu=0.85, seed=1)).run(300.0)
+    w = WaveAnalysis().compute(sim, 1000.0)
+    assert w.regime == "flocculent" and w.n_waves > 2
+    assert 20 < w.grains_per_wave < 100
+    assert w.grains_per_wave_err > 0
+    # waves move down, slower than the grains (paper: each grain crosses the waves)
+    v_av = sim.momentum / sim.N
+    assert v_av < w.wave_velocity < 0
+    waves = w.waves
+    assert set(waves.columns) >= {"birth", "death", "mean_size", "velocity", "lifetime"}
+    assert (waves["lifetime"] >= 10.0 - 1e-9).all()
+    assert w.wave_count.shape == w.times.shape
+
+
+def test_small_system_collapses_to_one_wave():
+    """Paper Fig. 1f: (0.15, 0.85), N = 100, L = 1, g = 0.01 gathers in a single wave."""
+    sim = Simulation(Params(N=100, mu=0.15, nu=0.85, seed=2, t_c=1e-9)).run(500.0)
+    w = WaveAnalysis().compute(sim, 1000.0)
+    assert w.n_waves == pytest.approx(1.0, abs=0.15)
+    assert w.grains_per_wave == pytest.approx(100, rel=0.15)
+
+
+@pytest.mark.slow
+def test_grains_per_wave_does_not_depend_on_N():
+    """At fixed density the number of waves grows linearly with N (paper, Fig. 2)."""
+    nw = {}
+    for N in (200, 800):
+        sim = Simulation(Params(N=N, rho=100, mu=0.3, nu=0.85, seed=3)).run(500.0)
+        w = WaveAnalysis().compute(sim, 1000.0)
+        nw[N] = (w.grains_per_wave, w.grains_per_wave_err)
+    (a, ea), (b, eb) = nw[200], nw[800]
+    assert abs(a - b) < 3 * math.hypot(ea, eb) + 0.1 * b
+
+
+def test_bad_parameters():
+    with pytest.raises(ParameterError, match="gap_factor"):
+        WaveTracker(10, 1.0, 0.0, min_lifetime=1.0, gap_factor=1.5)
+    with pytest.raises(ParameterError, match="window"):
+        WaveTracker(10, 1.0, 0.0, min_lifetime=1.0, window=4)
+    with pytest.raises(ParameterError, match="compute"):
+        _ = WaveAnalysis().n_waves
