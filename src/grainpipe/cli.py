@@ -109,6 +109,52 @@ def _add_bench(sub) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
 
+def _add_reproduce(sub) -> None:
+    p = sub.add_parser(
+        "reproduce", help="reproduce the paper: Figs. 1-4, the conclusion, REPORT.md",
+        description="Compute the data behind the paper's figures, draw them (PNG + PDF + "
+                    "netCDF each) and write DIR/REPORT.md, a table of every claim with our "
+                    "measurement. Resumable: rerun the same command after an interruption.")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--quick", dest="mode", action="store_const", const="quick",
+                      help="coarse grid, moderate N (default; minutes)")
+    mode.add_argument("--full", dest="mode", action="store_const", const="full",
+                      help="the paper's resolution, asymptotic N (hours; cost printed first)")
+    p.set_defaults(mode="quick")
+    p.add_argument("--workers", type=int, default=None,
+                   help="processes for the many-point parts (default: all cores)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def _add_figure(sub) -> None:
+    p = sub.add_parser("figure", help="one of the paper's figures (fig1 ... fig4)",
+                       description="Compute and draw one figure (as in reproduce).")
+    p.add_argument("name", choices=["fig1", "fig2", "fig3", "fig4"])
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    p.add_argument("--full", dest="mode", action="store_const", const="full",
+                   default="quick", help="full mode instead of quick")
+    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def _add_animate(sub) -> None:
+    p = sub.add_parser("animate", help="animated GIF/MP4 of grains falling in the pipe",
+                       description="Thermalize, then animate the pipe and its trajectories.")
+    p.add_argument("--mu", type=float, required=True)
+    p.add_argument("--nu", type=float, required=True)
+    p.add_argument("--grains", type=int, default=100, help="default 100")
+    p.add_argument("--length", type=float, default=1.0, help="default 1")
+    p.add_argument("--gravity", type=float, default=0.01, help="default 0.01")
+    p.add_argument("--seed", type=int, default=1, help="default 1")
+    p.add_argument("--tc", type=float, default=1e-9, help="TC-model duration (default 1e-9)")
+    p.add_argument("--duration", type=float, default=40.0,
+                   help="simulated time shown (default 40)")
+    p.add_argument("--frames", type=int, default=200, help="default 200")
+    p.add_argument("--fps", type=int, default=20, help="default 20")
+    p.add_argument("--out", required=True, metavar="FILE", help="FILE.gif or FILE.mp4")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="grainpipe",
@@ -121,6 +167,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run(sub)
     _add_bench(sub)
     _add_recover(sub)
+    _add_reproduce(sub)
+    _add_figure(sub)
+    _add_animate(sub)
     return parser
 
 
@@ -202,6 +251,36 @@ def _cmd_recover(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_reproduce(args: argparse.Namespace, only=None) -> int:
+    from .reproduce import FIGURES, estimate_cost, reproduce
+
+    if args.workers is not None and args.workers < 1:
+        _fail(f"--workers must be >= 1, got {args.workers}")
+    only = only or FIGURES
+    sys.stderr.write(estimate_cost(args.mode, only, args.workers) + "\n")
+    written = reproduce(args.out, args.mode, only=only, workers=args.workers,
+                        progress=not args.quiet,
+                        log=lambda m: sys.stderr.write(f"grainpipe: {m}\n"))
+    for name, paths in written.items():
+        print(f"{name}: {', '.join(paths)}")
+    return 0
+
+
+def _cmd_figure(args: argparse.Namespace) -> int:
+    return _cmd_reproduce(args, only=(args.name,))
+
+
+def _cmd_animate(args: argparse.Namespace) -> int:
+    from .animate import animate
+    from .params import Params
+
+    p = Params(N=args.grains, mu=args.mu, nu=args.nu, L=args.length, g=args.gravity,
+               seed=args.seed, t_c=args.tc)
+    path = animate(p, args.out, duration=args.duration, frames=args.frames, fps=args.fps)
+    print(f"wrote {path}")
+    return 0
+
+
 def _json_value(v):
     if isinstance(v, float) and not math.isfinite(v):
         return None if math.isnan(v) else ("inf" if v > 0 else "-inf")
@@ -237,7 +316,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``grainpipe`` console script."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    commands = {"run": _cmd_run, "bench": _cmd_bench, "recover": _cmd_recover}
+    commands = {"run": _cmd_run, "bench": _cmd_bench, "recover": _cmd_recover,
+                "reproduce": _cmd_reproduce, "figure": _cmd_figure, "animate": _cmd_animate}
     with warnings.catch_warnings(), interruptible():
         warnings.simplefilter("always", GrainpipeWarning)
         warnings.showwarning = _show_warning

@@ -1,0 +1,485 @@
+"""Reproduce the paper: the data behind Figs. 1-4 and the conclusion, the figures, and a
+report of every claim with our measurement (``grainpipe reproduce``).
+
+Each ``compute_*`` function returns an ``xarray.Dataset`` (saved as netCDF next to the
+figure); each figure is drawn from its dataset alone. Runs of many points go through
+:func:`grainpipe.sweep.run_points`, so an interrupted reproduction resumes where it stopped.
+All runs use the TC model with ``t_c = 1e-9`` (the paper's uniform [0, 1] start can
+otherwise collapse in its transient; see docs/engine.md).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ParameterError
+from .io import metadata
+from .params import Params
+from .simulation import Simulation
+from .sweep import asymptotic_point, measure_point, point_seed, run_points
+
+__all__ = ["FIG1_PAIRS", "MODES", "Mode", "compute_conclusion", "compute_fig1",
+           "compute_fig2", "compute_fig3", "compute_fig4", "reproduce"]
+
+FIG1_PAIRS = [(0.8, 0.3), (0.55, 0.55), (0.55, 0.65), (0.30, 0.85), (0.70, 0.95),
+              (0.15, 0.85)]
+FIG2_PAIRS = [(0.30, 0.85), (0.50, 0.90), (0.70, 0.95)]
+T_C = 1e-9
+
+
+@dataclass(frozen=True)
+class Mode:
+    """Sizes of one reproduction mode."""
+
+    name: str
+    fig1_window: float = 80.0
+    fig1_measure: float = 2000.0
+    fig2_N: tuple[int, ...] = (50, 100, 200, 400, 800)
+    fig2_t_run: float = 1000.0
+    fig3_grid: tuple[float, ...] = tuple(np.round(np.arange(0.1, 0.91, 0.1), 2))
+    fig3_N: int = 400
+    fig3_t_run: float = 1000.0
+    fig3_asymptotic: bool = False
+    fig4_samples: int = 1_000_000
+    conclusion_N: int = 1000
+    conclusion_t_run: float = 10_000.0
+    conclusion_seeds: tuple[int, ...] = (1, 2, 3)
+    extra: dict = field(default_factory=dict)
+
+
+MODES = {
+    "quick": Mode("quick"),
+    "full": Mode("full", fig2_N=(50, 100, 200, 400, 800, 1600, 3200), fig2_t_run=5000.0,
+                 fig3_grid=tuple(np.round(np.arange(0.05, 0.951, 0.05), 2)),
+                 fig3_N=500, fig3_t_run=2000.0, fig3_asymptotic=True,
+                 fig4_samples=10_000_000, conclusion_t_run=20_000.0,
+                 conclusion_seeds=tuple(range(1, 11))),
+}
+
+
+def _paper_params(mu, nu, N=100, seed=1, **kw) -> Params:
+    return Params(N=N, mu=mu, nu=nu, L=kw.pop("L", None), rho=kw.pop("rho", None),
+                  g=0.01, seed=seed, t_c=T_C, **kw)
+
+
+# ---------------------------------------------------------------------------- Fig. 1
+def compute_fig1(mode: Mode, progress: bool = False):
+    """Trajectories of the six parameter pairs (N = 100, L = 1, g = 0.01, uniform [0, 1]),
+    a window of ``mode.fig1_window`` after the detected thermalization, plus the velocity
+    populations (paper: two values at mu = nu) and the wave count of each panel."""
+    import xarray as xr
+
+    from .observables import Measurement
+    from .steady import thermalize
+    from .waves import WaveAnalysis
+
+    dt = 0.05
+    n = round(mode.fig1_window / dt)
+    pos, overlap, nwaves, t_start = [], [], [], []
+    for mu, nu in FIG1_PAIRS:
+        sim = Simulation(_paper_params(mu, nu, L=1.0))
+        thermalize(sim)
+        t_start.append(sim.time)
+        m = Measurement(sample_dt=0.1, histogram_bins=80)
+        w = WaveAnalysis()
+        w.start(sim, 0.1)
+        m.compute(sim, mode.fig1_measure, on_chunk=w.feed)
+        overlap.append(m.two_populations["overlap"])
+        nwaves.append(w.n_waves)
+        s = sim.sample(dt, n, snapshots=True)
+        pos.append(s.positions)
+    time_rel = dt * np.arange(1, n + 1)
+    return xr.Dataset(
+        {"position": (("panel", "time", "grain"), np.array(pos),
+                      {"units": "length", "long_name": "position wrapped into [0, L)"}),
+         "window_start": ("panel", np.array(t_start) + mode.fig1_measure,
+                          {"long_name": "absolute time of the window start"}),
+         "population_overlap": ("panel", overlap,
+                                {"long_name": "overlap of the last-below / last-above "
+                                              "velocity populations"}),
+         "n_waves": ("panel", nwaves, {"long_name": "mean number of waves"})},
+        coords={"panel": list("abcdef"), "time": ("time", time_rel, {"units": "time"}),
+                "grain": np.arange(100),
+                "mu": ("panel", [p[0] for p in FIG1_PAIRS]),
+                "nu": ("panel", [p[1] for p in FIG1_PAIRS])},
+        attrs={"L": 1.0, "N": 100, "g": 0.01, "sample_dt": dt, "t_c": T_C,
+               "measure_time": mode.fig1_measure,
+               "velocities": "uniform:0,1", "description": "Fig. 1 trajectories"})
+
+
+# ---------------------------------------------------------------------------- Fig. 2
+def compute_fig2(mode: Mode, store: Path, workers: int | None = None,
+                 progress: bool = False):
+    """N_w and mean velocity against N at rho = 100 for three flocculent pairs."""
+    import xarray as xr
+
+    points = [{"mu": mu, "nu": nu, "N": N, "rho": 100.0, "g": 0.01,
+               "seed": point_seed(1, mu, nu, N), "t_run": mode.fig2_t_run, "t_c": T_C}
+              for mu, nu in FIG2_PAIRS for N in mode.fig2_N]
+    entries = run_points(measure_point, points, store, workers=workers,
+                         cost=lambda p: p["N"], progress=progress, desc="fig2")
+    keys = ["grains_per_wave", "grains_per_wave_err", "mean_velocity",
+            "mean_velocity_err", "n_waves", "flow_rate", "wave_velocity"]
+    shape = (len(FIG2_PAIRS), len(mode.fig2_N))
+    data = {k: np.full(shape, np.nan) for k in keys}
+    for e in entries:
+        p = e["point"]
+        i = FIG2_PAIRS.index((p["mu"], p["nu"]))
+        j = mode.fig2_N.index(p["N"])
+        if e.get("ok"):
+            for k in keys:
+                data[k][i, j] = e["result"].get(k, np.nan)
+    return xr.Dataset({k: (("pair", "N"), v) for k, v in data.items()},
+                      coords={"pair": [f"({mu:g}, {nu:g})" for mu, nu in FIG2_PAIRS],
+                              "N": list(mode.fig2_N),
+                              "mu": ("pair", [p[0] for p in FIG2_PAIRS]),
+                              "nu": ("pair", [p[1] for p in FIG2_PAIRS])},
+                      attrs={"rho": 100.0, "g": 0.01, "t_run": mode.fig2_t_run,
+                             "t_c": T_C, "failed": sum(not e.get("ok") for e in entries)})
+
+
+# ---------------------------------------------------------------------------- Fig. 3
+def compute_fig3(mode: Mode, store: Path, workers: int | None = None,
+                 progress: bool = False):
+    """N_w and flow rate over the (mu, nu) plane at rho = 100 (asymptotic N in full mode)."""
+    import xarray as xr
+
+    grid = list(mode.fig3_grid)
+    if mode.fig3_asymptotic:
+        func = asymptotic_point
+        points = [{"mu": mu, "nu": nu, "N0": mode.fig3_N, "N_max": 4000, "rho": 100.0,
+                   "g": 0.01, "seed": 1, "t_run": mode.fig3_t_run, "t_c": T_C}
+                  for mu in grid for nu in grid]
+    else:
+        func = measure_point
+        points = [{"mu": mu, "nu": nu, "N": mode.fig3_N, "rho": 100.0, "g": 0.01,
+                   "seed": point_seed(1, mu, nu, mode.fig3_N), "t_run": mode.fig3_t_run,
+                   "t_c": T_C} for mu in grid for nu in grid]
+    # small mu and nu -> 1 are the slow corners (many collisions per grain)
+    entries = run_points(func, points, store, workers=workers,
+                         cost=lambda p: p["nu"] / max(p["mu"], 0.05), progress=progress,
+                         desc="fig3")
+    keys = ["grains_per_wave", "grains_per_wave_err", "flow_rate", "flow_rate_err",
+            "n_waves", "wave_velocity", "mean_velocity", "collision_rate", "N_used"]
+    data = {k: np.full((len(grid), len(grid)), np.nan) for k in keys}
+    regime = np.full((len(grid), len(grid)), "", dtype=object)
+    for e in entries:
+        p = e["point"]
+        i, j = grid.index(p["mu"]), grid.index(p["nu"])
+        if e.get("ok"):
+            r = e["result"]
+            for k in keys:
+                data[k][i, j] = r.get(k, p.get("N", np.nan)) if k == "N_used" else \
+                    r.get(k, np.nan)
+            regime[i, j] = r.get("regime", "")
+    ds = xr.Dataset({k: (("mu", "nu"), v) for k, v in data.items()},
+                    coords={"mu": grid, "nu": grid},
+                    attrs={"rho": 100.0, "g": 0.01, "t_run": mode.fig3_t_run, "t_c": T_C,
+                           "asymptotic": int(mode.fig3_asymptotic),
+                           "failed": sum(not e.get("ok") for e in entries)})
+    ds["regime"] = (("mu", "nu"), regime.astype(str))
+    return ds
+
+
+# ---------------------------------------------------------------------------- Fig. 4
+def compute_fig4(mode: Mode, progress: bool = False):
+    """Density power spectrum of the Fig. 1d system (window L/10, 10 samples per time)."""
+    import xarray as xr
+
+    from .spectrum import DensitySpectrum
+    from .steady import thermalize
+
+    sim = Simulation(_paper_params(0.30, 0.85, L=1.0))
+    thermalize(sim)
+    spec = DensitySpectrum(0.1, 200).compute(sim, mode.fig4_samples)
+    f_lo, f_hi = 0.25, 2.5
+    a, da = spec.fit_power_law(f_lo, f_hi)
+    return xr.Dataset(
+        {"power": ("frequency", spec.power, {"units": "count^2 time"}),
+         "power_err": ("frequency", spec.power_err)},
+        coords={"frequency": ("frequency", spec.frequency, {"units": "1/time"})},
+        attrs={"mu": 0.30, "nu": 0.85, "N": 100, "L": 1.0, "g": 0.01, "window": "[0, L/10)",
+               "sample_dt": 0.1, "samples": mode.fig4_samples, "segments": 200,
+               "mean_count": spec.mean_count, "peaks": spec.peaks(),
+               "exponent": a, "exponent_err": da, "fit_f_min": f_lo, "fit_f_max": f_hi})
+
+
+# ---------------------------------------------------------------------------- conclusion
+def compute_conclusion(mode: Mode, store: Path, workers: int | None = None,
+                       progress: bool = False):
+    """Flow rate at mu = 0.3 for nu = 0.5 and 0.7 (N = 1000, rho = 100), over seeds."""
+    import xarray as xr
+
+    nus = (0.5, 0.7)
+    points = [{"mu": 0.3, "nu": nu, "N": mode.conclusion_N, "rho": 100.0, "g": 0.01,
+               "seed": seed, "t_run": mode.conclusion_t_run, "t_c": T_C, "waves": False}
+              for nu in nus for seed in mode.conclusion_seeds]
+    entries = run_points(measure_point, points, store, workers=workers, progress=progress,
+                         desc="conclusion")
+    q = np.full((2, len(mode.conclusion_seeds)), np.nan)
+    for e in entries:
+        if e.get("ok"):
+            p = e["point"]
+            q[nus.index(p["nu"]), mode.conclusion_seeds.index(p["seed"])] = \
+                e["result"]["flow_rate"]
+    return xr.Dataset({"flow_rate": (("nu", "seed"), q)},
+                      coords={"nu": list(nus), "seed": list(mode.conclusion_seeds)},
+                      attrs={"mu": 0.3, "N": mode.conclusion_N, "rho": 100.0, "g": 0.01,
+                             "t_run": mode.conclusion_t_run})
+
+
+# ---------------------------------------------------------------------------- report
+def _fmt(x, err=None, digits=3) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "n/a"
+    if isinstance(x, float) and math.isinf(x):
+        return "inf"
+    s = f"{x:.{digits}g}"
+    return s if err is None or not math.isfinite(err) else f"{s} ± {err:.2g}"
+
+
+def claims(fig1, fig2, fig3, fig4, concl) -> list[tuple[str, str, str, str]]:
+    """(claim, what the paper says, what we measured, holds?) for the report."""
+    rows = []
+    n = {p: float(fig1["n_waves"].sel(panel=p)) for p in "abcdef"}
+    ov = {p: float(fig1["population_overlap"].sel(panel=p)) for p in "abcdef"}
+    rows.append(("Gaseous regime (Fig. 1a)", "nu < mu: no steady density waves",
+                 f"(0.8, 0.3), N = 100: {_fmt(n['a'])} waves on average",
+                 "yes" if n["a"] == 0 else "no"))
+    flocc = [n["c"], n["d"], n["e"], n["f"]]
+    rows.append(("Flocculent regime (Fig. 1c-f)", "nu > mu: density waves",
+                 "waves on average: " + ", ".join(f"{p}: {_fmt(n[p])}" for p in "cdef"),
+                 "yes" if min(flocc) > 0 else "partly"))
+    rows.append(("Split velocities at mu = nu (Fig. 1b)",
+                 "velocities organised about two values, by the side of the last collision",
+                 f"overlap of the two populations {ov['b']:.2f} at (0.55, 0.55) vs "
+                 f"{ov['a']:.2f} at (0.8, 0.3) (0 = disjoint)",
+                 "yes" if ov["b"] < 0.2 <= ov["a"] else "no"))
+    rows.append(("Collapse to one wave in small systems (Fig. 1e, f)",
+                 "N = 100: one or a few stable waves",
+                 f"(0.7, 0.95): {_fmt(n['e'])} waves, (0.15, 0.85): {_fmt(n['f'])}",
+                 "yes" if 0.5 <= n["f"] <= 1.5 and n["e"] <= 3 else "partly"))
+    # Fig. 2: N_w constant at large N
+    parts, ok = [], True
+    for pair in fig2["pair"].values:
+        nw = fig2["grains_per_wave"].sel(pair=pair).values
+        err = fig2["grains_per_wave_err"].sel(pair=pair).values
+        Ns = fig2["N"].values
+        big = Ns >= 4 * np.nanmin(np.where(np.isfinite(nw), nw, np.nan))
+        if big.sum() >= 2:
+            a, b = nw[big][0], nw[big][-1]
+            ea, eb = err[big][0], err[big][-1]
+            same = abs(a - b) <= 3 * math.hypot(ea, eb) + 0.1 * b
+            ok &= bool(same)
+            parts.append(f"{pair}: N_w = {_fmt(a, ea)} (N = {Ns[big][0]}) vs {_fmt(b, eb)} "
+                         f"(N = {Ns[big][-1]})")
+        else:
+            parts.append(f"{pair}: too few N above 4 N_w")
+            ok = False
+    rows.append(("N_w independent of N at large N (Fig. 2a)",
+                 "number of waves grows linearly with N, N_w constant", "; ".join(parts),
+                 "yes" if ok else "partly"))
+    vparts = []
+    for pair in fig2["pair"].values:
+        v = fig2["mean_velocity"].sel(pair=pair).values
+        vparts.append(f"{pair}: {_fmt(v[-2])} (N = {fig2['N'].values[-2]}), {_fmt(v[-1])} "
+                      f"(N = {fig2['N'].values[-1]})")
+    rows.append(("Average velocity independent of N (Fig. 2b)", "constant at large N",
+                 "; ".join(vparts), "see Fig. 2b"))
+    # Fig. 3
+    mu, nu = np.meshgrid(fig3["mu"].values, fig3["nu"].values, indexing="ij")
+    nw3 = fig3["grains_per_wave"].values
+    gas = nu < mu - 1e-9
+    floc = nu > mu + 1e-9
+    reg = fig3["regime"].values
+    gas_waves = int(np.sum(reg[gas] == "flocculent"))
+    floc_waves = float(np.mean(reg[floc] == "flocculent"))
+    rare = int(np.sum(np.isfinite(nw3[gas]) & (reg[gas] != "flocculent")))
+    rows.append(("Regimes split at mu = nu (Fig. 3)",
+                 "waves whenever nu > mu, none for nu < mu; sudden transition",
+                 f"points with waves most of the time: {gas_waves} of {gas.sum()} below the "
+                 f"diagonal, {floc_waves:.0%} above it ({rare} points below it show a wave "
+                 "less than half of the time)",
+                 "yes" if gas_waves == 0 and floc_waves > 0.8 else "partly"))
+    finite = np.isfinite(nw3) & floc & (reg == "flocculent")
+    if finite.sum() >= 3:
+        rng = np.nanmax(nw3[finite]) / np.nanmin(nw3[finite])
+        rows.append(("N_w spans orders of magnitude (Fig. 3a)",
+                     "non-monotonous, several orders of magnitude, large for small mu or "
+                     "nu -> 1",
+                     f"flocculent grid points: N_w from {_fmt(np.nanmin(nw3[finite]))} to "
+                     f"{_fmt(np.nanmax(nw3[finite]))} (ratio {rng:.3g}); limited by N = "
+                     f"{int(np.nanmax(fig3['N_used'].values))} in this mode",
+                     "yes" if rng >= 100 else "partly"))
+        q = fig3["flow_rate"].values
+        lw = np.log10(nw3[finite])
+        corr = float(np.corrcoef(lw, q[finite])[0, 1])
+        rows.append(("Flow rate highest where waves are large (Fig. 3b)",
+                     "flow rate follows N_w in the flocculent regime",
+                     f"correlation of log10 N_w and flow rate over flocculent points: "
+                     f"{corr:.2f}", "yes" if corr > 0.5 else "no"))
+    wv = fig3["wave_velocity"].values
+    mv = fig3["mean_velocity"].values
+    both = np.isfinite(wv) & np.isfinite(mv)
+    if both.any():
+        slower = float(np.mean(np.abs(wv[both]) < np.abs(mv[both])))
+        rows.append(("Waves slower than the grains", "wave velocity always lower than the "
+                     "flow (grains cross the waves from above)",
+                     f"abs(wave velocity) < abs(mean grain velocity) at {slower:.0%} of the "
+                     "points with waves",
+                     "yes" if slower == 1 else "partly"))
+    # Fig. 4
+    rows.append(("Spectrum peaked at a few frequencies (Fig. 4)",
+                 "a number of preferred wave-front velocities",
+                 "peaks at f = " + ", ".join(f"{f:.3g}" for f in
+                                             np.atleast_1d(fig4.attrs["peaks"])),
+                 "yes" if np.atleast_1d(fig4.attrs["peaks"]).size >= 1 else "no"))
+    a, da = float(fig4.attrs["exponent"]), float(fig4.attrs["exponent_err"])
+    rows.append(("High-frequency power law (Fig. 4)", "exponent -2 (Brownian wave fronts)",
+                 f"fitted exponent {a:.3f} ± {da:.3f} over f in "
+                 f"[{fig4.attrs['fit_f_min']}, {fig4.attrs['fit_f_max']}]",
+                 "yes" if abs(a + 2) <= max(3 * da, 0.15) else "no"))
+    q = concl["flow_rate"].values
+    ratio = np.nanmean(q[0]) / np.nanmean(q[1])
+    sd = [np.nanstd(q[i], ddof=1) / math.sqrt(q.shape[1]) if q.shape[1] > 1 else 0
+          for i in (0, 1)]
+    dr = ratio * math.hypot(sd[0] / np.nanmean(q[0]), sd[1] / np.nanmean(q[1]))
+    rows.append(("Rough pipe flows faster (Conclusion)",
+                 "mu = 0.3: flow rate at nu = 0.5 is 2-3 times that at nu = 0.7",
+                 f"ratio {ratio:.3f} ± {dr:.2g} (N = {concl.attrs['N']}, rho = 100, "
+                 f"{q.shape[1]} seeds; flow rates {np.nanmean(q[0]):.4g} and "
+                 f"{np.nanmean(q[1]):.4g})", "yes" if 2 <= ratio <= 3 else "no"))
+    return rows
+
+
+def write_report(out: Path, rows, mode: Mode, timings: dict) -> Path:
+    lines = [
+        "# grainpipe: reproduction of the paper",
+        "",
+        f"Mode: **{mode.name}**. Each figure is in this directory as PNG, PDF and the "
+        "netCDF of its data. All runs: TC model with t_c = 1e-9, thermalization detected "
+        "(MSER), density waves as defined in docs/waves.md.",
+        "",
+        "| claim | the paper | measured here | holds |",
+        "| --- | --- | --- | --- |",
+    ]
+    lines += [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rows]
+    lines += ["", "Wall time per part (s): " + ", ".join(f"{k} {v:.0f}"
+                                                       for k, v in timings.items()), ""]
+    path = out / "REPORT.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
+FIGURES = ("fig1", "fig2", "fig3", "fig4", "conclusion")
+
+
+def _point_cost(N: float, t_run: float, waves: bool = True) -> float:
+    """Rough CPU seconds of one measure_point (measured on this project's 2-core machine:
+    ~1e7 collisions per second, ~2 collisions per grain and time unit at rho = 100, wave
+    tracking ~3e-8 s per grain and snapshot plus 1e-4 s per snapshot)."""
+    t_total = t_run + 400.0
+    events = N * 2.0 * t_total / 2
+    cost = events / 1e7
+    if waves:
+        cost += (t_run / 0.1) * (3e-8 * N + 1e-4)
+    return cost
+
+
+def estimate_cost(mode: str, only=FIGURES, workers: int | None = None) -> str:
+    """One line stating what a mode will cost, printed before it starts."""
+    import os
+
+    m = MODES[mode]
+    w = workers or os.cpu_count() or 1
+    cost = 0.0
+    if "fig1" in only:
+        cost += 6 * _point_cost(100, 2000.0)
+    if "fig2" in only:
+        cost += len(FIG2_PAIRS) * sum(_point_cost(N, m.fig2_t_run) for N in m.fig2_N) / w
+    if "fig3" in only:
+        per = (sum(_point_cost(N, m.fig3_t_run) for N in (500, 1000, 2000, 4000))
+               if m.fig3_asymptotic else _point_cost(m.fig3_N, m.fig3_t_run))
+        cost += len(m.fig3_grid) ** 2 * per / w
+    if "fig4" in only:
+        cost += m.fig4_samples / 1e6 * 1.5
+    if "conclusion" in only:
+        cost += 2 * len(m.conclusion_seeds) * _point_cost(m.conclusion_N,
+                                                         m.conclusion_t_run, False) / w
+    hours = cost / 3600
+    span = (f"{max(cost / 60, 1):.0f} minute(s)" if hours < 1 else f"{hours:.1f} hours")
+    return (f"grainpipe: {mode} reproduction of {', '.join(only)}: expected about {span} "
+            f"on {w} worker(s) (an upper bound; small-mu corners can cost more). "
+            "Interrupt at any time: rerunning the same command resumes.")
+
+
+def reproduce(out: str | Path, mode: str = "quick", *, only: tuple[str, ...] = FIGURES,
+              workers: int | None = None, progress: bool = False, log=print) -> dict:
+    """Compute, plot and report; returns the paths written.
+
+    Finished points are kept in ``out/points/``, finished datasets as ``out/*.nc``: a rerun
+    of an interrupted reproduction continues where it stopped.
+    """
+    import xarray as xr
+
+    from . import figures as F
+
+    if mode not in MODES:
+        raise ParameterError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
+    bad = set(only) - set(FIGURES)
+    if bad:
+        raise ParameterError(f"unknown figure(s) {', '.join(sorted(bad))}; allowed: "
+                             f"{', '.join(FIGURES)}")
+    m = MODES[mode]
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    store = out / "points" / mode
+    written: dict[str, list[str]] = {}
+    timings: dict[str, float] = {}
+    data = {}
+    meta = metadata(_paper_params(0.5, 0.6), mode=mode)
+    builders = {
+        "fig1": lambda: compute_fig1(m, progress),
+        "fig2": lambda: compute_fig2(m, store / "fig2", workers, progress),
+        "fig3": lambda: compute_fig3(m, store / "fig3", workers, progress),
+        "fig4": lambda: compute_fig4(m, progress),
+        "conclusion": lambda: compute_conclusion(m, store / "conclusion", workers, progress),
+    }
+    marks = [(letter, mu, nu) for letter, (mu, nu) in zip("abcdef", FIG1_PAIRS, strict=True)]
+    for name in only:
+        path = out / f"{name}.nc"
+        t0 = time.perf_counter()
+        if path.exists():
+            with xr.open_dataset(path, engine="h5netcdf") as ds:
+                data[name] = ds.load()
+            log(f"{name}: reusing {path}")
+        else:
+            log(f"{name}: computing ({mode})")
+            ds = builders[name]()
+            ds.attrs.update({k: v for k, v in meta.items() if k in
+                             ("grainpipe_version", "command", "created", "mode")})
+            tmp = path.with_name(f".{path.name}.tmp")
+            ds.to_netcdf(tmp, engine="h5netcdf")
+            tmp.replace(path)
+            data[name] = ds
+        if name != "conclusion":
+            fig = {"fig1": F.figure1, "fig2": F.figure2,
+                   "fig3": lambda d: F.figure3(d, marks), "fig4": F.figure4}[name](data[name])
+            written[name] = [*F.save(fig, out / name), str(path)]
+        else:
+            written[name] = [str(path)]
+        timings[name] = time.perf_counter() - t0
+    if set(FIGURES) <= set(data):
+        rows = claims(data["fig1"], data["fig2"], data["fig3"], data["fig4"],
+                      data["conclusion"])
+        written["report"] = [str(write_report(out, rows, m, timings))]
+        (out / "report.json").write_text(json.dumps(
+            [dict(zip(("claim", "paper", "measured", "holds"), r, strict=True))
+             for r in rows], indent=1))
+    return written

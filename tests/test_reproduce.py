@@ -1,0 +1,141 @@
+"""The reproduction pipeline on tiny inputs: the data behind each figure, the figures, the
+report, and resuming."""
+
+import math
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import numpy as np
+import pytest
+
+from grainpipe import figures as F
+from grainpipe.reproduce import (
+    FIG1_PAIRS,
+    Mode,
+    claims,
+    compute_conclusion,
+    compute_fig1,
+    compute_fig2,
+    compute_fig3,
+    compute_fig4,
+    estimate_cost,
+    reproduce,
+)
+
+TINY = Mode("tiny", fig1_window=5.0, fig1_measure=50.0, fig2_N=(20, 40), fig2_t_run=50.0,
+            fig3_grid=(0.3, 0.7), fig3_N=40, fig3_t_run=50.0, fig4_samples=8000,
+            conclusion_N=50, conclusion_t_run=100.0, conclusion_seeds=(1, 2))
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    store = tmp_path_factory.mktemp("points")
+    return {
+        "fig1": compute_fig1(TINY),
+        "fig2": compute_fig2(TINY, store / "fig2", workers=1),
+        "fig3": compute_fig3(TINY, store / "fig3", workers=1),
+        "fig4": compute_fig4(TINY),
+        "conclusion": compute_conclusion(TINY, store / "c", workers=1),
+    }
+
+
+def test_fig1_data(data):
+    ds = data["fig1"]
+    assert ds.sizes == {"panel": 6, "time": 100, "grain": 100}
+    assert list(zip(ds["mu"].values, ds["nu"].values, strict=True)) == FIG1_PAIRS
+    x = ds["position"].values
+    assert x.min() >= 0 and x.max() < 1
+    assert np.all(ds["population_overlap"].values >= 0)
+
+
+def test_fig2_and_fig3_data(data):
+    f2 = data["fig2"]
+    assert f2["grains_per_wave"].dims == ("pair", "N") and f2.attrs["failed"] == 0
+    assert np.all(f2["mean_velocity"].values < 0)
+    f3 = data["fig3"]
+    assert f3["flow_rate"].shape == (2, 2) and f3.attrs["failed"] == 0
+    assert np.all(f3["flow_rate"].values > 0)
+    assert set(np.unique(f3["regime"].values)) <= {"flocculent", "gaseous"}
+
+
+def test_fig4_data(data):
+    ds = data["fig4"]
+    f = ds["frequency"].values
+    assert f.size == 8000 // 200 // 2 and f[-1] == pytest.approx(5.0)
+    assert np.all(ds["power"].values >= 0)
+    assert math.isfinite(ds.attrs["exponent"]) and ds.attrs["mean_count"] > 0
+
+
+def test_conclusion_data(data):
+    q = data["conclusion"]["flow_rate"]
+    assert q.dims == ("nu", "seed") and np.all(q.values > 0)
+
+
+def test_plot_functions_return_their_axes(data):
+    import matplotlib.pyplot as plt
+
+    panel = data["fig1"].isel(panel=3)
+    ax = F.plot_trajectories(panel)
+    assert ax.get_xlabel() == "$t$" and len(ax.lines) > 0
+    _, own = plt.subplots()
+    assert F.plot_spectrum(data["fig4"], ax=own) is own
+    assert F.plot_map(data["fig3"], "flow_rate") is not None
+    assert F.plot_nw_vs_n(data["fig2"]) is not None
+    plt.close("all")
+
+
+def test_figures_and_report_are_written(data, tmp_path):
+    for name, fig in (("fig1", F.figure1(data["fig1"])), ("fig2", F.figure2(data["fig2"])),
+                      ("fig3", F.figure3(data["fig3"])), ("fig4", F.figure4(data["fig4"]))):
+        paths = F.save(fig, tmp_path / name)
+        assert all((tmp_path / p).stat().st_size > 1000 for p in paths)
+    rows = claims(data["fig1"], data["fig2"], data["fig3"], data["fig4"], data["conclusion"])
+    assert len(rows) >= 10
+    for claim, paper, measured, holds in rows:
+        assert claim and paper and measured and "|" not in measured
+        assert holds in ("yes", "no", "partly", "see Fig. 2b")
+
+
+def test_reproduce_resumes(tmp_path, monkeypatch):
+    import grainpipe.reproduce as R
+
+    monkeypatch.setitem(R.MODES, "quick", TINY)
+    out = tmp_path / "out"
+    first = reproduce(out, "quick", only=("fig4",), workers=1, log=lambda m: None)
+    assert (out / "fig4.png").exists() and (out / "fig4.nc").exists()
+    mtime = (out / "fig4.nc").stat().st_mtime
+    messages = []
+    reproduce(out, "quick", only=("fig4",), workers=1, log=messages.append)
+    assert (out / "fig4.nc").stat().st_mtime == mtime
+    assert any("reusing" in m for m in messages)
+    assert first["fig4"][0].endswith("fig4.png")
+    assert "expected about" in estimate_cost("full")
+
+
+def test_animate_writes_a_gif(tmp_path):
+    from PIL import Image
+
+    from grainpipe import Params
+    from grainpipe.animate import animate
+
+    path = animate(Params(N=30, mu=0.3, nu=0.85, seed=1, t_c=1e-9), tmp_path / "a.gif",
+                   duration=4.0, frames=5, fps=5, thermalize_first=False)
+    with Image.open(path) as im:
+        assert im.n_frames == 5
+
+
+def test_cli_reproduce_and_animate_bad_input(capsys, tmp_path):
+    from grainpipe.cli import main
+
+    for argv, match in ((["reproduce", "--out", str(tmp_path), "--workers", "0"],
+                         "--workers must be >= 1"),
+                        (["figure", "fig9", "--out", str(tmp_path)], "invalid choice"),
+                        (["animate", "--mu", "0.3", "--nu", "0.8", "--out", "x.avi"],
+                         ".gif or .mp4")):
+        with pytest.raises(SystemExit) as info:
+            main(argv)
+        assert info.value.code == 2
+        err = capsys.readouterr().err
+        assert match in err and "Traceback" not in err

@@ -1,0 +1,63 @@
+"""The point store: resumable, crash-safe, order-independent."""
+
+import json
+
+import pytest
+
+from grainpipe import ParameterError
+from grainpipe.sweep import load_result, point_key, point_seed, run_points
+
+CALLS = []
+
+
+def square(x: float, fail: bool = False) -> dict:
+    CALLS.append(x)
+    if fail:
+        raise ValueError(f"bad point {x}")
+    return {"y": x * x, "inf": float("inf")}
+
+
+def test_results_persist_and_rerun_skips_finished_points(tmp_path):
+    CALLS.clear()
+    points = [{"x": float(i)} for i in range(5)]
+    out = run_points(square, points, tmp_path, workers=1, progress=False)
+    assert [e["result"]["y"] for e in out] == [0, 1, 4, 9, 16]
+    assert out[0]["result"]["inf"] == float("inf")
+    assert len(CALLS) == 5 and len(list(tmp_path.glob("*.json"))) == 5
+    again = run_points(square, [*points, {"x": 7.0}], tmp_path, workers=1, progress=False)
+    assert len(CALLS) == 6  # only the new point ran
+    assert [e["result"]["y"] for e in again] == [0, 1, 4, 9, 16, 49]
+
+
+def test_failed_points_are_recorded_and_do_not_stop(tmp_path):
+    points = [{"x": 1.0}, {"x": 2.0, "fail": True}, {"x": 3.0}]
+    out = run_points(square, points, tmp_path, workers=1, progress=False)
+    assert [e["ok"] for e in out] == [True, False, True]
+    assert "bad point 2.0" in out[1]["error"]
+
+
+def test_parallel_and_serial_give_the_same_results(tmp_path):
+    points = [{"x": float(i)} for i in range(6)]
+    a = run_points(square, points, tmp_path / "a", workers=2, progress=False)
+    b = run_points(square, points, tmp_path / "b", workers=1, progress=False)
+    assert [e["result"] for e in a] == [e["result"] for e in b]
+
+
+def test_damaged_entry_is_moved_aside_not_lost(tmp_path):
+    p = {"x": 2.0}
+    run_points(square, [p], tmp_path, workers=1, progress=False)
+    path = tmp_path / f"{point_key(p)}.json"
+    path.write_text("{not json")
+    assert load_result(tmp_path, p) is None
+    assert path.with_suffix(".damaged").read_text() == "{not json"
+    out = run_points(square, [p], tmp_path, workers=1, progress=False)
+    assert out[0]["result"]["y"] == 4 and json.loads(path.read_text())["ok"]
+
+
+def test_keys_and_seeds_depend_only_on_the_point():
+    assert point_key({"mu": 0.3, "nu": 0.5, "N": 10}) == point_key({"N": 10, "nu": 0.5,
+                                                                   "mu": 0.3})
+    assert point_key({"mu": 0.3, "nu": 0.5}) != point_key({"mu": 0.3, "nu": 0.6})
+    assert point_seed(1, 0.3, 0.5) == point_seed(1, 0.3, 0.5) != point_seed(2, 0.3, 0.5)
+    with pytest.raises(ParameterError, match="workers"):
+        run_points(square, [{"x": 1.0}], "/tmp", workers=0)
