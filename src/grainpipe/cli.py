@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from typing import Any, NoReturn
 
 from ._version import __version__
-from .config import RUN_KEYS, load_config, resolve
+from .config import RUN_KEYS, SWEEP_KEYS, load_config, resolve
 from .errors import CollapseError, GrainpipeError, GrainpipeWarning
 from .interrupt import interruptible
 
@@ -109,6 +109,28 @@ def _add_bench(sub) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
 
+def _add_sweep(sub) -> None:
+    p = sub.add_parser(
+        "sweep", help="measure over a (mu, nu) grid, locally or on a Dask cluster",
+        description="Run grainpipe run's measurement at every (mu, nu[, seed]) point and "
+                    "write an xarray Dataset (netCDF). Each finished point is saved at once "
+                    "in OUT.points/; rerunning the same command skips finished points. "
+                    "Options override the --config file (same keys).")
+    p.add_argument("--config", metavar="FILE", help="TOML file with any of the keys below")
+    flags = {"mu": "--mu", "nu": "--nu", "grains": "--grains", "density": "--density",
+             "gravity": "--gravity", "t_run": "--t-run", "tc": "--tc", "seeds": "--seeds",
+             "seed": "--seed", "out": "--out", "workers": "--workers",
+             "scheduler": "--scheduler", "dask_local": "--dask-local"}
+    types = {"real": float, "int": int, "str": str, "range": str}
+    for key, flag in flags.items():
+        kind, default, text = SWEEP_KEYS[key]
+        shown = "" if default is None else f" (default {default})"
+        p.add_argument(flag, type=types[kind], default=None, dest=key, help=text + shown)
+    p.add_argument("--asymptotic", action="store_true", default=None,
+                   help=SWEEP_KEYS["asymptotic"][2])
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
 def _add_reproduce(sub) -> None:
     p = sub.add_parser(
         "reproduce", help="reproduce the paper: Figs. 1-4, the conclusion, REPORT.md",
@@ -167,6 +189,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run(sub)
     _add_bench(sub)
     _add_recover(sub)
+    _add_sweep(sub)
     _add_reproduce(sub)
     _add_figure(sub)
     _add_animate(sub)
@@ -251,6 +274,55 @@ def _cmd_recover(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import SweepSpec, parse_range, run_sweep
+
+    config = load_config(args.config, SWEEP_KEYS) if args.config else {}
+    v = resolve(SWEEP_KEYS, config, {k: getattr(args, k) for k in SWEEP_KEYS})
+    for key in ("mu", "nu", "out"):
+        if v[key] is None:
+            _fail(f"--{key} is required (on the command line or in the config file)")
+    chosen = [k for k in ("workers", "scheduler", "dask_local") if v[k] is not None]
+    if len(chosen) > 1:
+        _fail("give only one of --workers, --scheduler, --dask-local")
+    for key in ("workers", "dask_local"):
+        if v[key] is not None and v[key] < 1:
+            _fail(f"--{key.replace('_', '-')} must be >= 1, got {v[key]}")
+    spec = SweepSpec(mu=parse_range(v["mu"], "mu"), nu=parse_range(v["nu"], "nu"),
+                     N=None if v["asymptotic"] else v["grains"], rho=v["density"],
+                     g=v["gravity"], t_run=v["t_run"], t_c=v["tc"], seeds=v["seeds"],
+                     seed=v["seed"])
+    n = len(spec.mu) * len(spec.nu) * spec.seeds
+    sys.stderr.write(f"grainpipe: sweep of {n} points -> {v['out']} (finished points are "
+                     f"kept in {v['out']}.points/; rerun to resume)\n")
+    client = cluster = None
+    if v["scheduler"] or v["dask_local"]:
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:
+            _fail("--scheduler / --dask-local need dask.distributed: "
+                  "pip install 'grainpipe[dask]'")
+        if v["dask_local"]:
+            cluster = LocalCluster(n_workers=v["dask_local"], threads_per_worker=1,
+                                   processes=True, dashboard_address=None)
+            client = Client(cluster)
+        else:
+            try:
+                client = Client(v["scheduler"], timeout="10s")
+            except (OSError, TimeoutError) as exc:
+                _fail(f"cannot reach the Dask scheduler {v['scheduler']!r}: {exc}")
+    try:
+        ds = run_sweep(spec, v["out"], workers=v["workers"], client=client,
+                       progress=not args.quiet)
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+    print(f"wrote {v['out']}: {ds.attrs['points']} points, {ds.attrs['failed']} failed")
+    return 0
+
+
 def _cmd_reproduce(args: argparse.Namespace, only=None) -> int:
     from .reproduce import FIGURES, estimate_cost, reproduce
 
@@ -317,6 +389,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     commands = {"run": _cmd_run, "bench": _cmd_bench, "recover": _cmd_recover,
+                "sweep": _cmd_sweep,
                 "reproduce": _cmd_reproduce, "figure": _cmd_figure, "animate": _cmd_animate}
     with warnings.catch_warnings(), interruptible():
         warnings.simplefilter("always", GrainpipeWarning)

@@ -13,7 +13,7 @@ from typing import Any
 
 from .errors import ConfigError
 
-__all__ = ["RUN_KEYS", "load_config", "resolve"]
+__all__ = ["RUN_KEYS", "SWEEP_KEYS", "load_config", "resolve"]
 
 #: key -> (type description, default, help) for ``grainpipe run``
 RUN_KEYS: dict[str, tuple[str, Any, str]] = {
@@ -38,9 +38,40 @@ RUN_KEYS: dict[str, tuple[str, Any, str]] = {
 }
 
 
+#: key -> (type, default, help) for ``grainpipe sweep``
+SWEEP_KEYS: dict[str, tuple[str, Any, str]] = {
+    "mu": ("range", None, "grain-grain restitution values: START:STOP:STEP (stop included) "
+           "or a comma list (required)"),
+    "nu": ("range", None, "grain-wall restitution values, as --mu (required)"),
+    "grains": ("int", 400, "number of grains at every point"),
+    "asymptotic": ("bool", False, "instead of --grains: double N from 500 up to 4000 at "
+                   "fixed density until N_w and the flow rate converge (the paper's method)"),
+    "density": ("real", 100.0, "number density rho = N/L"),
+    "gravity": ("real", 0.01, "gravitational acceleration g"),
+    "t_run": ("real", 2000.0, "measurement time per point (thermalization is detected)"),
+    "tc": ("real", 1e-9, "TC-model duration t_c"),
+    "seeds": ("int", 1, "replicas per point (seeds derived from the point)"),
+    "seed": ("int", 1, "base seed"),
+    "out": ("str", None, "netCDF file of the results (required)"),
+    "workers": ("int", None, "local processes (default: all cores)"),
+    "scheduler": ("str", None, "address of a running Dask scheduler, e.g. tcp://host:8786"),
+    "dask_local": ("int", None, "start a Dask LocalCluster with this many workers"),
+}
+
+
 def _check_type(key: str, value: Any, kind: str, where: str) -> Any:
     if kind == "real|auto" and value == "auto":
         return value
+    if kind == "range":
+        if isinstance(value, str) or (isinstance(value, list) and all(
+                isinstance(v, int | float) and not isinstance(v, bool) for v in value)):
+            return value
+        raise ConfigError(f"{where}: {key} must be 'START:STOP:STEP', 'a,b,c' or a list of "
+                          f"numbers, got {value!r}")
+    if kind == "bool":
+        if isinstance(value, bool):
+            return value
+        raise ConfigError(f"{where}: {key} must be true or false, got {value!r}")
     if kind in ("real", "real|auto"):
         ok = isinstance(value, int | float) and not isinstance(value, bool)
         if ok and not math.isfinite(value):

@@ -17,14 +17,17 @@ import traceback
 import zlib
 from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from tqdm.auto import tqdm
 
 from .errors import GrainpipeError, ParameterError
 
-__all__ = ["asymptotic_point", "measure_point", "point_key", "point_seed", "run_points"]
+__all__ = ["SweepSpec", "asymptotic_point", "measure_point", "parse_range", "point_key",
+           "point_seed", "run_points", "run_sweep"]
 
 
 def point_key(point: dict[str, Any]) -> str:
@@ -68,6 +71,19 @@ def _decode(result: dict) -> dict:
                 math.nan if v is None else v) for k, v in result.items()}
 
 
+def _die_with_parent() -> None:
+    """Pool initializer: on Linux, a worker is killed when the sweep process dies (even by
+    kill -9), instead of lingering as an orphan."""
+    try:
+        import ctypes
+        import signal
+
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 def _call(func: Callable, point: dict) -> dict:
     try:
         return {"ok": True, "result": func(**point)}
@@ -97,7 +113,7 @@ def load_result(store: Path, point: dict) -> dict | None:
 
 def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | os.PathLike,
                *, workers: int | None = None, cost: Callable[[dict], float] | None = None,
-               progress: bool = True, desc: str = "points") -> list[dict]:
+               progress: bool = True, desc: str = "points", client=None) -> list[dict]:
     """Evaluate ``func(**point)`` for every point, in parallel, persisting each result.
 
     Parameters
@@ -114,6 +130,9 @@ def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | o
         Estimated relative cost of a point: expensive points are started first.
     progress : bool
         Progress bar with ETA and the number of failed points (if stderr is a terminal).
+    client : distributed.Client, optional
+        Run the points on this Dask cluster instead of a local process pool (the results
+        are still persisted here, by this process, as they arrive).
 
     Returns
     -------
@@ -156,11 +175,18 @@ def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | o
         bar.set_postfix(failed=failed)
 
     try:
-        if workers == 1 or len(todo) <= 1:
+        if client is not None:
+            from distributed import as_completed
+
+            futures = {client.submit(_call, func, points[i], pure=False,
+                                     priority=-rank): i for rank, i in enumerate(todo)}
+            for fut in as_completed(futures):
+                finish(futures[fut], fut.result())
+        elif workers == 1 or len(todo) <= 1:
             for i in todo:
                 finish(i, _call(func, points[i]))
         else:
-            with ProcessPoolExecutor(max_workers=workers) as pool:
+            with ProcessPoolExecutor(max_workers=workers, initializer=_die_with_parent) as pool:
                 pending = {pool.submit(_call, func, points[i]): i for i in todo}
                 while pending:
                     done, _ = wait(pending, return_when=FIRST_COMPLETED)
@@ -214,3 +240,180 @@ def asymptotic_point(mu: float, nu: float, N0: int = 500, N_max: int = 4000,
             return r
         prev = r
         N *= 2
+
+
+# ------------------------------------------------------------------------------ sweeps
+def parse_range(text: str | Iterable[float], name: str = "range") -> tuple[float, ...]:
+    """``"start:stop:step"`` (stop included) or ``"a,b,c"`` (or a sequence) as floats."""
+    if not isinstance(text, str):
+        try:
+            values = tuple(float(v) for v in text)
+        except (TypeError, ValueError):
+            raise ParameterError(f"{name} must be numbers, got {text!r}") from None
+    elif ":" in text:
+        parts = text.split(":")
+        try:
+            start, stop, step = (float(p) for p in parts)
+        except ValueError:
+            raise ParameterError(f"{name} {text!r} must be START:STOP:STEP with numbers") \
+                from None
+        if not all(math.isfinite(v) for v in (start, stop, step)) or step <= 0:
+            raise ParameterError(f"{name} {text!r}: need finite values and STEP > 0")
+        if stop < start:
+            raise ParameterError(f"{name} {text!r} is empty: STOP < START")
+        n = math.floor((stop - start) / step + 1e-9)
+        if n > 100_000:
+            raise ParameterError(f"{name} {text!r} has more than 100000 values")
+        values = tuple(round(start + k * step, 12) for k in range(n + 1))
+    else:
+        try:
+            values = tuple(float(v) for v in text.split(",") if v.strip())
+        except ValueError:
+            raise ParameterError(f"{name} {text!r} must be START:STOP:STEP or a comma list "
+                                 "of numbers") from None
+    if not values:
+        raise ParameterError(f"{name} {text!r} is empty")
+    if not all(math.isfinite(v) for v in values):
+        raise ParameterError(f"{name} {text!r} has non-finite values")
+    if len(set(values)) != len(values):
+        raise ParameterError(f"{name} {text!r} repeats values")
+    return values
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A sweep over (mu, nu[, seed]): what is measured at every point.
+
+    ``N`` is the grain number, or ``None`` for the asymptotic mode (N doubled from ``N0``
+    up to ``N_max`` at fixed density until N_w and the flow rate converge, as the paper
+    did). ``seeds`` replicas per point get seeds derived from (base seed, mu, nu, N,
+    replica), independent of the order of execution.
+    """
+
+    mu: tuple[float, ...]
+    nu: tuple[float, ...]
+    N: int | None = 400
+    rho: float = 100.0
+    g: float = 0.01
+    t_run: float = 2000.0
+    t_c: float = 1e-9
+    seeds: int = 1
+    seed: int = 1
+    N0: int = 500
+    N_max: int = 4000
+
+    def __post_init__(self):
+        for name in ("mu", "nu"):
+            vals = getattr(self, name)
+            if not vals or any(not 0 <= v <= 1 for v in vals):
+                raise ParameterError(f"{name} values must lie in [0, 1], got {vals!r}")
+        if self.N is not None and (not isinstance(self.N, int) or self.N < 2):
+            raise ParameterError(f"grains must be an integer >= 2, got {self.N!r}")
+        if not isinstance(self.seeds, int) or self.seeds < 1:
+            raise ParameterError(f"seeds must be an integer >= 1, got {self.seeds!r}")
+        for name in ("rho", "t_run"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ParameterError(f"{name} must be a finite number > 0, got {v!r}")
+        if not (isinstance(self.g, int | float) and math.isfinite(self.g) and self.g >= 0):
+            raise ParameterError(f"gravity must be a finite number >= 0, got {self.g!r}")
+        if 0 in self.mu and self.t_c == 0:
+            raise ParameterError("mu = 0 needs the TC model (t_c > 0)")
+
+    def points(self) -> list[dict]:
+        out = []
+        for mu in self.mu:
+            for nu in self.nu:
+                for k in range(self.seeds):
+                    if self.N is None:
+                        out.append({"mu": mu, "nu": nu, "N0": self.N0, "N_max": self.N_max,
+                                    "rho": self.rho, "g": self.g,
+                                    "seed": point_seed(self.seed + 1000 * k, mu, nu),
+                                    "t_run": self.t_run, "t_c": self.t_c})
+                    else:
+                        out.append({"mu": mu, "nu": nu, "N": self.N, "rho": self.rho,
+                                    "g": self.g, "t_run": self.t_run, "t_c": self.t_c,
+                                    "seed": point_seed(self.seed + 1000 * k, mu, nu,
+                                                       self.N)})
+        return out
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _cost(point: dict) -> float:
+    # collisions per grain grow as mu falls and nu rises; N sets the size
+    return point.get("N", point.get("N_max", 1000)) * (1 + point["nu"]) / max(point["mu"],
+                                                                              0.05)
+
+
+def run_sweep(spec: SweepSpec, out: str | os.PathLike, *, workers: int | None = None,
+              client=None, progress: bool = True):
+    """Run (or resume) a sweep and write its ``xarray.Dataset`` to ``out`` (netCDF).
+
+    Finished points are stored in ``OUT.points/`` as they finish (and kept afterwards, so
+    a larger grid reuses them): a sweep killed at any moment resumes with the same command
+    and loses at most the points in flight.
+
+    Returns
+    -------
+    xarray.Dataset
+        Dims ``(mu, nu, seed)``: every numeric observable of ``grainpipe run --json`` with
+        its error bar, ``t_therm``, ``N_used``, flags ``steady`` / ``converged`` /
+        ``ok``, ``events_total`` and ``wall_s``, plus ``error`` (text) for failed points.
+        ``wall_s`` is the only field that depends on the machine and the executor.
+    """
+    import xarray as xr
+
+    from ._version import __version__
+
+    out = Path(out)
+    if out.is_dir():
+        raise ParameterError(f"--out {str(out)!r} is a directory; give a file name")
+    if not out.parent.is_dir():
+        raise ParameterError(f"directory {str(out.parent)!r} does not exist")
+    store = out.with_name(out.name + ".points")
+    func = asymptotic_point if spec.N is None else measure_point
+    entries = run_points(func, spec.points(), store, workers=workers, cost=_cost,
+                         progress=progress, desc="sweep", client=client)
+    shape = (len(spec.mu), len(spec.nu), spec.seeds)
+    numeric: dict[str, np.ndarray] = {}
+    text = np.full(shape, "", dtype=object)
+    regime = np.full(shape, "", dtype=object)
+    ok = np.zeros(shape, dtype=np.int8)
+    skip = {"mu", "nu", "recording", "regime", "N_w_history", "seed", "grains"}
+    for idx, e in enumerate(entries):
+        i, rest = divmod(idx, len(spec.nu) * spec.seeds)
+        j, k = divmod(rest, spec.seeds)
+        if not e.get("ok"):
+            text[i, j, k] = e.get("error", "unknown error")
+            continue
+        ok[i, j, k] = 1
+        r = dict(e["result"])
+        r.setdefault("N_used", r.get("grains"))
+        regime[i, j, k] = r.get("regime", "")
+        for key, v in r.items():
+            if key in skip or isinstance(v, str) or v is None:
+                continue
+            arr = numeric.setdefault(key, np.full(shape, np.nan))
+            arr[i, j, k] = float(v)
+    ds = xr.Dataset(coords={"mu": list(spec.mu), "nu": list(spec.nu),
+                            "seed": np.arange(spec.seeds)})
+    for key in sorted(numeric):
+        ds[key] = (("mu", "nu", "seed"), numeric[key])
+    ds["ok"] = (("mu", "nu", "seed"), ok)
+    ds["regime"] = (("mu", "nu", "seed"), regime.astype(str))
+    ds["error"] = (("mu", "nu", "seed"), text.astype(str))
+    import datetime as _dt
+    import sys
+
+    ds.attrs.update({"sweep_json": json.dumps(spec.to_dict()),
+                     "grainpipe_version": __version__, "command": " ".join(sys.argv),
+                     "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+                     "points": len(entries),
+                     "failed": int((ok == 0).sum()),
+                     "asymptotic": int(spec.N is None)})
+    tmp = out.with_name(f".{out.name}.tmp")
+    ds.to_netcdf(tmp, engine="h5netcdf")
+    os.replace(tmp, out)
+    return ds
