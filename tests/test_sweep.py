@@ -61,3 +61,15 @@ def test_keys_and_seeds_depend_only_on_the_point():
     assert point_seed(1, 0.3, 0.5) == point_seed(1, 0.3, 0.5) != point_seed(2, 0.3, 0.5)
     with pytest.raises(ParameterError, match="workers"):
         run_points(square, [{"x": 1.0}], "/tmp", workers=0)
+
+
+def test_asymptotic_point_doubles_N_until_converged():
+    from grainpipe.sweep import asymptotic_point
+
+    gas = asymptotic_point(0.8, 0.3, N0=40, N_max=160, t_run=200.0, tol=0.2)
+    assert gas["grains_per_wave"] == float("inf")
+    assert gas["converged"] and gas["N_used"] == 80  # two N with no wave and equal flow
+    assert gas["N_w_history"] == "inf,inf"
+    capped = asymptotic_point(0.3, 0.85, N0=40, N_max=80, t_run=100.0, tol=1e-6)
+    assert capped["N_used"] == 80 and not capped["converged"]  # budget reached first
+    assert len(capped["N_w_history"].split(",")) == 2

@@ -35,6 +35,21 @@ def _fail(message: str, status: int = EXIT_USAGE) -> NoReturn:
     raise SystemExit(status)
 
 
+def _add_keyed_options(p, keys, flags, choices=None) -> None:
+    """One option per config key (default None, so that given options can be told from
+    the config file's values and the defaults shown in the help)."""
+    types = {"real": float, "int": int, "str": str, "range": str,
+             "real|auto": _real_or_auto}
+    for key, flag in flags.items():
+        kind, default, text = keys[key]
+        shown = "" if default is None else f" (default {default})"
+        kwargs: dict[str, Any] = {"type": types[kind], "default": None, "dest": key,
+                                  "help": text + shown}
+        if choices and key in choices:
+            kwargs["choices"] = choices[key]
+        p.add_argument(flag, **kwargs)
+
+
 def _add_run(sub) -> None:
     p = sub.add_parser(
         "run", help="thermalize, then measure flow rate and collision rate",
@@ -48,15 +63,8 @@ def _add_run(sub) -> None:
              "seed": "--seed", "positions": "--positions", "velocities": "--velocities",
              "tc": "--tc", "t_therm": "--t-therm", "t_run": "--t-run",
              "sample_dt": "--sample-dt", "record": "--record"}
-    types = {"real": float, "int": int, "str": str, "real|auto": _real_or_auto}
-    for key, flag in flags.items():
-        kind, default, text = RUN_KEYS[key]
-        shown = "" if default is None else f" (default {default})"
-        kwargs: dict[str, Any] = {"type": types[kind], "default": None, "dest": key,
-                                  "help": text + shown}
-        if key == "positions":
-            kwargs["choices"] = ["equidistant", "random"]
-        p.add_argument(flag, **kwargs)
+    _add_keyed_options(p, RUN_KEYS, flags,
+                       choices={"positions": ["equidistant", "random"]})
     p.add_argument("--overwrite", action="store_true",
                    help="let --record replace an existing file")
     p.add_argument("--no-waves", action="store_true",
@@ -121,11 +129,7 @@ def _add_sweep(sub) -> None:
              "gravity": "--gravity", "t_run": "--t-run", "tc": "--tc", "seeds": "--seeds",
              "seed": "--seed", "out": "--out", "workers": "--workers",
              "scheduler": "--scheduler", "dask_local": "--dask-local"}
-    types = {"real": float, "int": int, "str": str, "range": str}
-    for key, flag in flags.items():
-        kind, default, text = SWEEP_KEYS[key]
-        shown = "" if default is None else f" (default {default})"
-        p.add_argument(flag, type=types[kind], default=None, dest=key, help=text + shown)
+    _add_keyed_options(p, SWEEP_KEYS, flags)
     p.add_argument("--asymptotic", action="store_true", default=None,
                    help=SWEEP_KEYS["asymptotic"][2])
     p.add_argument("--quiet", action="store_true", help="no progress bar")

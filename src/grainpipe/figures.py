@@ -63,16 +63,22 @@ def plot_trajectories(panel, ax=None, *, max_grains: int | None = None, color="k
     return ax
 
 
+def _errorbars_by_pair(ax, ds, var: str) -> None:
+    """``var`` and ``var_err`` against N, one series per parameter pair (finite values)."""
+    N = ds["N"].values
+    for k, pair in enumerate(ds["pair"].values):
+        y = ds[var].sel(pair=pair).values
+        err = ds[f"{var}_err"].sel(pair=pair).values
+        ok = np.isfinite(y)
+        ax.errorbar(N[ok], y[ok], yerr=np.where(np.isfinite(err[ok]), err[ok], 0),
+                    marker="os^"[k % 3], ms=3.5, capsize=2, label=str(pair))
+
+
 def plot_nw_vs_n(ds, ax=None):
     """N_w against N with error bars and the single-wave line N_w = N (Fig. 2a)."""
     ax = _axes(ax)
     N = ds["N"].values
-    for k, pair in enumerate(ds["pair"].values):
-        nw = ds["grains_per_wave"].sel(pair=pair).values
-        err = ds["grains_per_wave_err"].sel(pair=pair).values
-        ok = np.isfinite(nw)
-        ax.errorbar(N[ok], nw[ok], yerr=np.where(np.isfinite(err[ok]), err[ok], 0),
-                    marker="os^"[k % 3], ms=3.5, capsize=2, label=str(pair))
+    _errorbars_by_pair(ax, ds, "grains_per_wave")
     ax.plot(N, N, "k--", lw=0.8, label=r"$N_w = N$ (one wave)")
     ax.set_xscale("log")
     ax.set_yscale("log")
@@ -90,10 +96,7 @@ def plot_velocity_vs_n(ds, ax=None):
     """Average grain velocity against N with error bars (Fig. 2b)."""
     ax = _axes(ax)
     N = ds["N"].values
-    for k, pair in enumerate(ds["pair"].values):
-        v = ds["mean_velocity"].sel(pair=pair).values
-        err = ds["mean_velocity_err"].sel(pair=pair).values
-        ax.errorbar(N, v, yerr=err, marker="os^"[k % 3], ms=3.5, capsize=2, label=str(pair))
+    _errorbars_by_pair(ax, ds, "mean_velocity")
     ax.set_xscale("log")
     _n_ticks(ax, N)
     ax.set_xlabel(r"$N$")

@@ -415,7 +415,8 @@ def estimate_cost(mode: str, only=FIGURES, workers: int | None = None) -> str:
     hours = cost / 3600
     span = (f"{max(cost / 60, 1):.0f} minute(s)" if hours < 1 else f"{hours:.1f} hours")
     return (f"grainpipe: {mode} reproduction of {', '.join(only)}: expected about {span} "
-            f"on {w} worker(s) (an upper bound; small-mu corners can cost more). "
+            f"on {w} worker(s) (a rough estimate from typical collision rates; points at "
+            "small mu or nu near 1 can cost several times more). "
             "Interrupt at any time: rerunning the same command resumes.")
 
 
