@@ -138,3 +138,27 @@ def test_killed_sweep_resumes_to_the_same_dataset(tmp_path):
         assert _deterministic(a.load()).equals(_deterministic(b.load()))
         assert int(b["ok"].sum()) == 8
     assert not np.any([p.name.endswith(".tmp") for p in store.iterdir()])
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_interrupted_sweep_stops_keeps_points_and_says_how_to_resume(tmp_path, sig):
+    out = tmp_path / "i.nc"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "grainpipe", "sweep", "--mu", "0.2,0.4,0.6,0.8",
+         "--nu", "0.5,0.7,0.9", "--grains", "60", "--t-run", "300", "--workers", "2",
+         "--quiet", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True, start_new_session=True)
+    store = tmp_path / "i.nc.points"
+    deadline = time.time() + 60
+    while time.time() < deadline and len(list(store.glob("*.json"))) < 1:
+        time.sleep(0.05)
+    os.killpg(proc.pid, sig)  # like Ctrl-C in a terminal: the whole process group
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "rerun the same command to resume" in err and "Traceback" not in err
+    kept = len(list(store.glob("*.json")))
+    assert 1 <= kept < 12
+    assert not out.exists()
+    ps = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
+    assert str(out) not in ps, "sweep processes left behind"

@@ -318,6 +318,10 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     try:
         ds = run_sweep(spec, v["out"], workers=v["workers"], client=client,
                        progress=not args.quiet)
+    except KeyboardInterrupt:
+        sys.stderr.write(f"grainpipe: interrupted; finished points are kept in "
+                         f"{v['out']}.points/, rerun the same command to resume\n")
+        raise
     finally:
         if client is not None:
             client.close()

@@ -25,6 +25,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from .errors import GrainpipeError, ParameterError
+from .interrupt import check as check_interrupt
 
 __all__ = ["SweepSpec", "asymptotic_point", "measure_point", "parse_range", "point_key",
            "point_seed", "run_points", "run_sweep"]
@@ -176,25 +177,57 @@ def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | o
 
     try:
         if client is not None:
-            from distributed import as_completed
-
-            futures = {client.submit(_call, func, points[i], pure=False,
-                                     priority=-rank): i for rank, i in enumerate(todo)}
-            for fut in as_completed(futures):
-                finish(futures[fut], fut.result())
+            _run_dask(client, func, points, todo, finish)
         elif workers == 1 or len(todo) <= 1:
             for i in todo:
                 finish(i, _call(func, points[i]))
+                check_interrupt()
         else:
-            with ProcessPoolExecutor(max_workers=workers, initializer=_die_with_parent) as pool:
-                pending = {pool.submit(_call, func, points[i]): i for i in todo}
-                while pending:
-                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                    for fut in done:
-                        finish(pending.pop(fut), fut.result())
+            _run_pool(workers, func, points, todo, finish)
     finally:
         bar.close()
     return [entries[i] for i in range(len(points))]
+
+
+def _run_pool(workers, func, points, todo, finish) -> None:
+    """Local processes; on an interrupt the running points are abandoned (they were not
+    finished, so nothing is lost) and the workers stopped."""
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=_die_with_parent)
+    pending = {pool.submit(_call, func, points[i]): i for i in todo}
+    try:
+        while pending:
+            done, _ = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+            for fut in done:
+                finish(pending.pop(fut), fut.result())
+            check_interrupt()
+    except BaseException:
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            proc.terminate()
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
+
+
+def _run_dask(client, func, points, todo, finish) -> None:
+    """A Dask cluster; points are submitted expensive first (priority) and collected as
+    they finish."""
+    from distributed import wait as dask_wait
+
+    pending = {client.submit(_call, func, points[i], pure=False, priority=-rank): i
+               for rank, i in enumerate(todo)}
+    try:
+        while pending:
+            try:
+                done, _ = dask_wait(list(pending), timeout=0.5,
+                                    return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                done = []
+            for fut in done:
+                finish(pending.pop(fut), fut.result())
+            check_interrupt()
+    except BaseException:
+        client.cancel(list(pending))
+        raise
 
 
 def measure_point(mu: float, nu: float, N: int, rho: float = 100.0, g: float = 0.01,
