@@ -381,14 +381,15 @@ FIGURES = ("fig1", "fig2", "fig3", "fig4", "conclusion")
 
 
 def _point_cost(N: float, t_run: float, waves: bool = True) -> float:
-    """Rough CPU seconds of one measure_point (measured on this project's 2-core machine:
-    ~1e7 collisions per second, ~2 collisions per grain and time unit at rho = 100, wave
-    tracking ~3e-8 s per grain and snapshot plus 1e-4 s per snapshot)."""
+    """Rough CPU seconds of one measure_point, from this project's 2-core machine: ~1e7
+    collisions per second, ~2 collisions per grain and time unit at rho = 100, and wave
+    tracking (snapshots plus linking) ~1e-4 s + 3e-7 s per grain per snapshot (measured:
+    64 s for N = 3200 and 5e4 snapshots, of which 2 s were collisions)."""
     t_total = t_run + 400.0
     events = N * 2.0 * t_total / 2
     cost = events / 1e7
     if waves:
-        cost += (t_run / 0.1) * (3e-8 * N + 1e-4)
+        cost += (t_run / 0.1) * (3e-7 * N + 1e-4)
     return cost
 
 
