@@ -229,7 +229,10 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
         from .waves import WaveAnalysis
 
         wave_analysis = WaveAnalysis()
-        wave_analysis.start(sim, sample_dt or default_sample_dt(sim))
+        dt = sample_dt or default_sample_dt(sim)
+        ts = params.time_scale if math.isfinite(params.time_scale) else 1.0
+        # waves are tracked on every k-th sample, about every 0.25 natural time units
+        wave_analysis.start(sim, dt, stride=max(1, round(0.25 * ts / dt)))
         sinks.append(wave_analysis.feed)
 
     def on_chunk(chunk):

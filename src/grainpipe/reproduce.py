@@ -88,7 +88,7 @@ def compute_fig1(mode: Mode, progress: bool = False):
         t_start.append(sim.time)
         m = Measurement(sample_dt=0.1, histogram_bins=80)
         w = WaveAnalysis()
-        w.start(sim, 0.1)
+        w.start(sim, 0.1, stride=2)
         m.compute(sim, mode.fig1_measure, on_chunk=w.feed)
         overlap.append(m.two_populations["overlap"])
         nwaves.append(w.n_waves)
@@ -382,14 +382,14 @@ FIGURES = ("fig1", "fig2", "fig3", "fig4", "conclusion")
 
 def _point_cost(N: float, t_run: float, waves: bool = True) -> float:
     """Rough CPU seconds of one measure_point, from this project's 2-core machine: ~1e7
-    collisions per second, ~2 collisions per grain and time unit at rho = 100, and wave
-    tracking (snapshots plus linking) ~1e-4 s + 3e-7 s per grain per snapshot (measured:
-    64 s for N = 3200 and 5e4 snapshots, of which 2 s were collisions)."""
+    collisions per second, ~2 collisions per grain and time unit at rho = 100, snapshots
+    ~1e-8 s per grain, wave tracking ~1e-4 s + 3e-7 s per grain per tracked snapshot
+    (measured: 64 s for N = 3200 and 5e4 tracked snapshots, of which 2 s collisions)."""
     t_total = t_run + 400.0
     events = N * 2.0 * t_total / 2
     cost = events / 1e7
-    if waves:
-        cost += (t_run / 0.1) * (3e-7 * N + 1e-4)
+    if waves:  # snapshots every 0.1, tracking every 0.2
+        cost += (t_run / 0.1) * 1e-8 * N + (t_run / 0.2) * (3e-7 * N + 1e-4)
     return cost
 
 

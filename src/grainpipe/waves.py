@@ -309,7 +309,9 @@ class WaveAnalysis:
     Parameters
     ----------
     sample_dt : float, optional
-        Snapshot interval; default 0.1 natural time units (``1 / sqrt(rho g)``).
+        Snapshot interval; default 0.25 natural time units (``1 / sqrt(rho g)``): N_w
+        measured with 0.1 and 0.25 agree within errors for every system of docs/waves.md,
+        at 2.5 times less cost.
     gap_factor, min_size, min_turnover, window : see :class:`WaveTracker`
     min_lifetime : float, optional
         Default 10 natural time units.
@@ -338,11 +340,20 @@ class WaveAnalysis:
         ts = sim.params.time_scale
         return ts if math.isfinite(ts) else 1.0
 
-    def start(self, sim: Simulation, sample_dt: float | None = None) -> WaveTracker:
-        """Set up the tracker for ``sim`` (for feeding snapshots yourself)."""
+    def start(self, sim: Simulation, sample_dt: float | None = None,
+              stride: int = 1) -> WaveTracker:
+        """Set up the tracker for ``sim`` (for feeding snapshots yourself).
+
+        ``sample_dt`` is the interval of the snapshots that will be fed; with ``stride``
+        only every ``stride``-th of them is used (tracking costs more than sampling).
+        """
         p = sim.params
         ts = self._scale(sim)
-        self._dt = sample_dt or self.sample_dt or 0.1 * ts
+        self._dt = sample_dt or self.sample_dt or 0.25 * ts
+        if not isinstance(stride, int) or stride < 1:
+            raise ParameterError(f"stride must be an integer >= 1, got {stride!r}")
+        self._stride = stride
+        self._fed = 0
         self._N = p.N
         self._tracker = WaveTracker(
             p.N, p.L, p.d, gap_factor=self.gap_factor, min_size=self.min_size,
@@ -353,7 +364,10 @@ class WaveAnalysis:
 
     def feed(self, chunk) -> None:
         """Add a chunk of :class:`~grainpipe.simulation.Samples` with snapshots."""
-        self._tracker.update_many(chunk.time, chunk.positions)
+        first = (-self._fed) % self._stride
+        self._fed += len(chunk)
+        self._tracker.update_many(chunk.time[first::self._stride],
+                                  chunk.positions[first::self._stride])
 
     def compute(self, sim: Simulation, duration: float, *, progress=None) -> WaveAnalysis:
         """Run ``sim`` for ``duration``, tracking waves; returns ``self``."""
