@@ -56,6 +56,9 @@ def test_compiled_and_reference_cluster_search_agree():
     rng = np.random.default_rng(1)
     X = np.array([planted(t, rng) for t in np.arange(0, 5, 0.5)])
     X[3] = np.sort(rng.uniform(0, L, N))  # plus a uniform gas
+    # and real snapshots, where neighbouring clusters compete for the grains between them
+    sim = Simulation(Params(N=N, rho=N / L, mu=0.55, nu=0.65, seed=2)).run(100.0)
+    X = np.concatenate((X, sim.sample(0.5, 200, snapshots=True).positions))
     thr = 0.5 * L / N
     row, start, size, centre = clusters_batch(X, L, thr, 5, 0.0, 5)
     for r in range(X.shape[0]):
@@ -134,3 +137,25 @@ def test_bad_parameters():
         WaveTracker(10, 1.0, 0.0, min_lifetime=1.0, window=4)
     with pytest.raises(ParameterError, match="compute"):
         _ = WaveAnalysis().n_waves
+
+
+@pytest.mark.parametrize("mu,nu", [(0.3, 0.85), (0.55, 0.65), (0.8, 0.3)])
+def test_compiled_linking_equals_the_python_reference(mu, nu):
+    from wave_reference import ReferenceLinker
+
+    sim = Simulation(Params(N=200, rho=100, mu=mu, nu=nu, seed=5, t_c=1e-9)).run(200.0)
+    s = sim.sample(0.25, 2000, snapshots=True)
+    fast = WaveTracker(200, sim.params.L, 0.0, min_lifetime=10.0, memory=0.5)
+    for a in range(0, 2000, 333):  # chunks of odd size
+        fast.update_many(s.time[a:a + 333], s.positions[a:a + 333])
+    ref = ReferenceLinker(200, sim.params.L, 0.5)
+    for t, x in zip(s.time, s.positions, strict=True):
+        ref.update(float(t), *find_clusters(x, sim.params.L, fast.threshold, 5, 0.0, 5))
+    got, want = fast.tracks(), ref.tracks()
+    assert len(got) == len(want) > 50
+    for g, w in zip(got, want, strict=True):
+        assert (g["birth"], g["death"], g["turnover"]) == (w.birth, w.last, w.turnover)
+        assert g["mean_size"] == pytest.approx(w.size_sum / w.samples)
+        life = w.last - w.birth
+        if life > 0:
+            assert g["velocity"] == pytest.approx(w.displacement / life)

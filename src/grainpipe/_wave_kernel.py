@@ -32,6 +32,8 @@ def clusters_batch(X, L, threshold, min_size, d, window):
     rs = np.empty(N + 1, dtype=np.int64)
     re = np.empty(N + 1, dtype=np.int64)
     core = np.empty(N + 1, dtype=np.int64)
+    bef = np.empty(N + 1, dtype=np.int64)
+    aft = np.empty(N + 1, dtype=np.int64)
     k_out = 0
     w = 2 * h + 1
     for r in range(m):
@@ -90,9 +92,12 @@ def clusters_batch(X, L, threshold, min_size, d, window):
         # size test applies to the dense core
         for t in range(nf):
             core[t] = re[t] - rs[t] + 1
+        for t in range(nf):  # the sparse stretches around each run, before any growth
+            bef[t] = rs[t] - (re[t - 1] if t > 0 else re[nf - 1] - N)
+            aft[t] = (rs[t + 1] if t + 1 < nf else rs[0] + N) - re[t]
         for t in range(nf):
-            before = rs[t] - (re[t - 1] if t > 0 else re[nf - 1] - N)
-            after = (rs[t + 1] if t + 1 < nf else rs[0] + N) - re[t]
+            before = bef[t]
+            after = aft[t]
             for _ in range(min(h, before // 2)):
                 if gaps[(first + 1 + rs[t] - 1) % N] < threshold:
                     rs[t] -= 1
@@ -125,3 +130,126 @@ def clusters_batch(X, L, threshold, min_size, d, window):
             centre[k_out] = (acc_u / n) % L
             k_out += 1
     return row[:k_out], start[:k_out], size[:k_out], centre[:k_out]
+
+
+@njit(cache=True, inline="always")
+def _overlap(s1, n1, s2, n2, N):
+    """Grains shared by the cyclic label ranges [s1, s1+n1) and [s2, s2+n2)."""
+    shared = 0
+    for shift in (-N, 0, N):
+        lo = max(s1, s2 + shift)
+        hi = min(s1 + n1, s2 + shift + n2)
+        if hi > lo:
+            shared += hi - lo
+    return min(shared, n1, n2)
+
+
+@njit(cache=True)
+def link_batch(times, row, cstart, csize, ccentre, N, L, memory,
+               t_start, t_size, t_centre, t_birth, t_birth_index, t_last, t_last_index,
+               t_samples, t_size_sum, t_disp, t_turn, act, ist, fst):
+    """Link the clusters of a chunk of snapshots to tracks (see ``WaveTracker``).
+
+    ``times`` (m,) snapshot times; ``row, cstart, csize, ccentre``: the clusters of the
+    chunk from :func:`clusters_batch`. Track arrays ``t_*`` (capacity >= tracks so far +
+    clusters in the chunk) are updated in place; ``act`` lists the active tracks in order.
+    ``ist = [n_active, n_tracks, snapshot index]``, ``fst = [smallest snapshot interval]``.
+    """
+    m = times.shape[0]
+    n_act = ist[0]
+    n_tracks = ist[1]
+    index = ist[2]
+    dt_seen = fst[0]
+    cap_c = cstart.shape[0]
+    best_track = np.empty(cap_c, dtype=np.int64)
+    best_share = np.empty(cap_c, dtype=np.int64)
+    claim = np.empty(t_start.shape[0], dtype=np.int64)  # per active slot: cluster or -1
+    rstart = np.empty(t_start.shape[0], dtype=np.int64)
+    rsize = np.empty(t_start.shape[0], dtype=np.int64)
+    new_act = np.empty(act.shape[0], dtype=np.int64)
+    continued = np.zeros(cap_c, dtype=np.bool_)
+    a = 0
+    for r in range(m):
+        t = times[r]
+        b = a
+        while b < row.shape[0] and row[b] == r:
+            b += 1
+        # ranges of the active tracks
+        for q in range(n_act):
+            i = act[q]
+            gap = t - t_last[i]
+            if gap <= 1.5 * dt_seen:
+                rstart[q] = t_start[i]
+                rsize[q] = t_size[i]
+            else:
+                life = t_last[i] - t_birth[i]
+                rate = max(t_turn[i] / life, 0.0) if life > 0 else 0.0
+                tol = max(1, t_size[i] // 4)
+                rstart[q] = t_start[i] + np.int64(round(rate * gap)) - tol
+                rsize[q] = t_size[i] + 2 * tol
+        for j in range(a, b):
+            best_track[j] = -1
+            best_share[j] = 0
+            continued[j] = False
+            for q in range(n_act):
+                sh = _overlap(cstart[j], csize[j], rstart[q] % N, rsize[q], N)
+                if 2 * sh >= min(csize[j], t_size[act[q]]) and sh > best_share[j]:
+                    best_share[j] = sh
+                    best_track[j] = q
+        for q in range(n_act):
+            claim[q] = -1
+        for j in range(a, b):
+            q = best_track[j]
+            if q >= 0 and (claim[q] < 0 or best_share[j] > best_share[claim[q]]):
+                claim[q] = j
+        n_new = 0
+        for q in range(n_act):
+            i = act[q]
+            j = claim[q]
+            if j >= 0:
+                ds = (cstart[j] - t_start[i] + N // 2) % N - N // 2
+                dc = (ccentre[j] - t_centre[i] + L / 2) % L - L / 2
+                t_turn[i] += ds
+                t_disp[i] += dc
+                t_start[i] = cstart[j]
+                t_size[i] = csize[j]
+                t_centre[i] = ccentre[j]
+                t_last[i] = t
+                t_last_index[i] = index
+                t_samples[i] += 1
+                t_size_sum[i] += csize[j]
+                new_act[n_new] = i
+                n_new += 1
+                continued[j] = True
+            elif t - t_last[i] <= memory:
+                new_act[n_new] = i
+                n_new += 1
+        for j in range(a, b):
+            if not continued[j]:
+                i = n_tracks
+                n_tracks += 1
+                t_start[i] = cstart[j]
+                t_size[i] = csize[j]
+                t_centre[i] = ccentre[j]
+                t_birth[i] = t
+                t_birth_index[i] = index
+                t_last[i] = t
+                t_last_index[i] = index
+                t_samples[i] = 1
+                t_size_sum[i] = csize[j]
+                t_disp[i] = 0.0
+                t_turn[i] = 0
+                new_act[n_new] = i
+                n_new += 1
+        for q in range(n_new):
+            act[q] = new_act[q]
+        n_act = n_new
+        if index > 0:
+            dt_seen = min(dt_seen, t - fst[1])
+        fst[1] = t
+        index += 1
+        a = b
+    ist[0] = n_act
+    ist[1] = n_tracks
+    ist[2] = index
+    fst[0] = dt_seen

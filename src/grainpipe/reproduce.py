@@ -383,13 +383,13 @@ FIGURES = ("fig1", "fig2", "fig3", "fig4", "conclusion")
 def _point_cost(N: float, t_run: float, waves: bool = True) -> float:
     """Rough CPU seconds of one measure_point, from this project's 2-core machine: ~1e7
     collisions per second, ~2 collisions per grain and time unit at rho = 100, snapshots
-    ~1e-8 s per grain, wave tracking ~1e-4 s + 3e-7 s per grain per tracked snapshot
-    (measured: 64 s for N = 3200 and 5e4 tracked snapshots, of which 2 s collisions)."""
+    ~1e-8 s per grain, compiled wave tracking ~2e-5 s + 5e-8 s per grain per tracked
+    snapshot (measured: 1.2 s for N = 1600 and 1e4 snapshots, collisions included)."""
     t_total = t_run + 400.0
     events = N * 2.0 * t_total / 2
     cost = events / 1e7
     if waves:  # snapshots every 0.1, tracking every 0.2
-        cost += (t_run / 0.1) * 1e-8 * N + (t_run / 0.2) * (3e-7 * N + 1e-4)
+        cost += (t_run / 0.1) * 1e-8 * N + (t_run / 0.2) * (5e-8 * N + 2e-5)
     return cost
 
 

@@ -23,7 +23,6 @@ definition; infinite when no wave exists).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -122,33 +121,6 @@ def find_clusters(x: np.ndarray, L: float, threshold: float, min_size: int, d: f
     return start, size, centre
 
 
-def _overlap(s1: int, n1: int, s2: int, n2: int, N: int) -> int:
-    """Grains shared by the cyclic label ranges [s1, s1+n1) and [s2, s2+n2)."""
-    shared = 0
-    for shift in (-N, 0, N):
-        lo = max(s1, s2 + shift)
-        hi = min(s1 + n1, s2 + shift + n2)
-        if hi > lo:
-            shared += hi - lo
-    return min(shared, n1, n2)
-
-
-@dataclass
-class _Track:
-    id: int
-    birth: float
-    birth_index: int
-    start: int  # current lowest label
-    size: int
-    centre: float  # current wrapped centre
-    last: float = 0.0
-    last_index: int = 0
-    samples: int = 1
-    size_sum: float = 0.0
-    displacement: float = 0.0  # of the centre, unwrapped
-    turnover: int = 0  # grains that left at the bottom (net)
-
-
 class WaveTracker:
     """Streaming wave tracking; feed snapshots in time order with :meth:`update`.
 
@@ -192,114 +164,78 @@ class WaveTracker:
         self.gap_factor, self.min_size = gap_factor, min_size
         self.min_lifetime, self.min_turnover = float(min_lifetime), float(min_turnover)
         self.memory = float(memory)
-        self._dt_seen = math.inf
         self.times: list[float] = []
-        self._active: list[_Track] = []
-        self._done: list[_Track] = []
-        self._next_id = 0
+        self._ist = np.zeros(3, dtype=np.int64)  # active tracks, tracks, snapshots
+        self._fst = np.array([math.inf, math.nan])  # smallest interval, last time
+        self._cap = 0
+        self._grow(256)
+
+    _FIELDS = (("start", np.int64), ("size", np.int64), ("centre", np.float64),
+               ("birth", np.float64), ("birth_index", np.int64), ("last", np.float64),
+               ("last_index", np.int64), ("samples", np.int64), ("size_sum", np.float64),
+               ("disp", np.float64), ("turn", np.int64))
+
+    def _grow(self, need: int) -> None:
+        """Make room for ``need`` tracks (arrays doubled as required)."""
+        if need <= self._cap:
+            return
+        cap = max(need, 2 * self._cap)
+        n = int(self._ist[1])
+        for name, dtype in self._FIELDS:
+            new = np.zeros(cap, dtype=dtype)
+            if self._cap:
+                new[:n] = getattr(self, "_t_" + name)[:n]
+            setattr(self, "_t_" + name, new)
+        act = np.zeros(cap, dtype=np.int64)
+        if self._cap:
+            act[: int(self._ist[0])] = self._act[: int(self._ist[0])]
+        self._act = act
+        self._cap = cap
 
     def update(self, t: float, x: np.ndarray) -> None:
         """Add the snapshot ``x`` (wrapped positions by label) at time ``t``."""
-        self.update_clusters(t, *find_clusters(x, self.L, self.threshold, self.min_size,
-                                               self.d, self.window))
+        start, size, centre = find_clusters(x, self.L, self.threshold, self.min_size, self.d,
+                                            self.window)
+        self._link(np.array([float(t)]), np.zeros(start.size, dtype=np.int64), start, size,
+                   centre)
 
     def update_many(self, times: np.ndarray, X: np.ndarray) -> None:
-        """Add the snapshots ``X`` (shape (m, N)) at ``times`` (compiled cluster search)."""
+        """Add the snapshots ``X`` (shape (m, N)) at ``times`` (compiled search and links)."""
         from ._wave_kernel import clusters_batch
 
+        if len(times) == 0:
+            return
         row, start, size, centre = clusters_batch(
             np.ascontiguousarray(X, dtype=np.float64), float(self.L), float(self.threshold),
             int(self.min_size), float(self.d), int(self.window))
-        bounds = np.searchsorted(row, np.arange(len(times) + 1))
-        for r, t in enumerate(times):
-            a, b = bounds[r], bounds[r + 1]
-            self.update_clusters(float(t), start[a:b], size[a:b], centre[a:b])
+        self._link(np.asarray(times, dtype=np.float64), row, start, size, centre)
 
-    def update_clusters(self, t: float, start: np.ndarray, size: np.ndarray,
-                        centre: np.ndarray) -> None:
-        """Link the clusters of the snapshot at time ``t`` (see :func:`find_clusters`)."""
-        N, L = self.N, self.L
-        index = len(self.times)
-        self.times.append(float(t))
-        prev = self._active
-        # candidate links: clusters sharing grains with a track's label range. A track not
-        # seen in the last snapshot (dormant, for at most ``memory``) is matched against
-        # its range shifted by its turnover rate and widened by a quarter of its size.
-        best_for_new = [-1] * start.size
-        best_share = [0] * start.size
-        if prev:
-            ranges = []
-            for tr in prev:
-                gap = t - tr.last
-                if gap <= 1.5 * self._dt_seen:
-                    ranges.append((tr.start, tr.size))
-                else:
-                    life = tr.last - tr.birth
-                    rate = max(tr.turnover / life, 0.0) if life > 0 else 0.0
-                    tol = max(1, tr.size // 4)
-                    ranges.append((tr.start + round(rate * gap) - tol, tr.size + 2 * tol))
-            pstart = np.array([r[0] for r in ranges])
-            reach = max(r[1] for r in ranges)
-            for j in range(start.size):
-                near = np.flatnonzero(np.abs((pstart - start[j] + N // 2) % N - N // 2)
-                                      <= size[j] + reach)
-                for i in near:
-                    sh = _overlap(int(start[j]), int(size[j]), int(ranges[i][0]) % N,
-                                  ranges[i][1], N)
-                    # a link needs half of the smaller cluster in common (chance clusters
-                    # of a gas overlap a little, a wave keeps most of its members)
-                    if 2 * sh >= min(int(size[j]), prev[i].size) and sh > best_share[j]:
-                        best_share[j], best_for_new[j] = sh, int(i)
-        # each track continues into the new cluster sharing most with it; a cluster that
-        # shares most with an already claimed track (a split) starts a new track
-        claim: dict[int, int] = {}
-        for j, i in enumerate(best_for_new):
-            if i >= 0 and (i not in claim or best_share[j] > best_share[claim[i]]):
-                claim[i] = j
-        active = []
-        continued = set()
-        for i, tr in enumerate(prev):
-            if i in claim:
-                j = claim[i]
-                ds = (int(start[j]) - tr.start + N // 2) % N - N // 2
-                dc = (centre[j] - tr.centre + L / 2) % L - L / 2
-                tr.turnover += ds
-                tr.displacement += dc
-                tr.start, tr.size, tr.centre = int(start[j]), int(size[j]), float(centre[j])
-                tr.last, tr.last_index = float(t), index
-                tr.samples += 1
-                tr.size_sum += size[j]
-                active.append(tr)
-                continued.add(j)
-            elif t - tr.last <= self.memory:
-                active.append(tr)  # dormant
-            else:
-                self._done.append(tr)
-        for j in range(start.size):
-            if j not in continued:
-                active.append(_Track(self._next_id, float(t), index, int(start[j]),
-                                     int(size[j]), float(centre[j]), float(t), index, 1,
-                                     float(size[j])))
-                self._next_id += 1
-        self._active = active
-        if index > 0:
-            self._dt_seen = min(self._dt_seen, t - self.times[-2])
+    def _link(self, times, row, start, size, centre) -> None:
+        from ._wave_kernel import link_batch
+
+        self._grow(int(self._ist[1]) + start.size + 1)
+        link_batch(times, row, start, size, centre, self.N, float(self.L), self.memory,
+                   *(getattr(self, "_t_" + name) for name, _ in self._FIELDS), self._act,
+                   self._ist, self._fst)
+        self.times.extend(float(t) for t in times)
 
     def tracks(self):
-        """All tracks so far (ended and alive) as a list of dicts."""
+        """All tracks so far (ended and alive) as a list of dicts, by id (birth order)."""
         out = []
-        for tr in self._done + self._active:
-            life = tr.last - tr.birth
-            mean_size = tr.size_sum / tr.samples
+        for i in range(int(self._ist[1])):
+            birth, last = float(self._t_birth[i]), float(self._t_last[i])
+            life = last - birth
+            mean_size = float(self._t_size_sum[i] / self._t_samples[i])
+            turnover = int(self._t_turn[i])
             out.append({
-                "id": tr.id, "birth": tr.birth, "death": tr.last, "lifetime": life,
-                "birth_index": tr.birth_index, "death_index": tr.last_index,
-                "mean_size": mean_size, "turnover": tr.turnover,
-                "velocity": tr.displacement / life if life > 0 else math.nan,
+                "id": i, "birth": birth, "death": last, "lifetime": life,
+                "birth_index": int(self._t_birth_index[i]),
+                "death_index": int(self._t_last_index[i]),
+                "mean_size": mean_size, "turnover": turnover,
+                "velocity": float(self._t_disp[i]) / life if life > 0 else math.nan,
                 "is_wave": bool(life >= self.min_lifetime
-                                and tr.turnover >= self.min_turnover * mean_size),
+                                and turnover >= self.min_turnover * mean_size),
             })
-        out.sort(key=lambda r: r["id"])
         return out
 
 
