@@ -132,3 +132,22 @@ def test_killed_run_keeps_its_parts_and_recovers(tmp_path):
     assert ds.sizes["time"] >= 2 * 1
     with pytest.raises(RecordingError, match="nothing to recover"):
         recover_recording(path)
+
+
+def test_truncated_and_newer_recordings(tmp_path):
+    path = tmp_path / "rec.nc"
+    run_experiment(P, 10.0, 50.0, sample_dt=0.25, record=str(path), waves=False)
+    data = path.read_bytes()
+    cut = tmp_path / "cut.nc"
+    cut.write_bytes(data[: len(data) // 2])
+    with pytest.raises(RecordingError, match="damaged or not a netCDF"):
+        open_recording(cut)
+    import h5py
+
+    newer = tmp_path / "newer.nc"
+    newer.write_bytes(data)
+    with h5py.File(newer, "r+") as f:
+        f.attrs["format_version"] = 99
+    with pytest.raises(RecordingError, match="format version 99"):
+        open_recording(newer)
+    assert open_recording(path).attrs["complete"] == 1
