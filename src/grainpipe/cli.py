@@ -408,6 +408,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             _fail(str(exc), EXIT_COLLAPSE)
         except GrainpipeError as exc:
             _fail(str(exc))
+        except OSError as exc:  # unwritable or vanished paths, full disks
+            where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
+            _fail(f"{exc.strerror or exc}{where}")
         except KeyboardInterrupt:
             sys.stderr.write("grainpipe: interrupted\n")
             return 130

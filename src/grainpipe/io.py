@@ -126,8 +126,12 @@ class SnapshotRecorder:
         self._buffered = 0
         self._parts = 0
         self.rows = 0
-        self.parts_dir.mkdir()
-        (self.parts_dir / "attrs.json").write_text(json.dumps(self.attrs))
+        try:
+            self.parts_dir.mkdir()
+            (self.parts_dir / "attrs.json").write_text(json.dumps(self.attrs))
+        except OSError as exc:
+            raise RecordingError(f"cannot record to {str(self.path)!r}: {exc.strerror}") \
+                from None
 
     def append(self, samples: Samples) -> None:
         """Add a chunk; parts are written as they fill."""

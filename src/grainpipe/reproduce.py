@@ -440,7 +440,11 @@ def reproduce(out: str | Path, mode: str = "quick", *, only: tuple[str, ...] = F
                              f"{', '.join(FIGURES)}")
     m = MODES[mode]
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ParameterError(f"cannot create the output directory {str(out)!r}: "
+                             f"{exc.strerror}") from None
     store = out / "points" / mode
     written: dict[str, list[str]] = {}
     timings: dict[str, float] = {}

@@ -142,7 +142,11 @@ def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | o
     """
     points = list(points)
     store = Path(store)
-    store.mkdir(parents=True, exist_ok=True)
+    try:
+        store.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ParameterError(f"cannot create the point store {str(store)!r}: "
+                             f"{exc.strerror}") from None
     if workers is None:
         workers = os.cpu_count() or 1
     if not isinstance(workers, int) or workers < 1:
