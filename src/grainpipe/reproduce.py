@@ -166,7 +166,8 @@ def compute_fig3(mode: Mode, store: Path, workers: int | None = None,
                          cost=lambda p: p["nu"] / max(p["mu"], 0.05), progress=progress,
                          desc="fig3")
     keys = ["grains_per_wave", "grains_per_wave_err", "flow_rate", "flow_rate_err",
-            "n_waves", "wave_velocity", "mean_velocity", "collision_rate", "N_used"]
+            "n_waves", "wave_velocity", "mean_velocity", "collision_rate", "N_used",
+            "converged"]
     data = {k: np.full((len(grid), len(grid)), np.nan) for k in keys}
     regime = np.full((len(grid), len(grid)), "", dtype=object)
     for e in entries:
@@ -174,9 +175,9 @@ def compute_fig3(mode: Mode, store: Path, workers: int | None = None,
         i, j = grid.index(p["mu"]), grid.index(p["nu"])
         if e.get("ok"):
             r = e["result"]
+            defaults = {"N_used": p.get("N", np.nan), "converged": 1.0}
             for k in keys:
-                data[k][i, j] = r.get(k, p.get("N", np.nan)) if k == "N_used" else \
-                    r.get(k, np.nan)
+                data[k][i, j] = float(r.get(k, defaults.get(k, np.nan)))
             regime[i, j] = r.get("regime", "")
     ds = xr.Dataset({k: (("mu", "nu"), v) for k, v in data.items()},
                     coords={"mu": grid, "nu": grid},
