@@ -157,7 +157,8 @@ class Simulation:
         self.tc = np.zeros(N)
         self.tlast = np.full(N, -np.inf)
         self.side = np.zeros(N, dtype=np.int8)
-        self.qt, self.qk = _queue_arrays(P)
+        self.qt = np.empty(2 * P)
+        self.qk = np.empty(2 * P, dtype=np.int64)
         self.fs = np.zeros(K.NF)
         self.ic = np.zeros(K.NI, dtype=np.int64)
         self.recent = np.full(K.RECENT, -1, dtype=np.int64)
@@ -527,24 +528,7 @@ class Simulation:
                 raise CheckpointError(f"{what} (array {name!r} has shape {a.shape}, "
                                       f"dtype {a.dtype}; expected ({size},) of {dtype})")
             setattr(sim, name, np.ascontiguousarray(a))
-        sim.qt, sim.qk = _queue_arrays(P, sim.qt, sim.qk)
         return sim
-
-
-def _queue_arrays(P: int, qt: np.ndarray | None = None, qk: np.ndarray | None = None):
-    """Times and pair indices of the tournament tree, interleaved in one buffer.
-
-    ``qt`` and ``qk`` are strided views of the same memory: node ``i``'s time and index
-    share a cache line, which halves the cache misses of a walk to the root when the tree
-    outgrows the caches (large N). Optional ``qt``, ``qk`` are copied in.
-    """
-    raw = np.empty(4 * P, dtype=np.int64)
-    times = raw.view(np.float64)[0::2]
-    index = raw[1::2]
-    if qt is not None:
-        times[:] = qt
-        index[:] = qk
-    return times, index
 
 
 def _time(name: str, value) -> float:
