@@ -452,8 +452,13 @@ def sample(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
                 ddt = t - tc[i]
                 vi = v[i] - g * ddt
                 if k < nsnap:
-                    xi = (x[i] + ddt * (v[i] - 0.5 * g * ddt)) % L
-                    snap_x[k, i] = xi if xi < L else 0.0
+                    xi = x[i] + ddt * (v[i] - 0.5 * g * ddt)
+                    xi -= L * math.floor(xi / L)  # cheaper than fmod; frame is near [0, L)
+                    if xi >= L:
+                        xi -= L
+                    elif xi < 0.0:
+                        xi += L
+                    snap_x[k, i] = xi if 0.0 <= xi < L else 0.0
                     snap_v[k, i] = vi
                     snap_side[k, i] = side[i]
                 if nbins > 0:
