@@ -198,44 +198,19 @@ def _rebase(te, x, v, tc, tlast, qt, fs, ic, N, L, g):
 
 
 @njit(cache=True)
-def advance(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
-            t_until, max_events, log_t, log_k, log_va, log_vb):
-    """Process collisions in time order up to absolute time ``t_until``.
+def _loop(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
+          t_until, max_events, log_t, log_k, log_va, log_vb,
+          t_start, dt, k0, n_samples, win_lo, win_len, x_cross,
+          out_t, out_p, out_s2, out_ev, out_cnt, out_cross,
+          snap_x, snap_v, snap_side, hist, hist_lo, hist_hi):
+    """The event loop of :func:`advance` and :func:`sample` (see those).
 
-    Parameters
-    ----------
-    x, v, tc, tlast : float64 arrays, shape (N,)
-        Grain positions, velocities, clocks and last-collision times (local time).
-    side : int8 array, shape (N,)
-        Side of each grain's last collision: -1 with the grain below, +1 with the grain
-        above, 0 none yet.
-    qt, qk : float64 / int64 arrays, shape (2P,)
-        Tournament tree of predicted pair collisions.
-    fs, ic : float64 array (NF,), int64 array (NI,)
-        Scalar state (see the ``F_*`` and ``I_*`` indices).
-    recent : int64 array (RECENT,)
-        Ring of the pairs of the latest collisions (diagnostics).
-    pf : float64 array (NPF,)
-        ``L, g, d, mu, nu, t_c`` (``t_c = 0``: TC model off) and the collapse ratio: a
-        block spanning less than it times the mean span of the earlier blocks is a collapse.
-    pi : int64 array (NPI,)
-        Collisions between rebases; collisions per collapse-detection block.
-    t_until : float
-        Absolute time to stop at (may be ``inf`` when ``max_events`` bounds the call).
-    max_events : int
-        Stop after this many collisions in this call.
-    log_t, log_k, log_va, log_vb : arrays
-        If non-empty, the first collisions of this call are logged there: absolute time,
-        pair index, pre-collision velocities of the upper (a) and lower (b) grain.
+    With ``n_samples = 0`` it stops at ``t_until``; otherwise it observes at the sample
+    times and stops after the last one. One loop serves both: a call of the event loop
+    per sample cost 0.18 µs a call even when no collision was due (measured), and an
+    event step factored into a separate (inlined) function made the event loop 3x slower.
 
-    Returns
-    -------
-    status : int
-        ``REACHED_TIME`` (the current time is then ``t_until``), ``REACHED_MAX_EVENTS``,
-        ``COLLAPSE`` or ``NO_MORE_EVENTS`` (the current time is then that of the last
-        collision).
-    n : int
-        Collisions processed in this call.
+    Returns ``(status, collisions, samples taken)``.
     """
     L = pf[P_L]
     g = pf[P_G]
@@ -250,7 +225,13 @@ def advance(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
     P = qt.shape[0] // 2
     nlog = log_t.shape[0]
     tcm = t_c > 0.0
-    t_loc = (t_until - fs[F_EPOCH_HI]) - fs[F_EPOCH_LO]
+    sampling = n_samples > 0
+    nsnap = snap_x.shape[0]
+    nbins = hist.shape[1]
+    width = (hist_hi - hist_lo) / nbins if nbins > 0 else 1.0
+    ks = 0
+    t_target = t_start + k0 * dt if sampling else t_until
+    t_loc = (t_target - fs[F_EPOCH_HI]) - fs[F_EPOCH_LO]
     n = 0
     status = REACHED_TIME
     while True:
@@ -261,7 +242,49 @@ def advance(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
         if te > t_loc:
             if t_loc > fs[F_TNOW]:
                 fs[F_TNOW] = t_loc
-            break
+            if not sampling:
+                break
+            k = ks
+            t = fs[F_TNOW]
+            dtp = t - fs[F_TP]
+            out_t[k] = fs[F_EPOCH_HI] + (fs[F_EPOCH_LO] + t)
+            out_p[k] = fs[F_P] - N * g * dtp
+            out_s2[k] = fs[F_S2] + dtp * (N * g * g * dtp - 2.0 * g * fs[F_P])
+            out_ev[k] = ic[I_EVENTS]
+            out_cnt[k] = window_count(t, x, v, tc, g, L, win_lo, win_len)
+            out_cross[k] = crossing_count(t, x, v, tc, g, L, x_cross, ic[I_SHIFTS])
+            if k < nsnap or nbins > 0:
+                for i in range(N):
+                    ddt = t - tc[i]
+                    vi = v[i] - g * ddt
+                    if k < nsnap:
+                        xi = x[i] + ddt * (v[i] - 0.5 * g * ddt)
+                        xi -= L * math.floor(xi / L)  # cheaper than fmod; frame is near [0, L)
+                        if xi >= L:
+                            xi -= L
+                        elif xi < 0.0:
+                            xi += L
+                        snap_x[k, i] = xi if 0.0 <= xi < L else 0.0
+                        snap_v[k, i] = vi
+                        snap_side[k, i] = side[i]
+                    if nbins > 0:
+                        f = (vi - hist_lo) / width
+                        j = 0
+                        if f >= nbins:
+                            j = nbins - 1
+                        elif f > 0:
+                            j = int(f)
+                        hist[0, j] += 1
+                        if side[i] < 0:
+                            hist[1, j] += 1
+                        elif side[i] > 0:
+                            hist[2, j] += 1
+            ks += 1
+            if ks >= n_samples:
+                break
+            t_target = t_start + (k0 + ks) * dt
+            t_loc = (t_target - fs[F_EPOCH_HI]) - fs[F_EPOCH_LO]
+            continue
         if te == np.inf:
             status = NO_MORE_EVENTS
             break
@@ -340,7 +363,58 @@ def advance(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
         ic[I_SINCE_REBASE] += 1
         if ic[I_SINCE_REBASE] >= rebase_every or xb < -2.0 * L or xb > 4.0 * L:
             _rebase(te, x, v, tc, tlast, qt, fs, ic, N, L, g)
-            t_loc = (t_until - fs[F_EPOCH_HI]) - fs[F_EPOCH_LO]
+            t_loc = (t_target - fs[F_EPOCH_HI]) - fs[F_EPOCH_LO]
+    return status, n, ks
+
+
+@njit(cache=True)
+def advance(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
+            t_until, max_events, log_t, log_k, log_va, log_vb):
+    """Process collisions in time order up to absolute time ``t_until``.
+
+    Parameters
+    ----------
+    x, v, tc, tlast : float64 arrays, shape (N,)
+        Grain positions, velocities, clocks and last-collision times (local time).
+    side : int8 array, shape (N,)
+        Side of each grain's last collision: -1 with the grain below, +1 with the grain
+        above, 0 none yet.
+    qt, qk : float64 / int64 arrays, shape (2P,)
+        Tournament tree of predicted pair collisions.
+    fs, ic : float64 array (NF,), int64 array (NI,)
+        Scalar state (see the ``F_*`` and ``I_*`` indices).
+    recent : int64 array (RECENT,)
+        Ring of the pairs of the latest collisions (diagnostics).
+    pf : float64 array (NPF,)
+        ``L, g, d, mu, nu, t_c`` (``t_c = 0``: TC model off) and the collapse ratio: a
+        block spanning less than it times the mean span of the earlier blocks is a collapse.
+    pi : int64 array (NPI,)
+        Collisions between rebases; collisions per collapse-detection block.
+    t_until : float
+        Absolute time to stop at (may be ``inf`` when ``max_events`` bounds the call).
+    max_events : int
+        Stop after this many collisions in this call.
+    log_t, log_k, log_va, log_vb : arrays
+        If non-empty, the first collisions of this call are logged there: absolute time,
+        pair index, pre-collision velocities of the upper (a) and lower (b) grain.
+
+    Returns
+    -------
+    status : int
+        ``REACHED_TIME`` (the current time is then ``t_until``), ``REACHED_MAX_EVENTS``,
+        ``COLLAPSE`` or ``NO_MORE_EVENTS`` (the current time is then that of the last
+        collision).
+    n : int
+        Collisions processed in this call.
+    """
+    z1 = np.zeros(0)
+    z1i = np.zeros(0, dtype=np.int64)
+    z2 = np.zeros((0, 0))
+    status, n, _ = _loop(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
+                         t_until, max_events, log_t, log_k, log_va, log_vb,
+                         0.0, 0.0, 0, 0, 0.0, 1.0, 0.0, z1, z1, z1, z1i, z1i, z1i,
+                         z2, z2, np.zeros((0, 0), dtype=np.int8),
+                         np.zeros((3, 0), dtype=np.int64), 0.0, 1.0)
     return status, n
 
 
@@ -426,54 +500,14 @@ def sample(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
     k : int
         Samples taken.
     """
-    N = x.shape[0]
-    L = pf[P_L]
-    g = pf[P_G]
-    nsnap = snap_x.shape[0]
-    nbins = hist.shape[1]
-    width = (hist_hi - hist_lo) / nbins if nbins > 0 else 1.0
-    e0 = log0 = np.zeros(0)
+    e0 = np.zeros(0)
     i0 = np.zeros(0, dtype=np.int64)
-    for k in range(n):
-        status, _ = advance(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
-                            t_start + (k0 + k) * dt, np.int64(2**62), log0, i0, e0, e0)
-        if status != REACHED_TIME:
-            return status, k
-        t = fs[F_TNOW]
-        dtp = t - fs[F_TP]
-        out_t[k] = fs[F_EPOCH_HI] + (fs[F_EPOCH_LO] + t)
-        out_p[k] = fs[F_P] - N * g * dtp
-        out_s2[k] = fs[F_S2] + dtp * (N * g * g * dtp - 2.0 * g * fs[F_P])
-        out_ev[k] = ic[I_EVENTS]
-        out_cnt[k] = window_count(t, x, v, tc, g, L, win_lo, win_len)
-        out_cross[k] = crossing_count(t, x, v, tc, g, L, x_cross, ic[I_SHIFTS])
-        if k < nsnap or nbins > 0:
-            for i in range(N):
-                ddt = t - tc[i]
-                vi = v[i] - g * ddt
-                if k < nsnap:
-                    xi = x[i] + ddt * (v[i] - 0.5 * g * ddt)
-                    xi -= L * math.floor(xi / L)  # cheaper than fmod; frame is near [0, L)
-                    if xi >= L:
-                        xi -= L
-                    elif xi < 0.0:
-                        xi += L
-                    snap_x[k, i] = xi if 0.0 <= xi < L else 0.0
-                    snap_v[k, i] = vi
-                    snap_side[k, i] = side[i]
-                if nbins > 0:
-                    f = (vi - hist_lo) / width
-                    j = 0
-                    if f >= nbins:
-                        j = nbins - 1
-                    elif f > 0:
-                        j = int(f)
-                    hist[0, j] += 1
-                    if side[i] < 0:
-                        hist[1, j] += 1
-                    elif side[i] > 0:
-                        hist[2, j] += 1
-    return REACHED_TIME, n
+    status, _, k = _loop(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
+                         np.inf, np.int64(2**62), e0, i0, e0, e0,
+                         t_start, dt, k0, n, win_lo, win_len, x_cross,
+                         out_t, out_p, out_s2, out_ev, out_cnt, out_cross,
+                         snap_x, snap_v, snap_side, hist, hist_lo, hist_hi)
+    return status, k
 
 
 @njit(cache=True)
