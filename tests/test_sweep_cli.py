@@ -114,8 +114,8 @@ def test_dask_local_cluster_gives_the_same_dataset(tmp_path):
 
 @pytest.mark.timeout(300)
 def test_killed_sweep_resumes_to_the_same_dataset(tmp_path):
-    argv = [sys.executable, "-m", "grainpipe", "sweep", "--mu", "0.2,0.4,0.6,0.8",
-            "--nu", "0.5,0.9", "--grains", "60", "--t-run", "200", "--workers", "2",
+    argv = [sys.executable, "-m", "grainpipe", "sweep", "--mu", "0.2,0.3,0.4,0.5,0.6,0.8",
+            "--nu", "0.5,0.9", "--grains", "100", "--t-run", "400", "--workers", "2",
             "--quiet"]
     ref = tmp_path / "ref.nc"
     subprocess.run([*argv, "--out", str(ref)], check=True, capture_output=True)
@@ -132,11 +132,11 @@ def test_killed_sweep_resumes_to_the_same_dataset(tmp_path):
     ps = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
     assert str(out) not in ps, "orphaned sweep workers"
     done_before = len(list(store.glob("*.json")))
-    assert 2 <= done_before < 8, done_before
+    assert 2 <= done_before < 12, done_before
     subprocess.run([*argv, "--out", str(out)], check=True, capture_output=True)
     with xr.open_dataset(ref) as a, xr.open_dataset(out) as b:
         assert _deterministic(a.load()).equals(_deterministic(b.load()))
-        assert int(b["ok"].sum()) == 8
+        assert int(b["ok"].sum()) == 12
     assert not np.any([p.name.endswith(".tmp") for p in store.iterdir()])
 
 
@@ -146,7 +146,7 @@ def test_interrupted_sweep_stops_keeps_points_and_says_how_to_resume(tmp_path, s
     out = tmp_path / "i.nc"
     proc = subprocess.Popen(
         [sys.executable, "-m", "grainpipe", "sweep", "--mu", "0.2,0.4,0.6,0.8",
-         "--nu", "0.5,0.7,0.9", "--grains", "60", "--t-run", "300", "--workers", "2",
+         "--nu", "0.5,0.7,0.9", "--grains", "100", "--t-run", "400", "--workers", "2",
          "--quiet", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
         text=True, start_new_session=True)
     store = tmp_path / "i.nc.points"

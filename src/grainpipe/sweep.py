@@ -17,6 +17,7 @@ import traceback
 import zlib
 from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -26,6 +27,7 @@ from tqdm.auto import tqdm
 
 from .errors import GrainpipeError, ParameterError
 from .interrupt import check as check_interrupt
+from .interrupt import requested as interrupt_requested
 
 __all__ = ["SweepSpec", "asymptotic_point", "measure_point", "parse_range", "point_key",
            "point_seed", "run_points", "run_sweep"]
@@ -73,11 +75,16 @@ def _decode(result: dict) -> dict:
 
 
 def _die_with_parent() -> None:
-    """Pool initializer: on Linux, a worker is killed when the sweep process dies (even by
-    kill -9), instead of lingering as an orphan."""
+    """Pool initializer. Interrupts are the parent's business: a worker ignores Ctrl-C
+    (the parent stops the pool) and dies quietly on SIGTERM, instead of inheriting the
+    parent's handler; and, on Linux, it is killed when the sweep process dies (even by
+    kill -9) instead of lingering as an orphan."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     try:
         import ctypes
-        import signal
 
         libc = ctypes.CDLL("libc.so.6", use_errno=True)
         libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
@@ -202,7 +209,15 @@ def _run_pool(workers, func, points, todo, finish) -> None:
         while pending:
             done, _ = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
             for fut in done:
-                finish(pending.pop(fut), fut.result())
+                try:
+                    result = fut.result()
+                except BrokenProcessPool:
+                    if interrupt_requested():  # SIGTERM to the group reached the workers
+                        raise KeyboardInterrupt from None
+                    raise GrainpipeError(
+                        "a worker process died (killed, or out of memory?); the finished "
+                        "points are kept, rerun the same command to resume") from None
+                finish(pending.pop(fut), result)
             check_interrupt()
     except BaseException:
         for proc in list(getattr(pool, "_processes", {}).values()):
