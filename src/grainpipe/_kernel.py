@@ -226,6 +226,7 @@ def _loop(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
     nlog = log_t.shape[0]
     tcm = t_c > 0.0
     sampling = n_samples > 0
+    hints = np.full(4, N // 2, dtype=np.int64)  # the searches' previous answers
     nsnap = snap_x.shape[0]
     nbins = hist.shape[1]
     width = (hist_hi - hist_lo) / nbins if nbins > 0 else 1.0
@@ -251,8 +252,9 @@ def _loop(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
             out_p[k] = fs[F_P] - N * g * dtp
             out_s2[k] = fs[F_S2] + dtp * (N * g * g * dtp - 2.0 * g * fs[F_P])
             out_ev[k] = ic[I_EVENTS]
-            out_cnt[k] = window_count(t, x, v, tc, g, L, win_lo, win_len)
-            out_cross[k] = crossing_count(t, x, v, tc, g, L, x_cross, ic[I_SHIFTS])
+            out_cnt[k] = _window_count_near(t, x, v, tc, g, L, win_lo, win_len, hints)
+            out_cross[k] = _crossing_count_near(t, x, v, tc, g, L, x_cross, ic[I_SHIFTS],
+                                                hints)
             if k < nsnap or nbins > 0:
                 for i in range(N):
                     ddt = t - tc[i]
@@ -440,6 +442,53 @@ def _below(z, t, x, v, tc, g):
         else:
             hi = mid
     return lo
+
+
+@njit(cache=True)
+def _below_near(z, t, x, v, tc, g, hints, slot):
+    """:func:`_below` when the answer is probably ``hints[slot]`` or a neighbour of it.
+
+    Between two samples a window edge moves past a grain or two at most, so the previous
+    answer is checked first (two lazy positions, branches that predict well) and its
+    neighbours next; anything else falls back to the binary search. Same result as
+    :func:`_below` for sorted positions.
+    """
+    N = x.shape[0]
+    h = hints[slot]
+    for c in (h, h + 1, h - 1):
+        if 0 <= c <= N and (c == 0 or _pos(c - 1, t, x, v, tc, g) < z) \
+                and (c == N or _pos(c, t, x, v, tc, g) >= z):
+            hints[slot] = c
+            return c
+    c = _below(z, t, x, v, tc, g)
+    hints[slot] = c
+    return c
+
+
+@njit(cache=True)
+def _window_count_near(t, x, v, tc, g, L, lo, length, hints):
+    y0 = _pos(0, t, x, v, tc, g)
+    a = lo + L * math.ceil((y0 - lo) / L)
+    if a < y0:
+        a += L
+    elif a >= y0 + L:
+        a -= L
+    top = y0 + L
+    b = a + length
+    if b > top:  # the window straddles the top of the frame: two pieces
+        return (x.shape[0] - _below_near(a, t, x, v, tc, g, hints, 0)
+                + _below_near(b - L, t, x, v, tc, g, hints, 2))
+    return (_below_near(b, t, x, v, tc, g, hints, 1)
+            - _below_near(a, t, x, v, tc, g, hints, 0))
+
+
+@njit(cache=True)
+def _crossing_count_near(t, x, v, tc, g, L, x0, shifts, hints):
+    N = x.shape[0]
+    y0 = _pos(0, t, x, v, tc, g)
+    m = math.floor((y0 - x0) / L)
+    above = N - _below_near(x0 + (m + 1) * L, t, x, v, tc, g, hints, 3)
+    return np.int64(N * m + above) - N * shifts
 
 
 @njit(cache=True)
