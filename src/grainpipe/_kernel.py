@@ -467,6 +467,7 @@ def _below_near(z, t, x, v, tc, g, hints, slot):
 
 @njit(cache=True)
 def _window_count_near(t, x, v, tc, g, L, lo, length, hints):
+    """:func:`window_count`, its searches started from ``hints`` (slots 0-2)."""
     y0 = _pos(0, t, x, v, tc, g)
     a = lo + L * math.ceil((y0 - lo) / L)
     if a < y0:
@@ -484,6 +485,7 @@ def _window_count_near(t, x, v, tc, g, L, lo, length, hints):
 
 @njit(cache=True)
 def _crossing_count_near(t, x, v, tc, g, L, x0, shifts, hints):
+    """:func:`crossing_count`, its search started from ``hints`` (slot 3)."""
     N = x.shape[0]
     y0 = _pos(0, t, x, v, tc, g)
     m = math.floor((y0 - x0) / L)
@@ -497,18 +499,8 @@ def window_count(t, x, v, tc, g, L, lo, length):
 
     ``0 <= lo < L`` and ``0 < length <= L``. O(log N).
     """
-    y0 = _pos(0, t, x, v, tc, g)
-    a = lo + L * math.ceil((y0 - lo) / L)
-    if a < y0:
-        a += L
-    elif a >= y0 + L:
-        a -= L
-    top = y0 + L
-    b = a + length
-    n = _below(min(b, top), t, x, v, tc, g) - _below(a, t, x, v, tc, g)
-    if b > top:
-        n += _below(b - L, t, x, v, tc, g)
-    return n
+    return _window_count_near(t, x, v, tc, g, L, lo, length,
+                              np.full(4, x.shape[0] // 2, dtype=np.int64))
 
 
 @njit(cache=True)
@@ -518,11 +510,8 @@ def crossing_count(t, x, v, tc, g, L, x0, shifts):
     Its decrease between two times is the net number of grains that crossed the
     cross-section ``x0`` downwards. O(log N): all frame positions lie in one period.
     """
-    N = x.shape[0]
-    y0 = _pos(0, t, x, v, tc, g)
-    m = math.floor((y0 - x0) / L)
-    above = N - _below(x0 + (m + 1) * L, t, x, v, tc, g)
-    return np.int64(N * m + above) - N * shifts
+    return _crossing_count_near(t, x, v, tc, g, L, x0, shifts,
+                                np.full(4, x.shape[0] // 2, dtype=np.int64))
 
 
 @njit(cache=True)

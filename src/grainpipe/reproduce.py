@@ -22,7 +22,7 @@ from .errors import ParameterError
 from .io import metadata
 from .params import Params
 from .simulation import Simulation
-from .sweep import asymptotic_point, measure_point, point_seed, run_points
+from .sweep import asymptotic_point, make_dir, measure_point, point_seed, run_points
 
 __all__ = ["FIG1_PAIRS", "MODES", "Mode", "compute_conclusion", "compute_fig1",
            "compute_fig2", "compute_fig3", "compute_fig4", "reproduce"]
@@ -440,12 +440,7 @@ def reproduce(out: str | Path, mode: str = "quick", *, only: tuple[str, ...] = F
         raise ParameterError(f"unknown figure(s) {', '.join(sorted(bad))}; allowed: "
                              f"{', '.join(FIGURES)}")
     m = MODES[mode]
-    out = Path(out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ParameterError(f"cannot create the output directory {str(out)!r}: "
-                             f"{exc.strerror}") from None
+    out = make_dir(out, "the output directory")
     store = out / "points" / mode
     written: dict[str, list[str]] = {}
     timings: dict[str, float] = {}

@@ -33,6 +33,16 @@ __all__ = ["SweepSpec", "asymptotic_point", "measure_point", "parse_range", "poi
            "point_seed", "run_points", "run_sweep"]
 
 
+def make_dir(path: str | os.PathLike, what: str) -> Path:
+    """Create ``path`` (and parents) or raise a ParameterError naming ``what`` and why."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ParameterError(f"cannot create {what} {str(path)!r}: {exc.strerror}") from None
+    return path
+
+
 def point_key(point: dict[str, Any]) -> str:
     """A file-name-safe key determined by the point's parameters."""
     text = json.dumps(point, sort_keys=True, default=float)
@@ -148,12 +158,7 @@ def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | o
         One entry per point, in the order given: ``{"point", "ok", "result" | "error"}``.
     """
     points = list(points)
-    store = Path(store)
-    try:
-        store.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ParameterError(f"cannot create the point store {str(store)!r}: "
-                             f"{exc.strerror}") from None
+    store = make_dir(store, "the point store")
     if workers is None:
         workers = os.cpu_count() or 1
     if not isinstance(workers, int) or workers < 1:
