@@ -7,7 +7,7 @@ import pytest
 
 import grainpipe
 
-ALLOWED = {"__future__", "math", "numpy", "numba"}
+ALLOWED = {"__future__", "math", "numpy", "numba", "llvmlite"}  # llvmlite: numba's LLVM layer
 
 
 @pytest.mark.parametrize("module", ["_kernel.py", "_wave_kernel.py"])

@@ -133,3 +133,18 @@ def test_inconsistent_arrays_are_rejected(tmp_path):
     np.savez(bad, **arrays)
     with pytest.raises(CheckpointError, match="array 'x'"):
         Simulation.load(bad)
+
+
+def test_version_1_checkpoints_still_load():
+    """A checkpoint written by grainpipe 0.1.0 (binary-tree queue, format version 1)
+    resumes with the future that version computed (stored next to it)."""
+    from pathlib import Path
+    data = Path(__file__).with_name("data")
+    sim = Simulation.load(data / "checkpoint_v1.gpck")
+    log = sim.record_events(2000)
+    with np.load(data / "checkpoint_v1_future.npz") as z:
+        np.testing.assert_array_equal(log.time, z["time"])
+        np.testing.assert_array_equal(log.pair, z["pair"])
+        np.testing.assert_array_equal(log.v_upper, z["v_upper"])
+        np.testing.assert_array_equal(sim.positions, z["positions"])
+        np.testing.assert_array_equal(sim.velocities, z["velocities"])

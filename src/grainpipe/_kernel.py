@@ -16,10 +16,15 @@ Every grain carries a lazy clock: ``(x[i], v[i])`` hold its state at local time
 ``v[i] - g dt``, ``dt = t - tc[i]``. Gravity is common to all grains, so the gap of a
 pair changes linearly in time and collision times are exact divisions.
 
-The event queue is a tournament tree over the ``N`` pairs: ``P`` (a power of two >= N)
-leaves at ``qt[P + j]`` (predicted collision time of pair ``j``, local, ``inf`` if none)
-and ``qk[P + j] = j``; each internal node ``i`` holds the earlier of its children
-``2i, 2i+1`` (ties to the left), so the root ``qt[1], qk[1]`` is the next event.
+The event queue is a tournament tree of branching ``B = 8`` over the ``N`` pairs, stored
+level by level in one array ``qt`` (level offsets ``qo``, see :func:`tree_layout`): the
+leaves ``qt[j]``, ``j < N``, are the predicted collision times of pair ``j`` (local time,
+``inf`` if none); each slot of a higher level holds the earliest time of its 8 children
+(one 64-byte cache line), and ``qk[slot - qo[1]]`` the pair it belongs to (ties to the
+lowest pair), so the root (the last slot) is the next event. After a collision the three
+changed leaves are adjacent and are fixed in one walk up the tree. For large ``N`` the
+kernel retires the colliding pair first, so that the root names the runner-up, and
+prefetches that pair's grains and queue lines while it processes the collision.
 
 Every ``rebase_every`` collisions, and whenever a colliding grain has drifted out of
 ``[-2L, 4L]``, the time origin moves to the current event and all positions move by a
@@ -33,7 +38,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
 
 # float scalars ``fs``
 F_TNOW = 0  # current local time
@@ -51,8 +58,8 @@ NF = 12
 # model parameters ``pf`` and engine settings ``pi``
 P_L, P_G, P_D, P_MU, P_NU, P_TC, P_RATIO = range(7)
 NPF = 7
-Q_REBASE, Q_BLOCK = range(2)
-NPI = 2
+Q_REBASE, Q_BLOCK, Q_PREFETCH = range(3)
+NPI = 3
 
 # integer scalars ``ic``
 I_EVENTS = 0  # collisions processed
@@ -65,6 +72,7 @@ I_REBASES = 6  # number of rebases
 I_RECENT = 7  # write position in the ``recent`` ring
 NI = 8
 
+B = 8  # branching of the event queue: 8 sibling times fill one 64-byte cache line
 RECENT = 32  # pairs of the most recent collisions kept for collapse diagnostics
 
 # status codes returned by ``advance``
@@ -74,12 +82,67 @@ COLLAPSE = 2
 NO_MORE_EVENTS = 3
 
 
-def tree_size(N: int) -> int:
-    """Number of leaves ``P`` of the tournament tree: the smallest power of two >= N."""
-    P = 1
-    while P < N:
-        P *= 2
-    return P
+@intrinsic
+def _prefetch(typingctx, arr, idx):
+    """Hint the CPU to fetch the cache line of ``arr[idx]`` (no effect on results; an
+    index out of bounds is harmless: prefetches never fault)."""
+    if not isinstance(arr, types.Array) or not isinstance(idx, types.Integer):
+        return None
+
+    def codegen(context, builder, sig, args):
+        ary = context.make_array(sig.args[0])(context, builder, args[0])
+        i8p = ir.IntType(8).as_pointer()
+        i32 = ir.IntType(32)
+        fn = builder.module.declare_intrinsic(
+            "llvm.prefetch", fnty=ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]))
+        ptr = builder.bitcast(builder.gep(ary.data, [args[1]]), i8p)
+        builder.call(fn, [ptr, ir.Constant(i32, 0), ir.Constant(i32, 3), ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return types.void(arr, idx), codegen
+
+
+def tree_layout(N: int) -> np.ndarray:
+    """Level offsets of the event queue of ``N`` pairs (see the module docstring).
+
+    Level 0 (the leaves, one per pair) starts at offset 0; each level is padded to a
+    multiple of ``B`` slots so that every group of ``B`` siblings fills one cache line; the
+    last level is the root (one slot). Returns ``offsets``: ``offsets[l] .. offsets[l+1]``
+    are the slots of level ``l``, ``offsets[-1]`` is the number of slots.
+    """
+    sizes = []
+    n = max(int(N), 1)
+    while True:
+        s = -(-n // B) * B
+        sizes.append(s)
+        n = s // B
+        if n == 1:
+            sizes.append(1)
+            break
+    return np.concatenate(([0], np.cumsum(sizes))).astype(np.int64)
+
+
+def default_prefetch(N: int, min_grains: int = 1 << 18, min_slots: int = 8192) -> int:
+    """Queue levels to prefetch for ``N`` grains: none below ``min_grains`` (the state
+    then sits in the caches and prefetching costs more than it saves: measured, see
+    docs/performance.md), else the levels of at least ``min_slots`` slots."""
+    if N < min_grains:
+        return 0
+    return int(np.sum(np.diff(tree_layout(N)) >= min_slots))
+
+
+def _aligned(n: int, dtype) -> np.ndarray:
+    item = np.dtype(dtype).itemsize
+    raw = np.empty(n + 64 // item, dtype=dtype)
+    skip = (-raw.ctypes.data % 64) // item
+    return raw[skip:skip + n]
+
+
+def empty_queue(N: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Arrays of the event queue of ``N`` pairs: times of all slots, winners of the
+    internal slots (slot ``s`` at ``s - offsets[1]``), and the level offsets."""
+    qo = tree_layout(N)
+    return _aligned(int(qo[-1]), np.float64), _aligned(int(qo[-1] - qo[1]), np.int64), qo
 
 
 @njit(cache=True, inline="always")
@@ -125,43 +188,98 @@ def _predict(j, t, x, v, tc, N, L, g, d):
 
 
 @njit(cache=True, inline="always")
-def _set_leaf(j, te, qt, qk, P):
-    """Set the time of leaf ``j`` and replay the matches up to the root."""
-    i = P + j
-    qt[i] = te
-    i >>= 1
-    while i >= 1:
-        left = 2 * i
-        right = left + 1
-        if qt[left] <= qt[right]:
-            nt = qt[left]
-            nk = qk[left]
-        else:
-            nt = qt[right]
-            nk = qk[right]
-        if qt[i] == nt and qk[i] == nk:
-            break
-        qt[i] = nt
-        qk[i] = nk
-        i >>= 1
+def _argmin8(qt, base):
+    """Earliest of the ``B = 8`` times ``qt[base:base + 8]`` and its offset, leftmost on
+    ties; a balanced tree of branch-free minima (the times are data, so branches would
+    mispredict)."""
+    a0 = qt[base]
+    a1 = qt[base + 1]
+    a2 = qt[base + 2]
+    a3 = qt[base + 3]
+    a4 = qt[base + 4]
+    a5 = qt[base + 5]
+    a6 = qt[base + 6]
+    a7 = qt[base + 7]
+    c01 = np.int64(a1 < a0)
+    c23 = 2 + np.int64(a3 < a2)
+    c45 = 4 + np.int64(a5 < a4)
+    c67 = 6 + np.int64(a7 < a6)
+    m01 = min(a0, a1)
+    m23 = min(a2, a3)
+    m45 = min(a4, a5)
+    m67 = min(a6, a7)
+    c0 = c23 if m23 < m01 else c01
+    c1 = c67 if m67 < m45 else c45
+    m0 = min(m01, m23)
+    m1 = min(m45, m67)
+    if m1 < m0:
+        return m1, c1
+    return m0, c0
+
+
+@njit(cache=True, inline="always")
+def _fix_up(lo, hi, qt, qk, qo):
+    """Restore the queue above the leaves ``lo .. hi`` (just written): each level
+    recomputes the one or two groups above the changed range, until nothing changes.
+    A group's winner is its leftmost earliest child (ties to the lowest pair)."""
+    nlev = qo.shape[0] - 1
+    q1 = qo[1]
+    for lev in range(nlev - 1):
+        glo = lo >> 3
+        ghi = hi >> 3
+        changed = False
+        for grp in range(glo, ghi + 1):
+            base = qo[lev] + B * grp
+            t, c = _argmin8(qt, base)
+            j = B * grp + c if lev == 0 else qk[base + c - q1]
+            pos = qo[lev + 1] + grp
+            if qt[pos] != t or qk[pos - q1] != j:
+                qt[pos] = t
+                qk[pos - q1] = j
+                changed = True
+        if not changed:
+            return
+        lo = glo
+        hi = ghi
 
 
 @njit(cache=True)
-def build_queue(x, v, tc, qt, qk, N, L, g, d, t):
-    """Predict every pair from local time ``t`` and build the tournament tree."""
-    P = qt.shape[0] // 2
-    for j in range(P):
-        qk[P + j] = j
-        qt[P + j] = _predict(j, t, x, v, tc, N, L, g, d) if j < N else np.inf
-    for i in range(P - 1, 0, -1):
-        left = 2 * i
-        right = left + 1
-        if qt[left] <= qt[right]:
-            qt[i] = qt[left]
-            qk[i] = qk[left]
-        else:
-            qt[i] = qt[right]
-            qk[i] = qk[right]
+def _fix_wrap(k, N, qt, qk, qo):
+    """:func:`_fix_up` after a collision of pair 0 or of the wrapping pair ``N - 1``
+    (leaves ``k - 1 .. k + 1`` mod N written); a call, not inlined: it is rare."""
+    if k == 0:
+        _fix_up(0, 1, qt, qk, qo)
+        _fix_up(N - 1, N - 1, qt, qk, qo)
+    else:
+        _fix_up(k - 1, k, qt, qk, qo)
+        _fix_up(0, 0, qt, qk, qo)
+
+
+@njit(cache=True)
+def build_from_leaves(qt, qk, qo, N):
+    """Set the padding leaves (``N ..``) to ``inf`` and build the levels above the leaves."""
+    for j in range(N, qo[1]):
+        qt[j] = np.inf
+    nlev = qo.shape[0] - 1
+    for lev in range(nlev - 1):
+        for grp in range(qo[lev + 2] - qo[lev + 1]):
+            pos = qo[lev + 1] + grp
+            base = qo[lev] + B * grp
+            if base < qo[lev + 1]:
+                t, c = _argmin8(qt, base)
+                qt[pos] = t
+                qk[pos - qo[1]] = B * grp + c if lev == 0 else qk[base + c - qo[1]]
+            else:
+                qt[pos] = np.inf
+                qk[pos - qo[1]] = 0
+
+
+@njit(cache=True)
+def build_queue(x, v, tc, qt, qk, qo, N, L, g, d, t):
+    """Predict every pair from local time ``t`` and build the queue."""
+    for j in range(N):
+        qt[j] = _predict(j, t, x, v, tc, N, L, g, d)
+    build_from_leaves(qt, qk, qo, N)
 
 
 @njit(cache=True)
@@ -187,7 +305,7 @@ def _rebase(te, x, v, tc, tlast, qt, fs, ic, N, L, g):
         for i in range(N):
             x[i] -= s
         ic[I_SHIFTS] -= np.int64(shift)
-    for i in range(1, qt.shape[0]):
+    for i in range(qt.shape[0]):
         qt[i] -= te
     hi, err = _two_sum(fs[F_EPOCH_HI], te)
     fs[F_EPOCH_HI] = hi
@@ -198,7 +316,7 @@ def _rebase(te, x, v, tc, tlast, qt, fs, ic, N, L, g):
 
 
 @njit(cache=True)
-def _loop(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
+def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
           t_until, max_events, log_t, log_k, log_va, log_vb,
           t_start, dt, k0, n_samples, win_lo, win_len, x_cross,
           out_t, out_p, out_s2, out_ev, out_cnt, out_cross,
@@ -221,8 +339,11 @@ def _loop(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
     collapse_ratio = pf[P_RATIO]
     rebase_every = pi[Q_REBASE]
     block = pi[Q_BLOCK]
+    pf_levels = min(pi[Q_PREFETCH], qo.shape[0] - 1)
     N = x.shape[0]
-    P = qt.shape[0] // 2
+    root = qt.shape[0] - 1
+    kroot = qk.shape[0] - 1
+    q1 = qo[1]
     nlog = log_t.shape[0]
     tcm = t_c > 0.0
     sampling = n_samples > 0
@@ -239,7 +360,7 @@ def _loop(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
         if n >= max_events:
             status = REACHED_MAX_EVENTS
             break
-        te = qt[1]
+        te = qt[root]
         if te > t_loc:
             if t_loc > fs[F_TNOW]:
                 fs[F_TNOW] = t_loc
@@ -290,11 +411,36 @@ def _loop(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
         if te == np.inf:
             status = NO_MORE_EVENTS
             break
-        k = qk[1]
+        k = qk[kroot]
         b = k
         a = k + 1
         if a == N:
             a = 0
+        # retire this pair first: the root is then the runner-up, the next event unless a
+        # re-predicted neighbour comes earlier; fetch its lines while this one is processed
+        qt[k] = np.inf
+        if pf_levels > 0:
+            # retire this pair first: the root is then the runner-up, the next event unless
+            # a re-predicted neighbour comes earlier; fetch its lines while this one is done
+            _fix_up(k, k, qt, qk, qo)
+            r = qk[kroot]
+            _prefetch(x, r - 1)
+            _prefetch(x, r + 2)
+            _prefetch(v, r - 1)
+            _prefetch(v, r + 2)
+            _prefetch(tc, r - 1)
+            _prefetch(tc, r + 2)
+            _prefetch(side, r)
+            if tcm:
+                _prefetch(tlast, r)
+                _prefetch(tlast, r + 1)
+            _prefetch(qt, r - 1)
+            _prefetch(qt, r + 1)
+            node = r >> 3
+            for lev in range(1, pf_levels):
+                _prefetch(qt, qo[lev] + node)
+                _prefetch(qk, qo[lev] - q1 + node)
+                node >>= 3
         dtb = te - tc[b]
         xb = x[b] + dtb * (v[b] - 0.5 * g * dtb)
         vb = v[b] - g * dtb
@@ -343,11 +489,14 @@ def _loop(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
 
         # the colliding pair now separates (v_a' - v_b' = -mu (v_a - v_b) >= 0 exactly,
         # by monotone rounding of cm +- h); its neighbours are re-predicted
-        _set_leaf(k, np.inf, qt, qk, P)
         km = k - 1 if k > 0 else N - 1
-        _set_leaf(km, _predict(km, te, x, v, tc, N, L, g, d), qt, qk, P)
+        qt[km] = _predict(km, te, x, v, tc, N, L, g, d)
         if a != km:
-            _set_leaf(a, _predict(a, te, x, v, tc, N, L, g, d), qt, qk, P)
+            qt[a] = _predict(a, te, x, v, tc, N, L, g, d)
+        if 0 < k < N - 1:
+            _fix_up(km, a, qt, qk, qo)
+        else:
+            _fix_wrap(k, N, qt, qk, qo)
 
         ic[I_BLOCK_COUNT] += 1
         if ic[I_BLOCK_COUNT] >= block:
@@ -370,7 +519,7 @@ def _loop(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
 
 
 @njit(cache=True)
-def advance(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
+def advance(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
             t_until, max_events, log_t, log_k, log_va, log_vb):
     """Process collisions in time order up to absolute time ``t_until``.
 
@@ -381,8 +530,9 @@ def advance(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
     side : int8 array, shape (N,)
         Side of each grain's last collision: -1 with the grain below, +1 with the grain
         above, 0 none yet.
-    qt, qk : float64 / int64 arrays, shape (2P,)
-        Tournament tree of predicted pair collisions.
+    qt, qk, qo : float64, int64, int64 arrays
+        Event queue (8-ary tournament tree of predicted pair collisions): times of all
+        slots, pairs of the internal slots, level offsets (:func:`empty_queue`).
     fs, ic : float64 array (NF,), int64 array (NI,)
         Scalar state (see the ``F_*`` and ``I_*`` indices).
     recent : int64 array (RECENT,)
@@ -391,7 +541,8 @@ def advance(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
         ``L, g, d, mu, nu, t_c`` (``t_c = 0``: TC model off) and the collapse ratio: a
         block spanning less than it times the mean span of the earlier blocks is a collapse.
     pi : int64 array (NPI,)
-        Collisions between rebases; collisions per collapse-detection block.
+        Collisions between rebases; collisions per collapse-detection block; bottom
+        levels of the queue to prefetch for the next event (0: no prefetching).
     t_until : float
         Absolute time to stop at (may be ``inf`` when ``max_events`` bounds the call).
     max_events : int
@@ -412,7 +563,7 @@ def advance(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
     z1 = np.zeros(0)
     z1i = np.zeros(0, dtype=np.int64)
     z2 = np.zeros((0, 0))
-    status, n, _ = _loop(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
+    status, n, _ = _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
                          t_until, max_events, log_t, log_k, log_va, log_vb,
                          0.0, 0.0, 0, 0, 0.0, 1.0, 0.0, z1, z1, z1, z1i, z1i, z1i,
                          z2, z2, np.zeros((0, 0), dtype=np.int8),
@@ -515,7 +666,7 @@ def crossing_count(t, x, v, tc, g, L, x0, shifts):
 
 
 @njit(cache=True)
-def sample(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
+def sample(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
            t_start, dt, k0, n, win_lo, win_len, x_cross,
            out_t, out_p, out_s2, out_ev, out_cnt, out_cross,
            snap_x, snap_v, snap_side, hist, hist_lo, hist_hi):
@@ -540,7 +691,7 @@ def sample(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
     """
     e0 = np.zeros(0)
     i0 = np.zeros(0, dtype=np.int64)
-    status, _, k = _loop(x, v, tc, tlast, side, qt, qk, fs, ic, recent, pf, pi,
+    status, _, k = _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
                          np.inf, np.int64(2**62), e0, i0, e0, e0,
                          t_start, dt, k0, n, win_lo, win_len, x_cross,
                          out_t, out_p, out_s2, out_ev, out_cnt, out_cross,

@@ -27,14 +27,14 @@ from .params import Params, initial_state
 __all__ = ["EventLog", "Samples", "Simulation"]
 
 CHECKPOINT_FORMAT = "grainpipe-checkpoint"
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2  # 2: the queue is stored as its leaves (1: the binary tree)
 
 #: collisions per kernel call; between calls Python can react to Ctrl-C
 _CHUNK = 1 << 22
 _NO_LIMIT = np.int64(2**62)
 _EMPTY_F = np.zeros(0)
 _EMPTY_I = np.zeros(0, dtype=np.int64)
-_STATE_ARRAYS = ("x", "v", "tc", "tlast", "side", "qt", "qk", "fs", "ic", "recent")
+_STATE_ARRAYS = ("x", "v", "tc", "tlast", "side", "fs", "ic", "recent")
 
 
 @dataclass(frozen=True)
@@ -130,6 +130,11 @@ class Simulation:
         (default 1e-6). In a collapse the spans shrink geometrically to zero, so any small
         ratio detects it within a few blocks; nothing physical changes the collision rate
         by such a factor.
+    prefetch : int, optional
+        Memory prefetching of the next event's data, a speed setting that changes no
+        result: the number of bottom levels of the event queue to prefetch, 0 for none.
+        Default: the levels of at least 8192 slots (none below about 8000 grains, where
+        everything sits in the caches anyway).
 
     Notes
     -----
@@ -138,7 +143,8 @@ class Simulation:
     """
 
     def __init__(self, params: Params, *, rebase_every: int | None = None,
-                 collapse_block: int = 10_000, collapse_ratio: float = 1e-6):
+                 collapse_block: int = 10_000, collapse_ratio: float = 1e-6,
+                 prefetch: int | None = None):
         if not isinstance(params, Params):
             raise ParameterError(f"Simulation needs a Params object, got {type(params).__name__}")
         self._params = params
@@ -150,15 +156,15 @@ class Simulation:
         if not (isinstance(collapse_ratio, int | float) and 0 < collapse_ratio < 1):
             raise ParameterError(f"collapse_ratio must be in (0, 1), got {collapse_ratio!r}")
         self._ratio = float(collapse_ratio)
+        self._prefetch = (K.default_prefetch(N) if prefetch is None
+                          else _positive_int("prefetch", prefetch, allow_zero=True))
         x, v = initial_state(params)
-        P = K.tree_size(N)
         self.x = x
         self.v = v
         self.tc = np.zeros(N)
         self.tlast = np.full(N, -np.inf)
         self.side = np.zeros(N, dtype=np.int8)
-        self.qt = np.empty(2 * P)
-        self.qk = np.empty(2 * P, dtype=np.int64)
+        self.qt, self.qk, self.qo = K.empty_queue(N)
         self.fs = np.zeros(K.NF)
         self.ic = np.zeros(K.NI, dtype=np.int64)
         self.recent = np.full(K.RECENT, -1, dtype=np.int64)
@@ -167,12 +173,12 @@ class Simulation:
             self.fs[K.F_S2] = np.sum(v * v)
         self._set_engine_arrays()
         p = params
-        K.build_queue(self.x, self.v, self.tc, self.qt, self.qk, N, p.L, p.g, p.d, 0.0)
+        K.build_queue(self.x, self.v, self.tc, self.qt, self.qk, self.qo, N, p.L, p.g, p.d, 0.0)
 
     def _set_engine_arrays(self) -> None:
         p = self._params
         self.pf = np.array([p.L, p.g, p.d, p.mu, p.nu, p.t_c, self._ratio])
-        self.pi = np.array([self._rebase_every, self._block], dtype=np.int64)
+        self.pi = np.array([self._rebase_every, self._block, self._prefetch], dtype=np.int64)
 
     # ------------------------------------------------------------------ properties
     @property
@@ -269,7 +275,8 @@ class Simulation:
     @property
     def _state(self) -> tuple:
         """The kernel's state arguments, in its order."""
-        return (self.x, self.v, self.tc, self.tlast, self.side, self.qt, self.qk, self.fs,
+        return (self.x, self.v, self.tc, self.tlast, self.side, self.qt, self.qk, self.qo,
+                self.fs,
                 self.ic, self.recent, self.pf, self.pi)
 
     def _advance(self, t_until: float, max_events: int, log: tuple | None = None):
@@ -456,6 +463,7 @@ class Simulation:
             raise CheckpointError(f"cannot write checkpoint {str(path)!r}: "
                                   f"directory {str(parent)!r} does not exist")
         arrays = {name: getattr(self, name) for name in _STATE_ARRAYS}
+        arrays["qleaf"] = self.qt[:self.N]
         arrays["meta"] = np.array(json.dumps(self._meta()))
         try:
             fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent)
@@ -503,6 +511,7 @@ class Simulation:
                         f"{str(path)!r} has checkpoint format version {version!r}; this "
                         f"grainpipe ({__version__}) reads versions up to {CHECKPOINT_VERSION}")
                 arrays = {name: z[name] for name in _STATE_ARRAYS}
+                arrays["qleaf"] = z["qleaf"] if version >= 2 else z["qt"]
         except CheckpointError:
             raise
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile,
@@ -515,19 +524,28 @@ class Simulation:
             sim._rebase_every = int(meta["rebase_every"])
             sim._block = int(meta["collapse_block"])
             sim._ratio = float(meta["collapse_ratio"])
+            sim._prefetch = K.default_prefetch(params.N)
             sim._set_engine_arrays()
         except (KeyError, TypeError, ValueError) as exc:
             raise CheckpointError(f"{what} (bad metadata: {exc})") from None
-        N, P = params.N, K.tree_size(params.N)
+        N = params.N
+        if version < 2:  # the leaves of version 1's binary tree: qt[P:P + N], P = 2**k >= N
+            P = 1 << (N - 1).bit_length()
+            q = arrays["qleaf"]
+            arrays["qleaf"] = q[P:P + N] if q.shape == (2 * P,) else q[:0]
         expected = {"x": (N, "f8"), "v": (N, "f8"), "tc": (N, "f8"), "tlast": (N, "f8"),
-                    "side": (N, "i1"), "qt": (2 * P, "f8"), "qk": (2 * P, "i8"),
+                    "side": (N, "i1"), "qleaf": (N, "f8"),
                     "fs": (K.NF, "f8"), "ic": (K.NI, "i8"), "recent": (K.RECENT, "i8")}
         for name, (size, dtype) in expected.items():
             a = arrays[name]
             if a.shape != (size,) or a.dtype != np.dtype(dtype):
                 raise CheckpointError(f"{what} (array {name!r} has shape {a.shape}, "
                                       f"dtype {a.dtype}; expected ({size},) of {dtype})")
-            setattr(sim, name, np.ascontiguousarray(a))
+            if name != "qleaf":
+                setattr(sim, name, np.ascontiguousarray(a))
+        sim.qt, sim.qk, sim.qo = K.empty_queue(N)
+        sim.qt[:N] = arrays["qleaf"]
+        K.build_from_leaves(sim.qt, sim.qk, sim.qo, N)
         return sim
 
 
