@@ -376,32 +376,35 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
             out_cnt[k] = _window_count_near(t, x, v, tc, g, L, win_lo, win_len, hints)
             out_cross[k] = _crossing_count_near(t, x, v, tc, g, L, x_cross, ic[I_SHIFTS],
                                                 hints)
-            if k < nsnap or nbins > 0:
+            if k < nsnap:
+                sx = snap_x[k]
+                sv = snap_v[k]
+                ss = snap_side[k]
                 for i in range(N):
                     ddt = t - tc[i]
-                    vi = v[i] - g * ddt
-                    if k < nsnap:
-                        xi = x[i] + ddt * (v[i] - 0.5 * g * ddt)
-                        xi -= L * math.floor(xi / L)  # cheaper than fmod; frame is near [0, L)
-                        if xi >= L:
-                            xi -= L
-                        elif xi < 0.0:
-                            xi += L
-                        snap_x[k, i] = xi if 0.0 <= xi < L else 0.0
-                        snap_v[k, i] = vi
-                        snap_side[k, i] = side[i]
-                    if nbins > 0:
-                        f = (vi - hist_lo) / width
-                        j = 0
-                        if f >= nbins:
-                            j = nbins - 1
-                        elif f > 0:
-                            j = int(f)
-                        hist[0, j] += 1
-                        if side[i] < 0:
-                            hist[1, j] += 1
-                        elif side[i] > 0:
-                            hist[2, j] += 1
+                    xi = x[i] + ddt * (v[i] - 0.5 * g * ddt)
+                    xi -= L * math.floor(xi / L)  # cheaper than fmod; frame is near [0, L)
+                    if xi >= L:
+                        xi -= L
+                    elif xi < 0.0:
+                        xi += L
+                    sx[i] = xi if 0.0 <= xi < L else 0.0
+                    sv[i] = v[i] - g * ddt
+                    ss[i] = side[i]
+            if nbins > 0:
+                for i in range(N):
+                    vi = v[i] - g * (t - tc[i])
+                    f = (vi - hist_lo) / width
+                    j = 0
+                    if f >= nbins:
+                        j = nbins - 1
+                    elif f > 0:
+                        j = int(f)
+                    hist[0, j] += 1
+                    if side[i] < 0:
+                        hist[1, j] += 1
+                    elif side[i] > 0:
+                        hist[2, j] += 1
             ks += 1
             if ks >= n_samples:
                 break
@@ -595,7 +598,7 @@ def _below(z, t, x, v, tc, g):
     return lo
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _below_near(z, t, x, v, tc, g, hints, slot):
     """:func:`_below` when the answer is probably ``hints[slot]`` or a neighbour of it.
 
@@ -616,7 +619,7 @@ def _below_near(z, t, x, v, tc, g, hints, slot):
     return c
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _window_count_near(t, x, v, tc, g, L, lo, length, hints):
     """:func:`window_count`, its searches started from ``hints`` (slots 0-2)."""
     y0 = _pos(0, t, x, v, tc, g)
@@ -634,7 +637,7 @@ def _window_count_near(t, x, v, tc, g, L, lo, length, hints):
             - _below_near(a, t, x, v, tc, g, hints, 0))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _crossing_count_near(t, x, v, tc, g, L, x0, shifts, hints):
     """:func:`crossing_count`, its search started from ``hints`` (slot 3)."""
     N = x.shape[0]

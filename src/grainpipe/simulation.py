@@ -32,6 +32,7 @@ CHECKPOINT_VERSION = 2  # 2: the queue is stored as its leaves (1: the binary tr
 #: collisions per kernel call; between calls Python can react to Ctrl-C
 _CHUNK = 1 << 22
 _NO_LIMIT = np.int64(2**62)
+_SNAPSHOT_CHUNK_BYTES = 1 << 19  # snapshot arrays per kernel call (17 bytes a grain)
 _EMPTY_F = np.zeros(0)
 _EMPTY_I = np.zeros(0, dtype=np.int64)
 _STATE_ARRAYS = ("x", "v", "tc", "tlast", "side", "fs", "ic", "recent")
@@ -365,7 +366,7 @@ class Simulation:
                      cross_section: float = 0.0, snapshots: bool = False,
                      histogram: np.ndarray | None = None,
                      histogram_range: tuple[float, float] = (0.0, 1.0),
-                     chunk: int = 4096):
+                     chunk: int | None = None):
         """Run through ``n`` sample times ``t0 + dt, t0 + 2 dt, ...`` (``t0`` = current time),
         yielding :class:`Samples` in chunks of at most ``chunk``.
 
@@ -387,8 +388,11 @@ class Simulation:
         histogram : int64 array, shape (3, nbins), optional
             Velocity counts to add to, over ``histogram_range``: all grains, grains whose
             last collision was with the grain below, with the grain above.
-        chunk : int
-            Samples per kernel call (memory per chunk, responsiveness to Ctrl-C).
+        chunk : int, optional
+            Samples per kernel call (memory per chunk, responsiveness to Ctrl-C). Default
+            4096, and with snapshots as many as fill about 512 KiB (fresh arrays of several
+            MB per chunk cost page faults: snapshots of N = 100 in chunks of 4096 took 1.3x
+            the time of chunks of 256, measured).
         """
         p = self._params
         dt = _time("dt", dt)
@@ -414,6 +418,9 @@ class Simulation:
                                      f"{histogram_range!r}")
         t0 = self.time
         N = self.N
+        if chunk is None:
+            chunk = max(1, min(4096, _SNAPSHOT_CHUNK_BYTES // (17 * N))) if snapshots else 4096
+        chunk = _positive_int("chunk", chunk)
         done = 0
         while done < n:
             m = min(chunk, n - done)

@@ -314,8 +314,7 @@ class WaveAnalysis:
         n = math.floor(duration / self._dt + 1e-9)
         if n < 2:
             raise ParameterError(f"duration {duration!r} holds fewer than 2 snapshots")
-        rows = max(1, min(4096, (32 << 20) // (17 * sim.N)))
-        for chunk in sim.iter_samples(self._dt, n, snapshots=True, chunk=rows):
+        for chunk in sim.iter_samples(self._dt, n, snapshots=True):
             self.feed(chunk)
             if progress is not None:
                 progress(len(chunk) * self._dt)
