@@ -61,6 +61,20 @@ def test_crossing_count_equals_brute_force_on_unwrapped_positions():
             assert sim.crossings(x0) == int(np.sum(np.floor((u - x0) / P.L)))
 
 
+@pytest.mark.parametrize("window,x0", [((0.0, 0.1), 0.0), ((0.37, 0.2), 0.37),
+                                       ((0.2, 0.1), 0.81), ((0.95, 0.1), 0.0)])
+def test_sampled_crossings_equal_brute_force(window, x0):
+    """In-loop crossings, whether the cross-section is the window's start (one shared
+    search) or not."""
+    sim = Simulation(P).run(10.0)
+    for _ in range(5):
+        s = sim.sample(0.37, 10, window=window, cross_section=x0)
+        u = sim.unwrapped_positions
+        assert s.crossings[-1] == int(np.sum(np.floor((u - x0) / P.L)))
+        rel = (sim.positions - window[0]) % P.L
+        assert s.window_count[-1] == int(np.sum(rel < window[1]))
+
+
 def test_histogram_populations_add_up():
     sim = Simulation(P).run(20.0)
     hist = np.zeros((3, 40), dtype=np.int64)

@@ -373,9 +373,14 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
             out_p[k] = fs[F_P] - N * g * dtp
             out_s2[k] = fs[F_S2] + dtp * (N * g * g * dtp - 2.0 * g * fs[F_P])
             out_ev[k] = ic[I_EVENTS]
-            out_cnt[k] = _window_count_near(t, x, v, tc, g, L, win_lo, win_len, hints)
-            out_cross[k] = _crossing_count_near(t, x, v, tc, g, L, x_cross, ic[I_SHIFTS],
-                                                hints)
+            # window count and crossings as differences of floor sums (one search each)
+            y0 = _pos(0, t, x, v, tc, g)
+            s_lo = _floor_sum_near(win_lo, t, x, v, tc, g, L, y0, hints, 0)
+            out_cnt[k] = s_lo - _floor_sum_near(win_lo + win_len, t, x, v, tc, g, L, y0,
+                                                hints, 1)
+            if x_cross != win_lo:
+                s_lo = _floor_sum_near(x_cross, t, x, v, tc, g, L, y0, hints, 2)
+            out_cross[k] = s_lo - N * ic[I_SHIFTS]
             if k < nsnap:
                 sx = snap_x[k]
                 sv = snap_v[k]
@@ -620,31 +625,37 @@ def _below_near(z, t, x, v, tc, g, hints, slot):
 
 
 @njit(cache=True, inline="always")
+def _floor_sum_near(z, t, x, v, tc, g, L, y0, hints, slot):
+    """``sum_i floor((y_i - z) / L)`` over the frame positions ``y_i`` at local time ``t``
+    (``y0``: that of grain 0), its search started from ``hints[slot]``.
+
+    All ``y_i`` lie in ``[y0, y0 + L)``, so the floors are ``m = floor((y0 - z) / L)`` or
+    ``m + 1``, the latter for the grains at or above ``z + (m + 1) L``. Where rounding
+    could make ``m`` one too small (``y0 - z`` a multiple of ``L`` to within rounding)
+    the sum comes out the same, as no grain lies below ``z + m L``.
+
+    Differences of these sums count grains: ``S(lo) - S(lo + length)`` is the number in
+    the window ``[lo, lo + length)`` mod L, and the decrease of ``S(x0)`` over time the net
+    number of downward crossings of ``x0``.
+    """
+    N = x.shape[0]
+    m = math.floor((y0 - z) / L)
+    return np.int64(N * (m + 1)) - _below_near(z + (m + 1) * L, t, x, v, tc, g, hints, slot)
+
+
+@njit(cache=True, inline="always")
 def _window_count_near(t, x, v, tc, g, L, lo, length, hints):
-    """:func:`window_count`, its searches started from ``hints`` (slots 0-2)."""
+    """:func:`window_count`, its searches started from ``hints`` (slots 0, 1)."""
     y0 = _pos(0, t, x, v, tc, g)
-    a = lo + L * math.ceil((y0 - lo) / L)
-    if a < y0:
-        a += L
-    elif a >= y0 + L:
-        a -= L
-    top = y0 + L
-    b = a + length
-    if b > top:  # the window straddles the top of the frame: two pieces
-        return (x.shape[0] - _below_near(a, t, x, v, tc, g, hints, 0)
-                + _below_near(b - L, t, x, v, tc, g, hints, 2))
-    return (_below_near(b, t, x, v, tc, g, hints, 1)
-            - _below_near(a, t, x, v, tc, g, hints, 0))
+    return (_floor_sum_near(lo, t, x, v, tc, g, L, y0, hints, 0)
+            - _floor_sum_near(lo + length, t, x, v, tc, g, L, y0, hints, 1))
 
 
 @njit(cache=True, inline="always")
 def _crossing_count_near(t, x, v, tc, g, L, x0, shifts, hints):
-    """:func:`crossing_count`, its search started from ``hints`` (slot 3)."""
-    N = x.shape[0]
+    """:func:`crossing_count`, its search started from ``hints`` (slot 2)."""
     y0 = _pos(0, t, x, v, tc, g)
-    m = math.floor((y0 - x0) / L)
-    above = N - _below_near(x0 + (m + 1) * L, t, x, v, tc, g, hints, 3)
-    return np.int64(N * m + above) - N * shifts
+    return _floor_sum_near(x0, t, x, v, tc, g, L, y0, hints, 2) - x.shape[0] * shifts
 
 
 @njit(cache=True)
