@@ -526,7 +526,12 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
     return status, n, ks
 
 
-@njit(cache=True)
+_NO_SAMPLES = (np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0, dtype=np.int64),
+               np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros((0, 0)),
+               np.zeros((0, 0)), np.zeros((0, 0), dtype=np.int8),
+               np.zeros((3, 0), dtype=np.int64), 0.0, 1.0)
+
+
 def advance(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
             t_until, max_events, log_t, log_k, log_va, log_vb):
     """Process collisions in time order up to absolute time ``t_until``.
@@ -568,14 +573,10 @@ def advance(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
     n : int
         Collisions processed in this call.
     """
-    z1 = np.zeros(0)
-    z1i = np.zeros(0, dtype=np.int64)
-    z2 = np.zeros((0, 0))
     status, n, _ = _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
-                         t_until, max_events, log_t, log_k, log_va, log_vb,
-                         0.0, 0.0, 0, 0, 0.0, 1.0, 0.0, z1, z1, z1, z1i, z1i, z1i,
-                         z2, z2, np.zeros((0, 0), dtype=np.int8),
-                         np.zeros((3, 0), dtype=np.int64), 0.0, 1.0)
+                         float(t_until), np.int64(max_events), log_t, log_k, log_va, log_vb,
+                         0.0, 0.0, np.int64(0), np.int64(0), 0.0, 1.0, 0.0,
+                         *_NO_SAMPLES)
     return status, n
 
 
@@ -679,13 +680,16 @@ def crossing_count(t, x, v, tc, g, L, x0, shifts):
                                 np.full(4, x.shape[0] // 2, dtype=np.int64))
 
 
-@njit(cache=True)
 def sample(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
            t_start, dt, k0, n, win_lo, win_len, x_cross,
            out_t, out_p, out_s2, out_ev, out_cnt, out_cross,
            snap_x, snap_v, snap_side, hist, hist_lo, hist_hi):
     """Run to the sample times ``t_start + (k0 + k) dt`` (absolute, ``0 <= k < n``),
     observing at each.
+
+    A plain function, like :func:`advance`: both call the one compiled event loop with
+    arguments of the same types, so it is compiled once (compiling it twice, for two
+    jitted callers, doubled the cold start).
 
     The dynamics is exactly that of :func:`advance` (observation changes no state that
     the event loop reads). Per sample, O(log N): time, total momentum ``sum v``,
@@ -703,13 +707,13 @@ def sample(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
     k : int
         Samples taken.
     """
-    e0 = np.zeros(0)
-    i0 = np.zeros(0, dtype=np.int64)
+    e0, i0 = _NO_SAMPLES[0], _NO_SAMPLES[3]
     status, _, k = _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
                          np.inf, np.int64(2**62), e0, i0, e0, e0,
-                         t_start, dt, k0, n, win_lo, win_len, x_cross,
+                         float(t_start), float(dt), np.int64(k0), np.int64(n), float(win_lo),
+                         float(win_len), float(x_cross),
                          out_t, out_p, out_s2, out_ev, out_cnt, out_cross,
-                         snap_x, snap_v, snap_side, hist, hist_lo, hist_hi)
+                         snap_x, snap_v, snap_side, hist, float(hist_lo), float(hist_hi))
     return status, k
 
 
