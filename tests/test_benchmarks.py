@@ -1,0 +1,25 @@
+"""The benchmark scripts run (tiny sizes) and print their tables: they must not rot."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+@pytest.mark.parametrize("script,args,expect", [
+    ("bench_kernel.py", ["--sizes", "50,200", "--events", "20000", "--repeat", "1",
+                         "--python-budget", "0.05"], ["python ev/s", "\n      200 "]),
+    ("bench_prefetch.py", ["--sizes", "300", "--levels", "0,2", "--events", "20000",
+                           "--repeat", "1"], ["pf=0", "pf=2", "\n      300 "]),
+    ("bench_sampling.py", ["--t-run", "200", "--repeat", "1"],
+     ["window:", "measurement:", "snapshots:"]),
+])
+def test_benchmark_script_prints_its_table(script, args, expect):
+    r = subprocess.run([sys.executable, str(BENCH / script), *args], capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    for text in expect:
+        assert text in r.stdout, r.stdout
