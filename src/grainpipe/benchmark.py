@@ -5,6 +5,8 @@ from __future__ import annotations
 import time
 from typing import Any
 
+from . import __version__
+from ._kernel import default_prefetch
 from .errors import ParameterError
 from .params import Params
 from .simulation import Simulation
@@ -32,7 +34,9 @@ def bench_kernel(N: int, *, t_end: float | None = None, events: int | None = Non
     -------
     dict
         ``grains, mu, nu, seed, events, wall_s, events_per_s`` (medians over ``repeat``
-        runs) and ``compile_s`` (first call of the kernel in this process).
+        runs), ``compile_s`` (first call of the kernel in this process),
+        ``prefetch_levels`` (the kernel's prefetching for this N, 0 = off) and the package
+        ``version``.
     """
     if (t_end is None) == (events is None):
         raise ParameterError("give exactly one of t_end and events")
@@ -58,4 +62,5 @@ def bench_kernel(N: int, *, t_end: float | None = None, events: int | None = Non
         "events": counts[med], "wall_s": wall,
         "events_per_s": counts[med] / wall if wall > 0 else float("inf"),
         "repeat": repeat, "compile_s": compile_s,
+        "prefetch_levels": default_prefetch(N), "version": __version__,
     }
