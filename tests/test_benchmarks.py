@@ -16,6 +16,8 @@ BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
                            "--repeat", "1"], ["pf=0", "pf=2", "\n      300 "]),
     ("bench_sampling.py", ["--t-run", "200", "--repeat", "1"],
      ["window:", "measurement:", "snapshots:"]),
+    ("proto_calendar.py", ["--grains", "2000", "--events", "7000", "--repeat", "1"],
+     ["same event sequence as the package over 7000 collisions: True", "calendar"]),
 ])
 def test_benchmark_script_prints_its_table(script, args, expect):
     r = subprocess.run([sys.executable, str(BENCH / script), *args], capture_output=True,
