@@ -16,6 +16,9 @@ BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
                            "--repeat", "1"], ["pf=0", "pf=2", "\n      300 "]),
     ("bench_sampling.py", ["--t-run", "200", "--repeat", "1"],
      ["window:", "measurement:", "snapshots:"]),
+    ("ab_versions.py", ["--base", str(BENCH.parent / "src"), "--new", str(BENCH.parent / "src"),
+                        "--sizes", "200", "--events", "20000", "--repeat", "1"],
+     ["ratio", "\n      200 "]),
     ("proto_calendar.py", ["--grains", "2000", "--events", "7000", "--repeat", "1"],
      ["same event sequence as the package over 7000 collisions: True", "calendar"]),
 ])

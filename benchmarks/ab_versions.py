@@ -1,0 +1,68 @@
+"""Same-run comparison of two source trees of grainpipe: kernel events/s, alternating
+processes, so that both see the same machine load.
+
+Usage::
+
+    git worktree add /tmp/base v0.1.0      # or any commit
+    python benchmarks/ab_versions.py --base /tmp/base/src --new src \\
+        [--sizes 1000,100000,1000000] [--events 5000000] [--repeat 5]
+
+Each run is a fresh process (``PYTHONPATH`` set to the tree's ``src``) that builds the
+paper's start (mu 0.5, nu 0.9, TC 1e-9), runs ``--events`` collisions and prints the
+rate; the table gives the medians and their ratio. This is how the ratios in
+docs/performance.md were measured: on this shared machine absolute rates drift by 20 %
+within an hour, ratios measured this way do not.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+
+CHILD = """
+import sys, time
+from grainpipe import Params, Simulation
+from grainpipe.benchmark import warm_up
+warm_up()
+N, E = int(sys.argv[1]), int(sys.argv[2])
+sim = Simulation(Params(N=N, mu=0.5, nu=0.9, seed=1, t_c=1e-9))
+t0 = time.perf_counter()
+sim.step(E)
+print(E / (time.perf_counter() - t0))
+"""
+
+
+def rate(src: str, N: int, events: int) -> float:
+    env = dict(os.environ, PYTHONPATH=os.path.abspath(src))
+    out = subprocess.run([sys.executable, "-c", CHILD, str(N), str(events)], env=env,
+                         capture_output=True, text=True, check=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--base", required=True, help="src directory of the baseline tree")
+    ap.add_argument("--new", required=True, help="src directory of the tree to compare")
+    ap.add_argument("--sizes", default="1000,100000,1000000")
+    ap.add_argument("--events", type=int, default=5_000_000)
+    ap.add_argument("--repeat", type=int, default=5)
+    args = ap.parse_args()
+    for src in (args.base, args.new):
+        if not os.path.isdir(os.path.join(src, "grainpipe")):
+            ap.error(f"{src!r} has no grainpipe package (give a tree's src directory)")
+        rate(src, 100, 1000)  # compile or load the cache first
+    print(f"{'N':>9} {'base ev/s':>12} {'new ev/s':>12} {'ratio':>7}")
+    for N in (int(x) for x in args.sizes.split(",")):
+        base, new = [], []
+        for _ in range(args.repeat):
+            base.append(rate(args.base, N, args.events))
+            new.append(rate(args.new, N, args.events))
+        b, n = statistics.median(base), statistics.median(new)
+        print(f"{N:>9} {b:>12.3e} {n:>12.3e} {n / b:>7.2f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
