@@ -148,3 +148,14 @@ def test_version_1_checkpoints_still_load():
         np.testing.assert_array_equal(log.v_upper, z["v_upper"])
         np.testing.assert_array_equal(sim.positions, z["positions"])
         np.testing.assert_array_equal(sim.velocities, z["velocities"])
+
+
+def test_damaged_version_1_queue_is_a_clear_error(tmp_path):
+    from pathlib import Path
+    with np.load(Path(__file__).with_name("data") / "checkpoint_v1.gpck") as z:
+        arrays = {n: z[n] for n in z.files}
+    arrays["qt"] = arrays["qt"][:-1]
+    bad = tmp_path / "bad_v1.npz"
+    np.savez(bad, **arrays)
+    with pytest.raises(CheckpointError, match=r"array 'qt' has shape \(63,\); expected \(64,\)"):
+        Simulation.load(bad)

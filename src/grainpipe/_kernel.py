@@ -72,7 +72,8 @@ I_REBASES = 6  # number of rebases
 I_RECENT = 7  # write position in the ``recent`` ring
 NI = 8
 
-B = 8  # branching of the event queue: 8 sibling times fill one 64-byte cache line
+B_SHIFT = 3
+B = 1 << B_SHIFT  # branching of the event queue: 8 sibling times fill one 64-byte line
 RECENT = 32  # pairs of the most recent collisions kept for collapse diagnostics
 
 # status codes returned by ``advance``
@@ -225,8 +226,8 @@ def _fix_up(lo, hi, qt, qk, qo):
     nlev = qo.shape[0] - 1
     q1 = qo[1]
     for lev in range(nlev - 1):
-        glo = lo >> 3
-        ghi = hi >> 3
+        glo = lo >> B_SHIFT
+        ghi = hi >> B_SHIFT
         changed = False
         for grp in range(glo, ghi + 1):
             base = qo[lev] + B * grp
@@ -347,7 +348,7 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
     nlog = log_t.shape[0]
     tcm = t_c > 0.0
     sampling = n_samples > 0
-    hints = np.full(4, N // 2, dtype=np.int64)  # the searches' previous answers
+    hints = np.full(3, N // 2, dtype=np.int64)  # the searches' previous answers
     nsnap = snap_x.shape[0]
     nbins = hist.shape[1]
     width = (hist_hi - hist_lo) / nbins if nbins > 0 else 1.0
@@ -424,8 +425,6 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
         a = k + 1
         if a == N:
             a = 0
-        # retire this pair first: the root is then the runner-up, the next event unless a
-        # re-predicted neighbour comes earlier; fetch its lines while this one is processed
         qt[k] = np.inf
         if pf_levels > 0:
             # retire this pair first: the root is then the runner-up, the next event unless
@@ -444,11 +443,11 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
                 _prefetch(tlast, r + 1)
             _prefetch(qt, r - 1)
             _prefetch(qt, r + 1)
-            node = r >> 3
+            node = r >> B_SHIFT
             for lev in range(1, pf_levels):
                 _prefetch(qt, qo[lev] + node)
                 _prefetch(qk, qo[lev] - q1 + node)
-                node >>= 3
+                node >>= B_SHIFT
         dtb = te - tc[b]
         xb = x[b] + dtb * (v[b] - 0.5 * g * dtb)
         vb = v[b] - g * dtb
@@ -526,8 +525,11 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
     return status, n, ks
 
 
-_NO_SAMPLES = (np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0, dtype=np.int64),
-               np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros((0, 0)),
+_EMPTY_F = np.zeros(0)
+_EMPTY_I = np.zeros(0, dtype=np.int64)
+# the sampling arguments of the event loop when it only advances: no outputs, snapshots or
+# histogram bins, histogram range (0, 1)
+_NO_SAMPLES = (_EMPTY_F, _EMPTY_F, _EMPTY_F, _EMPTY_I, _EMPTY_I, _EMPTY_I, np.zeros((0, 0)),
                np.zeros((0, 0)), np.zeros((0, 0), dtype=np.int8),
                np.zeros((3, 0), dtype=np.int64), 0.0, 1.0)
 
@@ -644,29 +646,17 @@ def _floor_sum_near(z, t, x, v, tc, g, L, y0, hints, slot):
     return np.int64(N * (m + 1)) - _below_near(z + (m + 1) * L, t, x, v, tc, g, hints, slot)
 
 
-@njit(cache=True, inline="always")
-def _window_count_near(t, x, v, tc, g, L, lo, length, hints):
-    """:func:`window_count`, its searches started from ``hints`` (slots 0, 1)."""
-    y0 = _pos(0, t, x, v, tc, g)
-    return (_floor_sum_near(lo, t, x, v, tc, g, L, y0, hints, 0)
-            - _floor_sum_near(lo + length, t, x, v, tc, g, L, y0, hints, 1))
-
-
-@njit(cache=True, inline="always")
-def _crossing_count_near(t, x, v, tc, g, L, x0, shifts, hints):
-    """:func:`crossing_count`, its search started from ``hints`` (slot 2)."""
-    y0 = _pos(0, t, x, v, tc, g)
-    return _floor_sum_near(x0, t, x, v, tc, g, L, y0, hints, 2) - x.shape[0] * shifts
-
-
 @njit(cache=True)
 def window_count(t, x, v, tc, g, L, lo, length):
-    """Grains with wrapped position in ``[lo, lo + length)`` (mod L) at local time ``t``.
+    """Grains with wrapped position in ``[lo, lo + length)`` (mod L) at local time ``t``:
+    ``S(lo) - S(lo + length)`` (:func:`_floor_sum_near`).
 
     ``0 <= lo < L`` and ``0 < length <= L``. O(log N).
     """
-    return _window_count_near(t, x, v, tc, g, L, lo, length,
-                              np.full(4, x.shape[0] // 2, dtype=np.int64))
+    y0 = _pos(0, t, x, v, tc, g)
+    hints = np.full(2, x.shape[0] // 2, dtype=np.int64)
+    return (_floor_sum_near(lo, t, x, v, tc, g, L, y0, hints, 0)
+            - _floor_sum_near(lo + length, t, x, v, tc, g, L, y0, hints, 1))
 
 
 @njit(cache=True)
@@ -676,8 +666,9 @@ def crossing_count(t, x, v, tc, g, L, x0, shifts):
     Its decrease between two times is the net number of grains that crossed the
     cross-section ``x0`` downwards. O(log N): all frame positions lie in one period.
     """
-    return _crossing_count_near(t, x, v, tc, g, L, x0, shifts,
-                                np.full(4, x.shape[0] // 2, dtype=np.int64))
+    y0 = _pos(0, t, x, v, tc, g)
+    hints = np.full(1, x.shape[0] // 2, dtype=np.int64)
+    return _floor_sum_near(x0, t, x, v, tc, g, L, y0, hints, 0) - x.shape[0] * shifts
 
 
 def sample(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
@@ -707,9 +698,8 @@ def sample(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
     k : int
         Samples taken.
     """
-    e0, i0 = _NO_SAMPLES[0], _NO_SAMPLES[3]
     status, _, k = _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
-                         np.inf, np.int64(2**62), e0, i0, e0, e0,
+                         np.inf, np.int64(2**62), _EMPTY_F, _EMPTY_I, _EMPTY_F, _EMPTY_F,
                          float(t_start), float(dt), np.int64(k0), np.int64(n), float(win_lo),
                          float(win_len), float(x_cross),
                          out_t, out_p, out_s2, out_ev, out_cnt, out_cross,

@@ -190,8 +190,7 @@ class Measurement:
         events0 = sim.events
         for chunk in sim.iter_samples(dt, n, window=window, cross_section=self.cross_section,
                                       snapshots=on_chunk is not None, histogram=hist,
-                                      histogram_range=getattr(self, "_hist_range", (0, 1)),
-                                      chunk=_chunk(p.N, on_chunk is not None)):
+                                      histogram_range=getattr(self, "_hist_range", (0, 1))):
             self._accumulate(chunk, prev)
             if self.keep_series:
                 kept.append(chunk.without_snapshots())
@@ -430,10 +429,3 @@ class Measurement:
             "errors_reliable": bool(self.velocity_estimate.reliable),
             "sample_dt": self._dt, "samples": self.samples,
         }
-
-
-def _chunk(N: int, snapshots: bool) -> int | None:
-    """Samples per kernel call: large chunks for small systems without snapshots (the
-    per-chunk Python work was 10 % of the run time at N = 100 with chunks of 4096), the
-    default otherwise (progress and Ctrl-C stay responsive at large N)."""
-    return 1 << 14 if N <= 1000 and not snapshots else None

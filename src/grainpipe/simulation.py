@@ -134,8 +134,9 @@ class Simulation:
     prefetch : int, optional
         Memory prefetching of the next event's data, a speed setting that changes no
         result: the number of bottom levels of the event queue to prefetch, 0 for none.
-        Default: the levels of at least 8192 slots (none below about 8000 grains, where
-        everything sits in the caches anyway).
+        Default (:func:`grainpipe._kernel.default_prefetch`): none below 2^18 = 262144
+        grains, where the state sits in the caches and prefetching costs more than it saves
+        (measured), else the queue levels of at least 8192 slots.
 
     Notes
     -----
@@ -277,8 +278,7 @@ class Simulation:
     def _state(self) -> tuple:
         """The kernel's state arguments, in its order."""
         return (self.x, self.v, self.tc, self.tlast, self.side, self.qt, self.qk, self.qo,
-                self.fs,
-                self.ic, self.recent, self.pf, self.pi)
+                self.fs, self.ic, self.recent, self.pf, self.pi)
 
     def _advance(self, t_until: float, max_events: int, log: tuple | None = None):
         if log is None:
@@ -389,10 +389,12 @@ class Simulation:
             Velocity counts to add to, over ``histogram_range``: all grains, grains whose
             last collision was with the grain below, with the grain above.
         chunk : int, optional
-            Samples per kernel call (memory per chunk, responsiveness to Ctrl-C). Default
-            4096, and with snapshots as many as fill about 512 KiB (fresh arrays of several
-            MB per chunk cost page faults: snapshots of N = 100 in chunks of 4096 took 1.3x
-            the time of chunks of 256, measured).
+            Samples per kernel call (memory per chunk, responsiveness to Ctrl-C). Default,
+            from measurements: with snapshots as many as fill about 512 KiB (fresh arrays
+            of several MB per chunk cost page faults: snapshots of N = 100 in chunks of
+            4096 took 1.3x the time of chunks of 256); without, 16384 for N <= 1000 (the
+            per-chunk Python work of a consumer was 10 % of the run at N = 100 with chunks
+            of 4096) and 4096 above (progress and Ctrl-C stay responsive at large N).
         """
         p = self._params
         dt = _time("dt", dt)
@@ -419,7 +421,10 @@ class Simulation:
         t0 = self.time
         N = self.N
         if chunk is None:
-            chunk = max(1, min(4096, _SNAPSHOT_CHUNK_BYTES // (17 * N))) if snapshots else 4096
+            if snapshots:
+                chunk = max(1, min(4096, _SNAPSHOT_CHUNK_BYTES // (17 * N)))
+            else:
+                chunk = 1 << 14 if N <= 1000 else 4096
         chunk = _positive_int("chunk", chunk)
         done = 0
         while done < n:
@@ -539,7 +544,10 @@ class Simulation:
         if version < 2:  # the leaves of version 1's binary tree: qt[P:P + N], P = 2**k >= N
             P = 1 << (N - 1).bit_length()
             q = arrays["qleaf"]
-            arrays["qleaf"] = q[P:P + N] if q.shape == (2 * P,) else q[:0]
+            if q.shape != (2 * P,):
+                raise CheckpointError(f"{what} (array 'qt' has shape {q.shape}; expected "
+                                      f"({2 * P},) in a version-1 checkpoint)")
+            arrays["qleaf"] = q[P:P + N]
         expected = {"x": (N, "f8"), "v": (N, "f8"), "tc": (N, "f8"), "tlast": (N, "f8"),
                     "side": (N, "i1"), "qleaf": (N, "f8"),
                     "fs": (K.NF, "f8"), "ic": (K.NI, "i8"), "recent": (K.RECENT, "i8")}
