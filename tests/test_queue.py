@@ -39,6 +39,22 @@ def test_updates_of_adjacent_leaves_keep_the_earliest_pair_at_the_root(N):
         _check(qt, qk, qo, N)
 
 
+@pytest.mark.parametrize("N", [2, 3, 8, 9, 65, 4097])
+def test_retiring_the_root_winner_leaves_the_runner_up_at_the_root(N):
+    rng = np.random.default_rng(N + 1)
+    qt, qk, qo = K.empty_queue(N)
+    qt[:N] = rng.choice([0.5, 1.0, 2.0, 3.0, np.inf], N)
+    K.build_from_leaves(qt, qk, qo, N)
+    for _ in range(min(N, 300)):
+        k = int(qk[-1])
+        qt[k] = np.inf
+        K._retire(k, qt, qk, qo)
+        _check(qt, qk, qo, N)  # includes the pairs stored at inf slots
+        qt[k] = rng.choice([0.5, 1.0, 4.0, np.inf])  # as a re-prediction would
+        K._fix_up(k, k, qt, qk, qo)
+        _check(qt, qk, qo, N)
+
+
 def test_layout_is_aligned_and_padded():
     for N in (2, 8, 9, 1000, 123_457):
         qt, qk, qo = K.empty_queue(N)
