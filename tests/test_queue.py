@@ -20,8 +20,9 @@ def _check(qt, qk, qo, N):
     np.testing.assert_array_equal(qk, fresh_k)
 
 
+@pytest.mark.parametrize("walk", ["_fix_up", "_fix_to_root"])
 @pytest.mark.parametrize("N", [2, 3, 7, 8, 9, 63, 64, 65, 520, 4097])
-def test_updates_of_adjacent_leaves_keep_the_earliest_pair_at_the_root(N):
+def test_updates_of_adjacent_leaves_keep_the_earliest_pair_at_the_root(N, walk):
     rng = np.random.default_rng(N)
     qt, qk, qo = K.empty_queue(N)
     qt[:N] = rng.choice([0.5, 1.0, 2.0, np.inf], N)  # few values: many ties
@@ -33,7 +34,7 @@ def test_updates_of_adjacent_leaves_keep_the_earliest_pair_at_the_root(N):
         for j in changed:
             qt[j] = rng.choice([0.25, 0.5, 1.0, 2.0, np.inf, rng.random()])
         if 0 < k < N - 1:
-            K._fix_up(k - 1, k + 1, qt, qk, qo)
+            getattr(K, walk)(k - 1, k + 1, qt, qk, qo)
         else:
             K._fix_wrap(k, N, qt, qk, qo)
         _check(qt, qk, qo, N)
@@ -48,7 +49,7 @@ def test_retiring_the_root_winner_leaves_the_runner_up_at_the_root(N):
     for _ in range(min(N, 300)):
         k = int(qk[-1])
         qt[k] = np.inf
-        K._retire(k, qt, qk, qo)
+        K._fix_to_root(k, k, qt, qk, qo)
         _check(qt, qk, qo, N)  # includes the pairs stored at inf slots
         qt[k] = rng.choice([0.5, 1.0, 4.0, np.inf])  # as a re-prediction would
         K._fix_up(k, k, qt, qk, qo)

@@ -245,18 +245,22 @@ def _fix_up(lo, hi, qt, qk, qo):
 
 
 @njit(cache=True, inline="always")
-def _retire(k, qt, qk, qo):
-    """Restore the queue above leaf ``k`` (just set to ``inf``) when ``k`` was the root's
-    winner: every ancestor changes, so the walk goes to the root without the change tests
-    of :func:`_fix_up` (same result, fewer instructions: 1.07-1.15x at N = 1e6)."""
+def _fix_to_root(lo, hi, qt, qk, qo):
+    """:func:`_fix_up` without its change tests: always walks to the root (same result).
+    For callers that know every level above ``lo .. hi`` changes (a leaf of the root's
+    winner was written): the tests then cost more than they save (measured: 1.06-1.10x
+    at N = 1e3 and 1e6)."""
     q1 = qo[1]
     for lev in range(qo.shape[0] - 2):
-        grp = k >> B_SHIFT
-        base = qo[lev] + B * grp
-        t, c = _argmin8(qt, base)
-        qt[qo[lev + 1] + grp] = t
-        qk[qo[lev + 1] + grp - q1] = B * grp + c if lev == 0 else qk[base + c - q1]
-        k = grp
+        glo = lo >> B_SHIFT
+        ghi = hi >> B_SHIFT
+        for grp in range(glo, ghi + 1):
+            base = qo[lev] + B * grp
+            t, c = _argmin8(qt, base)
+            qt[qo[lev + 1] + grp] = t
+            qk[qo[lev + 1] + grp - q1] = B * grp + c if lev == 0 else qk[base + c - q1]
+        lo = glo
+        hi = ghi
 
 
 @njit(cache=True)
@@ -444,7 +448,7 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
         if pf_levels > 0:
             # retire this pair first: the root is then the runner-up, the next event unless
             # a re-predicted neighbour comes earlier; fetch its lines while this one is done
-            _retire(k, qt, qk, qo)
+            _fix_to_root(k, k, qt, qk, qo)
             r = qk[kroot]
             _prefetch(x, r - 1)
             _prefetch(x, r + 2)
@@ -516,7 +520,10 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
         if a != km:
             qt[a] = _predict(a, te, x, v, tc, N, L, g, d)
         if 0 < k < N - 1:
-            _fix_up(km, a, qt, qk, qo)
+            if pf_levels > 0:
+                _fix_up(km, a, qt, qk, qo)
+            else:  # k was not retired: its old time is on every level above it
+                _fix_to_root(km, a, qt, qk, qo)
         else:
             _fix_wrap(k, N, qt, qk, qo)
 
