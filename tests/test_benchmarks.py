@@ -21,6 +21,9 @@ BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
      ["ratio", "\n      200 "]),
     ("proto_calendar.py", ["--grains", "2000", "--events", "7000", "--repeat", "1"],
      ["same event sequence as the package over 7000 collisions: True", "calendar"]),
+    ("proto_replicas.py", ["--grains", "300", "--replicas", "1,2", "--events", "20000",
+                           "--repeat", "1"],
+     ["first 1199 collisions as the package's: True", "R=2", "\n      300 "]),
 ])
 def test_benchmark_script_prints_its_table(script, args, expect):
     r = subprocess.run([sys.executable, str(BENCH / script), *args], capture_output=True,
