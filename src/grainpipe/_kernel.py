@@ -389,25 +389,25 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
                 fs[F_TNOW] = t_loc
             if not sampling:
                 break
-            k = ks
+            ki = np.uint64(ks)
             t = fs[F_TNOW]
             dtp = t - fs[F_TP]
-            out_t[k] = fs[F_EPOCH_HI] + (fs[F_EPOCH_LO] + t)
-            out_p[k] = fs[F_P] - N * g * dtp
-            out_s2[k] = fs[F_S2] + dtp * (N * g * g * dtp - 2.0 * g * fs[F_P])
-            out_ev[k] = ic[I_EVENTS]
+            out_t[ki] = fs[F_EPOCH_HI] + (fs[F_EPOCH_LO] + t)
+            out_p[ki] = fs[F_P] - N * g * dtp
+            out_s2[ki] = fs[F_S2] + dtp * (N * g * g * dtp - 2.0 * g * fs[F_P])
+            out_ev[ki] = ic[I_EVENTS]
             # window count and crossings as differences of floor sums (one search each)
             y0 = _pos(0, t, x, v, tc, g)
             s_lo = _floor_sum_near(win_lo, t, x, v, tc, g, L, y0, hints, 0)
-            out_cnt[k] = s_lo - _floor_sum_near(win_lo + win_len, t, x, v, tc, g, L, y0,
+            out_cnt[ki] = s_lo - _floor_sum_near(win_lo + win_len, t, x, v, tc, g, L, y0,
                                                 hints, 1)
             if x_cross != win_lo:
                 s_lo = _floor_sum_near(x_cross, t, x, v, tc, g, L, y0, hints, 2)
-            out_cross[k] = s_lo - N * ic[I_SHIFTS]
-            if k < nsnap:
-                sx = snap_x[k]
-                sv = snap_v[k]
-                ss = snap_side[k]
+            out_cross[ki] = s_lo - N * ic[I_SHIFTS]
+            if ks < nsnap:
+                sx = snap_x[ki]
+                sv = snap_v[ki]
+                ss = snap_side[ki]
                 for i in range(N):
                     ddt = t - tc[i]
                     xi = x[i] + ddt * (v[i] - 0.5 * g * ddt)
@@ -611,8 +611,9 @@ def advance(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
 
 @njit(cache=True, inline="always")
 def _pos(i, t, x, v, tc, g):
-    dt = t - tc[i]
-    return x[i] + dt * (v[i] - 0.5 * g * dt)
+    u = np.uint64(i)  # unsigned: no wrap-around code (see _argmin8)
+    dt = t - tc[u]
+    return x[u] + dt * (v[u] - 0.5 * g * dt)
 
 
 @njit(cache=True)
