@@ -123,7 +123,7 @@ def tree_layout(N: int) -> np.ndarray:
     return np.concatenate(([0], np.cumsum(sizes))).astype(np.int64)
 
 
-def default_prefetch(N: int, min_grains: int = 1 << 18, min_slots: int = 8192) -> int:
+def default_prefetch(N: int, min_grains: int = 1 << 17, min_slots: int = 8192) -> int:
     """Queue levels to prefetch for ``N`` grains: none below ``min_grains`` (the state
     then sits in the caches and prefetching costs more than it saves: measured, see
     docs/performance.md), else the levels of at least ``min_slots`` slots."""

@@ -134,7 +134,7 @@ class Simulation:
     prefetch : int, optional
         Memory prefetching of the next event's data, a speed setting that changes no
         result: the number of bottom levels of the event queue to prefetch, 0 for none.
-        Default (:func:`grainpipe._kernel.default_prefetch`): none below 2^18 = 262144
+        Default (:func:`grainpipe._kernel.default_prefetch`): none below 2^17 = 131072
         grains, where the state sits in the caches and prefetching costs more than it saves
         (measured), else the queue levels of at least 8192 slots.
 
