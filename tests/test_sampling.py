@@ -93,3 +93,21 @@ def test_sampling_arguments_are_checked():
         sim.sample(0.1, 10, window=(0.0, 2.0))
     with pytest.raises(ParameterError, match="histogram"):
         sim.sample(0.1, 10, histogram=np.zeros(5, dtype=np.int64))
+
+
+@pytest.mark.parametrize("N", [1, 2, 3, 4, 9, 40])
+def test_hinted_search_equals_the_binary_search_for_every_hint(N):
+    from grainpipe import _kernel as K
+    rng = np.random.default_rng(N)
+    x = np.sort(rng.choice([0.1, 0.2, 0.2, 0.5, 0.7, 0.9], N))  # ties: grains at one place
+    v = np.zeros(N)
+    tc = np.zeros(N)  # positions at t = 0 are x exactly
+    zs = np.concatenate((x, x + 1e-12, [-1.0, 0.0, 0.3, 0.95, 2.0]))  # edges on grains
+    hints = np.zeros(1, dtype=np.int64)
+    for z in zs:
+        want = K._below(z, 0.0, x, v, tc, 0.0)
+        assert want == np.sum(x < z)
+        for h in range(N + 1):
+            hints[0] = h
+            assert K._below_near(z, 0.0, x, v, tc, 0.0, hints, 0) == want
+            assert hints[0] == want
