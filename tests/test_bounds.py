@@ -1,6 +1,7 @@
 """The kernel never indexes out of bounds (it uses unsigned indices for speed, so a negative
 index would not wrap around but read outside the array): compiled afresh with numba's
-bounds checking, in a subprocess, over the paths the engine takes."""
+bounds checking, in a subprocess, over the paths the engine takes (prefetching and its
+look-ahead included)."""
 
 import os
 import subprocess
@@ -9,10 +10,12 @@ import sys
 SCRIPT = r"""
 import numpy as np
 from grainpipe import Params, Simulation
+from grainpipe import _kernel as K
 for N, prefetch, tc in [(2, 0, 0.0), (3, 3, 1e-9), (9, 0, 1e-9), (9, 2, 1e-9), (700, 0, 1e-9),
                         (700, 3, 1e-9)]:
     sim = Simulation(Params(N=N, mu=0.5, nu=0.9, seed=2, t_c=tc), prefetch=prefetch,
                      rebase_every=500)
+    sim.pi[K.Q_LOOKAHEAD] = int(prefetch > 0)  # the look-ahead too (default: large N)
     sim.step(3000)
     sim.record_events(500)
     hist = np.zeros((3, 8), dtype=np.int64)

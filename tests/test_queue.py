@@ -65,9 +65,11 @@ def test_layout_is_aligned_and_padded():
         assert qk.size == qt.size - qo[1]
 
 
-def test_prefetching_changes_no_result():
+@pytest.mark.parametrize("lookahead", [0, 1])
+def test_prefetching_changes_no_result(lookahead):
     p = Params(N=700, mu=0.5, nu=0.9, seed=3, t_c=1e-9)
     plain, fetched = Simulation(p, prefetch=0), Simulation(p, prefetch=3)
+    fetched.pi[K.Q_LOOKAHEAD] = lookahead  # by default only from 800000 grains on
     la, lb = plain.record_events(200_000), fetched.record_events(200_000)
     np.testing.assert_array_equal(la.time, lb.time)
     np.testing.assert_array_equal(la.pair, lb.pair)
@@ -77,5 +79,28 @@ def test_prefetching_changes_no_result():
 def test_prefetch_setting():
     assert K.default_prefetch(1000) == 0 and K.default_prefetch(100_000) == 0
     assert K.default_prefetch(1_000_000) == 3
+    assert not K.default_lookahead(600_000) and K.default_lookahead(1_000_000)
+    assert Simulation(Params(N=50, mu=0.5, nu=0.9), prefetch=3).pi[K.Q_LOOKAHEAD] == 0
     with pytest.raises(ParameterError, match="prefetch must be >= 0, got -1"):
         Simulation(Params(N=5, mu=0.5, nu=0.9), prefetch=-1)
+
+
+@pytest.mark.parametrize("N", [70, 600, 5000, 40_000])
+def test_look_ahead_guess_is_the_earliest_pair_outside_the_runner_ups_subtree(N):
+    rng = np.random.default_rng(N)
+    qt, qk, qo = K.empty_queue(N)
+    nlev = qo.shape[0] - 1
+    lev0 = max(1, nlev - 1 - K.LOOKAHEAD_LEVELS)
+    width = K.B ** lev0  # leaves under r's ancestor at the first level the guess scans
+    for _ in range(50):
+        qt[:N] = rng.choice([0.25, 0.5, 0.75, 1.0], N) + rng.integers(0, 3, N)  # ties
+        K.build_from_leaves(qt, qk, qo, N)
+        r = int(qk[-1])
+        outside = np.ones(N, dtype=bool)
+        outside[(r // width) * width:(r // width + 1) * width] = False
+        if not outside.any():
+            continue
+        times = np.where(outside, qt[:N], np.inf)
+        guess = K._guess_next(r, qt, qk, qo)
+        # the earliest time there (among equal times any of them: it is only a prefetch)
+        assert outside[guess] and qt[guess] == times.min()

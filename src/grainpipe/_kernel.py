@@ -58,8 +58,8 @@ NF = 12
 # model parameters ``pf`` and engine settings ``pi``
 P_L, P_G, P_D, P_MU, P_NU, P_TC, P_RATIO = range(7)
 NPF = 7
-Q_REBASE, Q_BLOCK, Q_PREFETCH = range(3)
-NPI = 3
+Q_REBASE, Q_BLOCK, Q_PREFETCH, Q_LOOKAHEAD = range(4)
+NPI = 4
 
 # integer scalars ``ic``
 I_EVENTS = 0  # collisions processed
@@ -74,6 +74,7 @@ NI = 8
 
 B_SHIFT = 3
 B = 1 << B_SHIFT  # branching of the event queue: 8 sibling times fill one 64-byte line
+LOOKAHEAD_LEVELS = 2  # levels below the root that guess the event two ahead (prefetching)
 RECENT = 32  # pairs of the most recent collisions kept for collapse diagnostics
 
 # status codes returned by ``advance``
@@ -132,6 +133,13 @@ def default_prefetch(N: int, min_grains: int = 1 << 17, min_slots: int = 8192) -
     return int(np.sum(np.diff(tree_layout(N)) >= min_slots))
 
 
+def default_lookahead(N: int, min_grains: int = 800_000) -> bool:
+    """Whether prefetching also fetches a guess of the event two ahead (see
+    :func:`_guess_next`): from ``min_grains`` on, where it pays (measured: 0.80x at 2e5,
+    0.97x at 6e5, 1.03-1.28x at 1e6, 1.38x at 1e7; docs/performance.md)."""
+    return N >= min_grains
+
+
 def _aligned(n: int, dtype) -> np.ndarray:
     item = np.dtype(dtype).itemsize
     raw = np.empty(n + 64 // item, dtype=dtype)
@@ -187,21 +195,9 @@ def _predict(j, t, x, v, tc, N, L, g, d):
 
 
 @njit(cache=True, inline="always")
-def _argmin8(qt, base):
-    """Earliest of the ``B = 8`` times ``qt[base:base + 8]`` and its offset, leftmost on
-    ties; a balanced tree of branch-free minima (the times are data, so branches would
-    mispredict). The indices are unsigned, as everywhere in the event step: for a signed
-    index numba emits negative-index wrap-around, three instructions a load (68 against 42
-    instructions for this function; the event loop 1.09-1.26x faster without them)."""
-    u = np.uint64(base)
-    a0 = qt[u]
-    a1 = qt[u + np.uint64(1)]
-    a2 = qt[u + np.uint64(2)]
-    a3 = qt[u + np.uint64(3)]
-    a4 = qt[u + np.uint64(4)]
-    a5 = qt[u + np.uint64(5)]
-    a6 = qt[u + np.uint64(6)]
-    a7 = qt[u + np.uint64(7)]
+def _min8(a0, a1, a2, a3, a4, a5, a6, a7):
+    """Earliest of eight times and its position, leftmost on ties; a balanced tree of
+    branch-free minima (the times are data, so branches would mispredict)."""
     c01 = np.int64(a1 < a0)
     c23 = 2 + np.int64(a3 < a2)
     c45 = 4 + np.int64(a5 < a4)
@@ -217,6 +213,34 @@ def _argmin8(qt, base):
     if m1 < m0:
         return m1, c1
     return m0, c0
+
+
+@njit(cache=True, inline="always")
+def _argmin8(qt, base):
+    """Earliest of the ``B = 8`` times ``qt[base:base + 8]`` and its offset, leftmost on
+    ties (:func:`_min8`). The indices are unsigned, as everywhere in the event step: for a
+    signed index numba emits negative-index wrap-around, three instructions a load (68
+    against 42 instructions for this function; the event loop 1.09-1.26x faster without
+    them)."""
+    u = np.uint64(base)
+    return _min8(qt[u], qt[u + np.uint64(1)], qt[u + np.uint64(2)], qt[u + np.uint64(3)],
+                 qt[u + np.uint64(4)], qt[u + np.uint64(5)], qt[u + np.uint64(6)],
+                 qt[u + np.uint64(7)])
+
+
+@njit(cache=True, inline="always")
+def _argmin8_except(qt, base, own):
+    """:func:`_argmin8` with slot ``base + own`` counted as ``inf`` (masked without a
+    branch: a branch on ``own`` per slot made the look-ahead 0.81x instead of a gain)."""
+    u = np.uint64(base)
+    return _min8(max(qt[u], np.inf if own == 0 else -np.inf),
+                 max(qt[u + np.uint64(1)], np.inf if own == 1 else -np.inf),
+                 max(qt[u + np.uint64(2)], np.inf if own == 2 else -np.inf),
+                 max(qt[u + np.uint64(3)], np.inf if own == 3 else -np.inf),
+                 max(qt[u + np.uint64(4)], np.inf if own == 4 else -np.inf),
+                 max(qt[u + np.uint64(5)], np.inf if own == 5 else -np.inf),
+                 max(qt[u + np.uint64(6)], np.inf if own == 6 else -np.inf),
+                 max(qt[u + np.uint64(7)], np.inf if own == 7 else -np.inf))
 
 
 @njit(cache=True, inline="always")
@@ -264,6 +288,29 @@ def _fix_to_root(lo, hi, qt, qk, qo):
                 B * grp + c if lev == 0 else qk[np.uint64(base + c - q1)])
         lo = glo
         hi = ghi
+
+
+@njit(cache=True, inline="always")
+def _guess_next(r, qt, qk, qo):
+    """A guess of the event after the root's pair ``r``: the earliest sibling of ``r``'s
+    ancestors on the ``LOOKAHEAD_LEVELS`` levels below the root (cached lines). Wrong only
+    when the true one lies in ``r``'s own subtree at that depth or is a prediction still
+    to be made; for prefetching only (measured right for about 99 % of events at N = 1e6
+    with all levels from 2 up, which cost more: their lines are not yet cached). Among
+    equal times it takes the first found, from the bottom level up."""
+    nlev = qo.shape[0] - 1
+    q1 = qo[1]
+    lev0 = max(1, nlev - 1 - LOOKAHEAD_LEVELS)
+    node = r >> (lev0 * B_SHIFT)
+    best = np.inf
+    slot = np.int64(qo[-1] - 1)  # the root: a valid slot whatever happens
+    for lev in range(lev0, nlev - 1):
+        base = qo[lev] + (node & ~(B - 1))
+        t, c = _argmin8_except(qt, base, node & (B - 1))
+        slot = base + c if t < best else slot
+        best = min(best, t)
+        node >>= B_SHIFT
+    return qk[np.uint64(slot - q1)]
 
 
 @njit(cache=True)
@@ -363,6 +410,7 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
     rebase_every = pi[Q_REBASE]
     block = pi[Q_BLOCK]
     pf_levels = min(pi[Q_PREFETCH], qo.shape[0] - 1)
+    lookahead = pi[Q_LOOKAHEAD] != 0
     N = x.shape[0]
     uroot = np.uint64(qt.shape[0] - 1)
     ukroot = np.uint64(qk.shape[0] - 1)
@@ -452,7 +500,9 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
         qt[ub] = np.inf
         if pf_levels > 0:
             # retire this pair first: the root is then the runner-up, the next event unless
-            # a re-predicted neighbour comes earlier; fetch its lines while this one is done
+            # a re-predicted neighbour comes earlier; fetch its lines while this one is
+            # done, and (look-ahead) those of a guess of the event after it (the two blocks
+            # written out: as one inlined helper they made the loop 0.92x instead of 1.09x)
             _fix_to_root(k, k, qt, qk, qo)
             r = qk[ukroot]
             _prefetch(x, r - 1)
@@ -472,6 +522,25 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
                 _prefetch(qt, qo[lev] + node)
                 _prefetch(qk, qo[lev] - q1 + node)
                 node >>= B_SHIFT
+            if lookahead:
+                s2 = _guess_next(r, qt, qk, qo)
+                _prefetch(x, s2 - 1)
+                _prefetch(x, s2 + 2)
+                _prefetch(v, s2 - 1)
+                _prefetch(v, s2 + 2)
+                _prefetch(tc, s2 - 1)
+                _prefetch(tc, s2 + 2)
+                _prefetch(side, s2)
+                if tcm:
+                    _prefetch(tlast, s2)
+                    _prefetch(tlast, s2 + 1)
+                _prefetch(qt, s2 - 1)
+                _prefetch(qt, s2 + 1)
+                node = s2 >> B_SHIFT
+                for lev in range(1, pf_levels):
+                    _prefetch(qt, qo[lev] + node)
+                    _prefetch(qk, qo[lev] - q1 + node)
+                    node >>= B_SHIFT
         dtb = te - tc[ub]
         xb = x[ub] + dtb * (v[ub] - 0.5 * g * dtb)
         vb = v[ub] - g * dtb
@@ -584,7 +653,8 @@ def advance(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
         block spanning less than it times the mean span of the earlier blocks is a collapse.
     pi : int64 array (NPI,)
         Collisions between rebases; collisions per collapse-detection block; bottom
-        levels of the queue to prefetch for the next event (0: no prefetching).
+        levels of the queue to prefetch for the next event (0: no prefetching); whether
+        prefetching also fetches a guess of the event two ahead (1) or not (0).
     t_until : float
         Absolute time to stop at (may be ``inf`` when ``max_events`` bounds the call).
     max_events : int

@@ -136,7 +136,9 @@ class Simulation:
         result: the number of bottom levels of the event queue to prefetch, 0 for none.
         Default (:func:`grainpipe._kernel.default_prefetch`): none below 2^17 = 131072
         grains, where the state sits in the caches and prefetching costs more than it saves
-        (measured), else the queue levels of at least 8192 slots.
+        (measured), else the queue levels of at least 8192 slots; from 800000 grains on it
+        also prefetches a guess of the event two ahead
+        (:func:`grainpipe._kernel.default_lookahead`).
 
     Notes
     -----
@@ -180,7 +182,9 @@ class Simulation:
     def _set_engine_arrays(self) -> None:
         p = self._params
         self.pf = np.array([p.L, p.g, p.d, p.mu, p.nu, p.t_c, self._ratio])
-        self.pi = np.array([self._rebase_every, self._block, self._prefetch], dtype=np.int64)
+        lookahead = self._prefetch > 0 and K.default_lookahead(p.N)
+        self.pi = np.array([self._rebase_every, self._block, self._prefetch, lookahead],
+                           dtype=np.int64)
 
     # ------------------------------------------------------------------ properties
     @property
