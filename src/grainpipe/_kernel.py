@@ -24,7 +24,8 @@ leaves ``qt[j]``, ``j < N``, are the predicted collision times of pair ``j`` (lo
 lowest pair), so the root (the last slot) is the next event. After a collision the three
 changed leaves are adjacent and are fixed in one walk up the tree. For large ``N`` the
 kernel retires the colliding pair first, so that the root names the runner-up, and
-prefetches that pair's grains and queue lines while it processes the collision.
+prefetches that pair's grains and queue lines while it processes the collision; from
+800000 grains on also those of a guess of the event after it (:func:`_guess_next`).
 
 Every ``rebase_every`` collisions, and whenever a colliding grain has drifted out of
 ``[-2L, 4L]``, the time origin moves to the current event and all positions move by a
