@@ -502,42 +502,27 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
         if pf_levels > 0:
             # retire this pair first: the root is then the runner-up, the next event unless
             # a re-predicted neighbour comes earlier; fetch its lines while this one is
-            # done, and (look-ahead) those of a guess of the event after it (the two blocks
-            # written out: as one inlined helper they made the loop 0.92x instead of 1.09x)
+            # done, and (look-ahead) those of a guess of the event after it (a loop: as an
+            # inlined helper the prefetches made the loop 0.92x instead of 1.09x)
             _fix_to_root(k, k, qt, qk, qo)
             r = qk[ukroot]
-            _prefetch(x, r - 1)
-            _prefetch(x, r + 2)
-            _prefetch(v, r - 1)
-            _prefetch(v, r + 2)
-            _prefetch(tc, r - 1)
-            _prefetch(tc, r + 2)
-            _prefetch(side, r)
-            if tcm:
-                _prefetch(tlast, r)
-                _prefetch(tlast, r + 1)
-            _prefetch(qt, r - 1)
-            _prefetch(qt, r + 1)
-            node = r >> B_SHIFT
-            for lev in range(1, pf_levels):
-                _prefetch(qt, qo[lev] + node)
-                _prefetch(qk, qo[lev] - q1 + node)
-                node >>= B_SHIFT
-            if lookahead:
-                s2 = _guess_next(r, qt, qk, qo)
-                _prefetch(x, s2 - 1)
-                _prefetch(x, s2 + 2)
-                _prefetch(v, s2 - 1)
-                _prefetch(v, s2 + 2)
-                _prefetch(tc, s2 - 1)
-                _prefetch(tc, s2 + 2)
-                _prefetch(side, s2)
+            p = r
+            for ahead in range(2 if lookahead else 1):
+                if ahead == 1:
+                    p = _guess_next(r, qt, qk, qo)
+                _prefetch(x, p - 1)
+                _prefetch(x, p + 2)
+                _prefetch(v, p - 1)
+                _prefetch(v, p + 2)
+                _prefetch(tc, p - 1)
+                _prefetch(tc, p + 2)
+                _prefetch(side, p)
                 if tcm:
-                    _prefetch(tlast, s2)
-                    _prefetch(tlast, s2 + 1)
-                _prefetch(qt, s2 - 1)
-                _prefetch(qt, s2 + 1)
-                node = s2 >> B_SHIFT
+                    _prefetch(tlast, p)
+                    _prefetch(tlast, p + 1)
+                _prefetch(qt, p - 1)
+                _prefetch(qt, p + 1)
+                node = p >> B_SHIFT
                 for lev in range(1, pf_levels):
                     _prefetch(qt, qo[lev] + node)
                     _prefetch(qk, qo[lev] - q1 + node)
