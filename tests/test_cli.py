@@ -136,6 +136,7 @@ def test_bench_json(capsys):
                        "--json"])
     assert {"events", "wall_s", "events_per_s"} <= r.keys()
     assert r["events"] == 20000 and r["events_per_s"] > 0
+    assert r["prefetch_levels"] == 0 and r["lookahead"] is False  # small N: neither
 
 
 def test_console_script_help_and_version():

@@ -6,7 +6,7 @@ import time
 from typing import Any
 
 from . import __version__
-from ._kernel import default_prefetch
+from ._kernel import default_lookahead, default_prefetch
 from .errors import ParameterError
 from .params import Params
 from .simulation import Simulation
@@ -35,7 +35,8 @@ def bench_kernel(N: int, *, t_end: float | None = None, events: int | None = Non
     dict
         ``grains, mu, nu, seed, events, wall_s, events_per_s`` (medians over ``repeat``
         runs), ``compile_s`` (first call of the kernel in this process),
-        ``prefetch_levels`` (the kernel's prefetching for this N, 0 = off) and the package
+        ``prefetch_levels`` (the kernel's prefetching for this N, 0 = off), ``lookahead``
+        (whether it also prefetches a guess of the event two ahead) and the package
         ``version``.
     """
     if (t_end is None) == (events is None):
@@ -62,5 +63,7 @@ def bench_kernel(N: int, *, t_end: float | None = None, events: int | None = Non
         "events": counts[med], "wall_s": wall,
         "events_per_s": counts[med] / wall if wall > 0 else float("inf"),
         "repeat": repeat, "compile_s": compile_s,
-        "prefetch_levels": default_prefetch(N), "version": __version__,
+        "prefetch_levels": default_prefetch(N),
+        "lookahead": bool(default_prefetch(N) > 0 and default_lookahead(N)),
+        "version": __version__,
     }
