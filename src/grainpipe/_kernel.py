@@ -245,6 +245,13 @@ def _argmin8_except(qt, base, own):
 
 
 @njit(cache=True, inline="always")
+def _winner(lev, grp, c, base, qk, q1):
+    """Pair of the winner ``c`` of group ``grp`` of level ``lev`` (slots ``base ..``): a
+    leaf is its own pair, an internal slot stores its winner's."""
+    return B * grp + c if lev == 0 else qk[np.uint64(base + c - q1)]
+
+
+@njit(cache=True, inline="always")
 def _fix_up(lo, hi, qt, qk, qo):
     """Restore the queue above the leaves ``lo .. hi`` (just written): each level
     recomputes the one or two groups above the changed range, until nothing changes.
@@ -258,7 +265,7 @@ def _fix_up(lo, hi, qt, qk, qo):
         for grp in range(glo, ghi + 1):
             base = qo[lev] + B * grp
             t, c = _argmin8(qt, base)
-            j = B * grp + c if lev == 0 else qk[np.uint64(base + c - q1)]
+            j = _winner(lev, grp, c, base, qk, q1)
             pos = np.uint64(qo[lev + 1] + grp)
             kpos = np.uint64(qo[lev + 1] + grp - q1)
             if qt[pos] != t or qk[kpos] != j:
@@ -285,8 +292,7 @@ def _fix_to_root(lo, hi, qt, qk, qo):
             base = qo[lev] + B * grp
             t, c = _argmin8(qt, base)
             qt[np.uint64(qo[lev + 1] + grp)] = t
-            qk[np.uint64(qo[lev + 1] + grp - q1)] = (
-                B * grp + c if lev == 0 else qk[np.uint64(base + c - q1)])
+            qk[np.uint64(qo[lev + 1] + grp - q1)] = _winner(lev, grp, c, base, qk, q1)
         lo = glo
         hi = ghi
 
@@ -339,7 +345,7 @@ def build_from_leaves(qt, qk, qo, N):
             if base < qo[lev + 1]:
                 t, c = _argmin8(qt, base)
                 qt[pos] = t
-                qk[pos - qo[1]] = B * grp + c if lev == 0 else qk[base + c - qo[1]]
+                qk[pos - qo[1]] = _winner(lev, grp, c, base, qk, qo[1])
             else:
                 qt[pos] = np.inf
                 qk[pos - qo[1]] = 0
