@@ -6,7 +6,7 @@ import time
 from typing import Any
 
 from . import __version__
-from ._kernel import default_lookahead, default_prefetch
+from ._kernel import Q_LOOKAHEAD, Q_PREFETCH
 from .errors import ParameterError
 from .params import Params
 from .simulation import Simulation
@@ -63,7 +63,8 @@ def bench_kernel(N: int, *, t_end: float | None = None, events: int | None = Non
         "events": counts[med], "wall_s": wall,
         "events_per_s": counts[med] / wall if wall > 0 else float("inf"),
         "repeat": repeat, "compile_s": compile_s,
-        "prefetch_levels": default_prefetch(N),
-        "lookahead": bool(default_prefetch(N) > 0 and default_lookahead(N)),
+        # the settings the simulations ran with (Simulation chooses them from N)
+        "prefetch_levels": int(sim.pi[Q_PREFETCH]),
+        "lookahead": bool(sim.pi[Q_LOOKAHEAD]),
         "version": __version__,
     }
