@@ -8,7 +8,7 @@ Usage::
         [--sizes 1000,100000,1000000] [--events 5000000] [--repeat 5]
 
 Each run is a fresh process (``PYTHONPATH`` set to the tree's ``src``) that builds the
-paper's start (mu 0.5, nu 0.9, TC 1e-9), runs ``--events`` collisions and prints the
+paper's start (mu 0.5, nu 0.9, TC 1e-9 time units), runs ``--events`` collisions and prints the
 rate; the table gives the medians and their ratio. This is how the ratios in
 docs/performance.md were measured: on this shared machine absolute rates drift by 20 %
 within an hour, ratios measured this way do not.
@@ -28,7 +28,10 @@ from grainpipe import Params, Simulation
 from grainpipe.benchmark import warm_up
 warm_up()
 N, E = int(sys.argv[1]), int(sys.argv[2])
-sim = Simulation(Params(N=N, mu=0.5, nu=0.9, seed=1, t_c=1e-9))
+p = Params(N=N, mu=0.5, nu=0.9, seed=1, t_c=1e-9)
+if hasattr(p, "t_c_abs"):  # t_c in natural time units (0.3.0 on): the same 1e-9 time units
+    p = p.replace(t_c=1e-9 / p.time_unit)
+sim = Simulation(p)
 t0 = time.perf_counter()
 sim.step(E)
 print(E / (time.perf_counter() - t0))

@@ -4,6 +4,9 @@ Written independently of ``grainpipe._kernel``: every event advances *all* grain
 event time, the collision rule is the paper's eq. (1) as printed, and the event queue is
 a ``heapq`` with lazy invalidation (each pair carries a version number; stale entries are
 skipped when popped). No rebasing, no tournament tree, no lazy clocks.
+
+The TC model (``t_c > 0``): a collision within ``t_c`` (time units) of either grain's
+previous collision has ``mu = nu = 1`` (rule ``"elastic"``) or ``mu = 1`` (rule ``"mu"``).
 """
 
 from __future__ import annotations
@@ -19,13 +22,17 @@ class ReferenceSimulation:
     velocity ``v[i]``. Pair ``j`` is lower grain ``j`` and upper grain ``(j + 1) % N``.
     """
 
-    def __init__(self, x, v, L, g, mu, nu, d=0.0, t=0.0):
+    def __init__(self, x, v, L, g, mu, nu, d=0.0, t=0.0, t_c=0.0, tc_rule="elastic",
+                 tlast=None):
         self.x = [float(a) for a in x]
         self.v = [float(a) for a in v]
         self.N = len(self.x)
         self.L, self.g, self.mu, self.nu, self.d = float(L), float(g), float(mu), float(nu), \
             float(d)
         self.t = float(t)
+        self.t_c, self.tc_rule = float(t_c), tc_rule
+        self.tlast = [-math.inf] * self.N if tlast is None else [float(a) for a in tlast]
+        self.elastic = 0
         self.heap: list[tuple[float, int, int]] = []
         self.version = [0] * self.N
         for j in range(self.N):
@@ -55,6 +62,12 @@ class ReferenceSimulation:
         b, a = j, (j + 1) % self.N
         va, vb = self.v[a], self.v[b]
         mu, nu = self.mu, self.nu
+        if self.t_c > 0:
+            if t - self.tlast[a] < self.t_c or t - self.tlast[b] < self.t_c:
+                mu = 1.0
+                nu = 1.0 if self.tc_rule == "elastic" else nu
+                self.elastic += 1
+            self.tlast[a] = self.tlast[b] = t
         self.v[a] = 0.5 * (nu - mu) * va + 0.5 * (nu + mu) * vb
         self.v[b] = 0.5 * (nu + mu) * va + 0.5 * (nu - mu) * vb
         for jj in {(j - 1) % self.N, j, (j + 1) % self.N}:

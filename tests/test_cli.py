@@ -106,7 +106,7 @@ def test_bad_config_files(tmp_path, capsys, text, match):
     (["run", "--mu", "0.5", "--nu", "0.6", "--sample-dt", "0"], "sample_dt must be"),
     (["run", "--mu", "0.5", "--nu", "0.6", "--record", "/no/dir/x.nc"], "does not exist"),
     (["recover", "/no/such.nc"], "nothing to recover"),
-    (["run", "--mu", "0", "--nu", "0.6"], "mu=0 makes every contact permanent"),
+    (["run", "--mu", "0", "--nu", "0.6", "--tc", "0"], "mu=0 makes every contact permanent"),
     (["run", "--mu", "0.5", "--nu", "0.6", "--velocities", "gauss"], "unknown velocity"),
     (["run", "--mu", "0.5", "--nu", "0.6", "--positions", "grid"], "invalid choice"),
     (["run", "--mu", "0.5", "--nu", "0.6", "--config", "/no/such.toml"], "does not exist"),
@@ -125,7 +125,7 @@ def test_bad_input_is_one_line_and_exit_2(capsys, argv, match):
 
 def test_collapse_exits_3_with_one_line(capsys):
     with pytest.raises(SystemExit) as info:
-        main(["run", "--mu", "0.5", "--nu", "0.9", "--seed", "1", "--quiet"])
+        main(["run", "--mu", "0.5", "--nu", "0.9", "--seed", "1", "--tc", "0", "--quiet"])
     assert info.value.code == 3
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("grainpipe: error: inelastic collapse")

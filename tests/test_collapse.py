@@ -11,7 +11,7 @@ def test_collapse_in_the_papers_set_up_is_detected_with_diagnostics():
     # a seed of the paper's Fig. 1 set-up (N=100, L=1, g=0.01, uniform [0,1]) where the
     # violent initial transient freezes a cluster of ~12 grains at t ~ 3.6: collisions
     # then come faster than a double can resolve time
-    sim = Simulation(Params(N=100, mu=0.5, nu=0.9, seed=1))
+    sim = Simulation(Params(N=100, mu=0.5, nu=0.9, seed=1, t_c=0.0))
     with pytest.raises(CollapseError) as info:
         sim.run(100.0)
     err = info.value

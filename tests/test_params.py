@@ -53,7 +53,8 @@ def test_density_instead_of_length():
     ({"positions": list(np.linspace(0, 1.0, 100))}, r"in \[0, L"),
     ({"positions": list(np.linspace(0, 0.5, 100))[::-1]}, "must increase"),
     ({"t_c": -1e-9}, "t_c .* must be >= 0"),
-    ({"mu": 0.0}, "mu=0 makes every contact permanent"),
+    ({"mu": 0.0, "t_c": 0.0}, "mu=0 makes every contact permanent"),
+    ({"tc_rule": "nu"}, "tc_rule must be one of elastic, mu"),
 ])
 def test_bad_parameters_are_rejected_with_the_value(kwargs, match):
     args = {"N": 100, "mu": 0.5, "nu": 0.6} | kwargs

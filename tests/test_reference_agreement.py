@@ -16,10 +16,11 @@ import numpy as np
 import pytest
 
 from grainpipe import Params, Simulation, initial_state
+from grainpipe import _kernel as K
 from reference import ReferenceSimulation
 
 
-def _random_params(rng, regime):
+def _random_params(rng, regime, t_c=0.0, tc_rule="elastic"):
     N = int(rng.integers(2, 13))
     if regime == "elastic":
         mu = nu = 1.0
@@ -36,7 +37,7 @@ def _random_params(rng, regime):
     d = rng.uniform(0.0, 0.5 * L / N) if rng.random() < 0.5 else 0.0
     velocities = ["uniform:0,1", "normal:0,1", "uniform:-1,1"][int(rng.integers(3))]
     return Params(N=N, mu=mu, nu=nu, L=L, g=g, d=d, seed=int(rng.integers(10**6)),
-                  positions="random", velocities=velocities)
+                  positions="random", velocities=velocities, t_c=t_c, tc_rule=tc_rule)
 
 
 @pytest.mark.filterwarnings("ignore:nu=1")
@@ -45,7 +46,7 @@ def _random_params(rng, regime):
 def test_free_running_event_sequence(regime, seed):
     p = _random_params(np.random.default_rng(1000 + seed), regime)
     x, v = initial_state(p)
-    ref = ReferenceSimulation(x, v, p.L, p.g, p.mu, p.nu, p.d)
+    ref = ReferenceSimulation(x, v, p.L, p.g, p.mu, p.nu, p.d, t_c=p.t_c_abs)
     n = 10_000
     expected = ref.run_events(n)
     log = Simulation(p).record_events(n)
@@ -55,15 +56,21 @@ def test_free_running_event_sequence(regime, seed):
     np.testing.assert_allclose(log.v_upper, [e[2] for e in expected], rtol=1e-7, atol=1e-12)
 
 
-@pytest.mark.parametrize("seed", range(8))
-def test_lockstep_event_sequence(seed):
-    p = _random_params(np.random.default_rng(seed), "any")
+@pytest.mark.parametrize("seed,t_c,rule", [(s, 0.0, "elastic") for s in range(8)]
+                         + [(s, 0.05, r) for s in (8, 10, 12) for r in ("elastic", "mu")])
+def test_lockstep_event_sequence(seed, t_c, rule):
+    # t_c = 0.05 natural time units regularises a large share of the collisions (counted
+    # below), so both TC rules are checked collision by collision
+    p = _random_params(np.random.default_rng(seed), "any", t_c, rule)
     sim = Simulation(p, collapse_block=10**9)
-    n = 10_000 if p.N > 3 else 3_000
+    n = 10_000 if p.N > 3 and t_c == 0 else 3_000
+    elastic = 0
     for i in range(n):
         x = sim.unwrapped_positions
         v = sim.velocities
-        ref = ReferenceSimulation(x, v, p.L, p.g, p.mu, p.nu, p.d, t=sim.time)
+        epoch = float(sim.fs[K.F_EPOCH_HI] + sim.fs[K.F_EPOCH_LO])
+        ref = ReferenceSimulation(x, v, p.L, p.g, p.mu, p.nu, p.d, t=sim.time,
+                                  t_c=p.t_c_abs, tc_rule=p.tc_rule, tlast=sim.tlast + epoch)
         expected = ref.next_event()
         got = sim.record_events(1)
         if expected is None:  # nothing will ever collide again (e.g. g=0, all separating)
@@ -77,3 +84,7 @@ def test_lockstep_event_sequence(seed):
         a = (j + 1) % p.N
         np.testing.assert_allclose(sim.velocities[[a, j]], [ref.v[a], ref.v[j]],
                                    rtol=1e-9, atol=1e-12)
+        elastic += ref.elastic
+    assert sim.elastic_events == elastic
+    if t_c > 0:
+        assert elastic > 0.01 * sim.events  # the TC branch was exercised

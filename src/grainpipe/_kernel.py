@@ -59,8 +59,9 @@ NF = 12
 # model parameters ``pf`` and engine settings ``pi``
 P_L, P_G, P_D, P_MU, P_NU, P_TC, P_RATIO = range(7)
 NPF = 7
-Q_REBASE, Q_BLOCK, Q_PREFETCH, Q_LOOKAHEAD = range(4)
-NPI = 4
+Q_REBASE, Q_BLOCK, Q_PREFETCH, Q_LOOKAHEAD, Q_TC_RULE = range(5)
+NPI = 5
+TC_ELASTIC, TC_MU = 0, 1  # pi[Q_TC_RULE]: a fast collision gets mu = nu = 1, or mu = 1 only
 
 # integer scalars ``ic``
 I_EVENTS = 0  # collisions processed
@@ -418,6 +419,7 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
     block = pi[Q_BLOCK]
     pf_levels = min(pi[Q_PREFETCH], qo.shape[0] - 1)
     lookahead = pi[Q_LOOKAHEAD] != 0
+    tc_keeps_nu = pi[Q_TC_RULE] == TC_MU
     N = x.shape[0]
     uroot = np.uint64(qt.shape[0] - 1)
     ukroot = np.uint64(qk.shape[0] - 1)
@@ -546,7 +548,8 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
         if tcm:
             if te - tlast[ua] < t_c or te - tlast[ub] < t_c:
                 mu_e = 1.0
-                nu_e = 1.0
+                if not tc_keeps_nu:
+                    nu_e = 1.0
                 ic[I_ELASTIC] += 1
             tlast[ua] = te
             tlast[ub] = te
@@ -641,12 +644,15 @@ def advance(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
     recent : int64 array (RECENT,)
         Ring of the pairs of the latest collisions (diagnostics).
     pf : float64 array (NPF,)
-        ``L, g, d, mu, nu, t_c`` (``t_c = 0``: TC model off) and the collapse ratio: a
+        ``L, g, d, mu, nu, t_c`` (``t_c = 0``: TC model off; in time units) and the
+        collapse ratio: a
         block spanning less than it times the mean span of the earlier blocks is a collapse.
     pi : int64 array (NPI,)
         Collisions between rebases; collisions per collapse-detection block; bottom
         levels of the queue to prefetch for the next event (0: no prefetching); whether
-        prefetching also fetches a guess of the event two ahead (1) or not (0).
+        prefetching also fetches a guess of the event two ahead (1) or not (0); the TC
+        rule (``TC_ELASTIC``: a collision within ``t_c`` gets ``mu = nu = 1``; ``TC_MU``:
+        ``mu = 1``, ``nu`` kept).
     t_until : float
         Absolute time to stop at (may be ``inf`` when ``max_events`` bounds the call).
     max_events : int

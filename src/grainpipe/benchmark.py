@@ -8,7 +8,7 @@ from typing import Any
 from . import __version__
 from ._kernel import Q_LOOKAHEAD, Q_PREFETCH
 from .errors import ParameterError
-from .params import Params
+from .params import DEFAULT_T_C, Params
 from .simulation import Simulation
 
 __all__ = ["bench_kernel", "warm_up"]
@@ -23,7 +23,7 @@ def warm_up() -> float:
 
 def bench_kernel(N: int, *, t_end: float | None = None, events: int | None = None,
                  mu: float = 0.5, nu: float = 0.9, seed: int = 1, L: float = 1.0,
-                 g: float = 0.01, t_c: float = 0.0, repeat: int = 1) -> dict[str, Any]:
+                 g: float = 0.01, t_c: float = DEFAULT_T_C, repeat: int = 1) -> dict[str, Any]:
     """Time the event loop of one simulation from the paper's initial condition.
 
     Equidistant positions, velocities uniform on ``[0, 1]``; the simulation runs to time

@@ -18,6 +18,7 @@ from ._version import __version__
 from .config import RUN_KEYS, SWEEP_KEYS, load_config, resolve
 from .errors import CollapseError, GrainpipeError, GrainpipeWarning
 from .interrupt import interruptible
+from .params import DEFAULT_T_C, TC_RULES
 
 EXIT_USAGE = 2
 EXIT_COLLAPSE = 3
@@ -61,10 +62,11 @@ def _add_run(sub) -> None:
     flags = {"mu": "--mu", "nu": "--nu", "grains": "--grains", "length": "--length",
              "density": "--density", "gravity": "--gravity", "diameter": "--diameter",
              "seed": "--seed", "positions": "--positions", "velocities": "--velocities",
-             "tc": "--tc", "t_therm": "--t-therm", "t_run": "--t-run",
-             "sample_dt": "--sample-dt", "record": "--record"}
+             "tc": "--tc", "tc_rule": "--tc-rule", "t_therm": "--t-therm",
+             "t_run": "--t-run", "sample_dt": "--sample-dt", "record": "--record"}
     _add_keyed_options(p, RUN_KEYS, flags,
-                       choices={"positions": ["equidistant", "random"]})
+                       choices={"positions": ["equidistant", "random"],
+                                "tc_rule": list(TC_RULES)})
     p.add_argument("--overwrite", action="store_true",
                    help="let --record replace an existing file")
     p.add_argument("--no-waves", action="store_true",
@@ -109,9 +111,9 @@ def _add_bench(sub) -> None:
     p.add_argument("--seed", type=int, default=1, help="default 1")
     p.add_argument("--length", type=float, default=1.0, help="pipe length L (default 1)")
     p.add_argument("--gravity", type=float, default=0.01, help="g (default 0.01)")
-    p.add_argument("--tc", type=float, default=1e-9,
-                   help="TC-model duration (default 1e-9, so that collapse cannot stop a "
-                        "benchmark; 0 = off)")
+    p.add_argument("--tc", type=float, default=DEFAULT_T_C,
+                   help="TC-model duration in natural time units 1/sqrt(rho g) (default "
+                        f"{DEFAULT_T_C:g}, as everywhere; 0 = off)")
     p.add_argument("--repeat", type=int, default=3, help="runs; the median is reported "
                    "(default 3)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -126,10 +128,11 @@ def _add_sweep(sub) -> None:
                     "Options override the --config file (same keys).")
     p.add_argument("--config", metavar="FILE", help="TOML file with any of the keys below")
     flags = {"mu": "--mu", "nu": "--nu", "grains": "--grains", "density": "--density",
-             "gravity": "--gravity", "t_run": "--t-run", "tc": "--tc", "seeds": "--seeds",
+             "gravity": "--gravity", "t_run": "--t-run", "tc": "--tc",
+             "tc_rule": "--tc-rule", "seeds": "--seeds",
              "seed": "--seed", "out": "--out", "workers": "--workers",
              "scheduler": "--scheduler", "dask_local": "--dask-local"}
-    _add_keyed_options(p, SWEEP_KEYS, flags)
+    _add_keyed_options(p, SWEEP_KEYS, flags, choices={"tc_rule": list(TC_RULES)})
     p.add_argument("--asymptotic", action="store_true", default=None,
                    help=SWEEP_KEYS["asymptotic"][2])
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -173,7 +176,8 @@ def _add_animate(sub) -> None:
     p.add_argument("--length", type=float, default=1.0, help="default 1")
     p.add_argument("--gravity", type=float, default=0.01, help="default 0.01")
     p.add_argument("--seed", type=int, default=1, help="default 1")
-    p.add_argument("--tc", type=float, default=1e-9, help="TC-model duration (default 1e-9)")
+    p.add_argument("--tc", type=float, default=DEFAULT_T_C,
+                   help=f"TC-model duration in natural time units (default {DEFAULT_T_C:g})")
     p.add_argument("--duration", type=float, default=40.0,
                    help="simulated time shown (default 40)")
     p.add_argument("--frames", type=int, default=200, help="default 200")
@@ -209,7 +213,8 @@ def _params_from(values: dict[str, Any]):
     return Params(N=values["grains"], mu=values["mu"], nu=values["nu"], L=values["length"],
                   rho=values["density"], g=values["gravity"], d=values["diameter"],
                   seed=values["seed"], positions=values["positions"],
-                  velocities=values["velocities"], t_c=values["tc"])
+                  velocities=values["velocities"], t_c=values["tc"],
+                  tc_rule=values["tc_rule"])
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -234,7 +239,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         return 0
     print(f"grainpipe {__version__}: N={d['grains']} L={d['length']:g} rho={d['density']:g} "
           f"g={d['gravity']:g} mu={d['mu']:g} nu={d['nu']:g} seed={d['seed']}"
-          + (f" t_c={d['t_c']:g}" if d["t_c"] else ""))
+          + (f" t_c={d['t_c']:g} ({d['tc_rule']})" if d["t_c"] else " t_c=0 (exact)"))
     therm = f"{d['t_therm']:g}"
     if d["t_steady"] is not None:
         therm += (f" (detected: transient over by t={d['t_steady']:g})" if d["steady"] else
@@ -263,7 +268,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if not d["errors_reliable"]:
         print("  note: the run is shorter than 50 correlation times; error bars are rough")
     if d["t_c"]:
-        print(f"  elastic (TC)     {d['elastic_events']} collisions")
+        print(f"  regularised (TC) {d['elastic_events']} collisions")
     if d["recording"]:
         print(f"  recording        {d['recording']}")
     print(f"  wall time        {d['wall_s']:.2f} s")
@@ -294,7 +299,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             _fail(f"--{key.replace('_', '-')} must be >= 1, got {v[key]}")
     spec = SweepSpec(mu=parse_range(v["mu"], "mu"), nu=parse_range(v["nu"], "nu"),
                      N=None if v["asymptotic"] else v["grains"], rho=v["density"],
-                     g=v["gravity"], t_run=v["t_run"], t_c=v["tc"], seeds=v["seeds"],
+                     g=v["gravity"], t_run=v["t_run"], t_c=v["tc"], tc_rule=v["tc_rule"],
+                     seeds=v["seeds"],
                      seed=v["seed"])
     n = len(spec.mu) * len(spec.nu) * spec.seeds
     sys.stderr.write(f"grainpipe: sweep of {n} points -> {v['out']} (finished points are "

@@ -12,8 +12,15 @@ from pathlib import Path
 from typing import Any
 
 from .errors import ConfigError
+from .params import DEFAULT_T_C, TC_RULES
 
 __all__ = ["RUN_KEYS", "SWEEP_KEYS", "load_config", "resolve"]
+
+TC_HELP = ("TC-model duration t_c in natural time units 1/sqrt(rho g): a collision within "
+           "t_c of either grain's previous one is regularised (see --tc-rule); 0 = off, the "
+           "strictly exact model (an inelastic collapse then stops the run, exit status 3)")
+TC_RULE_HELP = (f"what the TC model does to such a collision: {' or '.join(TC_RULES)}; "
+                "elastic: mu = nu = 1 (Luding & McNamara); mu: mu = 1, the wall's nu kept")
 
 #: key -> (type description, default, help) for ``grainpipe run``
 RUN_KEYS: dict[str, tuple[str, Any, str]] = {
@@ -28,7 +35,8 @@ RUN_KEYS: dict[str, tuple[str, Any, str]] = {
     "positions": ("str", "equidistant", "initial positions: equidistant or random"),
     "velocities": ("str", "uniform:0,1",
                    "initial velocities: uniform:LOW,HIGH, normal:MEAN,STD or constant:V"),
-    "tc": ("real", 0.0, "TC-model duration t_c (0 = off)"),
+    "tc": ("real", DEFAULT_T_C, TC_HELP),
+    "tc_rule": ("str", "elastic", TC_RULE_HELP),
     "t_therm": ("real|auto", "auto", "thermalization time, discarded, or 'auto' to detect "
                 "the end of the transient (MSER on v_av and collision rate)"),
     "t_run": ("real", 5000.0, "measurement time"),
@@ -49,7 +57,8 @@ SWEEP_KEYS: dict[str, tuple[str, Any, str]] = {
     "density": ("real", 100.0, "number density rho = N/L"),
     "gravity": ("real", 0.01, "gravitational acceleration g"),
     "t_run": ("real", 2000.0, "measurement time per point (thermalization is detected)"),
-    "tc": ("real", 1e-9, "TC-model duration t_c"),
+    "tc": ("real", DEFAULT_T_C, TC_HELP),
+    "tc_rule": ("str", "elastic", TC_RULE_HELP),
     "seeds": ("int", 1, "replicas per point (seeds derived from the point)"),
     "seed": ("int", 1, "base seed"),
     "out": ("str", None, "netCDF file of the results (required)"),

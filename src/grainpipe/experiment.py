@@ -39,7 +39,9 @@ class RunResult:
     seed : int
         Seed of the initial condition.
     t_c : float
-        TC-model duration (0: off).
+        TC-model duration in natural time units ``1 / sqrt(rho g)`` (0: off).
+    tc_rule : str
+        What the TC model does to a fast collision (``"elastic"`` or ``"mu"``).
     t_therm : float
         Time discarded before the measurement (fixed, or where the detector of
         :func:`grainpipe.steady.thermalize` judged the transient over).
@@ -72,7 +74,7 @@ class RunResult:
     samples : int
         Samples taken during the measurement.
     elastic_events : int
-        Collisions made elastic by the TC model (whole run).
+        Collisions regularised by the TC model (whole run).
     wall_s : float
         Wall-clock seconds of the whole run.
     n_waves, n_waves_err : float
@@ -100,6 +102,7 @@ class RunResult:
     diameter: float
     seed: int
     t_c: float
+    tc_rule: str
     t_therm: float
     t_steady: float | None
     steady: bool | None
@@ -247,13 +250,15 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
         complete = True
     finally:
         if recorder is not None:
-            recorder.close(complete=complete, t_end=sim.time, events=sim.events)
+            recorder.close(complete=complete, t_end=sim.time, events=sim.events,
+                           elastic_events=sim.elastic_events)
     m = measurement.results()
     if wave_analysis is not None:
         m |= wave_analysis.results()
     return RunResult(
         mu=params.mu, nu=params.nu, grains=params.N, length=params.L, density=params.rho,
         gravity=params.g, diameter=params.d, seed=params.seed, t_c=params.t_c,
+        tc_rule=params.tc_rule,
         t_therm=t_start, t_steady=t_steady, steady=steady, t_run=t_run,
         events=sim.events - e0, events_total=sim.events,
         elastic_events=sim.elastic_events, wall_s=_time.perf_counter() - wall0,

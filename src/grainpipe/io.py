@@ -57,6 +57,8 @@ def metadata(params: Params, **extra: Any) -> dict[str, Any]:
         "model": "Ellingsen, Gjerden, Grova & Hansen: 1D granular pipe flow, "
                  "restitution mu (grain-grain) and nu (grain-wall)",
         "conventions": "x up, velocities < 0 falling, flow rate > 0 downward",
+        "t_c_units": "natural time units 1/sqrt(rho g) (time units when g = 0)",
+        "t_c_abs": params.t_c_abs,
     })
     for key, value in extra.items():
         if value is None:

@@ -24,6 +24,8 @@ import numpy as np
 from .errors import GrainpipeWarning, ParameterError
 
 __all__ = [
+    "DEFAULT_T_C",
+    "TC_RULES",
     "Constant",
     "Given",
     "Normal",
@@ -35,6 +37,15 @@ __all__ = [
 ]
 
 POSITION_SCHEMES = ("equidistant", "random")
+
+#: default TC-model duration, in natural time units ``1 / sqrt(rho g)``: one value for
+#: every entry point (``Params``, ``grainpipe run``, sweeps, benchmarks, reproductions)
+DEFAULT_T_C = 1e-9
+
+#: what the TC model does to a collision within ``t_c`` of either grain's previous one:
+#: ``"elastic"`` makes it elastic (``mu = nu = 1``, Luding & McNamara 1998); ``"mu"``
+#: restitutes the relative velocity elastically (``mu = 1``) and keeps the wall's ``nu``
+TC_RULES = ("elastic", "mu")
 
 
 def _real(name: str, value: Any, *, low: float | None = None, high: float | None = None,
@@ -263,8 +274,16 @@ class Params:
         Initial velocities; default ``Uniform(0, 1)`` as in the paper's Fig. 1.
         See :func:`parse_velocities`.
     t_c : float
-        Duration of the TC model (Luding & McNamara 1998), >= 0. A collision within ``t_c``
-        of either grain's previous collision is elastic (``mu = nu = 1``). 0 switches it off.
+        Duration of the TC model (Luding & McNamara 1998), >= 0, in natural time units
+        ``1 / sqrt(rho g)`` (in time units when ``g = 0``), so that it means the same at
+        every density and gravity; :attr:`t_c_abs` is the duration in time units. A
+        collision within that time of either grain's previous collision is regularised by
+        ``tc_rule``. Default :data:`DEFAULT_T_C` (1e-9); 0 switches the TC model off (the
+        strictly exact model, in which an inelastic collapse raises
+        :class:`~grainpipe.errors.CollapseError`).
+    tc_rule : {"elastic", "mu"}
+        ``"elastic"`` (default): such a collision is elastic, ``mu = nu = 1``. ``"mu"``: only
+        the grain-grain restitution becomes 1; the wall keeps dissipating with ``nu``.
     """
 
     N: int
@@ -277,7 +296,8 @@ class Params:
     seed: int = 0
     positions: Any = "equidistant"
     velocities: Any = field(default_factory=Uniform)
-    t_c: float = 0.0
+    t_c: float = DEFAULT_T_C
+    tc_rule: str = "elastic"
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -289,6 +309,9 @@ class Params:
         set_(self, "d", _real("d (grain diameter)", self.d, low=0.0))
         set_(self, "seed", _integer("seed", self.seed, low=0))
         set_(self, "t_c", _real("t_c (TC model duration)", self.t_c, low=0.0))
+        if self.tc_rule not in TC_RULES:
+            raise ParameterError(
+                f"tc_rule must be one of {', '.join(TC_RULES)}, got {self.tc_rule!r}")
         if self.L is None and self.rho is None:
             L = 1.0
         elif self.rho is None:
@@ -336,6 +359,18 @@ class Params:
         """Natural time unit ``1 / sqrt(rho g)`` (nan for ``g = 0``)."""
         return 1.0 / math.sqrt(self.rho * self.g) if self.g > 0 else math.nan
 
+    @property
+    def time_unit(self) -> float:
+        """The natural time unit :attr:`time_scale`, or 1 when ``g = 0`` (no natural
+        unit): the unit of ``t_c`` and of the analysis defaults."""
+        ts = self.time_scale
+        return ts if math.isfinite(ts) else 1.0
+
+    @property
+    def t_c_abs(self) -> float:
+        """TC-model duration in time units: ``t_c * time_unit`` (what the kernel uses)."""
+        return self.t_c * self.time_unit
+
     def replace(self, **changes: Any) -> Params:
         """Return a copy with some fields changed (``L``/``rho`` re-resolved)."""
         data = self.to_dict()
@@ -357,6 +392,7 @@ class Params:
             "positions": self.positions if isinstance(self.positions, str)
             else list(self.positions),
             "velocities": self.velocities.spec(), "t_c": self.t_c,
+            "tc_rule": self.tc_rule,
         }
 
     @classmethod

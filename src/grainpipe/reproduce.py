@@ -20,7 +20,7 @@ import numpy as np
 
 from .errors import ParameterError
 from .io import metadata
-from .params import Params
+from .params import DEFAULT_T_C, Params
 from .simulation import Simulation
 from .sweep import asymptotic_point, make_dir, measure_point, point_seed, run_points
 
@@ -30,7 +30,7 @@ __all__ = ["FIG1_PAIRS", "MODES", "Mode", "compute_conclusion", "compute_fig1",
 FIG1_PAIRS = [(0.8, 0.3), (0.55, 0.55), (0.55, 0.65), (0.30, 0.85), (0.70, 0.95),
               (0.15, 0.85)]
 FIG2_PAIRS = [(0.30, 0.85), (0.50, 0.90), (0.70, 0.95)]
-T_C = 1e-9
+T_C = DEFAULT_T_C  # natural time units; 1 time unit here (rho g = 1)
 
 
 @dataclass(frozen=True)

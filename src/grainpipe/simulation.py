@@ -27,7 +27,9 @@ from .params import Params, initial_state
 __all__ = ["EventLog", "Samples", "Simulation"]
 
 CHECKPOINT_FORMAT = "grainpipe-checkpoint"
-CHECKPOINT_VERSION = 2  # 2: the queue is stored as its leaves (1: the binary tree)
+#: 3: t_c in natural time units and tc_rule; 2: the queue is stored as its leaves (1: the
+#: binary tree)
+CHECKPOINT_VERSION = 3
 
 #: collisions per kernel call; between calls Python can react to Ctrl-C
 _CHUNK = 1 << 22
@@ -181,9 +183,10 @@ class Simulation:
 
     def _set_engine_arrays(self) -> None:
         p = self._params
-        self.pf = np.array([p.L, p.g, p.d, p.mu, p.nu, p.t_c, self._ratio])
+        self.pf = np.array([p.L, p.g, p.d, p.mu, p.nu, p.t_c_abs, self._ratio])
         lookahead = self._prefetch > 0 and K.default_lookahead(p.N)
-        self.pi = np.array([self._rebase_every, self._block, self._prefetch, lookahead],
+        rule = K.TC_MU if p.tc_rule == "mu" else K.TC_ELASTIC
+        self.pi = np.array([self._rebase_every, self._block, self._prefetch, lookahead, rule],
                            dtype=np.int64)
 
     # ------------------------------------------------------------------ properties
@@ -310,8 +313,9 @@ class Simulation:
         grains = sorted({g for k in pairs for g in (k, (k + 1) % self.N)})
         nb = max(int(self.ic[K.I_BLOCKS]), 1)
         span = self.time - float(self.fs[K.F_BLOCK_T0])
+        p = self._params
         raise CollapseError(self.time, self.events, tuple(grains), span,
-                            float(self.fs[K.F_SPAN_SUM]) / nb, self._block)
+                            float(self.fs[K.F_SPAN_SUM]) / nb, self._block, p.t_c, p.time_unit)
 
     def run(self, until: float) -> Simulation:
         """Process every collision up to time ``until`` and stop there.
@@ -534,7 +538,10 @@ class Simulation:
                 json.JSONDecodeError) as exc:
             raise CheckpointError(f"{what}: {exc}") from None
         try:
-            params = Params.from_dict(meta["params"])
+            stored = dict(meta["params"])
+            if version < 3:  # t_c was in time units: the same duration in natural units
+                stored["t_c"] = stored["t_c"] / Params.from_dict(stored).time_unit
+            params = Params.from_dict(stored)
             sim = cls.__new__(cls)
             sim._params = params
             sim._rebase_every = int(meta["rebase_every"])

@@ -28,6 +28,7 @@ from tqdm.auto import tqdm
 from .errors import GrainpipeError, ParameterError
 from .interrupt import check as check_interrupt
 from .interrupt import requested as interrupt_requested
+from .params import DEFAULT_T_C, TC_RULES
 
 __all__ = ["SweepSpec", "asymptotic_point", "measure_point", "parse_range", "point_key",
            "point_seed", "run_points", "run_sweep"]
@@ -255,13 +256,13 @@ def _run_dask(client, func, points, todo, finish) -> None:
 
 
 def measure_point(mu: float, nu: float, N: int, rho: float = 100.0, g: float = 0.01,
-                  seed: int = 1, t_run: float = 1000.0, t_c: float = 1e-9,
-                  waves: bool = True) -> dict:
+                  seed: int = 1, t_run: float = 1000.0, t_c: float = DEFAULT_T_C,
+                  waves: bool = True, tc_rule: str = "elastic") -> dict:
     """One steady-state measurement (``run_experiment`` with detected thermalization)."""
     from .experiment import run_experiment
     from .params import Params
 
-    params = Params(N=N, mu=mu, nu=nu, rho=rho, g=g, seed=seed, t_c=t_c)
+    params = Params(N=N, mu=mu, nu=nu, rho=rho, g=g, seed=seed, t_c=t_c, tc_rule=tc_rule)
     r = run_experiment(params, "auto", t_run, waves=waves)
     return {k: v for k, v in r.to_dict().items() if v is not None}
 
@@ -269,7 +270,7 @@ def measure_point(mu: float, nu: float, N: int, rho: float = 100.0, g: float = 0
 def asymptotic_point(mu: float, nu: float, N0: int = 500, N_max: int = 4000,
                      rho: float = 100.0, g: float = 0.01, seed: int = 1,
                      t_run: float = 2000.0, tol: float = 0.1, factor: float = 4.0,
-                     t_c: float = 1e-9) -> dict:
+                     t_c: float = DEFAULT_T_C, tc_rule: str = "elastic") -> dict:
     """The paper's asymptotic limit at one (mu, nu): double N at fixed density until N_w
     and the flow rate change by less than ``tol`` (relative) and ``N >= factor N_w``.
 
@@ -279,7 +280,8 @@ def asymptotic_point(mu: float, nu: float, N0: int = 500, N_max: int = 4000,
     prev = None
     history = []
     while True:
-        r = measure_point(mu, nu, N, rho, g, point_seed(seed, mu, nu, N), t_run, t_c)
+        r = measure_point(mu, nu, N, rho, g, point_seed(seed, mu, nu, N), t_run, t_c,
+                          tc_rule=tc_rule)
         nw = r["grains_per_wave"]
         history.append(nw)
         done = False
@@ -353,7 +355,8 @@ class SweepSpec:
     rho: float = 100.0
     g: float = 0.01
     t_run: float = 2000.0
-    t_c: float = 1e-9
+    t_c: float = DEFAULT_T_C
+    tc_rule: str = "elastic"
     seeds: int = 1
     seed: int = 1
     N0: int = 500
@@ -376,8 +379,14 @@ class SweepSpec:
             raise ParameterError(f"gravity must be a finite number >= 0, got {self.g!r}")
         if 0 in self.mu and self.t_c == 0:
             raise ParameterError("mu = 0 needs the TC model (t_c > 0)")
+        if self.tc_rule not in TC_RULES:
+            raise ParameterError(f"tc_rule must be one of {', '.join(TC_RULES)}, got "
+                                 f"{self.tc_rule!r}")
 
     def points(self) -> list[dict]:
+        # the rule is named only where it is not the default, so that the points (and
+        # their store keys) of a default sweep stay those of earlier versions
+        rule = {} if self.tc_rule == "elastic" else {"tc_rule": self.tc_rule}
         out = []
         for mu in self.mu:
             for nu in self.nu:
@@ -386,12 +395,12 @@ class SweepSpec:
                         out.append({"mu": mu, "nu": nu, "N0": self.N0, "N_max": self.N_max,
                                     "rho": self.rho, "g": self.g,
                                     "seed": point_seed(self.seed + 1000 * k, mu, nu),
-                                    "t_run": self.t_run, "t_c": self.t_c})
+                                    "t_run": self.t_run, "t_c": self.t_c, **rule})
                     else:
                         out.append({"mu": mu, "nu": nu, "N": self.N, "rho": self.rho,
                                     "g": self.g, "t_run": self.t_run, "t_c": self.t_c,
                                     "seed": point_seed(self.seed + 1000 * k, mu, nu,
-                                                       self.N)})
+                                                       self.N), **rule})
         return out
 
     def to_dict(self) -> dict:
