@@ -95,7 +95,53 @@ def test_figures_and_report_are_written(data, tmp_path):
     assert len(rows) >= 10
     for claim, paper, measured, holds in rows:
         assert claim and paper and measured and "|" not in measured
-        assert holds in ("yes", "no", "partly", "see Fig. 2b")
+        assert holds in ("yes", "no", "partly", "see Fig. 2b") or holds.startswith(
+            "undecided")
+
+
+def _fig3(flow_noise, steady_all=True):
+    """A 6 x 6 Fig. 3 dataset: waves above the diagonal, flow rate = log10 N_w plus noise."""
+    import xarray as xr
+
+    grid = [0.1, 0.25, 0.4, 0.55, 0.7, 0.85]
+    rng = np.random.default_rng(0)
+    mu, nu = np.meshgrid(grid, grid, indexing="ij")
+    floc = nu > mu
+    nw = np.where(floc, 10 ** rng.uniform(1.5, 2.5, mu.shape), np.inf)
+    q = np.log10(np.where(floc, nw, 10.0)) + flow_noise * rng.normal(size=mu.shape)
+    steady = np.ones(mu.shape) if steady_all else (rng.random(mu.shape) > 0.3) * 1.0
+    ds = xr.Dataset({"grains_per_wave": (("mu", "nu"), nw), "flow_rate": (("mu", "nu"), q),
+                     "N_used": (("mu", "nu"), np.full(mu.shape, 400.0)),
+                     "steady": (("mu", "nu"), steady),
+                     "wave_velocity": (("mu", "nu"), np.where(floc, -0.01, np.nan)),
+                     "mean_velocity": (("mu", "nu"), -0.05 * np.ones(mu.shape))},
+                    coords={"mu": grid, "nu": grid})
+    ds["regime"] = (("mu", "nu"), np.where(floc, "flocculent", "gaseous"))
+    return ds
+
+
+def _row(rows, start):
+    return next(r for r in rows if r[0].startswith(start))
+
+
+@pytest.mark.parametrize("noise,mode,expected", [
+    (0.0, "quick", "yes"), (0.0, "full", "yes"), (100.0, "full", "no"),
+    (0.33, "quick", "undecided (quick): the interval of r straddles 0.5"),
+    (0.33, "full", "undecided: the interval of r straddles 0.5")])
+def test_a_verdict_the_resolution_cannot_decide_says_so(data, noise, mode, expected):
+    rows = claims(data["fig1"], data["fig2"], _fig3(noise), data["fig4"],
+                  data["conclusion"], mode)
+    _, _, measured, holds = _row(rows, "Flow rate highest where waves are large")
+    assert holds.startswith(expected), (measured, holds)
+    if noise == 100.0:  # (the noise then swamps the trend: no, but not undecided)
+        assert "95 % interval" in measured
+
+
+def test_fig3_claims_leave_out_points_that_are_not_steady(data):
+    rows = claims(data["fig1"], data["fig2"], _fig3(0.0, steady_all=False), data["fig4"],
+                  data["conclusion"], "full")
+    measured = _row(rows, "Flow rate highest")[2]
+    assert "not steady" in measured and "left out" in measured
 
 
 def test_reproduce_resumes(tmp_path, monkeypatch):
@@ -139,3 +185,26 @@ def test_cli_reproduce_and_animate_bad_input(capsys, tmp_path):
         assert info.value.code == 2
         err = capsys.readouterr().err
         assert match in err and "Traceback" not in err
+
+
+def test_figure_data_of_another_version_is_recomputed(tmp_path, monkeypatch):
+    import xarray as xr
+
+    import grainpipe.reproduce as R
+
+    monkeypatch.setitem(R.MODES, "quick", TINY)
+    out = tmp_path / "out"
+    reproduce(out, "quick", only=("fig4",), workers=1, log=lambda m: None)
+    with xr.open_dataset(out / "fig4.nc") as ds:
+        old = ds.load()
+    old.attrs["grainpipe_version"] = "0.0.1"
+    old.to_netcdf(out / "fig4.nc", engine="h5netcdf")
+    messages = []
+    reproduce(out, "quick", only=("fig4",), workers=1, log=messages.append,
+              accept_old=True)
+    assert any("reusing" in m for m in messages)
+    messages.clear()
+    reproduce(out, "quick", only=("fig4",), workers=1, log=messages.append)
+    assert any("computed by grainpipe 0.0.1; recomputing" in m for m in messages)
+    with xr.open_dataset(out / "fig4.nc") as ds:
+        assert ds.attrs["grainpipe_version"] == R.__version__

@@ -73,3 +73,34 @@ def test_asymptotic_point_doubles_N_until_converged():
     capped = asymptotic_point(0.3, 0.85, N0=40, N_max=80, t_run=100.0, tol=1e-6)
     assert capped["N_used"] == 80 and not capped["converged"]  # budget reached first
     assert len(capped["N_w_history"].split(",")) == 2
+
+
+@pytest.mark.parametrize("stored_version", ["0.0.1", None])
+def test_points_of_another_version_are_recomputed_never_mixed(tmp_path, stored_version):
+    from grainpipe import GrainpipeWarning, __version__
+
+    CALLS.clear()
+    points = [{"x": float(i)} for i in range(3)]
+    run_points(square, points, tmp_path, workers=1, progress=False)
+    path = tmp_path / f"{point_key(points[1])}.json"
+    entry = json.loads(path.read_text())
+    assert entry["grainpipe_version"] == __version__
+    if stored_version is None:  # a store written before versions were recorded
+        del entry["grainpipe_version"]
+    else:
+        entry["grainpipe_version"] = stored_version
+    entry["result"]["y"] = -1.0  # what the old version "found"
+    path.write_text(json.dumps(entry))
+    CALLS.clear()
+    with pytest.warns(GrainpipeWarning, match="1 stored point.*another version.*recomputing"):
+        out = run_points(square, points, tmp_path, workers=1, progress=False)
+    assert CALLS == [1.0] and out[1]["result"]["y"] == 1.0
+    assert json.loads(path.read_text())["grainpipe_version"] == __version__
+    # accepted explicitly, an old point is used as it is, and the warning says so
+    path.write_text(json.dumps(entry))
+    CALLS.clear()
+    with pytest.warns(GrainpipeWarning, match="used as they are"):
+        out = run_points(square, points, tmp_path, workers=1, progress=False,
+                         accept_old=True)
+    assert CALLS == [] and out[1]["result"]["y"] == -1.0
+    assert out[1].get("grainpipe_version") == stored_version

@@ -63,7 +63,8 @@ def _add_run(sub) -> None:
              "density": "--density", "gravity": "--gravity", "diameter": "--diameter",
              "seed": "--seed", "positions": "--positions", "velocities": "--velocities",
              "tc": "--tc", "tc_rule": "--tc-rule", "t_therm": "--t-therm",
-             "t_run": "--t-run", "sample_dt": "--sample-dt", "record": "--record"}
+             "t_therm_max": "--t-therm-max", "t_run": "--t-run", "sample_dt": "--sample-dt",
+             "record": "--record"}
     _add_keyed_options(p, RUN_KEYS, flags,
                        choices={"positions": ["equidistant", "random"],
                                 "tc_rule": list(TC_RULES)})
@@ -135,6 +136,10 @@ def _add_sweep(sub) -> None:
     _add_keyed_options(p, SWEEP_KEYS, flags, choices={"tc_rule": list(TC_RULES)})
     p.add_argument("--asymptotic", action="store_true", default=None,
                    help=SWEEP_KEYS["asymptotic"][2])
+    p.add_argument("--accept-old-points", action="store_true",
+                   help="use stored points (and figure data) computed by another grainpipe "
+                        "version as they are; by default they are recomputed, so that "
+                        "results never silently mix two versions")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -153,6 +158,10 @@ def _add_reproduce(sub) -> None:
     p.set_defaults(mode="quick")
     p.add_argument("--workers", type=int, default=None,
                    help="processes for the many-point parts (default: all cores)")
+    p.add_argument("--accept-old-points", action="store_true",
+                   help="use stored points (and figure data) computed by another grainpipe "
+                        "version as they are; by default they are recomputed, so that "
+                        "results never silently mix two versions")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
@@ -164,6 +173,10 @@ def _add_figure(sub) -> None:
     p.add_argument("--full", dest="mode", action="store_const", const="full",
                    default="quick", help="full mode instead of quick")
     p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--accept-old-points", action="store_true",
+                   help="use stored points (and figure data) computed by another grainpipe "
+                        "version as they are; by default they are recomputed, so that "
+                        "results never silently mix two versions")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
@@ -226,6 +239,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     try:
         result = run_experiment(params, values["t_therm"], values["t_run"],
                                 sample_dt=values["sample_dt"], record=values["record"],
+                                t_therm_max=values["t_therm_max"],
                                 overwrite=args.overwrite, waves=not args.no_waves,
                                 progress=not (args.quiet or args.json))
     except KeyboardInterrupt:
@@ -242,30 +256,45 @@ def _cmd_run(args: argparse.Namespace) -> int:
           + (f" t_c={d['t_c']:g} ({d['tc_rule']})" if d["t_c"] else " t_c=0 (exact)"))
     therm = f"{d['t_therm']:g}"
     if d["t_steady"] is not None:
-        therm += (f" (detected: transient over by t={d['t_steady']:g})" if d["steady"] else
-                  " (NOT steady within the detection budget: averages may be biased)")
+        therm += f" (detected: transient over by t={d['t_steady']:g}"
+        therm += f"; {d['windows'] - 1} drifting window(s) discarded)" if d["windows"] > 1 \
+            else ")"
     print(f"  thermalization   {therm}")
     print(f"  measurement      {d['t_run']:g} time units, {d['samples']} samples")
+    trends = [f"{name.replace('_', ' ')} {d[name + '_drift']:+.3g} +- "
+              f"{d[name + '_drift_err']:.2g}" for name in ("flow_rate", "n_waves")
+              if d.get(name + "_drift") is not None]
+    if d["steady"]:
+        print(f"  steady           yes: no trend across the window beyond "
+              f"{d['drift_z']:.1f} standard errors ({', '.join(trends)})")
+    else:
+        print(f"  steady           NO: {', '.join(trends)} across the window (largest trend "
+              f"{d['drift_z']:.1f} standard errors); averages may be transients, no error "
+              "bars")
     print(f"  collisions       {d['events']} (measured), {d['events_total']} (total)")
-    print(f"  mean velocity    {d['mean_velocity']:.6g} +- {d['mean_velocity_err']:.2g}")
-    print(f"  flow rate        {d['flow_rate']:.6g} +- {d['flow_rate_err']:.2g} grains per "
-          "unit time (downward > 0)")
-    print(f"  cross-section    {d['cross_section_flux']:.6g} +- "
-          f"{d['cross_section_flux_err']:.2g} (counted crossings of x = 0)")
-    print(f"  collision rate   {d['collision_rate']:.6g} +- {d['collision_rate_err']:.2g} "
-          "per grain per unit time")
+    def pm(key):  # "+- err", or nothing when the run was not steady
+        err = d[key + "_err"]
+        return "" if err is None or err != err else f" +- {err:.2g}"
+
+    print(f"  mean velocity    {d['mean_velocity']:.6g}{pm('mean_velocity')}")
+    print(f"  flow rate        {d['flow_rate']:.6g}{pm('flow_rate')} grains per unit time "
+          "(downward > 0)")
+    print(f"  cross-section    {d['cross_section_flux']:.6g}{pm('cross_section_flux')} "
+          "(counted crossings of x = 0)")
+    print(f"  collision rate   {d['collision_rate']:.6g}{pm('collision_rate')} per grain per "
+          "unit time")
     print(f"  kinetic energy   {d['kinetic_energy']:.6g} (centre of mass "
           f"{d['kinetic_energy_cm']:.6g}, fluctuations {d['kinetic_energy_fluct']:.6g})")
     if d["n_waves"] is not None:
         nw = d["grains_per_wave"]
-        print(f"  density waves    {d['n_waves']:.3g} +- {d['n_waves_err']:.2g} on average "
+        print(f"  density waves    {d['n_waves']:.3g}{pm('n_waves')} on average "
               f"({d['regime']}); N_w = "
               + ("inf (no wave)" if nw == float("inf") else
-                 f"{nw:.4g} +- {d['grains_per_wave_err']:.2g} grains per wave")
+                 f"{nw:.4g}{pm('grains_per_wave')} grains per wave")
               + ("" if d["wave_tracks"] == 0 else
                  f"; wave velocity {d['wave_velocity']:.4g}, {d['wave_size']:.3g} grains "
                  "inside a wave"))
-    if not d["errors_reliable"]:
+    if d["steady"] and not d["errors_reliable"]:
         print("  note: the run is shorter than 50 correlation times; error bars are rough")
     if d["t_c"]:
         print(f"  regularised (TC) {d['elastic_events']} collisions")
@@ -323,7 +352,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
                 _fail(f"cannot reach the Dask scheduler {v['scheduler']!r}: {exc}")
     try:
         ds = run_sweep(spec, v["out"], workers=v["workers"], client=client,
-                       progress=not args.quiet)
+                       progress=not args.quiet, accept_old=args.accept_old_points)
     except KeyboardInterrupt:
         sys.stderr.write(f"grainpipe: interrupted; finished points are kept in "
                          f"{v['out']}.points/, rerun the same command to resume\n")
@@ -346,7 +375,8 @@ def _cmd_reproduce(args: argparse.Namespace, only=None) -> int:
     sys.stderr.write(estimate_cost(args.mode, only, args.workers) + "\n")
     written = reproduce(args.out, args.mode, only=only, workers=args.workers,
                         progress=not args.quiet,
-                        log=lambda m: sys.stderr.write(f"grainpipe: {m}\n"))
+                        log=lambda m: sys.stderr.write(f"grainpipe: {m}\n"),
+                        accept_old=args.accept_old_points)
     for name, paths in written.items():
         print(f"{name}: {', '.join(paths)}")
     return 0

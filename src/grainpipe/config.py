@@ -39,7 +39,9 @@ RUN_KEYS: dict[str, tuple[str, Any, str]] = {
     "tc_rule": ("str", "elastic", TC_RULE_HELP),
     "t_therm": ("real|auto", "auto", "thermalization time, discarded, or 'auto' to detect "
                 "the end of the transient (MSER on v_av and collision rate)"),
-    "t_run": ("real", 5000.0, "measurement time"),
+    "t_therm_max": ("real", None, "budget of the automatic thermalization: no measurement "
+                    "window starts later (default 1e5 natural time units 1/sqrt(rho g))"),
+    "t_run": ("real", 5000.0, "measurement time (longer if windows drift, see the docs)"),
     "sample_dt": ("real", None, "sampling interval of the measurement and recording "
                   "(default 0.1/sqrt(rho g))"),
     "record": ("str", None, "stream snapshots of the measurement to this netCDF file"),

@@ -1,5 +1,6 @@
 """One measurement run: thermalize (fixed time or detected), then measure time averages
-with error bars, optionally recording snapshots.
+with error bars, optionally recording snapshots; a measurement window that still drifts
+is not reported as steady.
 
 This is what ``grainpipe run`` does; :func:`run_experiment` is its Python form.
 """
@@ -8,19 +9,25 @@ from __future__ import annotations
 
 import math
 import time as _time
+import warnings
 from dataclasses import asdict, dataclass
 from typing import Any
 
 from tqdm.auto import tqdm
 
-from .errors import ParameterError
+from .errors import GrainpipeWarning, ParameterError
 from .observables import Measurement
 from .params import Params
 from .simulation import Simulation
-from .steady import thermalize
+from .steady import Z_MAX, measurement_drifts, thermalize
 
 __all__ = ["RunResult", "run_experiment"]
 
+#: default budget of an automatic thermalization, in natural time units: no measurement
+#: window starts later (coarsening in the slow corner of small mu lasts tens of thousands)
+DEFAULT_BUDGET = 1e5
+#: a drifting window is followed by one of twice the length, at most 2**MAX_DOUBLINGS t_run
+MAX_DOUBLINGS = 3
 #: progress-bar updates over a fixed thermalization (each a ``Simulation.run`` call; the
 #: event sequence does not depend on where runs are split)
 _PROGRESS_STEPS = 200
@@ -43,14 +50,27 @@ class RunResult:
     tc_rule : str
         What the TC model does to a fast collision (``"elastic"`` or ``"mu"``).
     t_therm : float
-        Time discarded before the measurement (fixed, or where the detector of
-        :func:`grainpipe.steady.thermalize` judged the transient over).
+        Time discarded before the reported measurement window: the fixed ``t_therm``, or
+        where the detector of :func:`grainpipe.steady.thermalize` judged the transient
+        over, plus any earlier windows that drifted.
     t_steady : float or None
         Detected end of the transient (MSER), ``None`` for a fixed ``t_therm``.
-    steady : bool or None
-        Whether the detector passed within its budget (``None`` for a fixed ``t_therm``).
+    steady : bool
+        Whether the reported window passed the drift test (no trend of the flow rate, the
+        collision rate or the number of waves beyond ``Z_MAX`` standard errors across
+        it), after a thermalization that passed within its budget, with collisions. When
+        false every ``_err`` is nan: an error bar only where the test passed.
     t_run : float
-        Measurement time.
+        Duration of the reported measurement window (the requested ``t_run``, or longer
+        after drifting windows).
+    windows : int
+        Measurement windows run (1: the first one passed or was the only one allowed).
+    flow_rate_drift, flow_rate_drift_err : float
+        Fitted change of the flow rate across the reported window and its error
+        (:func:`grainpipe.stats.drift`); likewise ``collision_rate_drift(_err)`` and, with
+        waves, ``n_waves_drift(_err)``.
+    drift_z : float
+        Largest ``|change| / error`` of those drift tests.
     events, events_total : int
         Collisions during the measurement / in the whole run.
     mean_velocity, mean_velocity_err : float
@@ -107,6 +127,7 @@ class RunResult:
     t_steady: float | None
     steady: bool | None
     t_run: float
+    windows: int
     events: int
     events_total: int
     mean_velocity: float
@@ -139,6 +160,13 @@ class RunResult:
     wave_fraction: float | None = None
     regime: str | None = None
     wave_tracks: int | None = None
+    flow_rate_drift: float | None = None
+    flow_rate_drift_err: float | None = None
+    collision_rate_drift: float | None = None
+    collision_rate_drift_err: float | None = None
+    n_waves_drift: float | None = None
+    n_waves_drift_err: float | None = None
+    drift_z: float | None = None
     recording: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
@@ -159,7 +187,14 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
                    sample_dt: float | None = None, record: str | None = None,
                    overwrite: bool = False, progress: bool = False,
                    t_therm_max: float | None = None, waves: bool = True) -> RunResult:
-    """Thermalize, then measure over ``t_run``.
+    """Thermalize, then measure over ``t_run``, and test the window for drift.
+
+    With ``t_therm="auto"`` a window whose flow rate, collision rate or number of waves
+    still shows a trend (:func:`grainpipe.steady.measurement_drifts`) counts as part of
+    the transient: it is followed by a window of twice the length (up to 8 ``t_run``)
+    until one passes, as long as windows start within the budget ``t_therm_max``; the
+    last window is reported, with ``steady = False`` if it still drifts. With a fixed
+    ``t_therm`` one window is run and tested.
 
     Parameters
     ----------
@@ -181,7 +216,8 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
     progress : bool
         Progress bars (with ETA) on standard error, if it is a terminal.
     t_therm_max : float, optional
-        Budget of the automatic detection (its default: 2e4 natural time units).
+        Budget of the automatic detection: no measurement window starts later than this
+        (default 1e5 natural time units ``1 / sqrt(rho g)``).
     waves : bool
         Track density waves (needs snapshots of all grains: O(N) per sample).
 
@@ -195,33 +231,99 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
     if not auto:
         t_therm = _check_time("t_therm", t_therm, positive=False)
     t_run = _check_time("t_run", t_run, positive=True)
+    if t_therm_max is not None:
+        t_therm_max = _check_time("t_therm_max", t_therm_max, positive=True)
     wall0 = _time.perf_counter()
     sim = Simulation(params)
+    unit = params.time_unit
+    budget = DEFAULT_BUDGET * unit if t_therm_max is None else t_therm_max
+    never = not math.isfinite(sim.next_collision_time)
+    if never:
+        warnings.warn(
+            "no pair of grains ever approaches in this initial condition (all velocities "
+            "equal): no collision will ever happen, and the run is a rigid free fall, not a "
+            "steady flow (steady: false, no error bars)", GrainpipeWarning, stacklevel=2)
 
     def bar(total, desc):
         # disable=None: no bar when standard error is not a terminal
         return tqdm(total=total, unit="t", desc=desc, disable=None if progress else True,
                     dynamic_ncols=True, leave=False)
 
-    if auto:
+    t_steady = None
+    therm_ok = True
+    if auto and not never:
         with bar(None, "thermalizing") as b:
-            state = thermalize(sim, t_max=t_therm_max, progress=b.update)
-        t_start, t_steady, steady = state.t_therm, state.t_steady, state.converged
-    else:
+            state = thermalize(sim, t_max=budget, progress=b.update)
+        t_steady, therm_ok = state.t_steady, state.converged
+    elif not auto:
         with bar(t_therm, "thermalizing") as b:
             for i in range(1, _PROGRESS_STEPS + 1):
                 before = sim.time
                 sim.run(t_therm * i / _PROGRESS_STEPS)
                 b.update(sim.time - before)
-        t_start, t_steady, steady = sim.time, None, None
-    e0 = sim.events
     recorder = None
     if record is not None:
         from .io import SnapshotRecorder, metadata
 
         recorder = SnapshotRecorder(record, params.N, metadata(
-            params, t_therm=t_start, t_run=t_run, sample_dt=sample_dt,
+            params, t_therm=sim.time, t_run=t_run, sample_dt=sample_dt,
             t_steady=t_steady), overwrite=overwrite)
+    complete = False
+    windows = 0
+    window = t_run
+    try:
+        while True:
+            windows += 1
+            t_start, e0 = sim.time, sim.events
+            label = "measuring" if windows == 1 else f"measuring (window {windows}, the " \
+                "last one drifted)"
+            measurement, wave_analysis = _measure_window(
+                sim, window, sample_dt, waves, recorder, bar(window, label))
+            drifts = measurement_drifts(measurement, wave_analysis)
+            z = max(abs(d.z) for d in drifts.values())
+            passed = z <= Z_MAX and measurement.duration > 0
+            # extend only an automatic thermalization, and only within the budget
+            if passed or not auto or never or sim.time > budget:
+                break
+            window = t_run * 2 ** min(windows, MAX_DOUBLINGS)
+        complete = True
+    finally:
+        if recorder is not None:
+            recorder.close(complete=complete, t_end=sim.time, events=sim.events,
+                           elastic_events=sim.elastic_events, t_therm=t_start,
+                           t_run=window, windows=windows)
+    events = sim.events - e0
+    if events == 0 and not never:
+        warnings.warn(
+            f"no collision happened during the measurement ({window:g} time units): the run "
+            "is a free fall, not a steady flow (steady: false, no error bars)",
+            GrainpipeWarning, stacklevel=2)
+    steady = bool(passed and therm_ok and events > 0)
+    m = measurement.results()
+    if wave_analysis is not None:
+        m |= wave_analysis.results()
+    for name, d in drifts.items():
+        m[f"{name}_drift"] = d.change
+        m[f"{name}_drift_err"] = d.change_err
+    m["drift_z"] = z
+    if not steady:  # an error bar only where the drift test passed
+        m = {k: (math.nan if k.endswith("_err") and not k.endswith("_drift_err") else v)
+             for k, v in m.items()}
+        m["errors_reliable"] = False
+    return RunResult(
+        mu=params.mu, nu=params.nu, grains=params.N, length=params.L, density=params.rho,
+        gravity=params.g, diameter=params.d, seed=params.seed, t_c=params.t_c,
+        tc_rule=params.tc_rule,
+        t_therm=t_start, t_steady=t_steady, steady=steady, t_run=window, windows=windows,
+        events=events, events_total=sim.events,
+        elastic_events=sim.elastic_events, wall_s=_time.perf_counter() - wall0,
+        recording=None if record is None else str(record), **m)
+
+
+def _measure_window(sim: Simulation, duration: float, sample_dt, waves: bool, recorder,
+                    progress_bar):
+    """One measurement window: a Measurement and (``waves``) a WaveAnalysis fed by the
+    same samples, snapshots streamed to ``recorder`` if given."""
     measurement = Measurement(sample_dt=sample_dt)
     sinks = []
     if recorder is not None:
@@ -233,33 +335,15 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
 
         wave_analysis = WaveAnalysis()
         dt = sample_dt or default_sample_dt(sim)
-        ts = params.time_scale if math.isfinite(params.time_scale) else 1.0
         # waves are tracked on every k-th sample, about every 0.25 natural time units
-        wave_analysis.start(sim, dt, stride=max(1, round(0.25 * ts / dt)))
+        wave_analysis.start(sim, dt, stride=max(1, round(0.25 * sim.params.time_unit / dt)))
         sinks.append(wave_analysis.feed)
 
     def on_chunk(chunk):
         for sink in sinks:
             sink(chunk)
 
-    complete = False
-    try:
-        with bar(t_run, "measuring") as b:
-            measurement.compute(sim, t_run, progress=b.update,
-                                on_chunk=on_chunk if sinks else None)
-        complete = True
-    finally:
-        if recorder is not None:
-            recorder.close(complete=complete, t_end=sim.time, events=sim.events,
-                           elastic_events=sim.elastic_events)
-    m = measurement.results()
-    if wave_analysis is not None:
-        m |= wave_analysis.results()
-    return RunResult(
-        mu=params.mu, nu=params.nu, grains=params.N, length=params.L, density=params.rho,
-        gravity=params.g, diameter=params.d, seed=params.seed, t_c=params.t_c,
-        tc_rule=params.tc_rule,
-        t_therm=t_start, t_steady=t_steady, steady=steady, t_run=t_run,
-        events=sim.events - e0, events_total=sim.events,
-        elastic_events=sim.elastic_events, wall_s=_time.perf_counter() - wall0,
-        recording=None if record is None else str(record), **m)
+    with progress_bar as b:
+        measurement.compute(sim, duration, progress=b.update,
+                            on_chunk=on_chunk if sinks else None)
+    return measurement, wave_analysis

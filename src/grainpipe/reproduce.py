@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._version import __version__
 from .errors import ParameterError
 from .io import metadata
 from .params import DEFAULT_T_C, Params
@@ -115,7 +116,7 @@ def compute_fig1(mode: Mode, progress: bool = False):
 
 # ---------------------------------------------------------------------------- Fig. 2
 def compute_fig2(mode: Mode, store: Path, workers: int | None = None,
-                 progress: bool = False):
+                 progress: bool = False, accept_old: bool = False):
     """N_w and mean velocity against N at rho = 100 for three flocculent pairs."""
     import xarray as xr
 
@@ -123,9 +124,11 @@ def compute_fig2(mode: Mode, store: Path, workers: int | None = None,
                "seed": point_seed(1, mu, nu, N), "t_run": mode.fig2_t_run, "t_c": T_C}
               for mu, nu in FIG2_PAIRS for N in mode.fig2_N]
     entries = run_points(measure_point, points, store, workers=workers,
-                         cost=lambda p: p["N"], progress=progress, desc="fig2")
+                         cost=lambda p: p["N"], progress=progress, desc="fig2",
+                         accept_old=accept_old)
     keys = ["grains_per_wave", "grains_per_wave_err", "mean_velocity",
-            "mean_velocity_err", "n_waves", "flow_rate", "wave_velocity"]
+            "mean_velocity_err", "n_waves", "flow_rate", "wave_velocity", "steady",
+            "t_therm"]
     shape = (len(FIG2_PAIRS), len(mode.fig2_N))
     data = {k: np.full(shape, np.nan) for k in keys}
     for e in entries:
@@ -146,7 +149,7 @@ def compute_fig2(mode: Mode, store: Path, workers: int | None = None,
 
 # ---------------------------------------------------------------------------- Fig. 3
 def compute_fig3(mode: Mode, store: Path, workers: int | None = None,
-                 progress: bool = False):
+                 progress: bool = False, accept_old: bool = False):
     """N_w and flow rate over the (mu, nu) plane at rho = 100 (asymptotic N in full mode)."""
     import xarray as xr
 
@@ -164,10 +167,11 @@ def compute_fig3(mode: Mode, store: Path, workers: int | None = None,
     # small mu and nu -> 1 are the slow corners (many collisions per grain)
     entries = run_points(func, points, store, workers=workers,
                          cost=lambda p: p["nu"] / max(p["mu"], 0.05), progress=progress,
-                         desc="fig3")
+                         desc="fig3", accept_old=accept_old)
     keys = ["grains_per_wave", "grains_per_wave_err", "flow_rate", "flow_rate_err",
             "n_waves", "wave_velocity", "mean_velocity", "collision_rate", "N_used",
-            "converged"]
+            "converged", "steady", "windows", "t_therm", "flow_rate_drift",
+            "flow_rate_drift_err", "elastic_events"]
     data = {k: np.full((len(grid), len(grid)), np.nan) for k in keys}
     regime = np.full((len(grid), len(grid)), "", dtype=object)
     for e in entries:
@@ -213,7 +217,7 @@ def compute_fig4(mode: Mode, progress: bool = False):
 
 # ---------------------------------------------------------------------------- conclusion
 def compute_conclusion(mode: Mode, store: Path, workers: int | None = None,
-                       progress: bool = False):
+                       progress: bool = False, accept_old: bool = False):
     """Flow rate at mu = 0.3 for nu = 0.5 and 0.7 (N = 1000, rho = 100), over seeds."""
     import xarray as xr
 
@@ -222,7 +226,7 @@ def compute_conclusion(mode: Mode, store: Path, workers: int | None = None,
                "seed": seed, "t_run": mode.conclusion_t_run, "t_c": T_C, "waves": False}
               for nu in nus for seed in mode.conclusion_seeds]
     entries = run_points(measure_point, points, store, workers=workers, progress=progress,
-                         desc="conclusion")
+                         desc="conclusion", accept_old=accept_old)
     q = np.full((2, len(mode.conclusion_seeds)), np.nan)
     for e in entries:
         if e.get("ok"):
@@ -245,8 +249,43 @@ def _fmt(x, err=None, digits=3) -> str:
     return s if err is None or not math.isfinite(err) else f"{s} ± {err:.2g}"
 
 
-def claims(fig1, fig2, fig3, fig4, concl) -> list[tuple[str, str, str, str]]:
-    """(claim, what the paper says, what we measured, holds?) for the report."""
+def correlation_interval(x, y, level: float = 0.95) -> tuple[float, float, float, int]:
+    """Pearson correlation of ``x`` and ``y`` with its confidence interval (Fisher's z:
+    ``atanh r`` is normal with standard error ``1 / sqrt(n - 3)``).
+
+    Returns ``(r, low, high, n)``.
+    """
+    from scipy.stats import norm
+
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    n = x.size
+    r = float(np.corrcoef(x, y)[0, 1])
+    if n <= 3 or not math.isfinite(r):
+        return r, -1.0, 1.0, n
+    half = norm.ppf(0.5 + level / 2) / math.sqrt(n - 3)
+    z = math.atanh(min(max(r, -0.999999), 0.999999))
+    return r, math.tanh(z - half), math.tanh(z + half), n
+
+
+def verdict(low: float, high: float, threshold: float, mode: str, reason: str) -> str:
+    """Three-way verdict on "the quantity exceeds ``threshold``" from its interval
+    ``[low, high]``: "yes", "no", or, when the interval straddles the threshold,
+    "undecided" ("undecided (quick)" in the quick mode) with ``reason``."""
+    if low > threshold:
+        return "yes"
+    if high < threshold:
+        return "no"
+    return f"undecided{' (quick)' if mode == 'quick' else ''}: {reason}"
+
+
+def claims(fig1, fig2, fig3, fig4, concl, mode: str = "quick") -> list[tuple[str, str, str,
+                                                                            str]]:
+    """(claim, what the paper says, what we measured, holds?) for the report.
+
+    Fig. 3's claims use only the points whose measurement passed the drift test
+    (``steady``); a claim whose interval straddles its threshold is "undecided", in the
+    quick mode "undecided (quick)" with the reason (the full mode's resolution decides).
+    """
     rows = []
     n = {p: float(fig1["n_waves"].sel(panel=p)) for p in "abcdef"}
     ov = {p: float(fig1["population_overlap"].sel(panel=p)) for p in "abcdef"}
@@ -296,6 +335,10 @@ def claims(fig1, fig2, fig3, fig4, concl) -> list[tuple[str, str, str, str]]:
     # Fig. 3
     mu, nu = np.meshgrid(fig3["mu"].values, fig3["nu"].values, indexing="ij")
     nw3 = fig3["grains_per_wave"].values
+    steady = (fig3["steady"].values == 1) if "steady" in fig3 else np.ones(nw3.shape, bool)
+    unsteady = int((~steady).sum())
+    caveat = (f"; {unsteady} of {steady.size} points not steady (still drifting within the "
+              "budget) are left out" if unsteady else "; every point passed the drift test")
     gas = nu < mu - 1e-9
     floc = nu > mu + 1e-9
     reg = fig3["regime"].values
@@ -308,23 +351,33 @@ def claims(fig1, fig2, fig3, fig4, concl) -> list[tuple[str, str, str, str]]:
                  f"diagonal, {floc_waves:.0%} above it ({rare} points below it show a wave "
                  "less than half of the time)",
                  "yes" if gas_waves == 0 and floc_waves > 0.8 else "partly"))
-    finite = np.isfinite(nw3) & floc & (reg == "flocculent")
+    finite = np.isfinite(nw3) & floc & (reg == "flocculent") & steady
     if finite.sum() >= 3:
         rng = np.nanmax(nw3[finite]) / np.nanmin(nw3[finite])
+        n_cap = int(np.nanmax(fig3["N_used"].values))
+        if rng >= 100:
+            holds = "yes"
+        elif mode == "quick":
+            holds = (f"undecided (quick): N = {n_cap} caps N_w, which the paper finds "
+                     "diverging; the full mode decides")
+        else:
+            holds = "partly"
         rows.append(("N_w spans orders of magnitude (Fig. 3a)",
                      "non-monotonous, several orders of magnitude, large for small mu or "
                      "nu -> 1",
                      f"flocculent grid points: N_w from {_fmt(np.nanmin(nw3[finite]))} to "
                      f"{_fmt(np.nanmax(nw3[finite]))} (ratio {rng:.3g}); limited by N = "
-                     f"{int(np.nanmax(fig3['N_used'].values))} in this mode",
-                     "yes" if rng >= 100 else "partly"))
+                     f"{n_cap} in this mode{caveat}", holds))
         q = fig3["flow_rate"].values
         lw = np.log10(nw3[finite])
-        corr = float(np.corrcoef(lw, q[finite])[0, 1])
+        r, lo, hi, npts = correlation_interval(lw, q[finite])
         rows.append(("Flow rate highest where waves are large (Fig. 3b)",
                      "flow rate follows N_w in the flocculent regime",
-                     f"correlation of log10 N_w and flow rate over flocculent points: "
-                     f"{corr:.2f}", "yes" if corr > 0.5 else "no"))
+                     f"correlation of log10 N_w and flow rate over {npts} flocculent points: "
+                     f"{r:.2f} (95 % interval {lo:.2f} to {hi:.2f}; the claim needs a strong "
+                     f"correlation, > 0.5){caveat}",
+                     verdict(lo, hi, 0.5, mode, f"the interval of r straddles 0.5 at "
+                             f"N = {n_cap} on this grid; the full mode decides")))
     wv = fig3["wave_velocity"].values
     mv = fig3["mean_velocity"].values
     both = np.isfinite(wv) & np.isfinite(mv)
@@ -364,8 +417,11 @@ def write_report(out: Path, rows, mode: Mode, timings: dict) -> Path:
         "# grainpipe: reproduction of the paper",
         "",
         f"Mode: **{mode.name}**. Each figure is in this directory as PNG, PDF and the "
-        "netCDF of its data. All runs: TC model with t_c = 1e-9, thermalization detected "
-        "(MSER), density waves as defined in docs/waves.md.",
+        f"netCDF of its data. All runs: TC model with t_c = {T_C:g} natural time units "
+        "(elastic rule), thermalization detected (MSER with a drift test), every "
+        "measurement window tested for drift (docs/measurement.md: a point whose window "
+        "still drifts is reported as not steady, without error bars), density waves as "
+        "defined in docs/waves.md.",
         "",
         "| claim | the paper | measured here | holds |",
         "| --- | --- | --- | --- |",
@@ -423,11 +479,13 @@ def estimate_cost(mode: str, only=FIGURES, workers: int | None = None) -> str:
 
 
 def reproduce(out: str | Path, mode: str = "quick", *, only: tuple[str, ...] = FIGURES,
-              workers: int | None = None, progress: bool = False, log=print) -> dict:
+              workers: int | None = None, progress: bool = False, log=print,
+              accept_old: bool = False) -> dict:
     """Compute, plot and report; returns the paths written.
 
     Finished points are kept in ``out/points/``, finished datasets as ``out/*.nc``: a rerun
-    of an interrupted reproduction continues where it stopped.
+    of an interrupted reproduction continues where it stopped. Points and datasets of
+    another grainpipe version are recomputed (with a message), unless ``accept_old``.
     """
     import xarray as xr
 
@@ -448,18 +506,27 @@ def reproduce(out: str | Path, mode: str = "quick", *, only: tuple[str, ...] = F
     meta = metadata(_paper_params(0.5, 0.6), mode=mode)
     builders = {
         "fig1": lambda: compute_fig1(m, progress),
-        "fig2": lambda: compute_fig2(m, store / "fig2", workers, progress),
-        "fig3": lambda: compute_fig3(m, store / "fig3", workers, progress),
+        "fig2": lambda: compute_fig2(m, store / "fig2", workers, progress, accept_old),
+        "fig3": lambda: compute_fig3(m, store / "fig3", workers, progress, accept_old),
         "fig4": lambda: compute_fig4(m, progress),
-        "conclusion": lambda: compute_conclusion(m, store / "conclusion", workers, progress),
+        "conclusion": lambda: compute_conclusion(m, store / "conclusion", workers, progress,
+                                                 accept_old),
     }
     marks = [(letter, mu, nu) for letter, (mu, nu) in zip("abcdef", FIG1_PAIRS, strict=True)]
     for name in only:
         path = out / f"{name}.nc"
         t0 = time.perf_counter()
+        cached = None
         if path.exists():
             with xr.open_dataset(path, engine="h5netcdf") as ds:
-                data[name] = ds.load()
+                cached = ds.load()
+            made_by = cached.attrs.get("grainpipe_version", "before 0.3.0")
+            if made_by != __version__ and not accept_old:
+                log(f"{name}: {path} was computed by grainpipe {made_by}; recomputing it "
+                    f"with {__version__} (--accept-old-points would reuse it)")
+                cached = None
+        if cached is not None:
+            data[name] = cached
             log(f"{name}: reusing {path}")
         else:
             log(f"{name}: computing ({mode})")
@@ -479,7 +546,7 @@ def reproduce(out: str | Path, mode: str = "quick", *, only: tuple[str, ...] = F
         timings[name] = time.perf_counter() - t0
     if set(FIGURES) <= set(data):
         rows = claims(data["fig1"], data["fig2"], data["fig3"], data["fig4"],
-                      data["conclusion"])
+                      data["conclusion"], mode)
         written["report"] = [str(write_report(out, rows, m, timings))]
         (out / "report.json").write_text(json.dumps(
             [dict(zip(("claim", "paper", "measured", "holds"), r, strict=True))

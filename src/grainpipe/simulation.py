@@ -211,6 +211,14 @@ class Simulation:
         return int(self.ic[K.I_EVENTS])
 
     @property
+    def next_collision_time(self) -> float:
+        """Absolute time of the next collision; ``inf`` if no pair approaches (then none
+        ever will: gravity is common to all grains)."""
+        fs = self.fs
+        t = float(self.qt[-1])
+        return float(fs[K.F_EPOCH_HI] + (fs[K.F_EPOCH_LO] + t)) if math.isfinite(t) else t
+
+    @property
     def elastic_events(self) -> int:
         """Collisions made elastic by the TC model so far."""
         return int(self.ic[K.I_ELASTIC])

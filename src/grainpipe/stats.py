@@ -8,13 +8,18 @@ statistical inefficiency ``2 tau_int``. Everything here accounts for it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .errors import ParameterError
 
-__all__ = ["MeanEstimate", "autocorrelation", "integrated_time", "mean_with_error", "mser"]
+__all__ = ["Drift", "MeanEstimate", "autocorrelation", "blocking_error", "drift",
+           "integrated_time", "mean_with_error", "mser", "statistical_inefficiency"]
+
+#: fewest blocks of the deepest blocking level used by :func:`blocking_error`
+MIN_BLOCKS = 32
 
 
 def _series(x, name: str = "series") -> np.ndarray:
@@ -89,15 +94,54 @@ class MeanEstimate:
     reliable: bool
 
 
+def blocking_error(x, min_blocks: int = MIN_BLOCKS) -> float:
+    """Standard error of the mean by blocking (Flyvbjerg & Petersen 1989) at the deepest
+    level that keeps at least ``min_blocks`` blocks.
+
+    The naive error of block means grows with the block size until the blocks are longer
+    than the correlation time; the deepest level with enough blocks is the closest to
+    that plateau this series allows.
+    """
+    a = _series(x)
+    if a.size < 2:
+        raise ParameterError(f"need at least 2 samples for an error bar, got {a.size}")
+    level = a
+    while level.size >= 2 * min_blocks:
+        m = level.size // 2 * 2
+        level = 0.5 * (level[0:m:2] + level[1:m:2])
+    return float(level.std(ddof=1) / np.sqrt(level.size)) if level.size > 1 else 0.0
+
+
+def statistical_inefficiency(x, c: float = 5.0) -> float:
+    """``g`` such that the variance of the mean of ``n`` samples is ``g var / n``.
+
+    The larger of two estimates: ``2 tau`` from Sokal's automatic window
+    (:func:`integrated_time`) and the blocking estimate (:func:`blocking_error`). Sokal's
+    window stops early when a slow component of small amplitude lies under fast noise
+    (measured on this model's collision rate at mu = 0.3, nu = 0.85, N = 400: errors 2.8
+    times smaller than the scatter over 40 seeds, 1.6 times with blocking; pymbar's
+    ``statistical_inefficiency`` gave 2.1 times); on simple processes (AR(1)) both agree.
+    """
+    a = _series(x)
+    var = float(a.var())
+    if a.size < 2 or var == 0:
+        return 1.0
+    tau, _ = integrated_time(a, c)
+    g_block = a.size * blocking_error(a) ** 2 / var
+    return max(2.0 * tau, g_block, 1.0)
+
+
 def mean_with_error(x, c: float = 5.0) -> MeanEstimate:
-    """Mean of a correlated series and its error from the integrated autocorrelation time."""
+    """Mean of a correlated series and its error, ``sqrt(g var / n)`` with the statistical
+    inefficiency ``g`` of :func:`statistical_inefficiency`."""
     a = _series(x)
     n = a.size
     if n < 2:
         raise ParameterError(f"need at least 2 samples for an error bar, got {n}")
-    tau, _ = integrated_time(a, c)
+    g = statistical_inefficiency(a, c)
     var = a.var()
-    err = float(np.sqrt(2.0 * tau * var / n))
+    err = float(np.sqrt(g * var / n))
+    tau = 0.5 * g
     return MeanEstimate(float(a.mean()), err, tau, n, bool(n >= 50 * tau))
 
 
@@ -122,3 +166,77 @@ def mser(x, batch: int = 5) -> int:
     half = nb // 2
     d = int(np.argmin(stat[:half + 1]))
     return d * batch
+
+
+@dataclass(frozen=True)
+class Drift:
+    """A linear trend across a series, with its correlation-aware error.
+
+    Attributes
+    ----------
+    change : float
+        Fitted change of the series from its first to its last sample (slope times span),
+        in the units of the series.
+    change_err : float
+        Standard error of ``change``.
+    z : float
+        ``change / change_err`` (0 for a constant series, ``inf`` for a trend without
+        noise).
+    mean : float
+        Mean of the series.
+    tau : float
+        Half the statistical inefficiency of the residuals, in samples.
+    n : int
+        Samples.
+    """
+
+    change: float
+    change_err: float
+    z: float
+    mean: float
+    tau: float
+    n: int
+
+    def significant(self, z_max: float) -> bool:
+        """Whether the trend exceeds ``z_max`` standard errors."""
+        return abs(self.z) > z_max
+
+
+def drift(x, c: float = 5.0) -> Drift:
+    """Least-squares linear trend of a correlated series and its error.
+
+    The slope is fitted by ordinary least squares; its variance is that of uncorrelated
+    residuals, ``var(r) / sum (t - <t>)**2``, times the statistical inefficiency ``g`` of
+    the residuals ``r`` (:func:`statistical_inefficiency`, as for the error of a mean):
+    for large ``n`` the variance of a least-squares slope in stationary noise is set by
+    the noise's spectral density at zero frequency, as that of the mean is. ``g`` is
+    computed on the residuals, not on the series: a trend would otherwise pass for long
+    correlation and hide itself.
+
+    This is the drift test of :mod:`grainpipe.steady` ("steady means steady"): a
+    coarsening system shows a trend across a window whose mean looks converged.
+    """
+    a = _series(x)
+    n = a.size
+    if n < 4:
+        raise ParameterError(f"a drift test needs at least 4 samples, got {n}")
+    t = np.arange(n) - 0.5 * (n - 1)
+    stt = float(np.dot(t, t))
+    mean = float(a.mean())
+    slope = float(np.dot(t, a - mean)) / stt
+    resid = a - mean - slope * t
+    var = float(resid.var())
+    span = n - 1
+    change = slope * span
+    if var <= 1e-30 * max(mean * mean, 1e-300):
+        tau = 0.5
+        err = 0.0
+    else:
+        g = statistical_inefficiency(resid, c)
+        tau = 0.5 * g
+        err = math.sqrt(g * var / stt) * span
+    if err > 0:
+        z = change / err
+    else:
+        z = 0.0 if change == 0 else math.copysign(math.inf, change)
+    return Drift(change, err, z, mean, tau, n)

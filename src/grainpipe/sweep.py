@@ -4,7 +4,10 @@ Every point is a dict of plain parameters; its result is written at once, atomic
 ``STORE/<key>.json`` (``key`` derived from the parameters alone), so rerunning the same
 work skips finished points and a crash loses at most the points in flight. Seeds are
 derived from the point, never from the order of execution, so the results do not depend
-on how the work was scheduled or interrupted.
+on how the work was scheduled or interrupted. Each stored result carries the version of
+grainpipe that computed it; a point stored by another version is recomputed (with a
+warning saying how many), unless old points are accepted explicitly, so that one dataset
+never silently mixes two versions' physics.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ import json
 import math
 import os
 import traceback
+import warnings
 import zlib
 from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -25,7 +29,8 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
-from .errors import GrainpipeError, ParameterError
+from ._version import __version__
+from .errors import GrainpipeError, GrainpipeWarning, ParameterError
 from .interrupt import check as check_interrupt
 from .interrupt import requested as interrupt_requested
 from .params import DEFAULT_T_C, TC_RULES
@@ -113,8 +118,12 @@ def _call(func: Callable, point: dict) -> dict:
                 "traceback": traceback.format_exc()}
 
 
-def load_result(store: Path, point: dict) -> dict | None:
-    """The stored result of ``point``, or None; a damaged entry is moved aside, not lost."""
+def load_result(store: Path, point: dict, *, accept_old: bool = True) -> dict | None:
+    """The stored result of ``point``, or None; a damaged entry is moved aside, not lost.
+
+    With ``accept_old=False`` an entry written by another grainpipe version counts as
+    missing (it is recomputed and overwritten).
+    """
     path = Path(store) / f"{point_key(point)}.json"
     if not path.exists():
         return None
@@ -125,6 +134,8 @@ def load_result(store: Path, point: dict) -> dict | None:
     except (ValueError, OSError):
         path.replace(path.with_suffix(".damaged"))
         return None
+    if not accept_old and entry.get("grainpipe_version") != __version__:
+        return None
     if entry.get("ok"):
         entry["result"] = _decode(entry["result"])
     return entry
@@ -132,7 +143,8 @@ def load_result(store: Path, point: dict) -> dict | None:
 
 def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | os.PathLike,
                *, workers: int | None = None, cost: Callable[[dict], float] | None = None,
-               progress: bool = True, desc: str = "points", client=None) -> list[dict]:
+               progress: bool = True, desc: str = "points", client=None,
+               accept_old: bool = False) -> list[dict]:
     """Evaluate ``func(**point)`` for every point, in parallel, persisting each result.
 
     Parameters
@@ -152,6 +164,9 @@ def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | o
     client : distributed.Client, optional
         Run the points on this Dask cluster instead of a local process pool (the results
         are still persisted here, by this process, as they arrive).
+    accept_old : bool
+        Use stored points of other grainpipe versions as they are (default: recompute
+        them, with a warning; never a silent mix of versions).
 
     Returns
     -------
@@ -166,12 +181,27 @@ def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | o
         raise ParameterError(f"workers must be an integer >= 1, got {workers!r}")
     entries: dict[int, dict] = {}
     todo = []
+    old: dict[str, int] = {}
     for i, p in enumerate(points):
         stored = load_result(store, p)
+        version = None if stored is None else stored.get("grainpipe_version")
+        if stored is not None and version != __version__:
+            old[str(version or "before 0.3.0")] = old.get(str(version or "before 0.3.0"),
+                                                         0) + 1
+            if not accept_old:
+                stored = None
         if stored is not None:
             entries[i] = stored
         else:
             todo.append(i)
+    if old:
+        versions = ", ".join(f"{n} by grainpipe {v}" for v, n in sorted(old.items()))
+        warnings.warn(
+            f"{sum(old.values())} stored point(s) in {str(store)!r} were computed by another "
+            f"version ({versions}; this is {__version__}): "
+            + ("used as they are (--accept-old-points)" if accept_old else
+               "recomputing them (--accept-old-points would use them as they are)"),
+            GrainpipeWarning, stacklevel=2)
     if cost is not None:
         todo.sort(key=lambda i: -cost(points[i]))
     failed = sum(1 for e in entries.values() if not e.get("ok"))
@@ -180,7 +210,7 @@ def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | o
 
     def finish(i: int, outcome: dict) -> None:
         nonlocal failed
-        entry = {"point": points[i], **outcome}
+        entry = {"point": points[i], "grainpipe_version": __version__, **outcome}
         if outcome.get("ok"):
             entry["result"] = _encode(outcome["result"])
         _write_json(store / f"{point_key(points[i])}.json", entry)
@@ -272,7 +302,8 @@ def asymptotic_point(mu: float, nu: float, N0: int = 500, N_max: int = 4000,
                      t_run: float = 2000.0, tol: float = 0.1, factor: float = 4.0,
                      t_c: float = DEFAULT_T_C, tc_rule: str = "elastic") -> dict:
     """The paper's asymptotic limit at one (mu, nu): double N at fixed density until N_w
-    and the flow rate change by less than ``tol`` (relative) and ``N >= factor N_w``.
+    and the flow rate change by less than ``tol`` (relative) and ``N >= factor N_w``,
+    both measurements steady (their windows passed the drift test).
 
     Returns the last measurement plus ``N_used``, ``converged`` and the ``N_w`` sequence.
     """
@@ -285,7 +316,7 @@ def asymptotic_point(mu: float, nu: float, N0: int = 500, N_max: int = 4000,
         nw = r["grains_per_wave"]
         history.append(nw)
         done = False
-        if prev is not None:
+        if prev is not None and r.get("steady") and prev.get("steady"):
             p_nw, p_q = prev["grains_per_wave"], prev["flow_rate"]
             same_q = abs(r["flow_rate"] - p_q) <= tol * abs(p_q)
             if math.isinf(nw) and math.isinf(p_nw):
@@ -414,7 +445,7 @@ def _cost(point: dict) -> float:
 
 
 def run_sweep(spec: SweepSpec, out: str | os.PathLike, *, workers: int | None = None,
-              client=None, progress: bool = True):
+              client=None, progress: bool = True, accept_old: bool = False):
     """Run (or resume) a sweep and write its ``xarray.Dataset`` to ``out`` (netCDF).
 
     Finished points are stored in ``OUT.points/`` as they finish (and kept afterwards, so
@@ -431,8 +462,6 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike, *, workers: int | None = 
     """
     import xarray as xr
 
-    from ._version import __version__
-
     out = Path(out)
     if out.is_dir():
         raise ParameterError(f"--out {str(out)!r} is a directory; give a file name")
@@ -441,16 +470,19 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike, *, workers: int | None = 
     store = out.with_name(out.name + ".points")
     func = asymptotic_point if spec.N is None else measure_point
     entries = run_points(func, spec.points(), store, workers=workers, cost=_cost,
-                         progress=progress, desc="sweep", client=client)
+                         progress=progress, desc="sweep", client=client,
+                         accept_old=accept_old)
     shape = (len(spec.mu), len(spec.nu), spec.seeds)
     numeric: dict[str, np.ndarray] = {}
     text = np.full(shape, "", dtype=object)
     regime = np.full(shape, "", dtype=object)
     ok = np.zeros(shape, dtype=np.int8)
+    versions = np.full(shape, "", dtype=object)
     skip = {"mu", "nu", "recording", "regime", "N_w_history", "seed", "grains"}
     for idx, e in enumerate(entries):
         i, rest = divmod(idx, len(spec.nu) * spec.seeds)
         j, k = divmod(rest, spec.seeds)
+        versions[i, j, k] = e.get("grainpipe_version") or "before 0.3.0"
         if not e.get("ok"):
             text[i, j, k] = e.get("error", "unknown error")
             continue
@@ -470,6 +502,8 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike, *, workers: int | None = 
     ds["ok"] = (("mu", "nu", "seed"), ok)
     ds["regime"] = (("mu", "nu", "seed"), regime.astype(str))
     ds["error"] = (("mu", "nu", "seed"), text.astype(str))
+    ds["computed_by"] = (("mu", "nu", "seed"), versions.astype(str),
+                         {"long_name": "grainpipe version that computed the point"})
     import datetime as _dt
     import sys
 
