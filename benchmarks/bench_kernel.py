@@ -9,7 +9,7 @@ Every system starts as the paper's Fig. 1 (equidistant, velocities uniform on [0
 L = 1, g = 0.01) with mu = 0.5, nu = 0.9 and the TC model at t_c = 1e-9 (so that a
 collapse cannot end a measurement). The kernel figure is the median over ``--repeat``
 fresh simulations of ``--events`` collisions, compilation excluded. The baseline is the
-pure-Python reference implementation kept in ``tests/reference.py`` (heapq, every grain
+pure-Python reference implementation ``grainpipe.reference`` (heapq, every grain
 advanced at every event: O(N) per event), run for as many events as fit in a few seconds.
 """
 
@@ -18,15 +18,12 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-
 from grainpipe import Params, Simulation, initial_state
 from grainpipe.benchmark import warm_up
-from reference import ReferenceSimulation
+from grainpipe.reference import ReferenceSimulation
 
 
 def kernel_rate(N: int, events: int, repeat: int) -> tuple[float, list[float]]:

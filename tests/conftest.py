@@ -1,11 +1,7 @@
-"""Shared test set-up: deterministic hypothesis, the reference implementation on sys.path."""
-
-import sys
-from pathlib import Path
+"""Shared test set-up: deterministic hypothesis (``tests/`` is on the import path through
+``pythonpath`` in pyproject.toml, for ``wave_reference``)."""
 
 from hypothesis import HealthCheck, settings
-
-sys.path.insert(0, str(Path(__file__).parent))
 
 settings.register_profile(
     "grainpipe", derandomize=True, deadline=None, max_examples=60,

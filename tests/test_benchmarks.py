@@ -1,4 +1,5 @@
-"""The benchmark scripts run (tiny sizes) and print their tables: they must not rot."""
+"""The benchmark and experiment scripts run (tiny sizes) and print their tables: they must
+not rot."""
 
 import subprocess
 import sys
@@ -6,7 +7,9 @@ from pathlib import Path
 
 import pytest
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
+ROOT = Path(__file__).resolve().parents[1]
+BENCH = ROOT / "benchmarks"
+EXPERIMENTS = ROOT / "experiments"
 
 
 @pytest.mark.parametrize("script,args,expect", [
@@ -26,7 +29,8 @@ BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
      ["first 1199 collisions as the package's: True", "R=2", "\n      300 "]),
 ])
 def test_benchmark_script_prints_its_table(script, args, expect):
-    r = subprocess.run([sys.executable, str(BENCH / script), *args], capture_output=True,
+    folder = EXPERIMENTS if script.startswith("proto_") else BENCH
+    r = subprocess.run([sys.executable, str(folder / script), *args], capture_output=True,
                        text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     for text in expect:

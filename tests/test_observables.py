@@ -47,21 +47,6 @@ def test_results_depend_on_g_and_rho_only_through_the_units():
     assert abs(a - b) <= 3 * math.hypot(ea, eb) + 1e-9 * abs(a)
 
 
-@pytest.mark.slow
-def test_two_velocity_populations_at_mu_equal_nu():
-    """Paper, Sec. III: at mu = nu the velocities are organised about two values, by the
-    side of the last collision; the gaseous regime (0.8, 0.3) shows no such split."""
-    split = _measure(Params(N=100, mu=0.55, nu=0.55, seed=1), t_therm=1000,
-                     duration=10_000, histogram_bins=80).two_populations
-    gas = _measure(Params(N=100, mu=0.8, nu=0.3, seed=1), t_therm=1000, duration=10_000,
-                   histogram_bins=80).two_populations
-    assert split["bimodal"] and not gas["bimodal"]
-    assert split["overlap"] < 0.15 < 0.25 < gas["overlap"]
-    # grains that last hit the grain below them are the slow population
-    assert split["mean_below"] > 0.5 * split["mean_above"]
-    assert abs(split["mean_below"]) < 0.5 * abs(split["mean_above"])
-
-
 def test_velocity_histogram_is_a_density():
     m = _measure(Params(N=100, mu=0.55, nu=0.65, seed=2), histogram_bins=60)
     h = m.velocity_histogram

@@ -17,7 +17,7 @@ import pytest
 
 from grainpipe import Params, Simulation, initial_state
 from grainpipe import _kernel as K
-from reference import ReferenceSimulation
+from grainpipe.reference import ReferenceSimulation
 
 
 def _random_params(rng, regime, t_c=0.0, tc_rule="elastic"):

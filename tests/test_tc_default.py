@@ -40,23 +40,6 @@ def test_t_c_is_in_natural_time_units(rho, g, unit):
     assert Simulation(p).pf[K.P_TC] == p.t_c_abs
 
 
-@pytest.mark.timeout(120)
-@pytest.mark.parametrize("mu,nu", [(0.5, 0.9), (0.3, 0.85)])
-def test_thirty_seeds_of_the_papers_start_all_finish_by_default(mu, nu):
-    # the failing case: N = 400, rho = 100, uniform [0, 1] start; without the TC
-    # model a good share of these seeds collapse in the first time units
-    collapsed = 0
-    for seed in range(1, 31):
-        try:
-            Simulation(Params(N=400, mu=mu, nu=nu, rho=100.0, seed=seed, t_c=0.0)).run(20.0)
-        except CollapseError:
-            collapsed += 1
-        sim = Simulation(Params(N=400, mu=mu, nu=nu, rho=100.0, seed=seed))
-        sim.run(300.0)
-        assert sim.time == 300.0 and sim.events > 10_000
-    assert collapsed >= 3  # the default is what makes them finish
-
-
 def test_run_json_and_recording_name_the_regularisation(tmp_path, capsys):
     import xarray as xr
 

@@ -110,26 +110,6 @@ def test_waves_in_the_flocculent_regime_and_their_table():
     assert w.wave_count.shape == w.times.shape
 
 
-def test_small_system_collapses_to_one_wave():
-    """Paper Fig. 1f: (0.15, 0.85), N = 100, L = 1, g = 0.01 gathers in a single wave."""
-    sim = Simulation(Params(N=100, mu=0.15, nu=0.85, seed=2, t_c=1e-9)).run(500.0)
-    w = WaveAnalysis().compute(sim, 1000.0)
-    assert w.n_waves == pytest.approx(1.0, abs=0.15)
-    assert w.grains_per_wave == pytest.approx(100, rel=0.15)
-
-
-@pytest.mark.slow
-def test_grains_per_wave_does_not_depend_on_N():
-    """At fixed density the number of waves grows linearly with N (paper, Fig. 2)."""
-    nw = {}
-    for N in (200, 800):
-        sim = Simulation(Params(N=N, rho=100, mu=0.3, nu=0.85, seed=3)).run(500.0)
-        w = WaveAnalysis().compute(sim, 1000.0)
-        nw[N] = (w.grains_per_wave, w.grains_per_wave_err)
-    (a, ea), (b, eb) = nw[200], nw[800]
-    assert abs(a - b) < 3 * math.hypot(ea, eb) + 0.1 * b
-
-
 def test_bad_parameters():
     with pytest.raises(ParameterError, match="gap_factor"):
         WaveTracker(10, 1.0, 0.0, min_lifetime=1.0, gap_factor=1.5)

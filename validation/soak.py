@@ -2,7 +2,7 @@
 
 Usage::
 
-    python benchmarks/soak.py [--events 1e9] [--grains 1000] [--checks 100]
+    python validation/soak.py [--events 1e9] [--grains 1000] [--checks 100]
 
 Every ``events / checks`` collisions: grain order (all gaps >= d up to 1e-9 L), finite
 state, the momentum identity ``P(t) - P(0) = -N g t - sum (1 - nu)(v_a + v_b)`` (relative

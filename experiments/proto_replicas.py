@@ -2,7 +2,7 @@
 
 Usage::
 
-    python benchmarks/proto_replicas.py [--grains 1000,1000000] [--replicas 1,2,3]
+    python experiments/proto_replicas.py [--grains 1000,1000000] [--replicas 1,2,3]
                                         [--events 2000000] [--repeat 3]
 
 Question: one event of the kernel is a chain (root -> pair -> grains -> predictions ->

@@ -2,7 +2,7 @@
 
 Usage::
 
-    python benchmarks/wave_plateau.py [--grains 400] [--t-run 1000]
+    python validation/wave_plateau.py [--grains 400] [--t-run 1000]
 
 For several (mu, nu), one recorded run (rho = 100, g = 0.01, seed 1, thermalized to
 t = 2000) is analysed with each parameter of :class:`grainpipe.waves.WaveAnalysis` varied

@@ -2,7 +2,7 @@
 
 Usage::
 
-    python benchmarks/proto_calendar.py [--grains 1000000] [--events 3900000] [--repeat 3]
+    python experiments/proto_calendar.py [--grains 1000000] [--events 3900000] [--repeat 3]
 
 Question: at N = 1e6 the tournament tree makes every event wait for one memory latency
 (docs/performance.md). A calendar queue (Paul 2007) knows the next events in advance, so
