@@ -41,7 +41,7 @@ def test_run_detects_thermalization_by_default(capsys):
 def test_run_records(tmp_path, capsys):
     path = tmp_path / "r.nc"
     r = _json(capsys, [*RUN, "--record", str(path), "--sample-dt", "0.5", "--json"])
-    assert r["recording"] == str(path) and r["sample_dt"] == 0.5
+    assert r["record"] == str(path) and r["sample_dt"] == 0.5
     import xarray as xr
 
     with xr.open_dataset(path) as ds:

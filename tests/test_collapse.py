@@ -20,7 +20,7 @@ def test_collapse_in_the_papers_set_up_is_detected_with_diagnostics():
     assert 2 <= len(err.grains) <= 40
     assert set(err.grains) <= set(range(100))
     assert err.suggested_t_c > 0
-    assert "inelastic collapse" in str(err) and "--tc" in str(err)
+    assert "inelastic collapse" in str(err) and "--t-c" in str(err)
     # the state stays consistent: time and order as at the last collision
     assert sim.time == pytest.approx(err.time)
 

@@ -12,7 +12,9 @@ from hypothesis import strategies as st
 
 from grainpipe import GrainpipeError, Params
 from grainpipe.cli import main
-from grainpipe.config import RUN_KEYS, load_config, resolve
+from grainpipe.config import keys, load_config, model_kwargs, resolve
+
+RUN_KEYS = keys("run")
 
 NUMBERS = ["0", "1", "-1", "0.5", "1.5", "nan", "inf", "-inf", "1e308", "x", "", "0.3",
            "0.85", "2", "1e-9"]
@@ -80,14 +82,11 @@ def test_config_parser_only_raises_grainpipe_errors(tmp_path_factory, entries):
     path = tmp_path_factory.mktemp("cfg") / "run.toml"
     path.write_text("".join(f"{k} = {_toml_value(v)}\n" for k, v in entries.items()))
     try:
-        cfg = load_config(path, RUN_KEYS)
-        values = resolve(RUN_KEYS, cfg, {})
+        cfg = load_config(path, "run")
+        values = resolve("run", cfg, {})
         if values["mu"] is None or values["nu"] is None:
             return
-        Params(N=values["grains"], mu=values["mu"], nu=values["nu"], L=values["length"],
-               rho=values["density"], g=values["gravity"], d=values["diameter"],
-               seed=values["seed"], positions=values["positions"],
-               velocities=values["velocities"], t_c=values["tc"])
+        Params(**model_kwargs(values))
     except GrainpipeError as exc:
         assert str(exc) and "\n" not in str(exc)
 
@@ -97,4 +96,4 @@ def test_garbage_config_files(tmp_path, text):
     path = tmp_path / "bad.toml"
     path.write_text(text)
     with pytest.raises(GrainpipeError):
-        load_config(path, RUN_KEYS)
+        load_config(path, "run")

@@ -27,12 +27,12 @@ P = Params(N=40, mu=0.55, nu=0.65, seed=3)
 def test_recording_is_plain_netcdf_and_self_describing(tmp_path):
     path = tmp_path / "rec.nc"
     r = run_experiment(P, 100.0, 300.0, sample_dt=0.25, record=str(path))
-    assert r.recording == str(path)
+    assert r.record == str(path)
     ds = xr.open_dataset(path)  # plain xarray, default engine choice
     assert ds.sizes == {"time": 1200, "grain": 40}
     assert ds.attrs["complete"] == 1 and ds.attrs["snapshots"] == 1200
-    for key in ("mu", "nu", "N", "L", "g", "seed", "grainpipe_version", "command",
-                "params_json", "sample_dt", "t_therm"):
+    for key in ("mu", "nu", "grains", "length", "density", "gravity", "seed",
+                "grainpipe_version", "command", "params_json", "sample_dt", "t_therm"):
         assert key in ds.attrs, key
     assert json.loads(ds.attrs["params_json"])["mu"] == 0.55
     assert ds["position"].attrs["units"] == "length"

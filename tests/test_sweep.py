@@ -5,7 +5,8 @@ import json
 import pytest
 
 from grainpipe import ParameterError
-from grainpipe.sweep import load_result, point_key, point_seed, run_points
+from grainpipe.executor import run_points
+from grainpipe.store import load_result, point_key, point_seed
 
 CALLS = []
 
@@ -64,7 +65,7 @@ def test_keys_and_seeds_depend_only_on_the_point():
 
 
 def test_asymptotic_point_doubles_N_until_converged():
-    from grainpipe.sweep import asymptotic_point
+    from grainpipe.points import asymptotic_point
 
     gas = asymptotic_point(0.8, 0.3, N0=40, N_max=160, t_run=200.0, tol=0.2)
     assert gas["grains_per_wave"] == float("inf")

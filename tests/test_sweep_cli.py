@@ -41,7 +41,7 @@ def test_parse_range_errors(text, match):
 
 
 def test_spec_validation():
-    with pytest.raises(ParameterError, match=r"lie in \[0, 1\]"):
+    with pytest.raises(ParameterError, match=r"mu must be <= 1, got 1.5"):
         SweepSpec(mu=(1.5,), nu=(0.5,))
     with pytest.raises(ParameterError, match="seeds"):
         SweepSpec(mu=(0.5,), nu=(0.5,), seeds=0)
@@ -59,7 +59,7 @@ def test_sweep_dataset_and_resume(tmp_path, capsys):
                 "n_waves", "steady", "events_total", "wall_s", "ok", "error", "regime"):
         assert var in ds, var
     assert int(ds["ok"].sum()) == 8 and ds.attrs["failed"] == 0
-    assert "grainpipe_version" in ds.attrs and '"N": 40' in ds.attrs["sweep_json"]
+    assert "grainpipe_version" in ds.attrs and '"grains": 40' in ds.attrs["sweep_json"]
     first = _deterministic(ds.load())
     ds.close()
     # rerun: nothing is recomputed, the dataset is the same
@@ -90,7 +90,7 @@ def test_config_file(tmp_path):
     (["sweep", "--mu", "0.5", "--nu", "0.6", "--out", "x.nc", "--workers", "2",
       "--dask-local", "2"], "only one of"),
     (["sweep", "--mu", "0.5", "--nu", "0.6", "--out", "/no/dir/x.nc"], "does not exist"),
-    (["sweep", "--mu", "1.2", "--nu", "0.6", "--out", "x.nc"], "lie in [0, 1]"),
+    (["sweep", "--mu", "1.2", "--nu", "0.6", "--out", "x.nc"], "mu must be <= 1, got 1.2"),
 ])
 def test_bad_sweep_input(capsys, argv, match):
     with pytest.raises(SystemExit) as info:

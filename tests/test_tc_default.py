@@ -9,9 +9,10 @@ from grainpipe import CollapseError, Params, Simulation
 from grainpipe import _kernel as K
 from grainpipe.benchmark import bench_kernel
 from grainpipe.cli import build_parser, main
-from grainpipe.config import RUN_KEYS, SWEEP_KEYS
+from grainpipe.config import keys, resolve
 from grainpipe.params import DEFAULT_T_C
-from grainpipe.sweep import SweepSpec, asymptotic_point, measure_point
+from grainpipe.points import asymptotic_point, measure_point
+from grainpipe.sweep import SweepSpec
 
 
 def _default(func, name):
@@ -22,13 +23,15 @@ def _default(func, name):
 
 def test_one_default_for_every_entry_point():
     assert Params(N=10, mu=0.5, nu=0.9).t_c == DEFAULT_T_C == 1e-9
-    assert RUN_KEYS["tc"][1] == SWEEP_KEYS["tc"][1] == DEFAULT_T_C
+    assert keys("run")["t_c"].default == keys("sweep")["t_c"].default == DEFAULT_T_C
     assert SweepSpec(mu=(0.5,), nu=(0.9,)).t_c == DEFAULT_T_C
     for func in (measure_point, asymptotic_point, bench_kernel):
         assert _default(func, "t_c") == DEFAULT_T_C, func.__name__
+    for entry_point in ("run", "sweep", "bench", "animate"):
+        assert resolve(entry_point, {}, {})["t_c"] == DEFAULT_T_C, entry_point
     parser = build_parser()
-    for argv in (["bench"], ["animate", "--mu", "0.3", "--nu", "0.8", "--out", "a.gif"]):
-        assert parser.parse_args(argv).tc == DEFAULT_T_C, argv[0]
+    args = parser.parse_args(["bench", "--tc", "3e-9"])  # the older spelling still works
+    assert args.t_c == 3e-9
 
 
 @pytest.mark.parametrize("rho,g,unit", [(100.0, 0.01, 1.0), (4.0, 0.01, 5.0),
@@ -66,7 +69,7 @@ def test_tc_zero_keeps_the_exact_model_and_its_collapse_error():
 def test_a_collapse_never_suggests_a_t_c_at_or_below_the_one_in_use(t_c, typical):
     err = CollapseError(1.0, 10**6, (1, 2), 1e-20, typical, 10_000, t_c, 1.0)
     assert err.suggested_t_c > t_c and err.suggested_t_c >= DEFAULT_T_C
-    assert f"--tc {err.suggested_t_c:g}" in str(err)
+    assert f"--t-c {err.suggested_t_c:g}" in str(err)
     assert ("with the TC model on" in str(err)) == (t_c > 0)
     # one significant digit, rounded up from the estimate
     mantissa = err.suggested_t_c / 10 ** math.floor(math.log10(err.suggested_t_c))

@@ -8,7 +8,8 @@ from typing import Any
 from . import __version__
 from ._kernel import Q_LOOKAHEAD, Q_PREFETCH
 from .errors import ParameterError
-from .params import DEFAULT_T_C, Params
+from .params import Params
+from .schema import by_key
 from .simulation import Simulation
 
 __all__ = ["bench_kernel", "warm_up"]
@@ -21,9 +22,15 @@ def warm_up() -> float:
     return time.perf_counter() - t0
 
 
-def bench_kernel(N: int, *, t_end: float | None = None, events: int | None = None,
-                 mu: float = 0.5, nu: float = 0.9, seed: int = 1, L: float = 1.0,
-                 g: float = 0.01, t_c: float = DEFAULT_T_C, repeat: int = 1) -> dict[str, Any]:
+def _bench_default(key: str):
+    return by_key(key).default_for("bench")
+
+
+def bench_kernel(N: int = _bench_default("grains"), *, t_end: float | None = None,
+                 events: int | None = None, mu: float = _bench_default("mu"),
+                 nu: float = _bench_default("nu"), seed: int = _bench_default("seed"),
+                 L: float = _bench_default("length"), g: float = _bench_default("gravity"),
+                 t_c: float = _bench_default("t_c"), repeat: int = 1) -> dict[str, Any]:
     """Time the event loop of one simulation from the paper's initial condition.
 
     Equidistant positions, velocities uniform on ``[0, 1]``; the simulation runs to time
@@ -33,7 +40,8 @@ def bench_kernel(N: int, *, t_end: float | None = None, events: int | None = Non
     Returns
     -------
     dict
-        ``grains, mu, nu, seed, events, wall_s, events_per_s`` (medians over ``repeat``
+        The parameters by their keys (:mod:`grainpipe.schema`: ``grains, mu, nu, seed,
+        length, gravity, t_c``), ``events, wall_s, events_per_s`` (medians over ``repeat``
         runs), ``compile_s`` (first call of the kernel in this process),
         ``prefetch_levels`` (the kernel's prefetching for this N, 0 = off), ``lookahead``
         (whether it also prefetches a guess of the event two ahead) and the package
@@ -59,7 +67,7 @@ def bench_kernel(N: int, *, t_end: float | None = None, events: int | None = Non
     med = order[(repeat - 1) // 2]
     wall = walls[med]
     return {
-        "grains": N, "mu": mu, "nu": nu, "seed": seed, "length": L, "gravity": g,
+        "grains": N, "mu": mu, "nu": nu, "seed": seed, "length": L, "gravity": g, "t_c": t_c,
         "events": counts[med], "wall_s": wall,
         "events_per_s": counts[med] / wall if wall > 0 else float("inf"),
         "repeat": repeat, "compile_s": compile_s,

@@ -72,12 +72,12 @@ class CollapseError(GrainpipeError, RuntimeError):
                 f"{typical_span:.3g}); grains involved: {shown}. ")
         if t_c > 0:
             advice = (f"This happened with the TC model on (t_c = {t_c:g} natural time "
-                      f"units): a longer t_c bounds the collision rate further, e.g. --tc "
+                      f"units): a longer t_c bounds the collision rate further, e.g. --t-c "
                       f"{self.suggested_t_c:g} (Params(t_c={self.suggested_t_c:g})), at the "
                       "cost of regularising more collisions")
         else:
             advice = (f"Enable the TC model, which regularises a collision within t_c of "
-                      f"either grain's previous one, e.g. --tc {self.suggested_t_c:g} "
+                      f"either grain's previous one, e.g. --t-c {self.suggested_t_c:g} "
                       f"(Params(t_c={self.suggested_t_c:g}); t_c in natural time units "
                       "1/sqrt(rho g))")
         super().__init__(head + advice)

@@ -109,8 +109,12 @@ class RunResult:
         ``"flocculent"`` (waves at least half of the time) or ``"gaseous"``.
     wave_tracks : int
         Number of distinct waves seen.
-    recording : str or None
+    record : str or None
         Path of the snapshot recording, if any.
+    positions, velocities : str
+        The initial condition (its scheme, or ``"given"``).
+    t_therm_max : float
+        The budget of the automatic thermalization, in time units.
     """
 
     mu: float
@@ -167,7 +171,10 @@ class RunResult:
     n_waves_drift: float | None = None
     n_waves_drift_err: float | None = None
     drift_z: float | None = None
-    recording: str | None = None
+    record: str | None = None
+    positions: str = "equidistant"
+    velocities: str = "uniform:0,1"
+    t_therm_max: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The result as a plain dict (the ``grainpipe run --json`` object)."""
@@ -317,7 +324,11 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
         t_therm=t_start, t_steady=t_steady, steady=steady, t_run=window, windows=windows,
         events=events, events_total=sim.events,
         elastic_events=sim.elastic_events, wall_s=_time.perf_counter() - wall0,
-        recording=None if record is None else str(record), **m)
+        record=None if record is None else str(record),
+        positions=params.positions if isinstance(params.positions, str) else "given",
+        velocities=(params.velocities.spec() if isinstance(params.velocities.spec(), str)
+                    else "given"),
+        t_therm_max=budget, **m)
 
 
 def _measure_window(sim: Simulation, duration: float, sample_dt, waves: bool, recorder,

@@ -41,16 +41,17 @@ class RecordingError(GrainpipeError, OSError):
 def metadata(params: Params, **extra: Any) -> dict[str, Any]:
     """netCDF attributes that make a file self-describing.
 
-    Every parameter as its own attribute (``velocities`` and ``positions`` as text), the
-    parameters as JSON (``params_json``), package version, command line, creation time,
-    and ``extra``. Booleans become 0/1 and ``None`` is left out (netCDF has neither).
+    Every parameter as its own attribute, spelled as the command-line options
+    (:mod:`grainpipe.schema`: ``grains``, ``length``, ``density``, ``gravity``, ...;
+    ``velocities`` and ``positions`` as text), the parameters as the JSON of
+    ``Params.to_dict()`` (``params_json``, which rebuilds them exactly), package version,
+    command line, creation time, and ``extra``. Booleans become 0/1 and ``None`` is left out (netCDF has neither).
     """
-    pdict = params.to_dict()
-    attrs: dict[str, Any] = {}
-    for key, value in pdict.items():
-        attrs[key] = value if isinstance(value, int | float | str) else json.dumps(value)
+    from .schema import output_attrs
+
+    attrs: dict[str, Any] = output_attrs(params)
     attrs.update({
-        "params_json": json.dumps(pdict),
+        "params_json": json.dumps(params.to_dict()),
         "grainpipe_version": __version__,
         "command": " ".join(sys.argv),
         "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),

@@ -14,7 +14,6 @@ depend on ``g`` and the density ``rho = N / L`` only through the velocity scale
 from __future__ import annotations
 
 import math
-import numbers
 import warnings
 from dataclasses import dataclass, field
 from typing import Any
@@ -22,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from .errors import GrainpipeWarning, ParameterError
+from .schema import DEFAULT_T_C, TC_RULES, by_attr, check_real
 
 __all__ = [
     "DEFAULT_T_C",
@@ -38,42 +38,10 @@ __all__ = [
 
 POSITION_SCHEMES = ("equidistant", "random")
 
-#: default TC-model duration, in natural time units ``1 / sqrt(rho g)``: one value for
-#: every entry point (``Params``, ``grainpipe run``, sweeps, benchmarks, reproductions)
-DEFAULT_T_C = 1e-9
 
-#: what the TC model does to a collision within ``t_c`` of either grain's previous one:
-#: ``"elastic"`` makes it elastic (``mu = nu = 1``, Luding & McNamara 1998); ``"mu"``
-#: restitutes the relative velocity elastically (``mu = 1``) and keeps the wall's ``nu``
-TC_RULES = ("elastic", "mu")
-
-
-def _real(name: str, value: Any, *, low: float | None = None, high: float | None = None,
-          low_open: bool = False, high_open: bool = False) -> float:
-    """Return ``value`` as a finite float, or raise a ParameterError naming it."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ParameterError(f"{name} must be a real number, got {value!r}")
-    x = float(value)
-    if not math.isfinite(x):
-        raise ParameterError(f"{name} must be finite, got {x!r}")
-    if low is not None and (x < low or (low_open and x == low)):
-        raise ParameterError(f"{name} must be {'>' if low_open else '>='} {low:g}, got {x!r}")
-    if high is not None and (x > high or (high_open and x == high)):
-        raise ParameterError(f"{name} must be {'<' if high_open else '<='} {high:g}, got {x!r}")
-    return x
-
-
-def _integer(name: str, value: Any, *, low: int | None = None) -> int:
-    """Return ``value`` as an int, or raise a ParameterError naming it."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        if isinstance(value, float) and value.is_integer():
-            value = int(value)
-        else:
-            raise ParameterError(f"{name} must be an integer, got {value!r}")
-    n = int(value)
-    if low is not None and n < low:
-        raise ParameterError(f"{name} must be >= {low}, got {n}")
-    return n
+def _checked(attr: str, value: Any) -> Any:
+    """A field of :class:`Params` validated by its declaration in :mod:`grainpipe.schema`."""
+    return by_attr(attr).check(value)
 
 
 # --------------------------------------------------------------------------------------
@@ -89,8 +57,8 @@ class Uniform:
     high: float = 1.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "low", _real("velocities low", self.low))
-        object.__setattr__(self, "high", _real("velocities high", self.high))
+        object.__setattr__(self, "low", check_real("velocities low", self.low))
+        object.__setattr__(self, "high", check_real("velocities high", self.high))
         if self.high < self.low:
             raise ParameterError(
                 f"uniform velocities need low <= high, got low={self.low!r}, high={self.high!r}")
@@ -110,8 +78,8 @@ class Normal:
     std: float = 1.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "mean", _real("velocities mean", self.mean))
-        object.__setattr__(self, "std", _real("velocities std", self.std, low=0.0))
+        object.__setattr__(self, "mean", check_real("velocities mean", self.mean))
+        object.__setattr__(self, "std", check_real("velocities std", self.std, low=0.0))
 
     def sample(self, rng: np.random.Generator, N: int) -> np.ndarray:
         return rng.normal(self.mean, self.std, N)
@@ -127,7 +95,7 @@ class Constant:
     value: float = 0.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "value", _real("velocities value", self.value))
+        object.__setattr__(self, "value", check_real("velocities value", self.value))
 
     def sample(self, rng: np.random.Generator, N: int) -> np.ndarray:
         return np.full(N, self.value)
@@ -265,7 +233,8 @@ class Params:
         Grain diameter (>= 0, ``N d < L``); neighbours touch at separation ``d``. The paper
         uses ``d = 0``.
     seed : int
-        Seed of the random initial condition (``numpy.random.default_rng``).
+        Seed of the random initial condition (``numpy.random.default_rng``); default 1,
+        as for every entry point.
     positions : {"equidistant", "random"} or sequence of float
         Initial positions: equally spaced ``x_i = i L / N`` (paper), uniformly random
         without overlap, or given (``N`` increasing values in ``[0, L)``, neighbours at
@@ -291,36 +260,28 @@ class Params:
     nu: float
     L: float | None = None
     rho: float | None = None
-    g: float = 0.01
-    d: float = 0.0
-    seed: int = 0
-    positions: Any = "equidistant"
+    g: float = by_attr("g").default
+    d: float = by_attr("d").default
+    seed: int = by_attr("seed").default
+    positions: Any = by_attr("positions").default
     velocities: Any = field(default_factory=Uniform)
-    t_c: float = DEFAULT_T_C
-    tc_rule: str = "elastic"
+    t_c: float = by_attr("t_c").default
+    tc_rule: str = by_attr("tc_rule").default
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
-        N = _integer("N (number of grains)", self.N, low=2)
-        set_(self, "N", N)
-        set_(self, "mu", _real("mu", self.mu, low=0.0, high=1.0))
-        set_(self, "nu", _real("nu", self.nu, low=0.0, high=1.0))
-        set_(self, "g", _real("g (gravity)", self.g, low=0.0))
-        set_(self, "d", _real("d (grain diameter)", self.d, low=0.0))
-        set_(self, "seed", _integer("seed", self.seed, low=0))
-        set_(self, "t_c", _real("t_c (TC model duration)", self.t_c, low=0.0))
-        if self.tc_rule not in TC_RULES:
-            raise ParameterError(
-                f"tc_rule must be one of {', '.join(TC_RULES)}, got {self.tc_rule!r}")
+        for attr in ("N", "mu", "nu", "g", "d", "seed", "t_c", "tc_rule"):
+            set_(self, attr, _checked(attr, getattr(self, attr)))
+        N = self.N
         if self.L is None and self.rho is None:
             L = 1.0
         elif self.rho is None:
-            L = _real("L (pipe length)", self.L, low=0.0, low_open=True)
+            L = _checked("L", self.L)
         else:
-            rho = _real("rho (density)", self.rho, low=0.0, low_open=True)
+            rho = _checked("rho", self.rho)
             L = N / rho
             if self.L is not None:
-                L_given = _real("L (pipe length)", self.L, low=0.0, low_open=True)
+                L_given = _checked("L", self.L)
                 if not math.isclose(L_given, L, rel_tol=1e-12):
                     raise ParameterError(
                         f"L={L_given!r} and rho={rho!r} disagree for N={N} (N/rho={L!r}); "

@@ -3,7 +3,7 @@ report of every claim with our measurement (``grainpipe reproduce``).
 
 Each ``compute_*`` function returns an ``xarray.Dataset`` (saved as netCDF next to the
 figure); each figure is drawn from its dataset alone. Runs of many points go through
-:func:`grainpipe.sweep.run_points`, so an interrupted reproduction resumes where it stopped.
+:func:`grainpipe.executor.run_points`, so an interrupted reproduction resumes where it stopped.
 All runs use the TC model with ``t_c = 1e-9`` (the paper's uniform [0, 1] start can
 otherwise collapse in its transient; see docs/engine.md).
 """
@@ -20,10 +20,12 @@ import numpy as np
 
 from ._version import __version__
 from .errors import ParameterError
+from .executor import run_points
 from .io import metadata
 from .params import DEFAULT_T_C, Params
+from .points import asymptotic_point, measure_point
 from .simulation import Simulation
-from .sweep import asymptotic_point, make_dir, measure_point, point_seed, run_points
+from .store import make_dir, point_seed
 
 __all__ = ["FIG1_PAIRS", "MODES", "Mode", "compute_conclusion", "compute_fig1",
            "compute_fig2", "compute_fig3", "compute_fig4", "reproduce"]

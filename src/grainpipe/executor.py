@@ -1,0 +1,227 @@
+"""Many independent points, in parallel: a local process pool or a Dask cluster, each
+result persisted at once in a point store (:mod:`grainpipe.store`).
+
+Seeds are derived from the point, never from the order of execution, so the results do not
+depend on how the work was scheduled or interrupted.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import traceback
+import warnings
+from collections.abc import Callable, Iterable
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+
+from tqdm.auto import tqdm
+
+from ._version import __version__
+from .errors import GrainpipeError, GrainpipeWarning, ParameterError
+from .interrupt import check as check_interrupt
+from .interrupt import requested as interrupt_requested
+from .store import load_result, make_dir, save_result
+
+__all__ = ["dask_client", "run_points"]
+
+
+def _die_with_parent() -> None:
+    """Pool initializer. Interrupts are the parent's business: a worker ignores Ctrl-C
+    (the parent stops the pool) and dies quietly on SIGTERM, instead of inheriting the
+    parent's handler; and, on Linux, it is killed when the sweep process dies (even by
+    kill -9) instead of lingering as an orphan."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def _call(func: Callable, point: dict) -> dict:
+    try:
+        return {"ok": True, "result": func(**point)}
+    except (GrainpipeError, ValueError, ArithmeticError) as exc:
+        return {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
+    except Exception as exc:  # a failed point is recorded, never stops the sweep
+        return {"ok": False, "error": f"{type(exc).__name__}: {exc}",
+                "traceback": traceback.format_exc()}
+
+
+def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | os.PathLike,
+               *, workers: int | None = None, cost: Callable[[dict], float] | None = None,
+               progress: bool = True, desc: str = "points", client=None,
+               accept_old: bool = False) -> list[dict]:
+    """Evaluate ``func(**point)`` for every point, in parallel, persisting each result.
+
+    Parameters
+    ----------
+    func : callable
+        A module-level function (picklable) returning a dict of floats / ints / strings.
+    points : iterable of dict
+        Keyword arguments of ``func``; JSON-serialisable.
+    store : path
+        Directory of the per-point result files (created if missing).
+    workers : int, optional
+        Processes (default: all cores); 1 runs in this process.
+    cost : callable, optional
+        Estimated relative cost of a point: expensive points are started first.
+    progress : bool
+        Progress bar with ETA and the number of failed points (if stderr is a terminal).
+    client : distributed.Client, optional
+        Run the points on this Dask cluster instead of a local process pool (the results
+        are still persisted here, by this process, as they arrive).
+    accept_old : bool
+        Use stored points of other grainpipe versions as they are (default: recompute
+        them, with a warning; never a silent mix of versions).
+
+    Returns
+    -------
+    list of dict
+        One entry per point, in the order given: ``{"point", "ok", "result" | "error"}``.
+    """
+    points = list(points)
+    store = make_dir(store, "the point store")
+    if workers is None:
+        workers = os.cpu_count() or 1
+    if not isinstance(workers, int) or workers < 1:
+        raise ParameterError(f"workers must be an integer >= 1, got {workers!r}")
+    entries: dict[int, dict] = {}
+    todo = []
+    old: dict[str, int] = {}
+    for i, p in enumerate(points):
+        stored = load_result(store, p)
+        version = None if stored is None else stored.get("grainpipe_version")
+        if stored is not None and version != __version__:
+            old[str(version or "before 0.3.0")] = old.get(str(version or "before 0.3.0"),
+                                                         0) + 1
+            if not accept_old:
+                stored = None
+        if stored is not None:
+            entries[i] = stored
+        else:
+            todo.append(i)
+    if old:
+        versions = ", ".join(f"{n} by grainpipe {v}" for v, n in sorted(old.items()))
+        warnings.warn(
+            f"{sum(old.values())} stored point(s) in {str(store)!r} were computed by another "
+            f"version ({versions}; this is {__version__}): "
+            + ("used as they are (--accept-old-points)" if accept_old else
+               "recomputing them (--accept-old-points would use them as they are)"),
+            GrainpipeWarning, stacklevel=2)
+    if cost is not None:
+        todo.sort(key=lambda i: -cost(points[i]))
+    failed = sum(1 for e in entries.values() if not e.get("ok"))
+    bar = tqdm(total=len(points), initial=len(entries), desc=desc, unit="pt",
+               disable=None if progress else True, dynamic_ncols=True)
+
+    def finish(i: int, outcome: dict) -> None:
+        nonlocal failed
+        entry = save_result(store, points[i], outcome)
+        if not outcome.get("ok"):
+            failed += 1
+        entries[i] = entry
+        bar.update(1)
+        bar.set_postfix(failed=failed)
+
+    try:
+        if client is not None:
+            _run_dask(client, func, points, todo, finish)
+        elif workers == 1 or len(todo) <= 1:
+            for i in todo:
+                finish(i, _call(func, points[i]))
+                check_interrupt()
+        else:
+            _run_pool(workers, func, points, todo, finish)
+    finally:
+        bar.close()
+    return [entries[i] for i in range(len(points))]
+
+
+def _run_pool(workers, func, points, todo, finish) -> None:
+    """Local processes; on an interrupt the running points are abandoned (they were not
+    finished, so nothing is lost) and the workers stopped."""
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=_die_with_parent)
+    pending = {pool.submit(_call, func, points[i]): i for i in todo}
+    try:
+        while pending:
+            done, _ = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+            for fut in done:
+                try:
+                    result = fut.result()
+                except BrokenProcessPool:
+                    if interrupt_requested():  # SIGTERM to the group reached the workers
+                        raise KeyboardInterrupt from None
+                    raise GrainpipeError(
+                        "a worker process died (killed, or out of memory?); the finished "
+                        "points are kept, rerun the same command to resume") from None
+                finish(pending.pop(fut), result)
+            check_interrupt()
+    except BaseException:
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            proc.terminate()
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
+
+
+def _run_dask(client, func, points, todo, finish) -> None:
+    """A Dask cluster; points are submitted expensive first (priority) and collected as
+    they finish."""
+    from distributed import wait as dask_wait
+
+    pending = {client.submit(_call, func, points[i], pure=False, priority=-rank): i
+               for rank, i in enumerate(todo)}
+    try:
+        while pending:
+            try:
+                done, _ = dask_wait(list(pending), timeout=0.5,
+                                    return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                done = []
+            for fut in done:
+                finish(pending.pop(fut), fut.result())
+            check_interrupt()
+    except BaseException:
+        client.cancel(list(pending))
+        raise
+
+
+
+
+@contextlib.contextmanager
+def dask_client(scheduler: str | None = None, local_workers: int | None = None):
+    """A ``distributed.Client`` for a running scheduler, or for a LocalCluster of
+    ``local_workers`` single-threaded worker processes started (and closed) here; ``None``
+    when neither is given (then :func:`run_points` uses a local process pool)."""
+    if not scheduler and not local_workers:
+        yield None
+        return
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise ParameterError("--scheduler / --dask-local need dask.distributed: "
+                             "pip install 'grainpipe[dask]'") from None
+    cluster = None
+    if local_workers:
+        cluster = LocalCluster(n_workers=local_workers, threads_per_worker=1,
+                               processes=True, dashboard_address=None)
+        client = Client(cluster)
+    else:
+        try:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError) as exc:
+            raise ParameterError(f"cannot reach the Dask scheduler {scheduler!r}: {exc}") \
+                from None
+    try:
+        yield client
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()

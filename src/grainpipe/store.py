@@ -1,0 +1,99 @@
+"""A resumable, crash-safe store of finished points.
+
+Every point is a dict of plain parameters; its result is written at once, atomically, to
+``STORE/<key>.json`` (``key`` derived from the parameters alone), so rerunning the same
+work skips finished points and a crash loses at most the points in flight. Each stored
+result carries the version of grainpipe that computed it, so that a store written by
+another version is never silently mixed with new results
+(:func:`grainpipe.executor.run_points` recomputes such points, or uses them only when
+asked to).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import zlib
+from pathlib import Path
+from typing import Any
+
+from ._version import __version__
+from .errors import ParameterError
+from .summary import decode_floats, encode_floats
+
+__all__ = ["load_result", "make_dir", "point_key", "point_seed", "save_result"]
+
+
+def make_dir(path: str | os.PathLike, what: str) -> Path:
+    """Create ``path`` (and parents) or raise a ParameterError naming ``what`` and why."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ParameterError(f"cannot create {what} {str(path)!r}: {exc.strerror}") from None
+    return path
+
+
+def point_key(point: dict[str, Any]) -> str:
+    """A file-name-safe key determined by the point's parameters."""
+    text = json.dumps(point, sort_keys=True, default=float)
+    digest = hashlib.sha1(text.encode()).hexdigest()[:16]
+    head = "_".join(f"{k}{point[k]:g}" if isinstance(point[k], float) else f"{k}{point[k]}"
+                    for k in ("mu", "nu", "N") if k in point)
+    return f"{head}_{digest}" if head else digest
+
+
+def point_seed(base: int, *values: float) -> int:
+    """Seed derived deterministically from a base seed and parameter values."""
+    text = ",".join(repr(float(v)) for v in values)
+    return (zlib.crc32(text.encode()) ^ (base * 2654435761)) % (2**31)
+
+
+def _write_json(path: Path, data: dict) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, default=_json_default))
+    with open(tmp, "rb+") as fh:
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def _json_default(v):
+    if isinstance(v, float | int):
+        return v
+    return str(v)
+
+
+def load_result(store: Path, point: dict, *, accept_old: bool = True) -> dict | None:
+    """The stored result of ``point``, or None; a damaged entry is moved aside, not lost.
+
+    With ``accept_old=False`` an entry written by another grainpipe version counts as
+    missing (it is recomputed and overwritten).
+    """
+    path = Path(store) / f"{point_key(point)}.json"
+    if not path.exists():
+        return None
+    try:
+        entry = json.loads(path.read_text())
+        if entry.get("point") != json.loads(json.dumps(point, default=float)):
+            raise ValueError("stored point differs")
+    except (ValueError, OSError):
+        path.replace(path.with_suffix(".damaged"))
+        return None
+    if not accept_old and entry.get("grainpipe_version") != __version__:
+        return None
+    if entry.get("ok"):
+        entry["result"] = decode_floats(entry["result"])
+    return entry
+
+
+def save_result(store: Path, point: dict, outcome: dict) -> dict:
+    """Persist the outcome of ``point`` (``{"ok", "result" | "error"}``) atomically, with
+    this grainpipe's version; returns the entry as :func:`load_result` would."""
+    entry = {"point": point, "grainpipe_version": __version__, **outcome}
+    if outcome.get("ok"):
+        entry["result"] = encode_floats(outcome["result"])
+    _write_json(Path(store) / f"{point_key(point)}.json", entry)
+    if outcome.get("ok"):
+        entry["result"] = decode_floats(entry["result"])
+    return entry
