@@ -45,7 +45,8 @@ def metadata(params: Params, **extra: Any) -> dict[str, Any]:
     (:mod:`grainpipe.schema`: ``grains``, ``length``, ``density``, ``gravity``, ...;
     ``velocities`` and ``positions`` as text), the parameters as the JSON of
     ``Params.to_dict()`` (``params_json``, which rebuilds them exactly), package version,
-    command line, creation time, and ``extra``. Booleans become 0/1 and ``None`` is left out (netCDF has neither).
+    command line, creation time, and ``extra``. Booleans become 0/1 and ``None`` is left
+    out (netCDF has neither).
     """
     from .schema import output_attrs
 
