@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from grainpipe import CheckpointError, Params, Simulation
-from grainpipe import simulation as simulation_module
+from grainpipe import checkpoint as checkpoint_module
 
 P = Params(N=60, mu=0.5, nu=0.8, seed=11, t_c=1e-9)
 
@@ -60,7 +60,7 @@ def test_save_is_atomic_and_leaves_no_temporary_files(tmp_path, monkeypatch):
         fh.write(b"partial")
         raise OSError("disk full")
 
-    monkeypatch.setattr(simulation_module.np, "savez", broken_savez)
+    monkeypatch.setattr(checkpoint_module.np, "savez", broken_savez)
     with pytest.raises(CheckpointError, match="disk full"):
         sim.save(path)
     assert path.read_bytes() == before  # the old checkpoint survived
@@ -98,9 +98,9 @@ def test_foreign_and_newer_files(tmp_path):
     path = sim.save(tmp_path / "c.gpck")
     with zipfile.ZipFile(path) as z:
         members = {n: z.read(n) for n in z.namelist()}
-    meta = sim._meta() | {"version": 99}
-    newer = tmp_path / "newer.npz"
     arrays = {n[:-4]: np.load(path)[n[:-4]] for n in members}
+    meta = json.loads(str(arrays["meta"])) | {"version": 99}
+    newer = tmp_path / "newer.npz"
     arrays["meta"] = np.array(json.dumps(meta))
     np.savez(newer, **arrays)
     with pytest.raises(CheckpointError, match="format version 99"):

@@ -28,9 +28,10 @@ def test_cross_section_flux_equals_displacement_flux_within_errors():
 def test_energy_split_adds_up():
     m = _measure(Params(N=100, mu=0.55, nu=0.65, seed=2))
     ke, cm, fl = m.kinetic_energy, m.kinetic_energy_cm, m.kinetic_energy_fluct
-    assert ke.mean == pytest.approx(cm.mean + fl.mean, rel=1e-9)
-    assert fl.mean > 0 and cm.mean > 0
-    assert m.window_density.mean == pytest.approx(100.0, rel=0.1)  # rho in a window L/10
+    assert ke == pytest.approx(cm + fl, rel=1e-9)
+    assert fl > 0 and cm > 0
+    assert all(isinstance(x, float) for x in (ke, m.kinetic_energy_err, m.window_density_err))
+    assert m.window_density == pytest.approx(100.0, rel=0.1)  # rho in a window L/10
 
 
 def test_results_depend_on_g_and_rho_only_through_the_units():

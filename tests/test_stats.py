@@ -5,8 +5,7 @@ import pytest
 from scipy.signal import lfilter
 
 from grainpipe import ParameterError
-from grainpipe.observables import BlockedSeries
-from grainpipe.stats import autocorrelation, integrated_time, mean_with_error, mser
+from grainpipe.stats import BlockedSeries, autocorrelation, integrated_time, mean_with_error, mser
 
 
 def ar1(phi, n, rng):

@@ -20,9 +20,9 @@ import numpy as np
 
 from .errors import ParameterError
 from .simulation import Samples, Simulation
-from .stats import MeanEstimate, mean_with_error
+from .stats import BlockedSeries, MeanEstimate, mean_with_error
 
-__all__ = ["BlockedSeries", "Measurement", "default_sample_dt"]
+__all__ = ["Measurement", "default_sample_dt"]
 
 
 def default_sample_dt(sim: Simulation) -> float:
@@ -30,59 +30,6 @@ def default_sample_dt(sim: Simulation) -> float:
     time unit for ``rho = 100, g = 0.01``); 0.1 when ``g = 0``."""
     ts = sim.params.time_scale
     return 0.1 * ts if math.isfinite(ts) else 0.1
-
-
-class BlockedSeries:
-    """A time series kept at bounded memory by averaging neighbours when full.
-
-    Each stored point is the mean of ``block`` consecutive raw samples; when the buffer
-    holds ``capacity`` points, pairs are averaged and ``block`` doubles. Means of equal
-    blocks keep the mean and (Flyvbjerg & Petersen 1989) the variance of the mean, so the
-    error of the time average can be estimated from the blocked series.
-    """
-
-    def __init__(self, capacity: int = 1 << 16):
-        if capacity < 8 or capacity % 2:
-            raise ParameterError(f"capacity must be an even number >= 8, got {capacity}")
-        self.capacity = capacity
-        self.block = 1
-        self._points = np.zeros(0)
-        self._pending_sum = 0.0  # raw samples of the incomplete block
-        self._pending_n = 0
-        self.n_raw = 0
-
-    def extend(self, values) -> None:
-        """Append raw samples."""
-        values = np.asarray(values, dtype=float).ravel()
-        self.n_raw += values.size
-        head = min(self.block - self._pending_n, values.size)
-        self._pending_sum += float(np.sum(values[:head]))
-        self._pending_n += head
-        if self._pending_n < self.block:
-            return
-        rest = values[head:]
-        nb = rest.size // self.block
-        blocks = rest[: nb * self.block].reshape(nb, self.block).mean(axis=1)
-        self._points = np.concatenate(
-            (self._points, [self._pending_sum / self.block], blocks))
-        tail = rest[nb * self.block:]
-        self._pending_sum, self._pending_n = float(np.sum(tail)), tail.size
-        while self._points.size >= self.capacity:
-            m = self._points.size // 2 * 2
-            if m < self._points.size:  # an unpaired block becomes part of the pending one
-                self._pending_sum += self._points[-1] * self.block
-                self._pending_n += self.block
-            self._points = 0.5 * (self._points[0:m:2] + self._points[1:m:2])
-            self.block *= 2
-
-    @property
-    def values(self) -> np.ndarray:
-        """The complete blocks (a trailing partial block is left out)."""
-        return np.asarray(self._points)
-
-    def estimate(self) -> MeanEstimate:
-        """Mean of the complete blocks with its correlation-aware error."""
-        return mean_with_error(self.values)
 
 
 @dataclass(frozen=True)
@@ -113,10 +60,18 @@ class Measurement:
     max_points : int
         Points kept per blocked series (memory bound).
 
+    Examples
+    --------
+    >>> from grainpipe import Params, Simulation
+    >>> sim = Simulation(Params(N=100, mu=0.8, nu=0.3)).run(500.0)
+    >>> m = Measurement().compute(sim, duration=1000.0)
+    >>> round(m.flow_rate, 1), bool(m.flow_rate_err < 0.01)
+    (1.4, True)
+
     Notes
     -----
     ``mean_velocity`` is exact (mean displacement / duration); its error, and those of the
-    other averages, come from the sampled series via the integrated autocorrelation time
+    other averages, come from the sampled series via their statistical inefficiency
     (:func:`grainpipe.stats.mean_with_error`).
     """
 
@@ -251,12 +206,6 @@ class Measurement:
         return self._v.estimate().err
 
     @property
-    def velocity_estimate(self) -> MeanEstimate:
-        """Sampled ``v_av`` series statistics (mean of samples, error, tau, reliability)."""
-        self._need()
-        return self._v.estimate()
-
-    @property
     def flow_rate(self) -> float:
         """``-rho * mean_velocity``: grains per unit time through a cross-section (down > 0)."""
         self._need()
@@ -291,31 +240,58 @@ class Measurement:
         return self._rate.estimate().err
 
     @property
-    def kinetic_energy(self) -> MeanEstimate:
+    def kinetic_energy(self) -> float:
         """Time average of ``sum_i v_i**2 / 2`` (unit masses)."""
         self._need()
-        return self._ke.estimate()
+        return self._ke.estimate().mean
 
     @property
-    def kinetic_energy_cm(self) -> MeanEstimate:
+    def kinetic_energy_err(self) -> float:
+        self._need()
+        return self._ke.estimate().err
+
+    @property
+    def kinetic_energy_cm(self) -> float:
         """Centre-of-mass part, time average of ``N v_av**2 / 2``."""
         self._need()
-        return self._ke_cm.estimate()
+        return self._ke_cm.estimate().mean
 
     @property
-    def kinetic_energy_fluct(self) -> MeanEstimate:
+    def kinetic_energy_cm_err(self) -> float:
+        self._need()
+        return self._ke_cm.estimate().err
+
+    def _fluct(self) -> MeanEstimate:
+        return mean_with_error(self._ke.values - self._ke_cm.values)
+
+    @property
+    def kinetic_energy_fluct(self) -> float:
         """Fluctuation part ``sum_i (v_i - v_av)**2 / 2``, time averaged."""
         self._need()
-        diff = self._ke.values - self._ke_cm.values
-        return mean_with_error(diff)
+        return self._fluct().mean
 
     @property
-    def window_density(self) -> MeanEstimate:
+    def kinetic_energy_fluct_err(self) -> float:
+        self._need()
+        return self._fluct().err
+
+    @property
+    def window_density(self) -> float:
         """Time-averaged number density in the window (grains per unit length)."""
         self._need()
-        e = self._count.estimate()
-        length = self._window.length
-        return MeanEstimate(e.mean / length, e.err / length, e.tau, e.n, e.reliable)
+        return self._count.estimate().mean / self._window.length
+
+    @property
+    def window_density_err(self) -> float:
+        self._need()
+        return self._count.estimate().err / self._window.length
+
+    @property
+    def errors_reliable(self) -> bool:
+        """False if the measurement is shorter than 50 statistical inefficiencies of the
+        mean velocity: its error bars are then themselves uncertain."""
+        self._need()
+        return bool(self._v.estimate().reliable)
 
     @property
     def velocity_histogram(self):
@@ -410,11 +386,33 @@ class Measurement:
             attrs={"window_lo": self._window.lo, "window_length": self._window.length,
                    "cross_section": float(self.cross_section), "N": N, "L": self._L})
 
+    def plot(self, ax=None):
+        """The velocity distribution by population if a histogram was taken, else the
+        flow rate ``-rho v_av`` along the measurement (block averages); returns the axes."""
+        import matplotlib.pyplot as plt
+
+        self._need()
+        if ax is None:
+            _, ax = plt.subplots()
+        if self._hist is not None:
+            h = self.velocity_histogram
+            for name in h["population"].values:
+                ax.plot(h["velocity"], h.sel(population=name), label=str(name))
+            ax.set_xlabel("$v$")
+            ax.set_ylabel("probability density")
+            ax.legend()
+            return ax
+        q = -self._rho * self._v.values
+        t = self._t0 + self._dt * self._v.block * (np.arange(q.size) + 0.5)
+        ax.plot(t, q, lw=0.8)
+        ax.axhline(self.flow_rate, color="k", lw=0.8, ls="--")
+        ax.set_xlabel("$t$")
+        ax.set_ylabel(r"flow rate $-\rho v_{av}$")
+        return ax
+
     def results(self) -> dict[str, float]:
         """The scalar results as a dict (the ``grainpipe run --json`` measurement keys)."""
         self._need()
-        ke, kcm, kfl = self.kinetic_energy, self.kinetic_energy_cm, self.kinetic_energy_fluct
-        dens = self.window_density
         return {
             "mean_velocity": self.mean_velocity, "mean_velocity_err": self.mean_velocity_err,
             "flow_rate": self.flow_rate, "flow_rate_err": self.flow_rate_err,
@@ -422,10 +420,13 @@ class Measurement:
             "cross_section_flux_err": self.cross_section_flux_err,
             "collision_rate": self.collision_rate,
             "collision_rate_err": self.collision_rate_err,
-            "kinetic_energy": ke.mean, "kinetic_energy_err": ke.err,
-            "kinetic_energy_cm": kcm.mean, "kinetic_energy_cm_err": kcm.err,
-            "kinetic_energy_fluct": kfl.mean, "kinetic_energy_fluct_err": kfl.err,
-            "window_density": dens.mean, "window_density_err": dens.err,
-            "errors_reliable": bool(self.velocity_estimate.reliable),
+            "kinetic_energy": self.kinetic_energy, "kinetic_energy_err": self.kinetic_energy_err,
+            "kinetic_energy_cm": self.kinetic_energy_cm,
+            "kinetic_energy_cm_err": self.kinetic_energy_cm_err,
+            "kinetic_energy_fluct": self.kinetic_energy_fluct,
+            "kinetic_energy_fluct_err": self.kinetic_energy_fluct_err,
+            "window_density": self.window_density,
+            "window_density_err": self.window_density_err,
+            "errors_reliable": self.errors_reliable,
             "sample_dt": self._dt, "samples": self.samples,
         }

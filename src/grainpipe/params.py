@@ -253,6 +253,14 @@ class Params:
     tc_rule : {"elastic", "mu"}
         ``"elastic"`` (default): such a collision is elastic, ``mu = nu = 1``. ``"mu"``: only
         the grain-grain restitution becomes 1; the wall keeps dissipating with ``nu``.
+
+    Examples
+    --------
+    >>> p = Params(N=400, mu=0.3, nu=0.85, rho=100.0)
+    >>> p.L, p.time_scale, p.t_c, p.t_c_abs
+    (4.0, 1.0, 1e-09, 1e-09)
+    >>> p.replace(N=800).L    # the density is kept
+    8.0
     """
 
     N: int

@@ -8,28 +8,21 @@
 
 from __future__ import annotations
 
-import json
 import math
 import os
-import tempfile
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from . import _kernel as K
-from ._version import __version__
-from .errors import CheckpointError, CollapseError, ParameterError, SimulationError
+from .checkpoint import STATE_ARRAYS, read_checkpoint, write_checkpoint
+from .errors import CollapseError, ParameterError, SimulationError
 from .interrupt import check as _check_interrupt
 from .params import Params, initial_state
 
 __all__ = ["EventLog", "Samples", "Simulation"]
 
-CHECKPOINT_FORMAT = "grainpipe-checkpoint"
-#: 3: t_c in natural time units and tc_rule; 2: the queue is stored as its leaves (1: the
-#: binary tree)
-CHECKPOINT_VERSION = 3
 
 #: collisions per kernel call; between calls Python can react to Ctrl-C
 _CHUNK = 1 << 22
@@ -37,7 +30,6 @@ _NO_LIMIT = np.int64(2**62)
 _SNAPSHOT_CHUNK_BYTES = 1 << 19  # snapshot arrays per kernel call (17 bytes a grain)
 _EMPTY_F = np.zeros(0)
 _EMPTY_I = np.zeros(0, dtype=np.int64)
-_STATE_ARRAYS = ("x", "v", "tc", "tlast", "side", "fs", "ic", "recent")
 
 
 @dataclass(frozen=True)
@@ -467,116 +459,39 @@ class Simulation:
         return Samples.concatenate(parts)
 
     # ------------------------------------------------------------------ checkpoints
-    def _meta(self) -> dict:
-        return {
-            "format": CHECKPOINT_FORMAT,
-            "version": CHECKPOINT_VERSION,
-            "grainpipe_version": __version__,
-            "params": self._params.to_dict(),
-            "rebase_every": self._rebase_every,
-            "collapse_block": self._block,
-            "collapse_ratio": self._ratio,
-        }
-
     def save(self, path: str | os.PathLike) -> Path:
-        """Write an exact checkpoint to ``path`` (atomically: temp file + rename).
+        """Write an exact checkpoint to ``path`` (atomically: temp file + rename; the
+        format is :mod:`grainpipe.checkpoint`'s).
 
         A simulation loaded from it produces bitwise the same future collisions as this one.
         """
-        path = Path(path)
-        if path.is_dir():
-            raise CheckpointError(f"checkpoint path {str(path)!r} is a directory")
-        parent = path.parent if str(path.parent) else Path(".")
-        if not parent.is_dir():
-            raise CheckpointError(f"cannot write checkpoint {str(path)!r}: "
-                                  f"directory {str(parent)!r} does not exist")
-        arrays = {name: getattr(self, name) for name in _STATE_ARRAYS}
+        arrays = {name: getattr(self, name) for name in STATE_ARRAYS}
         arrays["qleaf"] = self.qt[:self.N]
-        arrays["meta"] = np.array(json.dumps(self._meta()))
-        try:
-            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent)
-        except OSError as exc:
-            raise CheckpointError(f"cannot write checkpoint {str(path)!r}: {exc.strerror}") \
-                from None
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez(fh, **arrays)
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, path)
-        except OSError as exc:
-            raise CheckpointError(f"cannot write checkpoint {str(path)!r}: {exc}") from None
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-        return path
+        engine = {"rebase_every": self._rebase_every, "collapse_block": self._block,
+                  "collapse_ratio": self._ratio}
+        return write_checkpoint(path, self._params, engine, arrays)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Simulation:
-        """Read a checkpoint written by :meth:`save`.
+        """Read a checkpoint written by :meth:`save` (any format version up to this
+        grainpipe's; older ones continue as their version continued them).
 
         Raises
         ------
         CheckpointError
             If the file is missing, damaged, not a grainpipe checkpoint, or of a newer format.
         """
-        path = Path(path)
-        if not path.exists():
-            raise CheckpointError(f"no checkpoint at {str(path)!r}")
-        if path.is_dir():
-            raise CheckpointError(f"checkpoint path {str(path)!r} is a directory")
-        what = f"{str(path)!r} is damaged or not a grainpipe checkpoint"
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                if "meta" not in z.files:
-                    raise CheckpointError(f"{what} (no metadata)")
-                meta = json.loads(str(z["meta"]))
-                if not isinstance(meta, dict) or meta.get("format") != CHECKPOINT_FORMAT:
-                    raise CheckpointError(f"{what} (foreign file)")
-                version = meta.get("version")
-                if not isinstance(version, int) or version > CHECKPOINT_VERSION:
-                    raise CheckpointError(
-                        f"{str(path)!r} has checkpoint format version {version!r}; this "
-                        f"grainpipe ({__version__}) reads versions up to {CHECKPOINT_VERSION}")
-                arrays = {name: z[name] for name in _STATE_ARRAYS}
-                arrays["qleaf"] = z["qleaf"] if version >= 2 else z["qt"]
-        except CheckpointError:
-            raise
-        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile,
-                json.JSONDecodeError) as exc:
-            raise CheckpointError(f"{what}: {exc}") from None
-        try:
-            stored = dict(meta["params"])
-            if version < 3:  # t_c was in time units: the same duration in natural units
-                stored["t_c"] = stored["t_c"] / Params.from_dict(stored).time_unit
-            params = Params.from_dict(stored)
-            sim = cls.__new__(cls)
-            sim._params = params
-            sim._rebase_every = int(meta["rebase_every"])
-            sim._block = int(meta["collapse_block"])
-            sim._ratio = float(meta["collapse_ratio"])
-            sim._prefetch = K.default_prefetch(params.N)
-            sim._set_engine_arrays()
-        except (KeyError, TypeError, ValueError) as exc:
-            raise CheckpointError(f"{what} (bad metadata: {exc})") from None
+        params, engine, arrays = read_checkpoint(path)
+        sim = cls.__new__(cls)
+        sim._params = params
+        sim._rebase_every = engine["rebase_every"]
+        sim._block = engine["collapse_block"]
+        sim._ratio = engine["collapse_ratio"]
+        sim._prefetch = K.default_prefetch(params.N)
+        sim._set_engine_arrays()
+        for name in STATE_ARRAYS:
+            setattr(sim, name, arrays[name])
         N = params.N
-        if version < 2:  # the leaves of version 1's binary tree: qt[P:P + N], P = 2**k >= N
-            P = 1 << (N - 1).bit_length()
-            q = arrays["qleaf"]
-            if q.shape != (2 * P,):
-                raise CheckpointError(f"{what} (array 'qt' has shape {q.shape}; expected "
-                                      f"({2 * P},) in a version-1 checkpoint)")
-            arrays["qleaf"] = q[P:P + N]
-        expected = {"x": (N, "f8"), "v": (N, "f8"), "tc": (N, "f8"), "tlast": (N, "f8"),
-                    "side": (N, "i1"), "qleaf": (N, "f8"),
-                    "fs": (K.NF, "f8"), "ic": (K.NI, "i8"), "recent": (K.RECENT, "i8")}
-        for name, (size, dtype) in expected.items():
-            a = arrays[name]
-            if a.shape != (size,) or a.dtype != np.dtype(dtype):
-                raise CheckpointError(f"{what} (array {name!r} has shape {a.shape}, "
-                                      f"dtype {a.dtype}; expected ({size},) of {dtype})")
-            if name != "qleaf":
-                setattr(sim, name, np.ascontiguousarray(a))
         sim.qt, sim.qk, sim.qo = K.empty_queue(N)
         sim.qt[:N] = arrays["qleaf"]
         K.build_from_leaves(sim.qt, sim.qk, sim.qo, N)

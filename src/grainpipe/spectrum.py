@@ -29,6 +29,17 @@ class DensitySpectrum:
         Number of sub-samples averaged (paper: 200).
     window : (lo, length), optional
         Window; default ``(0, L / 10)``.
+    fit_range : (f_min, f_max), optional
+        Frequencies of the power-law fit behind :attr:`exponent`; default 1/20 to 1/2 of
+        the Nyquist frequency (0.25 to 2.5 for the paper's 10 samples per time unit).
+
+    Examples
+    --------
+    >>> from grainpipe import Params, Simulation
+    >>> sim = Simulation(Params(N=100, mu=0.3, nu=0.85)).run(500.0)
+    >>> s = DensitySpectrum(0.1, 20).compute(sim, 2000.0)
+    >>> s.frequency.shape, bool(s.exponent < 0)
+    ((500,), True)
 
     Notes
     -----
@@ -39,7 +50,8 @@ class DensitySpectrum:
     """
 
     def __init__(self, sample_dt: float = 0.1, segments: int = 200,
-                 window: tuple[float, float] | None = None):
+                 window: tuple[float, float] | None = None,
+                 fit_range: tuple[float, float] | None = None):
         if not (isinstance(sample_dt, int | float) and math.isfinite(sample_dt)
                 and sample_dt > 0):
             raise ParameterError(f"sample_dt must be a finite number > 0, got {sample_dt!r}")
@@ -48,13 +60,20 @@ class DensitySpectrum:
         self.sample_dt = float(sample_dt)
         self.segments = segments
         self.window = window
+        self.fit_range = fit_range
         self._sum = None
 
-    def compute(self, sim: Simulation, samples: int, *, progress=None) -> DensitySpectrum:
-        """Run ``sim`` for ``samples`` sampling intervals; returns ``self``."""
-        if not isinstance(samples, int) or samples < 4 * self.segments:
-            raise ParameterError(f"samples must be an integer >= 4 * segments = "
-                                 f"{4 * self.segments}, got {samples!r}")
+    def compute(self, sim: Simulation, duration: float, *, progress=None) -> DensitySpectrum:
+        """Run ``sim`` for ``duration`` (``duration / sample_dt`` samples, cut into
+        ``segments``); returns ``self``."""
+        if not (isinstance(duration, int | float) and math.isfinite(duration)
+                and duration > 0):
+            raise ParameterError(f"duration must be a finite number > 0, got {duration!r}")
+        samples = round(duration / self.sample_dt)
+        if samples < 4 * self.segments:
+            raise ParameterError(
+                f"duration {duration!r} holds {samples} samples of sample_dt="
+                f"{self.sample_dt!r}; need at least 4 * segments = {4 * self.segments}")
         n = samples // self.segments
         self._n = n
         self._L = sim.params.L
@@ -127,6 +146,41 @@ class DensitySpectrum:
         idx, props = find_peaks(logp, prominence=prominence)
         order = np.argsort(props["prominences"])[::-1][:max_peaks]
         return self.frequency[idx[order]]
+
+    @property
+    def exponent(self) -> float:
+        """Exponent ``a`` of ``P ~ f^a`` over ``fit_range`` (the paper's Fig. 4: -2)."""
+        lo, hi = self.fit_range or (None, None)
+        return self.fit_power_law(lo, hi)[0]
+
+    @property
+    def exponent_err(self) -> float:
+        lo, hi = self.fit_range or (None, None)
+        return self.fit_power_law(lo, hi)[1]
+
+    def plot(self, ax=None):
+        """The spectrum on log-log axes with its error band and the fitted power law;
+        returns the axes."""
+        import matplotlib.pyplot as plt
+
+        self._need()
+        if ax is None:
+            _, ax = plt.subplots()
+        f, p, e = self.frequency, self.power, self.power_err
+        ax.fill_between(f, np.maximum(p - e, p * 1e-3), p + e, alpha=0.3, lw=0)
+        ax.loglog(f, p, lw=0.8)
+        nyq = 0.5 / self.sample_dt
+        lo, hi = self.fit_range or (nyq / 20, nyq / 2)
+        sel = (f >= lo) & (f <= hi)
+        if sel.any():
+            a = self.exponent
+            f0 = f[sel][0]
+            ax.loglog(f[sel], p[sel][0] * (f[sel] / f0) ** a, "k--", lw=1,
+                      label=f"$f^{{{a:.2f}}}$")
+            ax.legend()
+        ax.set_xlabel("$f$")
+        ax.set_ylabel("power")
+        return ax
 
     def fit_power_law(self, f_min: float | None = None,
                       f_max: float | None = None) -> tuple[float, float]:

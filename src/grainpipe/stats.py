@@ -15,7 +15,7 @@ import numpy as np
 
 from .errors import ParameterError
 
-__all__ = ["Drift", "MeanEstimate", "autocorrelation", "blocking_error", "drift",
+__all__ = ["BlockedSeries", "Drift", "MeanEstimate", "autocorrelation", "blocking_error", "drift",
            "integrated_time", "mean_with_error", "mser", "statistical_inefficiency"]
 
 #: fewest blocks of the deepest blocking level used by :func:`blocking_error`
@@ -240,3 +240,56 @@ def drift(x, c: float = 5.0) -> Drift:
     else:
         z = 0.0 if change == 0 else math.copysign(math.inf, change)
     return Drift(change, err, z, mean, tau, n)
+
+
+class BlockedSeries:
+    """A time series kept at bounded memory by averaging neighbours when full.
+
+    Each stored point is the mean of ``block`` consecutive raw samples; when the buffer
+    holds ``capacity`` points, pairs are averaged and ``block`` doubles. Means of equal
+    blocks keep the mean and (Flyvbjerg & Petersen 1989) the variance of the mean, so the
+    error of the time average can be estimated from the blocked series.
+    """
+
+    def __init__(self, capacity: int = 1 << 16):
+        if capacity < 8 or capacity % 2:
+            raise ParameterError(f"capacity must be an even number >= 8, got {capacity}")
+        self.capacity = capacity
+        self.block = 1
+        self._points = np.zeros(0)
+        self._pending_sum = 0.0  # raw samples of the incomplete block
+        self._pending_n = 0
+        self.n_raw = 0
+
+    def extend(self, values) -> None:
+        """Append raw samples."""
+        values = np.asarray(values, dtype=float).ravel()
+        self.n_raw += values.size
+        head = min(self.block - self._pending_n, values.size)
+        self._pending_sum += float(np.sum(values[:head]))
+        self._pending_n += head
+        if self._pending_n < self.block:
+            return
+        rest = values[head:]
+        nb = rest.size // self.block
+        blocks = rest[: nb * self.block].reshape(nb, self.block).mean(axis=1)
+        self._points = np.concatenate(
+            (self._points, [self._pending_sum / self.block], blocks))
+        tail = rest[nb * self.block:]
+        self._pending_sum, self._pending_n = float(np.sum(tail)), tail.size
+        while self._points.size >= self.capacity:
+            m = self._points.size // 2 * 2
+            if m < self._points.size:  # an unpaired block becomes part of the pending one
+                self._pending_sum += self._points[-1] * self.block
+                self._pending_n += self.block
+            self._points = 0.5 * (self._points[0:m:2] + self._points[1:m:2])
+            self.block *= 2
+
+    @property
+    def values(self) -> np.ndarray:
+        """The complete blocks (a trailing partial block is left out)."""
+        return np.asarray(self._points)
+
+    def estimate(self) -> MeanEstimate:
+        """Mean of the complete blocks with its correlation-aware error."""
+        return mean_with_error(self.values)

@@ -25,9 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import ParameterError
-from .observables import BlockedSeries
 from .simulation import Simulation
-from .stats import Drift, drift, mser
+from .stats import BlockedSeries, Drift, drift, mser
 
 __all__ = ["Z_MAX", "SteadyState", "measurement_drifts", "thermalize"]
 

@@ -256,8 +256,11 @@ class WaveAnalysis:
 
     Examples
     --------
-    >>> w = WaveAnalysis().compute(sim, duration=2000.0)     # doctest: +SKIP
-    >>> w.n_waves, w.n_waves_err, w.grains_per_wave, w.wave_velocity, w.regime
+    >>> from grainpipe import Params, Simulation
+    >>> sim = Simulation(Params(N=400, mu=0.3, nu=0.85, rho=100.0)).run(500.0)
+    >>> w = WaveAnalysis().compute(sim, duration=500.0)
+    >>> w.regime, bool(20 < w.grains_per_wave < 80)
+    ('flocculent', True)
     """
 
     def __init__(self, sample_dt: float | None = None, *, gap_factor: float = 0.5,
@@ -409,6 +412,18 @@ class WaveAnalysis:
         """``"flocculent"`` if waves are present at least half of the time, else
         ``"gaseous"``."""
         return "flocculent" if self.wave_fraction >= 0.5 else "gaseous"
+
+    def plot(self, ax=None):
+        """The number of waves at each tracked snapshot, with its mean; returns the axes."""
+        import matplotlib.pyplot as plt
+
+        if ax is None:
+            _, ax = plt.subplots()
+        ax.step(self.times, self.wave_count, where="post", lw=0.8)
+        ax.axhline(self.n_waves, color="k", lw=0.8, ls="--")
+        ax.set_xlabel("$t$")
+        ax.set_ylabel("number of waves")
+        return ax
 
     def results(self) -> dict:
         """Scalar results (the ``grainpipe run --json`` wave keys)."""

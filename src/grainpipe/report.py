@@ -1,0 +1,217 @@
+"""The verdicts on the paper's claims and the report that shows them (REPORT.md,
+report.json).
+
+Each claim is a row ``(claim, what the paper says, what we measured, holds)``; ``holds``
+is "yes", "no", "partly", or "undecided" (in the quick mode "undecided (quick)", with the
+reason) where the interval of the measured statistic straddles the claim's threshold.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["claims", "correlation_interval", "verdict", "write_report"]
+
+
+def _fmt(x, err=None, digits=3) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "n/a"
+    if isinstance(x, float) and math.isinf(x):
+        return "inf"
+    s = f"{x:.{digits}g}"
+    return s if err is None or not math.isfinite(err) else f"{s} ± {err:.2g}"
+
+
+def correlation_interval(x, y, level: float = 0.95) -> tuple[float, float, float, int]:
+    """Pearson correlation of ``x`` and ``y`` with its confidence interval (Fisher's z:
+    ``atanh r`` is normal with standard error ``1 / sqrt(n - 3)``).
+
+    Returns ``(r, low, high, n)``.
+    """
+    from scipy.stats import norm
+
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    n = x.size
+    r = float(np.corrcoef(x, y)[0, 1])
+    if n <= 3 or not math.isfinite(r):
+        return r, -1.0, 1.0, n
+    half = norm.ppf(0.5 + level / 2) / math.sqrt(n - 3)
+    z = math.atanh(min(max(r, -0.999999), 0.999999))
+    return r, math.tanh(z - half), math.tanh(z + half), n
+
+
+def verdict(low: float, high: float, threshold: float, mode: str, reason: str) -> str:
+    """Three-way verdict on "the quantity exceeds ``threshold``" from its interval
+    ``[low, high]``: "yes", "no", or, when the interval straddles the threshold,
+    "undecided" ("undecided (quick)" in the quick mode) with ``reason``."""
+    if low > threshold:
+        return "yes"
+    if high < threshold:
+        return "no"
+    return f"undecided{' (quick)' if mode == 'quick' else ''}: {reason}"
+
+
+def claims(fig1, fig2, fig3, fig4, concl, mode: str = "quick") -> list[tuple[str, str, str,
+                                                                            str]]:
+    """(claim, what the paper says, what we measured, holds?) for the report.
+
+    Fig. 3's claims use only the points whose measurement passed the drift test
+    (``steady``); a claim whose interval straddles its threshold is "undecided", in the
+    quick mode "undecided (quick)" with the reason (the full mode's resolution decides).
+    """
+    rows = []
+    n = {p: float(fig1["n_waves"].sel(panel=p)) for p in "abcdef"}
+    ov = {p: float(fig1["population_overlap"].sel(panel=p)) for p in "abcdef"}
+    rows.append(("Gaseous regime (Fig. 1a)", "nu < mu: no steady density waves",
+                 f"(0.8, 0.3), N = 100: {_fmt(n['a'])} waves on average",
+                 "yes" if n["a"] == 0 else "no"))
+    flocc = [n["c"], n["d"], n["e"], n["f"]]
+    rows.append(("Flocculent regime (Fig. 1c-f)", "nu > mu: density waves",
+                 "waves on average: " + ", ".join(f"{p}: {_fmt(n[p])}" for p in "cdef"),
+                 "yes" if min(flocc) > 0 else "partly"))
+    rows.append(("Split velocities at mu = nu (Fig. 1b)",
+                 "velocities organised about two values, by the side of the last collision",
+                 f"overlap of the two populations {ov['b']:.2f} at (0.55, 0.55) vs "
+                 f"{ov['a']:.2f} at (0.8, 0.3) (0 = disjoint)",
+                 "yes" if ov["b"] < 0.2 <= ov["a"] else "no"))
+    rows.append(("Collapse to one wave in small systems (Fig. 1e, f)",
+                 "N = 100: one or a few stable waves",
+                 f"(0.7, 0.95): {_fmt(n['e'])} waves, (0.15, 0.85): {_fmt(n['f'])}",
+                 "yes" if 0.5 <= n["f"] <= 1.5 and n["e"] <= 3 else "partly"))
+    # Fig. 2: N_w constant at large N
+    parts, ok = [], True
+    for pair in fig2["pair"].values:
+        nw = fig2["grains_per_wave"].sel(pair=pair).values
+        err = fig2["grains_per_wave_err"].sel(pair=pair).values
+        Ns = fig2["N"].values
+        big = Ns >= 4 * np.nanmin(np.where(np.isfinite(nw), nw, np.nan))
+        if big.sum() >= 2:
+            a, b = nw[big][0], nw[big][-1]
+            ea, eb = err[big][0], err[big][-1]
+            same = abs(a - b) <= 3 * math.hypot(ea, eb) + 0.1 * b
+            ok &= bool(same)
+            parts.append(f"{pair}: N_w = {_fmt(a, ea)} (N = {Ns[big][0]}) vs {_fmt(b, eb)} "
+                         f"(N = {Ns[big][-1]})")
+        else:
+            parts.append(f"{pair}: too few N above 4 N_w")
+            ok = False
+    rows.append(("N_w independent of N at large N (Fig. 2a)",
+                 "number of waves grows linearly with N, N_w constant", "; ".join(parts),
+                 "yes" if ok else "partly"))
+    vparts = []
+    for pair in fig2["pair"].values:
+        v = fig2["mean_velocity"].sel(pair=pair).values
+        vparts.append(f"{pair}: {_fmt(v[-2])} (N = {fig2['N'].values[-2]}), {_fmt(v[-1])} "
+                      f"(N = {fig2['N'].values[-1]})")
+    rows.append(("Average velocity independent of N (Fig. 2b)", "constant at large N",
+                 "; ".join(vparts), "see Fig. 2b"))
+    # Fig. 3
+    mu, nu = np.meshgrid(fig3["mu"].values, fig3["nu"].values, indexing="ij")
+    nw3 = fig3["grains_per_wave"].values
+    steady = (fig3["steady"].values == 1) if "steady" in fig3 else np.ones(nw3.shape, bool)
+    unsteady = int((~steady).sum())
+    caveat = (f"; {unsteady} of {steady.size} points not steady (still drifting within the "
+              "budget) are left out" if unsteady else "; every point passed the drift test")
+    gas = nu < mu - 1e-9
+    floc = nu > mu + 1e-9
+    reg = fig3["regime"].values
+    gas_waves = int(np.sum(reg[gas] == "flocculent"))
+    floc_waves = float(np.mean(reg[floc] == "flocculent"))
+    rare = int(np.sum(np.isfinite(nw3[gas]) & (reg[gas] != "flocculent")))
+    rows.append(("Regimes split at mu = nu (Fig. 3)",
+                 "waves whenever nu > mu, none for nu < mu; sudden transition",
+                 f"points with waves most of the time: {gas_waves} of {gas.sum()} below the "
+                 f"diagonal, {floc_waves:.0%} above it ({rare} points below it show a wave "
+                 "less than half of the time)",
+                 "yes" if gas_waves == 0 and floc_waves > 0.8 else "partly"))
+    finite = np.isfinite(nw3) & floc & (reg == "flocculent") & steady
+    if finite.sum() >= 3:
+        rng = np.nanmax(nw3[finite]) / np.nanmin(nw3[finite])
+        n_cap = int(np.nanmax(fig3["N_used"].values))
+        if rng >= 100:
+            holds = "yes"
+        elif mode == "quick":
+            holds = (f"undecided (quick): N = {n_cap} caps N_w, which the paper finds "
+                     "diverging; the full mode decides")
+        else:
+            holds = "partly"
+        rows.append(("N_w spans orders of magnitude (Fig. 3a)",
+                     "non-monotonous, several orders of magnitude, large for small mu or "
+                     "nu -> 1",
+                     f"flocculent grid points: N_w from {_fmt(np.nanmin(nw3[finite]))} to "
+                     f"{_fmt(np.nanmax(nw3[finite]))} (ratio {rng:.3g}); limited by N = "
+                     f"{n_cap} in this mode{caveat}", holds))
+        q = fig3["flow_rate"].values
+        lw = np.log10(nw3[finite])
+        r, lo, hi, npts = correlation_interval(lw, q[finite])
+        rows.append(("Flow rate highest where waves are large (Fig. 3b)",
+                     "flow rate follows N_w in the flocculent regime",
+                     f"correlation of log10 N_w and flow rate over {npts} flocculent points: "
+                     f"{r:.2f} (95 % interval {lo:.2f} to {hi:.2f}; the claim needs a strong "
+                     f"correlation, > 0.5){caveat}",
+                     verdict(lo, hi, 0.5, mode, f"the interval of r straddles 0.5 at "
+                             f"N = {n_cap} on this grid; the full mode decides")))
+    wv = fig3["wave_velocity"].values
+    mv = fig3["mean_velocity"].values
+    both = np.isfinite(wv) & np.isfinite(mv)
+    if both.any():
+        slower = float(np.mean(np.abs(wv[both]) < np.abs(mv[both])))
+        rows.append(("Waves slower than the grains", "wave velocity always lower than the "
+                     "flow (grains cross the waves from above)",
+                     f"abs(wave velocity) < abs(mean grain velocity) at {slower:.0%} of the "
+                     "points with waves",
+                     "yes" if slower == 1 else "partly"))
+    # Fig. 4
+    rows.append(("Spectrum peaked at a few frequencies (Fig. 4)",
+                 "a number of preferred wave-front velocities",
+                 "peaks at f = " + ", ".join(f"{f:.3g}" for f in
+                                             np.atleast_1d(fig4.attrs["peaks"])),
+                 "yes" if np.atleast_1d(fig4.attrs["peaks"]).size >= 1 else "no"))
+    a, da = float(fig4.attrs["exponent"]), float(fig4.attrs["exponent_err"])
+    rows.append(("High-frequency power law (Fig. 4)", "exponent -2 (Brownian wave fronts)",
+                 f"fitted exponent {a:.3f} ± {da:.3f} over f in "
+                 f"[{fig4.attrs['fit_f_min']}, {fig4.attrs['fit_f_max']}]",
+                 "yes" if abs(a + 2) <= max(3 * da, 0.15) else "no"))
+    q = concl["flow_rate"].values
+    ratio = np.nanmean(q[0]) / np.nanmean(q[1])
+    sd = [np.nanstd(q[i], ddof=1) / math.sqrt(q.shape[1]) if q.shape[1] > 1 else 0
+          for i in (0, 1)]
+    dr = ratio * math.hypot(sd[0] / np.nanmean(q[0]), sd[1] / np.nanmean(q[1]))
+    rows.append(("Rough pipe flows faster (Conclusion)",
+                 "mu = 0.3: flow rate at nu = 0.5 is 2-3 times that at nu = 0.7",
+                 f"ratio {ratio:.3f} ± {dr:.2g} (N = {concl.attrs['N']}, rho = 100, "
+                 f"{q.shape[1]} seeds; flow rates {np.nanmean(q[0]):.4g} and "
+                 f"{np.nanmean(q[1]):.4g})", "yes" if 2 <= ratio <= 3 else "no"))
+    return rows
+
+
+def write_report(out: Path, rows, mode: str, timings: dict, t_c: float) -> list[Path]:
+    """Write ``out/REPORT.md`` (the mode, how every run was made, the claim table and the
+    wall time of each part) and ``out/report.json`` (the rows); returns both paths."""
+    lines = [
+        "# grainpipe: reproduction of the paper",
+        "",
+        f"Mode: **{mode}**. Each figure is in this directory as PNG, PDF and the "
+        f"netCDF of its data. All runs: TC model with t_c = {t_c:g} natural time units "
+        "(elastic rule), thermalization detected (MSER with a drift test), every "
+        "measurement window tested for drift (docs/measurement.md: a point whose window "
+        "still drifts is reported as not steady, without error bars), density waves as "
+        "defined in docs/waves.md.",
+        "",
+        "| claim | the paper | measured here | holds |",
+        "| --- | --- | --- | --- |",
+    ]
+    lines += [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rows]
+    lines += ["", "Wall time per part (s): " + ", ".join(f"{k} {v:.0f}"
+                                                       for k, v in timings.items()), ""]
+    path = out / "REPORT.md"
+    path.write_text("\n".join(lines))
+    rows_json = out / "report.json"
+    rows_json.write_text(json.dumps(
+        [dict(zip(("claim", "paper", "measured", "holds"), r, strict=True)) for r in rows],
+        indent=1))
+    return [path, rows_json]
