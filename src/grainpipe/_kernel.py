@@ -1,7 +1,11 @@
-"""Event-driven kernel of the paper's model (numba only: arrays and floats in, arrays out).
+"""Event-driven kernel of the paper's model (numba only: arrays and floats in, arrays out):
+the event loop, the rebase and the samplers.
 
 Nothing here does I/O or knows about higher-level objects; :mod:`grainpipe.simulation`
-owns the arrays and calls these functions.
+owns the arrays and calls these functions. The kernel is four modules: ``_layout`` (the
+indices of the state arrays and engine parameters), ``_physics`` (the free-flight law,
+the collision time of a pair and the collision rule, inlined wherever they are needed),
+``_queue`` (the event queue) and this one.
 
 State layout
 ------------
@@ -12,17 +16,13 @@ never pass each other). Positions are kept *unwrapped within one frame*:
 ``x[j+1] - x[j] - d`` (plus ``L`` for ``j = N-1``).
 
 Every grain carries a lazy clock: ``(x[i], v[i])`` hold its state at local time
-``tc[i]``; at local time ``t`` it is at ``x[i] + dt (v[i] - g dt / 2)`` with velocity
-``v[i] - g dt``, ``dt = t - tc[i]``. Gravity is common to all grains, so the gap of a
-pair changes linearly in time and collision times are exact divisions.
+``tc[i]``; at local time ``t`` it is where a free flight of ``dt = t - tc[i]`` takes it
+(:func:`grainpipe._physics.flight_x`, ``flight_v``: ``x + dt (v - g dt / 2)``,
+``v - g dt``). Gravity is common to all grains, so the gap of a pair changes linearly in
+time and collision times are exact divisions (:func:`grainpipe._physics.meeting_time`).
 
-The event queue is a tournament tree of branching ``B = 8`` over the ``N`` pairs, stored
-level by level in one array ``qt`` (level offsets ``qo``, see :func:`tree_layout`): the
-leaves ``qt[j]``, ``j < N``, are the predicted collision times of pair ``j`` (local time,
-``inf`` if none); each slot of a higher level holds the earliest time of its 8 children
-(one 64-byte cache line), and ``qk[slot - qo[1]]`` the pair it belongs to (ties to the
-lowest pair), so the root (the last slot) is the next event. After a collision the three
-changed leaves are adjacent and are fixed in one walk up the tree. For large ``N`` the
+The event queue (:mod:`grainpipe._queue`) is a tournament tree of branching ``B = 8``
+over the ``N`` pairs whose root is the next event. For large ``N`` the
 kernel retires the colliding pair first, so that the root names the runner-up, and
 prefetches that pair's grains and queue lines while it processes the collision; from
 800000 grains on also those of a guess of the event after it (:func:`_guess_next`).
@@ -43,47 +43,70 @@ from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
-# float scalars ``fs``
-F_TNOW = 0  # current local time
-F_EPOCH_HI = 1  # absolute time of the local origin, high part
-F_EPOCH_LO = 2  # ... low part (compensated sum)
-F_MLOSS_HI = 3  # sum over collisions of (1 - nu_eff) (v_a + v_b), high part
-F_MLOSS_LO = 4  # ... low part
-F_BLOCK_T0 = 5  # absolute time at the start of the current collapse-detection block
-F_SPAN_SUM = 6  # sum of the spans of completed blocks
-F_TP = 7  # local time at which F_P and F_S2 hold
-F_P = 8  # total momentum sum_i v_i at local time F_TP
-F_S2 = 9  # sum_i v_i**2 at local time F_TP
-NF = 12
+from ._layout import *  # noqa: F403  (the state layout, re-exported for the kernel's users)
+from ._layout import (
+    B_SHIFT,
+    COLLAPSE,
+    F_BLOCK_T0,
+    F_EPOCH_HI,
+    F_EPOCH_LO,
+    F_MLOSS_HI,
+    F_MLOSS_LO,
+    F_P,
+    F_S2,
+    F_SPAN_SUM,
+    F_TNOW,
+    F_TP,
+    I_BLOCK_COUNT,
+    I_BLOCKS,
+    I_ELASTIC,
+    I_EVENTS,
+    I_REBASES,
+    I_RECENT,
+    I_SHIFTS,
+    I_SINCE_REBASE,
+    NO_MORE_EVENTS,
+    P_D,
+    P_G,
+    P_L,
+    P_MU,
+    P_NU,
+    P_RATIO,
+    P_TC,
+    Q_BLOCK,
+    Q_LOOKAHEAD,
+    Q_PREFETCH,
+    Q_REBASE,
+    Q_TC_RULE,
+    REACHED_MAX_EVENTS,
+    REACHED_TIME,
+    RECENT,
+    TC_MU,
+)
+from ._physics import (
+    collide,
+    flight_dp,
+    flight_ds2,
+    flight_v,
+    flight_x,
+    meeting_time,
+    regularised,
+)
+from ._queue import (
+    _fix_to_root,
+    _fix_up,
+    _fix_wrap,
+    _guess_next,
+    build_from_leaves,
+    default_lookahead,
+    default_prefetch,
+    empty_queue,
+    tree_layout,
+)
 
-# model parameters ``pf`` and engine settings ``pi``
-P_L, P_G, P_D, P_MU, P_NU, P_TC, P_RATIO = range(7)
-NPF = 7
-Q_REBASE, Q_BLOCK, Q_PREFETCH, Q_LOOKAHEAD, Q_TC_RULE = range(5)
-NPI = 5
-TC_ELASTIC, TC_MU = 0, 1  # pi[Q_TC_RULE]: a fast collision gets mu = nu = 1, or mu = 1 only
-
-# integer scalars ``ic``
-I_EVENTS = 0  # collisions processed
-I_SINCE_REBASE = 1  # collisions since the last rebase
-I_SHIFTS = 2  # pipe lengths added to all positions so far
-I_BLOCK_COUNT = 3  # collisions in the current collapse-detection block
-I_BLOCKS = 4  # completed blocks
-I_ELASTIC = 5  # collisions made elastic by the TC model
-I_REBASES = 6  # number of rebases
-I_RECENT = 7  # write position in the ``recent`` ring
-NI = 8
-
-B_SHIFT = 3
-B = 1 << B_SHIFT  # branching of the event queue: 8 sibling times fill one 64-byte line
-LOOKAHEAD_LEVELS = 2  # levels below the root that guess the event two ahead (prefetching)
-RECENT = 32  # pairs of the most recent collisions kept for collapse diagnostics
-
-# status codes returned by ``advance``
-REACHED_TIME = 0
-REACHED_MAX_EVENTS = 1
-COLLAPSE = 2
-NO_MORE_EVENTS = 3
+__all__ = ["advance", "build_from_leaves", "build_queue", "collide", "crossing_count",
+           "default_lookahead", "default_prefetch", "empty_queue", "sample", "state_at",
+           "tree_layout", "window_count"]
 
 
 @intrinsic
@@ -106,55 +129,6 @@ def _prefetch(typingctx, arr, idx):
     return types.void(arr, idx), codegen
 
 
-def tree_layout(N: int) -> np.ndarray:
-    """Level offsets of the event queue of ``N`` pairs (see the module docstring).
-
-    Level 0 (the leaves, one per pair) starts at offset 0; each level is padded to a
-    multiple of ``B`` slots so that every group of ``B`` siblings fills one cache line; the
-    last level is the root (one slot). Returns ``offsets``: ``offsets[l] .. offsets[l+1]``
-    are the slots of level ``l``, ``offsets[-1]`` is the number of slots.
-    """
-    sizes = []
-    n = max(int(N), 1)
-    while True:
-        s = -(-n // B) * B
-        sizes.append(s)
-        n = s // B
-        if n == 1:
-            sizes.append(1)
-            break
-    return np.concatenate(([0], np.cumsum(sizes))).astype(np.int64)
-
-
-def default_prefetch(N: int, min_grains: int = 1 << 17, min_slots: int = 8192) -> int:
-    """Queue levels to prefetch for ``N`` grains: none below ``min_grains`` (the state
-    then sits in the caches and prefetching costs more than it saves: measured, see
-    docs/performance.md), else the levels of at least ``min_slots`` slots."""
-    if N < min_grains:
-        return 0
-    return int(np.sum(np.diff(tree_layout(N)) >= min_slots))
-
-
-def default_lookahead(N: int, min_grains: int = 800_000) -> bool:
-    """Whether prefetching also fetches a guess of the event two ahead (see
-    :func:`_guess_next`): from ``min_grains`` on, where it pays (measured: 0.80x at 2e5,
-    0.97x at 6e5, 1.03-1.28x at 1e6, 1.38x at 1e7; docs/performance.md)."""
-    return N >= min_grains
-
-
-def _aligned(n: int, dtype) -> np.ndarray:
-    item = np.dtype(dtype).itemsize
-    raw = np.empty(n + 64 // item, dtype=dtype)
-    skip = (-raw.ctypes.data % 64) // item
-    return raw[skip:skip + n]
-
-
-def empty_queue(N: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Arrays of the event queue of ``N`` pairs: times of all slots, winners of the
-    internal slots (slot ``s`` at ``s - offsets[1]``), and the level offsets."""
-    qo = tree_layout(N)
-    return _aligned(int(qo[-1]), np.float64), _aligned(int(qo[-1] - qo[1]), np.int64), qo
-
 
 @njit(cache=True, inline="always")
 def _two_sum(a, b):
@@ -164,192 +138,19 @@ def _two_sum(a, b):
 
 
 @njit(cache=True, inline="always")
-def collide(va, vb, mu, nu):
-    """Post-collision velocities of the upper grain ``a`` and the lower grain ``b``.
-
-    The paper's eq. (1): ``v_a' = (nu-mu)/2 v_a + (nu+mu)/2 v_b`` and
-    ``v_b' = (nu+mu)/2 v_a + (nu-mu)/2 v_b``, evaluated as centre-of-mass velocity times
-    ``nu`` plus / minus half the relative velocity times ``-mu``. For approaching grains
-    (``v_a < v_b``) this guarantees ``v_a' >= v_b'`` in floating point (rounding is
-    monotone), so the pair never re-collides through round-off.
-    """
-    cm = 0.5 * nu * (va + vb)
-    h = 0.5 * mu * (vb - va)
-    return cm + h, cm - h
-
-
-@njit(cache=True, inline="always")
 def _predict(j, t, x, v, tc, N, L, g, d):
     """Local time of the next collision of pair ``j`` seen from local time ``t``."""
     b = np.uint64(j)
     a = np.uint64(j + 1 if j + 1 < N else 0)
     dtb = t - tc[b]
     dta = t - tc[a]
-    w = (v[a] - g * dta) - (v[b] - g * dtb)
-    if w >= 0.0:
+    w = flight_v(v[a], dta, g) - flight_v(v[b], dtb, g)
+    if w >= 0.0:  # (tested before the gap is computed: most pairs separate)
         return np.inf
-    gap = (x[a] + dta * (v[a] - 0.5 * g * dta)) - (x[b] + dtb * (v[b] - 0.5 * g * dtb)) - d
+    gap = flight_x(x[a], v[a], dta, g) - flight_x(x[b], v[b], dtb, g) - d
     if j + 1 == N:
         gap += L
-    if gap <= 0.0:
-        return t
-    return t + gap / (-w)
-
-
-@njit(cache=True, inline="always")
-def _min8(a0, a1, a2, a3, a4, a5, a6, a7):
-    """Earliest of eight times and its position, leftmost on ties; a balanced tree of
-    branch-free minima (the times are data, so branches would mispredict)."""
-    c01 = np.int64(a1 < a0)
-    c23 = 2 + np.int64(a3 < a2)
-    c45 = 4 + np.int64(a5 < a4)
-    c67 = 6 + np.int64(a7 < a6)
-    m01 = min(a0, a1)
-    m23 = min(a2, a3)
-    m45 = min(a4, a5)
-    m67 = min(a6, a7)
-    c0 = c23 if m23 < m01 else c01
-    c1 = c67 if m67 < m45 else c45
-    m0 = min(m01, m23)
-    m1 = min(m45, m67)
-    if m1 < m0:
-        return m1, c1
-    return m0, c0
-
-
-@njit(cache=True, inline="always")
-def _argmin8(qt, base):
-    """Earliest of the ``B = 8`` times ``qt[base:base + 8]`` and its offset, leftmost on
-    ties (:func:`_min8`). The indices are unsigned, as everywhere in the event step: for a
-    signed index numba emits negative-index wrap-around, three instructions a load (68
-    against 42 instructions for this function; the event loop 1.09-1.26x faster without
-    them)."""
-    u = np.uint64(base)
-    return _min8(qt[u], qt[u + np.uint64(1)], qt[u + np.uint64(2)], qt[u + np.uint64(3)],
-                 qt[u + np.uint64(4)], qt[u + np.uint64(5)], qt[u + np.uint64(6)],
-                 qt[u + np.uint64(7)])
-
-
-@njit(cache=True, inline="always")
-def _argmin8_except(qt, base, own):
-    """:func:`_argmin8` with slot ``base + own`` counted as ``inf`` (masked without a
-    branch: a branch on ``own`` per slot made the look-ahead 0.81x instead of a gain)."""
-    u = np.uint64(base)
-    return _min8(max(qt[u], np.inf if own == 0 else -np.inf),
-                 max(qt[u + np.uint64(1)], np.inf if own == 1 else -np.inf),
-                 max(qt[u + np.uint64(2)], np.inf if own == 2 else -np.inf),
-                 max(qt[u + np.uint64(3)], np.inf if own == 3 else -np.inf),
-                 max(qt[u + np.uint64(4)], np.inf if own == 4 else -np.inf),
-                 max(qt[u + np.uint64(5)], np.inf if own == 5 else -np.inf),
-                 max(qt[u + np.uint64(6)], np.inf if own == 6 else -np.inf),
-                 max(qt[u + np.uint64(7)], np.inf if own == 7 else -np.inf))
-
-
-@njit(cache=True, inline="always")
-def _winner(lev, grp, c, base, qk, q1):
-    """Pair of the winner ``c`` of group ``grp`` of level ``lev`` (slots ``base ..``): a
-    leaf is its own pair, an internal slot stores its winner's."""
-    return B * grp + c if lev == 0 else qk[np.uint64(base + c - q1)]
-
-
-@njit(cache=True, inline="always")
-def _fix_up(lo, hi, qt, qk, qo):
-    """Restore the queue above the leaves ``lo .. hi`` (just written): each level
-    recomputes the one or two groups above the changed range, until nothing changes.
-    A group's winner is its leftmost earliest child (ties to the lowest pair)."""
-    nlev = qo.shape[0] - 1
-    q1 = qo[1]
-    for lev in range(nlev - 1):
-        glo = lo >> B_SHIFT
-        ghi = hi >> B_SHIFT
-        changed = False
-        for grp in range(glo, ghi + 1):
-            base = qo[lev] + B * grp
-            t, c = _argmin8(qt, base)
-            j = _winner(lev, grp, c, base, qk, q1)
-            pos = np.uint64(qo[lev + 1] + grp)
-            kpos = np.uint64(qo[lev + 1] + grp - q1)
-            if qt[pos] != t or qk[kpos] != j:
-                qt[pos] = t
-                qk[kpos] = j
-                changed = True
-        if not changed:
-            return
-        lo = glo
-        hi = ghi
-
-
-@njit(cache=True, inline="always")
-def _fix_to_root(lo, hi, qt, qk, qo):
-    """:func:`_fix_up` without its change tests: always walks to the root (same result).
-    For callers that know every level above ``lo .. hi`` changes (a leaf of the root's
-    winner was written): the tests then cost more than they save (measured: 1.06-1.10x
-    at N = 1e3 and 1e6)."""
-    q1 = qo[1]
-    for lev in range(qo.shape[0] - 2):
-        glo = lo >> B_SHIFT
-        ghi = hi >> B_SHIFT
-        for grp in range(glo, ghi + 1):
-            base = qo[lev] + B * grp
-            t, c = _argmin8(qt, base)
-            qt[np.uint64(qo[lev + 1] + grp)] = t
-            qk[np.uint64(qo[lev + 1] + grp - q1)] = _winner(lev, grp, c, base, qk, q1)
-        lo = glo
-        hi = ghi
-
-
-@njit(cache=True, inline="always")
-def _guess_next(r, qt, qk, qo):
-    """A guess of the event after the root's pair ``r``: the earliest sibling of ``r``'s
-    ancestors on the ``LOOKAHEAD_LEVELS`` levels below the root (cached lines). Wrong only
-    when the true one lies in ``r``'s own subtree at that depth or is a prediction still
-    to be made; for prefetching only (measured right for about 99 % of events at N = 1e6
-    with all levels from 2 up, which cost more: their lines are not yet cached). Among
-    equal times it takes the first found, from the bottom level up."""
-    nlev = qo.shape[0] - 1
-    q1 = qo[1]
-    lev0 = max(1, nlev - 1 - LOOKAHEAD_LEVELS)
-    node = r >> (lev0 * B_SHIFT)
-    best = np.inf
-    slot = np.int64(qo[-1] - 1)  # the root: a valid slot whatever happens
-    for lev in range(lev0, nlev - 1):
-        base = qo[lev] + (node & ~(B - 1))
-        t, c = _argmin8_except(qt, base, node & (B - 1))
-        slot = base + c if t < best else slot
-        best = min(best, t)
-        node >>= B_SHIFT
-    return qk[np.uint64(slot - q1)]
-
-
-@njit(cache=True)
-def _fix_wrap(k, N, qt, qk, qo):
-    """:func:`_fix_up` after a collision of pair 0 or of the wrapping pair ``N - 1``
-    (leaves ``k - 1 .. k + 1`` mod N written); a call, not inlined: it is rare."""
-    if k == 0:
-        _fix_up(0, 1, qt, qk, qo)
-        _fix_up(N - 1, N - 1, qt, qk, qo)
-    else:
-        _fix_up(k - 1, k, qt, qk, qo)
-        _fix_up(0, 0, qt, qk, qo)
-
-
-@njit(cache=True)
-def build_from_leaves(qt, qk, qo, N):
-    """Set the padding leaves (``N ..``) to ``inf`` and build the levels above the leaves."""
-    for j in range(N, qo[1]):
-        qt[j] = np.inf
-    nlev = qo.shape[0] - 1
-    for lev in range(nlev - 1):
-        for grp in range(qo[lev + 2] - qo[lev + 1]):
-            pos = qo[lev + 1] + grp
-            base = qo[lev] + B * grp
-            if base < qo[lev + 1]:
-                t, c = _argmin8(qt, base)
-                qt[pos] = t
-                qk[pos - qo[1]] = _winner(lev, grp, c, base, qk, qo[1])
-            else:
-                qt[pos] = np.inf
-                qk[pos - qo[1]] = 0
+    return meeting_time(t, gap, w)
 
 
 @njit(cache=True)
@@ -368,8 +169,8 @@ def _rebase(te, x, v, tc, tlast, qt, fs, ic, N, L, g):
     s2 = 0.0
     for i in range(N):
         dt = te - tc[i]
-        x[i] += dt * (v[i] - 0.5 * g * dt)
-        v[i] -= g * dt
+        x[i] = flight_x(x[i], v[i], dt, g)
+        v[i] = flight_v(v[i], dt, g)
         tc[i] = 0.0
         tlast[i] -= te
         p += v[i]
@@ -450,8 +251,8 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
             t = fs[F_TNOW]
             dtp = t - fs[F_TP]
             out_t[ki] = fs[F_EPOCH_HI] + (fs[F_EPOCH_LO] + t)
-            out_p[ki] = fs[F_P] - N * g * dtp
-            out_s2[ki] = fs[F_S2] + dtp * (N * g * g * dtp - 2.0 * g * fs[F_P])
+            out_p[ki] = fs[F_P] - flight_dp(N, g, dtp)
+            out_s2[ki] = fs[F_S2] + flight_ds2(fs[F_P], N, g, dtp)
             out_ev[ki] = ic[I_EVENTS]
             # window count and crossings as differences of floor sums (one search each)
             y0 = _pos(0, t, x, v, tc, g)
@@ -467,7 +268,7 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
                 ss = snap_side[ki]
                 for i in range(N):
                     ddt = t - tc[i]
-                    xi = x[i] + ddt * (v[i] - 0.5 * g * ddt)
+                    xi = flight_x(x[i], v[i], ddt, g)
                     xi -= L * math.floor(xi / L)  # cheaper than fmod; frame is near [0, L)
                     if xi >= L:
                         xi -= L
@@ -478,7 +279,7 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
                     ss[i] = side[i]
             if nbins > 0:
                 for i in range(N):
-                    vi = v[i] - g * (t - tc[i])
+                    vi = flight_v(v[i], t - tc[i], g)
                     f = (vi - hist_lo) / width
                     j = 0
                     if f >= nbins:
@@ -536,28 +337,26 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
                     _prefetch(qk, qo[lev] - q1 + node)
                     node >>= B_SHIFT
         dtb = te - tc[ub]
-        xb = x[ub] + dtb * (v[ub] - 0.5 * g * dtb)
-        vb = v[ub] - g * dtb
+        xb = flight_x(x[ub], v[ub], dtb, g)
+        vb = flight_v(v[ub], dtb, g)
         dta = te - tc[ua]
-        va = v[ua] - g * dta
+        va = flight_v(v[ua], dta, g)
         xa = xb + d
         if a == 0:
             xa -= L
-        mu_e = mu
-        nu_e = nu
+        fast = False
         if tcm:
-            if te - tlast[ua] < t_c or te - tlast[ub] < t_c:
-                mu_e = 1.0
-                if not tc_keeps_nu:
-                    nu_e = 1.0
+            fast = te - tlast[ua] < t_c or te - tlast[ub] < t_c
+            if fast:
                 ic[I_ELASTIC] += 1
             tlast[ua] = te
             tlast[ub] = te
+        mu_e, nu_e = regularised(fast, mu, nu, tc_keeps_nu)
         va_new, vb_new = collide(va, vb, mu_e, nu_e)
         dtp = te - fs[F_TP]
         p_old = fs[F_P]
-        fs[F_P] = p_old - N * g * dtp + (va_new + vb_new) - (va + vb)
-        fs[F_S2] += (dtp * (N * g * g * dtp - 2.0 * g * p_old)
+        fs[F_P] = p_old - flight_dp(N, g, dtp) + (va_new + vb_new) - (va + vb)
+        fs[F_S2] += (flight_ds2(p_old, N, g, dtp)
                      + (va_new * va_new + vb_new * vb_new) - (va * va + vb * vb))
         fs[F_TP] = te
         side[ua] = -1
@@ -681,7 +480,7 @@ def advance(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
 def _pos(i, t, x, v, tc, g):
     u = np.uint64(i)  # unsigned: no wrap-around code (see _argmin8)
     dt = t - tc[u]
-    return x[u] + dt * (v[u] - 0.5 * g * dt)
+    return flight_x(x[u], v[u], dt, g)
 
 
 @njit(cache=True)
@@ -820,5 +619,5 @@ def state_at(x, v, tc, g, t, out_x, out_v):
     """Positions (same frame as ``x``) and velocities of all grains at local time ``t``."""
     for i in range(x.shape[0]):
         dt = t - tc[i]
-        out_x[i] = x[i] + dt * (v[i] - 0.5 * g * dt)
-        out_v[i] = v[i] - g * dt
+        out_x[i] = flight_x(x[i], v[i], dt, g)
+        out_v[i] = flight_v(v[i], dt, g)

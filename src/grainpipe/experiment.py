@@ -18,6 +18,7 @@ from tqdm.auto import tqdm
 from .errors import GrainpipeWarning, ParameterError
 from .observables import Measurement
 from .params import Params
+from .schema import SPECS
 from .simulation import Simulation
 from .steady import Z_MAX, measurement_drifts, thermalize
 
@@ -318,9 +319,8 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
              for k, v in m.items()}
         m["errors_reliable"] = False
     return RunResult(
-        mu=params.mu, nu=params.nu, grains=params.N, length=params.L, density=params.rho,
-        gravity=params.g, diameter=params.d, seed=params.seed, t_c=params.t_c,
-        tc_rule=params.tc_rule,
+        **{s.key: getattr(params, s.attr) for s in SPECS
+           if s.attr and s.attr not in ("positions", "velocities")},
         t_therm=t_start, t_steady=t_steady, steady=steady, t_run=window, windows=windows,
         events=events, events_total=sim.events,
         elastic_events=sim.elastic_events, wall_s=_time.perf_counter() - wall0,

@@ -47,7 +47,7 @@ def plot_trajectories(panel, ax=None, *, max_grains: int | None = None, color="k
     ax = _axes(ax)
     t = panel["time"].values
     x = panel["position"].values
-    L = float(panel.attrs.get("L", 1.0))
+    L = float(panel.attrs.get("length", 1.0))
     step = 1 if max_grains is None else max(1, x.shape[1] // max_grains)
     lines = []
     for i in range(0, x.shape[1], step):
@@ -184,7 +184,7 @@ def figure1(ds):
                                  constrained_layout=True)
         for k, ax in enumerate(axes.flat):
             panel = ds.isel(panel=k)
-            panel.attrs["L"] = ds.attrs.get("L", 1.0)
+            panel.attrs["length"] = ds.attrs.get("length", 1.0)
             plot_trajectories(panel, ax)
             ax.set_xlabel(r"$t - t_0$")
             mu, nu = float(panel["mu"]), float(panel["nu"])

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from .errors import GrainpipeWarning, ParameterError
-from .schema import DEFAULT_T_C, TC_RULES, by_attr, check_real
+from .schema import DEFAULT_T_C, SPECS, TC_RULES, by_attr, check_real
 
 __all__ = [
     "DEFAULT_T_C",
@@ -37,6 +37,8 @@ __all__ = [
 ]
 
 POSITION_SCHEMES = ("equidistant", "random")
+#: fields of Params validated together with the others (L or rho; the initial condition)
+_CHECKED_BELOW = ("L", "rho", "positions", "velocities")
 
 
 def _checked(attr: str, value: Any) -> Any:
@@ -278,8 +280,9 @@ class Params:
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
-        for attr in ("N", "mu", "nu", "g", "d", "seed", "t_c", "tc_rule"):
-            set_(self, attr, _checked(attr, getattr(self, attr)))
+        for spec in SPECS:  # every field the schema can check on its own
+            if spec.attr and spec.attr not in _CHECKED_BELOW:
+                set_(self, spec.attr, spec.check(getattr(self, spec.attr)))
         N = self.N
         if self.L is None and self.rho is None:
             L = 1.0

@@ -183,7 +183,7 @@ def claims(fig1, fig2, fig3, fig4, concl, mode: str = "quick") -> list[tuple[str
     dr = ratio * math.hypot(sd[0] / np.nanmean(q[0]), sd[1] / np.nanmean(q[1]))
     rows.append(("Rough pipe flows faster (Conclusion)",
                  "mu = 0.3: flow rate at nu = 0.5 is 2-3 times that at nu = 0.7",
-                 f"ratio {ratio:.3f} ± {dr:.2g} (N = {concl.attrs['N']}, rho = 100, "
+                 f"ratio {ratio:.3f} ± {dr:.2g} (N = {concl.attrs['grains']}, rho = 100, "
                  f"{q.shape[1]} seeds; flow rates {np.nanmean(q[0]):.4g} and "
                  f"{np.nanmean(q[1]):.4g})", "yes" if 2 <= ratio <= 3 else "no"))
     return rows

@@ -23,6 +23,7 @@ from .io import metadata
 from .params import DEFAULT_T_C, Params
 from .points import asymptotic_point, measure_point
 from .report import claims, write_report
+from .schema import output_attrs
 from .simulation import Simulation
 from .store import make_dir, point_seed
 
@@ -70,6 +71,12 @@ def _paper_params(mu, nu, N=100, seed=1, **kw) -> Params:
                   g=0.01, seed=seed, t_c=T_C, **kw)
 
 
+def _common_attrs(params: Params, drop=()) -> dict:
+    """The parameters shared by a figure's runs, spelled as everywhere
+    (:func:`grainpipe.schema.output_attrs`); ``drop`` those that vary across it."""
+    return {k: v for k, v in output_attrs(params).items() if k not in drop and k != "seed"}
+
+
 # ---------------------------------------------------------------------------- Fig. 1
 def compute_fig1(mode: Mode, progress: bool = False):
     """Trajectories of the six parameter pairs (N = 100, L = 1, g = 0.01, uniform [0, 1]),
@@ -110,9 +117,9 @@ def compute_fig1(mode: Mode, progress: bool = False):
                 "grain": np.arange(100),
                 "mu": ("panel", [p[0] for p in FIG1_PAIRS]),
                 "nu": ("panel", [p[1] for p in FIG1_PAIRS])},
-        attrs={"L": 1.0, "N": 100, "g": 0.01, "sample_dt": dt, "t_c": T_C,
-               "measure_time": mode.fig1_measure,
-               "velocities": "uniform:0,1", "description": "Fig. 1 trajectories"})
+        attrs={**_common_attrs(_paper_params(0.5, 0.9, L=1.0), drop=("mu", "nu")),
+               "sample_dt": dt, "measure_time": mode.fig1_measure,
+               "description": "Fig. 1 trajectories"})
 
 
 # ---------------------------------------------------------------------------- Fig. 2
@@ -144,8 +151,10 @@ def compute_fig2(mode: Mode, store: Path, workers: int | None = None,
                               "N": list(mode.fig2_N),
                               "mu": ("pair", [p[0] for p in FIG2_PAIRS]),
                               "nu": ("pair", [p[1] for p in FIG2_PAIRS])},
-                      attrs={"rho": 100.0, "g": 0.01, "t_run": mode.fig2_t_run,
-                             "t_c": T_C, "failed": sum(not e.get("ok") for e in entries)})
+                      attrs={**_common_attrs(_paper_params(0.5, 0.9, rho=100.0),
+                                             drop=("mu", "nu", "grains", "length")),
+                             "t_run": mode.fig2_t_run,
+                             "failed": sum(not e.get("ok") for e in entries)})
 
 
 # ---------------------------------------------------------------------------- Fig. 3
@@ -186,8 +195,9 @@ def compute_fig3(mode: Mode, store: Path, workers: int | None = None,
             regime[i, j] = r.get("regime", "")
     ds = xr.Dataset({k: (("mu", "nu"), v) for k, v in data.items()},
                     coords={"mu": grid, "nu": grid},
-                    attrs={"rho": 100.0, "g": 0.01, "t_run": mode.fig3_t_run, "t_c": T_C,
-                           "asymptotic": int(mode.fig3_asymptotic),
+                    attrs={**_common_attrs(_paper_params(0.5, 0.9, rho=100.0),
+                                           drop=("mu", "nu", "grains", "length")),
+                           "t_run": mode.fig3_t_run, "asymptotic": int(mode.fig3_asymptotic),
                            "failed": sum(not e.get("ok") for e in entries)})
     ds["regime"] = (("mu", "nu"), regime.astype(str))
     return ds
@@ -211,7 +221,7 @@ def compute_fig4(mode: Mode, progress: bool = False):
         {"power": ("frequency", spec.power, {"units": "count^2 time"}),
          "power_err": ("frequency", spec.power_err)},
         coords={"frequency": ("frequency", spec.frequency, {"units": "1/time"})},
-        attrs={"mu": 0.30, "nu": 0.85, "N": 100, "L": 1.0, "g": 0.01, "window": "[0, L/10)",
+        attrs={**_common_attrs(_paper_params(0.30, 0.85, L=1.0)), "window": "[0, L/10)",
                "sample_dt": 0.1, "samples": mode.fig4_samples, "segments": 200,
                "mean_count": spec.mean_count, "peaks": spec.peaks(),
                "exponent": a, "exponent_err": da, "fit_f_min": f_lo, "fit_f_max": f_hi})
@@ -237,7 +247,8 @@ def compute_conclusion(mode: Mode, store: Path, workers: int | None = None,
                 e["result"]["flow_rate"]
     return xr.Dataset({"flow_rate": (("nu", "seed"), q)},
                       coords={"nu": list(nus), "seed": list(mode.conclusion_seeds)},
-                      attrs={"mu": 0.3, "N": mode.conclusion_N, "rho": 100.0, "g": 0.01,
+                      attrs={**_common_attrs(_paper_params(0.3, 0.5, N=mode.conclusion_N,
+                                                           rho=100.0), drop=("nu",)),
                              "t_run": mode.conclusion_t_run})
 
 

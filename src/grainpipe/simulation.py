@@ -16,12 +16,17 @@ from pathlib import Path
 import numpy as np
 
 from . import _kernel as K
+from . import _layout, _physics, _queue
+from ._numba_cache import refresh as _refresh_kernel_cache
 from .checkpoint import STATE_ARRAYS, read_checkpoint, write_checkpoint
 from .errors import CollapseError, ParameterError, SimulationError
 from .interrupt import check as _check_interrupt
 from .params import Params, initial_state
 
 __all__ = ["EventLog", "Samples", "Simulation"]
+
+# numba's cache does not see changes to the modules the kernel inlines: check them all
+_refresh_kernel_cache([K, _layout, _physics, _queue])
 
 
 #: collisions per kernel call; between calls Python can react to Ctrl-C
@@ -175,11 +180,13 @@ class Simulation:
 
     def _set_engine_arrays(self) -> None:
         p = self._params
-        self.pf = np.array([p.L, p.g, p.d, p.mu, p.nu, p.t_c_abs, self._ratio])
-        lookahead = self._prefetch > 0 and K.default_lookahead(p.N)
-        rule = K.TC_MU if p.tc_rule == "mu" else K.TC_ELASTIC
-        self.pi = np.array([self._rebase_every, self._block, self._prefetch, lookahead, rule],
-                           dtype=np.int64)
+        self.pf = _layout.engine_floats(L=p.L, g=p.g, d=p.d, mu=p.mu, nu=p.nu, t_c=p.t_c_abs,
+                                        collapse_ratio=self._ratio)
+        self.pi = _layout.engine_ints(
+            rebase_every=self._rebase_every, collapse_block=self._block,
+            prefetch=self._prefetch,
+            lookahead=self._prefetch > 0 and K.default_lookahead(p.N),
+            tc_rule=_layout.TC_MU if p.tc_rule == "mu" else _layout.TC_ELASTIC)
 
     # ------------------------------------------------------------------ properties
     @property
