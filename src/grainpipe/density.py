@@ -1,0 +1,188 @@
+"""Density fluctuations of the whole pipe: an order parameter for the flocculent regime
+that needs no wave detector.
+
+The *Fano factor* of the grain counts in windows that tile the pipe, ``F = var(n) /
+<n>``, each window holding ``window_grains`` grains on average, is 1 for independent
+uniformly placed grains (``1 - 1/M`` exactly for ``N`` grains in ``M`` windows: the counts
+are multinomial), below 1 for grains more regular than that, and of the order of the
+grains per cluster when clusters hold them. The low-wavenumber *structure factor*
+``S(k) = |sum_j exp(i k x_j)|^2 / N`` at ``k = 2 pi n / L`` is 1 for uniform random grains
+(on average) and grows with clustering on the scale ``L / n``. Both are computed on
+snapshots of all grains and averaged over time (freud pattern: configure, compute,
+read).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .errors import ParameterError
+from .simulation import Simulation
+from .stats import mean_with_error
+
+__all__ = ["DensityField", "fano_factor", "structure_factor"]
+
+
+def fano_factor(positions: np.ndarray, L: float, windows: int) -> np.ndarray:
+    """Fano factor of the counts in ``windows`` equal windows tiling ``[0, L)``.
+
+    Parameters
+    ----------
+    positions : ndarray, shape (N,) or (n, N)
+        Wrapped positions (one snapshot, or one per row).
+    L : float
+        Pipe length.
+    windows : int
+        Number of windows ``M >= 2``.
+
+    Returns
+    -------
+    ndarray, shape () or (n,)
+        ``var(counts) / mean(counts)`` per snapshot (population variance over windows).
+    """
+    x = np.atleast_2d(np.asarray(positions, dtype=float))
+    if windows < 2:
+        raise ParameterError(f"windows must be >= 2, got {windows}")
+    idx = np.minimum((x * (windows / L)).astype(np.int64), windows - 1)
+    rows = np.arange(x.shape[0])[:, None]
+    counts = np.zeros((x.shape[0], windows))
+    np.add.at(counts, (rows, idx), 1.0)
+    f = counts.var(axis=1) / counts.mean(axis=1)
+    return f if np.ndim(positions) == 2 else f[0]
+
+
+def structure_factor(positions: np.ndarray, L: float, modes: int) -> np.ndarray:
+    """``S(k_n) = |sum_j exp(i k_n x_j)|^2 / N`` for ``k_n = 2 pi n / L``, ``n = 1 ..
+    modes``; shape ``(modes,)`` or ``(snapshots, modes)``."""
+    x = np.atleast_2d(np.asarray(positions, dtype=float))
+    s = np.empty((x.shape[0], modes))
+    for n in range(1, modes + 1):  # one mode at a time: memory of one snapshot array
+        phase = (2.0 * np.pi * n / L) * x
+        s[:, n - 1] = (np.cos(phase).sum(axis=1) ** 2 + np.sin(phase).sum(axis=1) ** 2)
+    s /= x.shape[1]
+    return s if np.ndim(positions) == 2 else s[0]
+
+
+class DensityField:
+    """Time-averaged density fluctuations: the Fano factor of window counts and the
+    low-wavenumber structure factor.
+
+    Parameters
+    ----------
+    window_grains : float
+        Mean grains per window of the Fano factor (default 200: several hundred grains,
+        larger than the clusters of a gas, smaller than the pipe).
+    sample_dt : float, optional
+        Interval between snapshots; default 1 natural time unit ``1 / sqrt(rho g)``.
+    modes : int
+        Wavenumbers ``2 pi n / L``, ``n = 1 .. modes``, of the structure factor.
+
+    Examples
+    --------
+    >>> from grainpipe import Params, Simulation
+    >>> sim = Simulation(Params(N=1000, mu=0.3, nu=0.85, rho=100.0)).run(1000.0)
+    >>> d = DensityField(window_grains=100).compute(sim, 500.0)
+    >>> d.windows, bool(d.fano > 1.5)  # a gas of this model: F ~ 0.1-0.2
+    (10, True)
+    """
+
+    def __init__(self, window_grains: float = 200.0, sample_dt: float | None = None,
+                 modes: int = 8):
+        if not (isinstance(window_grains, int | float) and window_grains > 0):
+            raise ParameterError(f"window_grains must be > 0, got {window_grains!r}")
+        if not isinstance(modes, int) or modes < 1:
+            raise ParameterError(f"modes must be an integer >= 1, got {modes!r}")
+        self.window_grains = float(window_grains)
+        self.sample_dt = sample_dt
+        self.modes = modes
+        self._f = None
+
+    def compute(self, sim: Simulation, duration: float, *, progress=None) -> DensityField:
+        """Run ``sim`` for ``duration``, taking snapshots; returns ``self``."""
+        p = sim.params
+        dt = self.sample_dt if self.sample_dt is not None else p.time_unit
+        if not (isinstance(duration, int | float) and math.isfinite(duration)
+                and duration > 0):
+            raise ParameterError(f"duration must be a finite number > 0, got {duration!r}")
+        n = math.floor(duration / dt + 1e-9)
+        if n < 2:
+            raise ParameterError(f"duration {duration!r} holds fewer than 2 snapshots of "
+                                 f"sample_dt={dt!r}")
+        self._windows = max(2, round(p.N / self.window_grains))
+        f, s = [], []
+        for chunk in sim.iter_samples(dt, n, snapshots=True):
+            f.append(fano_factor(chunk.positions, p.L, self._windows))
+            s.append(structure_factor(chunk.positions, p.L, self.modes))
+            if progress is not None:
+                progress(len(chunk) * dt)
+        self._f = np.concatenate(f)
+        self._s = np.concatenate(s)
+        self._L = p.L
+        self._dt = dt
+        return self
+
+    def _need(self):
+        if self._f is None:
+            raise ParameterError("call compute(sim, duration) first")
+
+    @property
+    def windows(self) -> int:
+        """Number of windows ``M`` of the Fano factor."""
+        self._need()
+        return self._windows
+
+    @property
+    def fano(self) -> float:
+        """Time average of the Fano factor."""
+        self._need()
+        return float(self._f.mean())
+
+    @property
+    def fano_err(self) -> float:
+        self._need()
+        f = self._f
+        return mean_with_error(f).err if f.size > 1 and np.ptp(f) > 0 else 0.0
+
+    @property
+    def fano_series(self) -> np.ndarray:
+        """The Fano factor of every snapshot; shape (snapshots,)."""
+        self._need()
+        return self._f.copy()
+
+    @property
+    def wavenumbers(self) -> np.ndarray:
+        """``k_n = 2 pi n / L``; shape (modes,)."""
+        self._need()
+        return 2.0 * np.pi * np.arange(1, self.modes + 1) / self._L
+
+    @property
+    def structure(self) -> np.ndarray:
+        """Time-averaged ``S(k_n)``; shape (modes,)."""
+        self._need()
+        return self._s.mean(axis=0)
+
+    @property
+    def structure_low_k(self) -> float:
+        """``S`` at the smallest wavenumber ``2 pi / L``."""
+        return float(self.structure[0])
+
+    def plot(self, ax=None):
+        """The Fano factor along the run, with its mean; returns the axes."""
+        import matplotlib.pyplot as plt
+
+        self._need()
+        if ax is None:
+            _, ax = plt.subplots()
+        t = self._dt * np.arange(1, self._f.size + 1)
+        ax.plot(t, self._f, lw=0.8)
+        ax.axhline(self.fano, color="k", lw=0.8, ls="--")
+        ax.set_xlabel("time into the measurement")
+        ax.set_ylabel("Fano factor")
+        return ax
+
+    def results(self) -> dict[str, float]:
+        """Scalar results: ``fano``, ``fano_err``, ``structure_low_k``, ``windows``."""
+        return {"fano": self.fano, "fano_err": self.fano_err,
+                "structure_low_k": self.structure_low_k, "windows": self.windows}

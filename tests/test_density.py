@@ -1,0 +1,56 @@
+"""The density-field order parameter on configurations where its value is known."""
+
+import numpy as np
+import pytest
+
+from grainpipe import ParameterError, Params, Simulation
+from grainpipe.density import DensityField, fano_factor, structure_factor
+
+
+def test_uniform_random_points_have_fano_one_and_flat_structure():
+    rng = np.random.default_rng(1)
+    N, L, M = 20_000, 200.0, 100
+    X = rng.uniform(0, L, size=(400, N))
+    f = fano_factor(X, L, M)
+    # multinomial counts: E[var / mean] = 1 - 1/M exactly
+    assert f.mean() == pytest.approx(1 - 1 / M, abs=4 * f.std() / np.sqrt(f.size))
+    s = structure_factor(X[:100], L, 4)
+    assert s.mean(axis=0) == pytest.approx(np.ones(4), abs=0.25)
+
+
+@pytest.mark.parametrize("c,K", [(10, 8), (37, 5)])
+def test_a_periodic_array_of_clusters_has_the_known_fano(c, K):
+    # K point clusters of c grains, spacing s = L / K, windows of s / 2 tiling the pipe,
+    # each cluster inside one window: counts alternate c, 0 -> mean c/2, var c^2/4,
+    # F = c / 2; a window of the whole spacing (M = K) holds one cluster: F = 0
+    L = 10.0
+    s = L / K
+    centres = s * (np.arange(K) + 0.25)
+    x = np.repeat(centres, c) + 1e-9 * np.tile(np.arange(c), K)
+    assert fano_factor(x, L, 2 * K) == pytest.approx(c / 2)
+    assert fano_factor(x, L, K) == pytest.approx(0.0, abs=1e-12)
+    # clusters are coherent at k = 2 pi K / L: S = N there
+    S = structure_factor(x, L, K)
+    assert S[K - 1] == pytest.approx(c * K, rel=1e-6)
+
+
+def test_a_lattice_is_more_regular_than_random():
+    x = (np.arange(1000) + 0.5) * 0.01
+    assert fano_factor(x, 10.0, 10) == 0.0
+
+
+def test_density_field_separates_a_gas_from_waves():
+    gas = Simulation(Params(N=1000, mu=0.8, nu=0.3, rho=100.0)).run(500.0)
+    waves = Simulation(Params(N=1000, mu=0.3, nu=0.85, rho=100.0)).run(500.0)
+    fg = DensityField().compute(gas, 300.0)
+    fw = DensityField().compute(waves, 300.0)
+    assert fg.windows == fw.windows == 5
+    # the gas is more regular than random (measured F ~ 0.13), the waves' pipe less
+    # (F ~ 1.8 with windows of 200 grains, ~ 4.5 waves each)
+    assert fg.fano < 0.5 < 1.2 < fw.fano
+    assert fg.fano_err > 0 and fw.fano_series.size == 300
+    assert fw.structure.shape == (8,) and fw.structure_low_k > fg.structure_low_k
+    with pytest.raises(ParameterError, match="compute"):
+        DensityField().fano
+    with pytest.raises(ParameterError, match="window_grains"):
+        DensityField(window_grains=0)
