@@ -51,6 +51,6 @@ def test_density_field_separates_a_gas_from_waves():
     assert fg.fano_err > 0 and fw.fano_series.size == 300
     assert fw.structure.shape == (8,) and fw.structure_low_k > fg.structure_low_k
     with pytest.raises(ParameterError, match="compute"):
-        DensityField().fano
+        _ = DensityField().fano
     with pytest.raises(ParameterError, match="window_grains"):
         DensityField(window_grains=0)
