@@ -22,7 +22,7 @@ from .errors import ParameterError
 from .simulation import Simulation
 from .stats import mean_with_error
 
-__all__ = ["DensityField", "fano_factor", "structure_factor"]
+__all__ = ["ColdFlow", "DensityField", "fano_factor", "structure_factor"]
 
 
 def fano_factor(positions: np.ndarray, L: float, windows: int) -> np.ndarray:
@@ -110,18 +110,35 @@ class DensityField:
         if n < 2:
             raise ParameterError(f"duration {duration!r} holds fewer than 2 snapshots of "
                                  f"sample_dt={dt!r}")
-        self._windows = max(2, round(p.N / self.window_grains))
-        f, s = [], []
+        self.start(sim, dt)
         for chunk in sim.iter_samples(dt, n, snapshots=True):
-            f.append(fano_factor(chunk.positions, p.L, self._windows))
-            s.append(structure_factor(chunk.positions, p.L, self.modes))
+            self.feed(chunk)
             if progress is not None:
                 progress(len(chunk) * dt)
-        self._f = np.concatenate(f)
-        self._s = np.concatenate(s)
-        self._L = p.L
-        self._dt = dt
         return self
+
+    def start(self, sim: Simulation, sample_dt: float, stride: int = 1) -> None:
+        """Set up for feeding snapshot chunks taken every ``sample_dt`` yourself (as
+        :class:`grainpipe.waves.WaveAnalysis`); every ``stride``-th snapshot is used."""
+        p = sim.params
+        self._windows = max(2, round(p.N / self.window_grains))
+        self._L = p.L
+        self._dt = sample_dt * stride
+        self._stride = stride
+        self._fed = 0
+        self._fparts, self._sparts = [], []
+        self._f = None
+
+    def feed(self, chunk) -> None:
+        """Add a chunk of :class:`~grainpipe.simulation.Samples` with snapshots."""
+        first = (-self._fed) % self._stride
+        self._fed += len(chunk)
+        x = chunk.positions[first::self._stride]
+        if len(x):
+            self._fparts.append(fano_factor(x, self._L, self._windows))
+            self._sparts.append(structure_factor(x, self._L, self.modes))
+            self._f = np.concatenate(self._fparts)
+            self._s = np.concatenate(self._sparts)
 
     def _need(self):
         if self._f is None:
@@ -183,6 +200,86 @@ class DensityField:
         return ax
 
     def results(self) -> dict[str, float]:
-        """Scalar results: ``fano``, ``fano_err``, ``structure_low_k``, ``windows``."""
+        """Scalar results: ``fano``, ``fano_err``, ``structure_low_k``, ``windows_fano``."""
         return {"fano": self.fano, "fano_err": self.fano_err,
-                "structure_low_k": self.structure_low_k, "windows": self.windows}
+                "structure_low_k": self.structure_low_k, "windows_fano": self.windows}
+
+
+class ColdFlow:
+    """How cold the flow is locally: the speed of neighbours relative to each other
+    against the spread of all velocities.
+
+    In the slow corner of small ``mu`` the long-time flow is nearly collisionless: streams
+    of grains move together (neighbour relative speeds ~1e-4) and fall almost freely
+    between large voids, while the global spread of velocities stays large. The ratio
+    ``cold_ratio = median |v_{i+1} - v_i| / std(v)`` (medians over the neighbour pairs of a
+    snapshot, then over snapshots) is then small; in a gas it is of order 1.
+
+    Parameters
+    ----------
+    sample_dt : float, optional
+        Interval between snapshots; default 1 natural time unit.
+
+    Examples
+    --------
+    >>> from grainpipe import Params, Simulation
+    >>> gas = Simulation(Params(N=400, mu=0.8, nu=0.3, rho=100.0)).run(500.0)
+    >>> bool(ColdFlow().compute(gas, 200.0).cold_ratio > 0.3)
+    True
+    """
+
+    def __init__(self, sample_dt: float | None = None):
+        self.sample_dt = sample_dt
+        self._rel = None
+
+    def start(self, sim: Simulation, sample_dt: float, stride: int = 1) -> None:
+        """Set up for feeding snapshot chunks yourself (see :class:`DensityField`)."""
+        self._stride, self._fed = stride, 0
+        self._rel, self._spread = [], []
+
+    def feed(self, chunk) -> None:
+        first = (-self._fed) % self._stride
+        self._fed += len(chunk)
+        v = chunk.velocities[first::self._stride]
+        if len(v):
+            # per snapshot (memory O(snapshots), not O(N snapshots))
+            self._rel.append(np.median(np.abs(np.diff(v, axis=1, append=v[:, :1])), axis=1))
+            self._spread.append(v.std(axis=1))
+
+    def compute(self, sim: Simulation, duration: float) -> ColdFlow:
+        """Run ``sim`` for ``duration``, taking snapshots; returns ``self``."""
+        dt = self.sample_dt if self.sample_dt is not None else sim.params.time_unit
+        n = math.floor(duration / dt + 1e-9)
+        if not (isinstance(duration, int | float) and n >= 1):
+            raise ParameterError(f"duration {duration!r} holds no snapshot of {dt!r}")
+        self.start(sim, dt)
+        for chunk in sim.iter_samples(dt, n, snapshots=True):
+            self.feed(chunk)
+        return self
+
+    def _need(self):
+        if not self._rel:
+            raise ParameterError("call compute(sim, duration) first")
+
+    @property
+    def neighbour_speed(self) -> float:
+        """Median over snapshots of the median ``|v_{i+1} - v_i|`` over neighbour pairs
+        (the wrap pair included)."""
+        self._need()
+        return float(np.median(np.concatenate(self._rel)))
+
+    @property
+    def velocity_spread(self) -> float:
+        """Mean over snapshots of the standard deviation of all velocities."""
+        self._need()
+        return float(np.mean(np.concatenate(self._spread)))
+
+    @property
+    def cold_ratio(self) -> float:
+        """``neighbour_speed / velocity_spread``."""
+        spread = self.velocity_spread
+        return self.neighbour_speed / spread if spread > 0 else math.nan
+
+    def results(self) -> dict[str, float]:
+        return {"neighbour_speed": self.neighbour_speed,
+                "velocity_spread": self.velocity_spread, "cold_ratio": self.cold_ratio}

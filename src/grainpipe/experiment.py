@@ -72,6 +72,16 @@ class RunResult:
         waves, ``n_waves_drift(_err)``.
     drift_z : float
         Largest ``|change| / error`` of those drift tests.
+    fano, fano_err, structure_low_k, windows_fano : float
+        With ``density``: the Fano factor of window counts (windows of 200 grains,
+        ``windows_fano`` of them) and the structure factor at ``k = 2 pi / L``
+        (:class:`grainpipe.density.DensityField`).
+    neighbour_speed, velocity_spread, cold_ratio : float
+        With ``density``: the median speed of neighbours relative to each other, the
+        spread of all velocities, and their ratio (:class:`grainpipe.density.ColdFlow`;
+        small in a cold, nearly collisionless flow).
+    start : str
+        How the initial state was made (``"params"``, or a warm start's description).
     events, events_total : int
         Collisions during the measurement / in the whole run.
     mean_velocity, mean_velocity_err : float
@@ -172,6 +182,14 @@ class RunResult:
     n_waves_drift: float | None = None
     n_waves_drift_err: float | None = None
     drift_z: float | None = None
+    fano: float | None = None
+    fano_err: float | None = None
+    structure_low_k: float | None = None
+    windows_fano: int | None = None
+    neighbour_speed: float | None = None
+    velocity_spread: float | None = None
+    cold_ratio: float | None = None
+    start: str = "params"
     record: str | None = None
     positions: str = "equidistant"
     velocities: str = "uniform:0,1"
@@ -194,7 +212,9 @@ def _check_time(name: str, value, *, positive: bool) -> float:
 def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float = 5000.0, *,
                    sample_dt: float | None = None, record: str | None = None,
                    overwrite: bool = False, progress: bool = False,
-                   t_therm_max: float | None = None, waves: bool = True) -> RunResult:
+                   t_therm_max: float | None = None, waves: bool = True,
+                   density: bool = False, sim: Simulation | None = None,
+                   target_rel_err: float | None = None, start: str = "params") -> RunResult:
     """Thermalize, then measure over ``t_run``, and test the window for drift.
 
     With ``t_therm="auto"`` a window whose flow rate, collision rate or number of waves
@@ -228,6 +248,21 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
         (default 1e5 natural time units ``1 / sqrt(rho g)``).
     waves : bool
         Track density waves (needs snapshots of all grains: O(N) per sample).
+    density : bool
+        Also measure the density field (:class:`grainpipe.density.DensityField`: the Fano
+        factor of window counts, the low-k structure factor) and the coldness of the flow
+        (:class:`grainpipe.density.ColdFlow`), about once per natural time unit.
+    sim : Simulation, optional
+        Continue this simulation (e.g. a warm start, :func:`grainpipe.warm.doubled`)
+        instead of starting one from ``params`` (which must then be ``sim.params``).
+    target_rel_err : float, optional
+        Early stopping by the error bar: after a window passed the drift test, if the
+        relative error of the flow rate or of N_w exceeds this, one more window is run,
+        long enough to reach it by the ``1 / sqrt(t)`` law (at most 8 ``t_run``), and
+        reported if it passes the drift test too.
+    start : str
+        How the initial state was made, recorded in the result (``"params"``: from the
+        parameters' initial condition).
 
     Returns
     -------
@@ -241,8 +276,14 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
     t_run = _check_time("t_run", t_run, positive=True)
     if t_therm_max is not None:
         t_therm_max = _check_time("t_therm_max", t_therm_max, positive=True)
+    if target_rel_err is not None:
+        target_rel_err = _check_time("target_rel_err", target_rel_err, positive=True)
     wall0 = _time.perf_counter()
-    sim = Simulation(params)
+    if sim is None:
+        sim = Simulation(params)
+    elif sim.params != params:
+        raise ParameterError("run_experiment(params, sim=...): params must be sim.params")
+    e_start = sim.events
     unit = params.time_unit
     budget = DEFAULT_BUDGET * unit if t_therm_max is None else t_therm_max
     never = not math.isfinite(sim.next_collision_time)
@@ -279,17 +320,25 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
     complete = False
     windows = 0
     window = t_run
+    precise = False
     try:
         while True:
             windows += 1
             t_start, e0 = sim.time, sim.events
             label = "measuring" if windows == 1 else f"measuring (window {windows}, the " \
                 "last one drifted)"
-            measurement, wave_analysis = _measure_window(
-                sim, window, sample_dt, waves, recorder, bar(window, label))
+            measurement, wave_analysis, extras = _measure_window(
+                sim, window, sample_dt, waves, recorder, bar(window, label), density)
             drifts = measurement_drifts(measurement, wave_analysis)
             z = max(abs(d.z) for d in drifts.values())
             passed = z <= Z_MAX and measurement.duration > 0
+            if passed and target_rel_err is not None and not precise:
+                rel = _relative_error(measurement, wave_analysis)
+                if rel > target_rel_err and sim.time <= budget:
+                    precise = True  # one more window, long enough for the target
+                    window = min(window * 1.2 * (rel / target_rel_err) ** 2,
+                                 t_run * 2 ** MAX_DOUBLINGS)
+                    continue
             # extend only an automatic thermalization, and only within the budget
             if passed or not auto or never or sim.time > budget:
                 break
@@ -310,6 +359,8 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
     m = measurement.results()
     if wave_analysis is not None:
         m |= wave_analysis.results()
+    for analysis in extras:
+        m |= analysis.results()
     for name, d in drifts.items():
         m[f"{name}_drift"] = d.change
         m[f"{name}_drift_err"] = d.change_err
@@ -322,7 +373,7 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
         **{s.key: getattr(params, s.attr) for s in SPECS
            if s.attr and s.attr not in ("positions", "velocities")},
         t_therm=t_start, t_steady=t_steady, steady=steady, t_run=window, windows=windows,
-        events=events, events_total=sim.events,
+        events=events, events_total=sim.events - e_start, start=start,
         elastic_events=sim.elastic_events, wall_s=_time.perf_counter() - wall0,
         record=None if record is None else str(record),
         positions=params.positions if isinstance(params.positions, str) else "given",
@@ -331,21 +382,40 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
         t_therm_max=budget, **m)
 
 
+def _relative_error(measurement: Measurement, wave_analysis) -> float:
+    """The larger relative error of the flow rate and of N_w."""
+    rel = abs(measurement.flow_rate_err / measurement.flow_rate) \
+        if measurement.flow_rate else math.inf
+    if wave_analysis is not None and math.isfinite(wave_analysis.grains_per_wave):
+        rel = max(rel, wave_analysis.grains_per_wave_err / wave_analysis.grains_per_wave)
+    return rel
+
+
 def _measure_window(sim: Simulation, duration: float, sample_dt, waves: bool, recorder,
-                    progress_bar):
-    """One measurement window: a Measurement and (``waves``) a WaveAnalysis fed by the
-    same samples, snapshots streamed to ``recorder`` if given."""
+                    progress_bar, density: bool = False):
+    """One measurement window: a Measurement and (``waves``) a WaveAnalysis and
+    (``density``) the density-field analyses, fed by the same samples, snapshots streamed
+    to ``recorder`` if given."""
+    from .observables import default_sample_dt
+
     measurement = Measurement(sample_dt=sample_dt)
+    dt = sample_dt or default_sample_dt(sim)
     sinks = []
     if recorder is not None:
         sinks.append(recorder.append)
+    extras = []
+    if density:
+        from .density import ColdFlow, DensityField
+
+        extras = [DensityField(), ColdFlow()]
+        for analysis in extras:  # about once per natural time unit
+            analysis.start(sim, dt, stride=max(1, round(sim.params.time_unit / dt)))
+            sinks.append(analysis.feed)
     wave_analysis = None
     if waves:
-        from .observables import default_sample_dt
         from .waves import WaveAnalysis
 
         wave_analysis = WaveAnalysis()
-        dt = sample_dt or default_sample_dt(sim)
         # waves are tracked on every k-th sample, about every 0.25 natural time units
         wave_analysis.start(sim, dt, stride=max(1, round(0.25 * sim.params.time_unit / dt)))
         sinks.append(wave_analysis.feed)
@@ -357,4 +427,4 @@ def _measure_window(sim: Simulation, duration: float, sample_dt, waves: bool, re
     with progress_bar as b:
         measurement.compute(sim, duration, progress=b.update,
                             on_chunk=on_chunk if sinks else None)
-    return measurement, wave_analysis
+    return measurement, wave_analysis, extras

@@ -178,6 +178,50 @@ class Simulation:
         p = params
         K.build_queue(self.x, self.v, self.tc, self.qt, self.qk, self.qo, N, p.L, p.g, p.d, 0.0)
 
+    @classmethod
+    def from_state(cls, params: Params, positions, velocities, **options) -> Simulation:
+        """A simulation of ``params`` started from a given state instead of the
+        parameters' initial condition (warm starts: :mod:`grainpipe.warm`).
+
+        Parameters
+        ----------
+        positions : array, shape (N,)
+            Positions by grain label in one frame: non-decreasing, neighbours at least
+            ``d`` apart, the highest at most ``L - d`` above the lowest (any whole number
+            of pipe lengths may be added; it is removed).
+        velocities : array, shape (N,)
+        **options
+            As for the constructor (``rebase_every``, ``prefetch``, ...).
+        """
+        x = np.array(positions, dtype=float)
+        v = np.array(velocities, dtype=float)
+        N, L, d = params.N, params.L, params.d
+        if x.shape != (N,) or v.shape != (N,):
+            raise ParameterError(f"a state of N={N} grains needs positions and velocities of "
+                                 f"shape ({N},), got {x.shape} and {v.shape}")
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(v))):
+            raise ParameterError("a state must be finite")
+        gaps = np.diff(x)
+        if np.any(gaps < d) or x[-1] - x[0] > L - d:
+            raise ParameterError(f"a state's positions must increase by at least d={d!r} "
+                                 f"within one pipe length L={L!r}")
+        x -= L * math.floor(x[0] / L)
+        sim = cls(params, **options)
+        sim.x[:] = x
+        sim.v[:] = v
+        with np.errstate(over="ignore"):
+            sim.fs[K.F_P] = np.sum(v)
+            sim.fs[K.F_S2] = np.sum(v * v)
+        K.build_queue(sim.x, sim.v, sim.tc, sim.qt, sim.qk, sim.qo, N, L, params.g, d, 0.0)
+        return sim
+
+    @property
+    def state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (by label, in one frame, the lowest in ``[0, L)``) and velocities now:
+        what :meth:`from_state` takes."""
+        x, v = self._state_now()
+        return x - self._params.L * math.floor(x[0] / self._params.L), v
+
     def _set_engine_arrays(self) -> None:
         p = self._params
         self.pf = _layout.engine_floats(L=p.L, g=p.g, d=p.d, mu=p.mu, nu=p.nu, t_c=p.t_c_abs,
