@@ -23,7 +23,7 @@ def test_from_state_continues_like_the_state_it_was_given():
 def test_doubled_is_two_copies_end_to_end_slightly_perturbed():
     s = Simulation(Params(N=200, mu=0.3, nu=0.85, rho=100.0, seed=2)).run(300.0)
     d = doubled(s, perturbation=1e-6)
-    x, v = s.state
+    _, v = s.state
     x2, v2 = d.state
     assert d.params.N == 400 and d.params.L == 2 * s.params.L
     assert d.params.rho == s.params.rho and d.params.mu == 0.3
