@@ -60,7 +60,7 @@ def test_run_experiment_continues_a_warm_start_and_says_so():
                        density=True, waves=False)
     assert r.start == "doubled from N=200" and r.grains == 400
     assert r.fano > 0 and 0 < r.cold_ratio < 2 and r.windows_fano == 2
-    with pytest.raises(ParameterError, match="sim.params"):
+    with pytest.raises(ParameterError, match=r"sim\.params"):
         run_experiment(s.params, "auto", 100.0, sim=d)
 
 
