@@ -170,6 +170,41 @@ def _add_figure(sub) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
+def _add_atlas(sub) -> None:
+    p = sub.add_parser(
+        "atlas", help="beyond the paper: divergence cuts, the mu = nu transition, the "
+                      "regularisation study (ATLAS.md)",
+        description="Compute the asymptotic atlas: N_w, flow rate and thermalization along "
+                    "three cuts towards the edges of the plane (N doubled with warm starts "
+                    "until asymptotic), the Fano factor of the density field across "
+                    "mu = nu at several N, and how the results move with the "
+                    "regularisation of collapse. Writes figures (PNG, PDF, netCDF), "
+                    "DIR/atlas.json and DIR/ATLAS.md; prints its estimated cost first. "
+                    "Resumable: rerun the same command after an interruption.")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--quick", dest="mode", action="store_const", const="quick",
+                      help="reduced cuts, one transition cut at N = 1e3 and 1e4, the "
+                           "regularisation study at a few points (default; <= 20 minutes "
+                           "on 2 cores)")
+    mode.add_argument("--full", dest="mode", action="store_const", const="full",
+                      help="every cut point to N = 131072, four transition cuts at N up "
+                           "to 1e5, the regularisation study at six points (hours)")
+    p.set_defaults(mode="quick")
+    p.add_argument("--part", action="append", dest="parts", metavar="PART",
+                   choices=["cuts", "transition", "regularisation", "warm"],
+                   help="only these parts (repeatable; default all)")
+    ex = p.add_mutually_exclusive_group()
+    ex.add_argument("--workers", type=int, default=None,
+                    help="local processes (default: all cores)")
+    ex.add_argument("--dask-local", type=int, default=None, metavar="K",
+                    help="start a Dask LocalCluster with K workers")
+    ex.add_argument("--scheduler", default=None, metavar="ADDR",
+                    help="address of a running Dask scheduler, e.g. tcp://host:8786")
+    p.add_argument("--accept-old-points", action="store_true", help=_OLD_POINTS)
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
 def _add_animate(sub) -> None:
     p = sub.add_parser("animate", help="animated GIF/MP4 of grains falling in the pipe",
                        description="Thermalize, then animate the pipe and its trajectories.")
@@ -196,6 +231,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_sweep(sub)
     _add_reproduce(sub)
     _add_figure(sub)
+    _add_atlas(sub)
     _add_animate(sub)
     return parser
 
@@ -277,6 +313,32 @@ def _cmd_reproduce(args: argparse.Namespace, only=None) -> int:
     return 0
 
 
+def _cmd_atlas(args: argparse.Namespace) -> int:
+    from .atlas import MODES, PARTS, estimate_cost, run_atlas
+    from .executor import dask_client
+
+    for name in ("workers", "dask_local"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            _fail(f"--{name.replace('_', '-')} must be >= 1, got {value}")
+    workers = args.workers or args.dask_local or os.cpu_count() or 1
+    sys.stderr.write(estimate_cost(MODES[args.mode], workers) + "\n")
+    try:
+        with dask_client(args.scheduler, args.dask_local) as client:
+            written = run_atlas(args.out, args.mode, parts=tuple(args.parts or PARTS),
+                                workers=args.workers, client=client,
+                                progress=not args.quiet,
+                                log=lambda m: sys.stderr.write(f"grainpipe: {m}\n"),
+                                accept_old=args.accept_old_points)
+    except KeyboardInterrupt:
+        sys.stderr.write(f"grainpipe: interrupted; finished points are kept in "
+                         f"{args.out}/points/, rerun the same command to resume\n")
+        raise
+    for name, paths in written.items():
+        print(f"{name}: {', '.join(paths)}")
+    return 0
+
+
 def _cmd_figure(args: argparse.Namespace) -> int:
     return _cmd_reproduce(args, only=(args.name,))
 
@@ -318,7 +380,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     commands = {"run": _cmd_run, "bench": _cmd_bench, "recover": _cmd_recover,
                 "sweep": _cmd_sweep,
-                "reproduce": _cmd_reproduce, "figure": _cmd_figure, "animate": _cmd_animate}
+                "reproduce": _cmd_reproduce, "figure": _cmd_figure, "animate": _cmd_animate,
+                "atlas": _cmd_atlas}
     with warnings.catch_warnings(), interruptible():
         warnings.simplefilter("always", GrainpipeWarning)
         warnings.showwarning = _show_warning

@@ -35,8 +35,19 @@ def make_dir(path: str | os.PathLike, what: str) -> Path:
     return path
 
 
+#: arguments of a point that say where its files are, not what it computes: left out of its
+#: key and of the comparison with the stored point, so that a moved store still resumes
+LOCATION_KEYS = ("warm_from", "save_state")
+
+
+def _parameters(point: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in point.items() if k not in LOCATION_KEYS}
+
+
 def point_key(point: dict[str, Any]) -> str:
-    """A file-name-safe key determined by the point's parameters."""
+    """A file-name-safe key determined by the point's parameters (not its
+    :data:`LOCATION_KEYS`)."""
+    point = _parameters(point)
     text = json.dumps(point, sort_keys=True, default=float)
     digest = hashlib.sha1(text.encode()).hexdigest()[:16]
     head = "_".join(f"{k}{point[k]:g}" if isinstance(point[k], float) else f"{k}{point[k]}"
@@ -75,7 +86,8 @@ def load_result(store: Path, point: dict, *, accept_old: bool = True) -> dict | 
         return None
     try:
         entry = json.loads(path.read_text())
-        if entry.get("point") != json.loads(json.dumps(point, default=float)):
+        stored = _parameters(entry.get("point") or {})
+        if stored != json.loads(json.dumps(_parameters(point), default=float)):
             raise ValueError("stored point differs")
     except (ValueError, OSError):
         path.replace(path.with_suffix(".damaged"))

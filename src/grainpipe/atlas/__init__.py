@@ -1,0 +1,97 @@
+"""The asymptotic atlas: where the paper stopped (``grainpipe atlas``).
+
+Parts (each resumable, each saved as ``DIR/atlas_PART.nc`` with its figure):
+
+* ``cuts``: N_w, flow rate, wave velocity and size and thermalization time in the
+  asymptotic limit along three cuts (nu -> 1 at mu = 0.3, mu -> 0 at nu = 0.85 and at
+  nu = 0.5), N doubled with warm starts until asymptotic, power-law fits;
+* ``transition``: the Fano factor of the density field across mu = nu, refined around
+  where it crosses 1, at several N: where the flocculent regime begins, and whether the
+  change is sudden;
+* ``regularisation``: how flow rate, N_w and the coldness of the flow move with the TC
+  duration and rule, at a few points and on a coarse map;
+* ``warm``: warm against cold starts at three points.
+
+``DIR/atlas.json`` and ``DIR/ATLAS.md`` hold every result; docs/atlas.md the definitions.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from ..errors import ParameterError
+from ..store import make_dir
+from .run import (
+    MODES,
+    AtlasMode,
+    compute_cuts,
+    compute_regularisation,
+    compute_transition,
+    compute_warm_check,
+    estimate_cost,
+)
+
+__all__ = ["MODES", "PARTS", "AtlasMode", "estimate_cost", "run_atlas"]
+
+PARTS = ("cuts", "transition", "regularisation", "warm")
+
+
+def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
+              parts: tuple[str, ...] = PARTS, workers: int | None = None, client=None,
+              progress: bool = False, log=print, accept_old: bool = False) -> dict:
+    """Compute (or resume) the atlas into ``out``; returns the paths written by part.
+
+    Every measurement is kept in ``out/points/MODE/PART/`` as it finishes, and every
+    finished part as ``out/atlas_PART.json``: rerunning the same command resumes.
+    """
+    from . import output
+
+    m = MODES.get(mode) if isinstance(mode, str) else mode
+    if m is None:
+        raise ParameterError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
+    bad = set(parts) - set(PARTS)
+    if bad:
+        raise ParameterError(f"unknown atlas part(s) {', '.join(sorted(bad))}; allowed: "
+                             f"{', '.join(PARTS)}")
+    out = make_dir(out, "the output directory")
+    store = out / "points" / m.name
+    run = {"workers": workers, "client": client, "progress": progress,
+           "accept_old": accept_old}
+    builders = {
+        "cuts": lambda: compute_cuts(m, store / "cuts", **run),
+        "transition": lambda: compute_transition(m, store / "transition", **run),
+        "regularisation": lambda: compute_regularisation(m, store / "regularisation",
+                                                         **run),
+        "warm": lambda: compute_warm_check(m, store / "warm", store / "cuts", **run),
+    }
+    data: dict = {}
+    timings: dict[str, float] = {}
+    for part in parts:
+        t0 = time.perf_counter()
+        log(f"atlas: {part} ({m.name})")
+        data |= builders[part]()
+        timings[part] = time.perf_counter() - t0
+    written = {"figures": output.figures(data, out)}
+    import xarray as xr  # noqa: F401  (datasets below)
+
+    from .._version import __version__
+
+    nc = []
+    for name, ds in output.datasets(data).items():
+        ds.attrs.update({"grainpipe_version": __version__, "atlas_mode": m.name})
+        path = out / f"atlas_{name}.nc"
+        tmp = path.with_name(f".{path.name}.tmp")
+        ds.to_netcdf(tmp, engine="h5netcdf")
+        tmp.replace(path)
+        nc.append(str(path))
+    written["data"] = nc
+    data["mode"] = m.name
+    data["grainpipe_version"] = __version__
+    data["timings_s"] = timings
+    written["json"] = [str(output.write_atlas_json(data, out / "atlas.json"))]
+    written["report"] = [str(output.write_atlas_md(data, out / "ATLAS.md", m.name,
+                                                   timings))]
+    (out / "atlas_parts.json").write_text(json.dumps(sorted(parts)))
+    return written

@@ -1,0 +1,180 @@
+"""The atlas's judgements, as pure functions of measured points: when a point is
+asymptotic, the power-law fits of the divergences, where the flocculent regime begins on
+a transition cut and whether the change is sudden, and where the results depend on the
+regularisation of collapse.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+__all__ = ["Z_SAME", "asymptotic", "depends_on_regularisation", "fit_power_law",
+           "same_within_errors", "transition"]
+
+#: two measurements agree "within their errors" when they differ by at most this many
+#: combined standard errors
+Z_SAME = 2.0
+#: "N at least 10 N_w"
+WAVES_PER_SYSTEM = 10.0
+
+
+def same_within_errors(a: float, ea: float, b: float, eb: float, z: float = Z_SAME) -> bool:
+    """``|a - b| <= z sqrt(ea^2 + eb^2)`` (infinities agree with each other only; a NaN
+    error never agrees)."""
+    if math.isinf(a) or math.isinf(b):
+        return a == b
+    if not (math.isfinite(ea) and math.isfinite(eb)):
+        return False
+    return abs(a - b) <= z * math.hypot(ea, eb)
+
+
+def asymptotic(prev: dict | None, cur: dict) -> tuple[bool, str]:
+    """Whether ``cur`` (at ``N``) is the asymptotic value, given ``prev`` (at ``N / 2``):
+    both steady, ``N >= 10 N_w``, and N_w and the flow rate unchanged within their errors
+    between ``N / 2`` and ``N``. Returns the verdict and, if false, why."""
+    if prev is None:
+        return False, "no measurement at N / 2 yet"
+    if not (cur.get("steady") and prev.get("steady")):
+        return False, "not steady within the budget"
+    nw = cur.get("grains_per_wave", math.inf)
+    if math.isfinite(nw) and cur["grains"] < WAVES_PER_SYSTEM * nw:
+        return False, f"N = {cur['grains']} < 10 N_w = {10 * nw:.0f}"
+    if not same_within_errors(cur["grains_per_wave"], cur.get("grains_per_wave_err", math.nan),
+                              prev["grains_per_wave"],
+                              prev.get("grains_per_wave_err", math.nan)):
+        return False, "N_w changed between N / 2 and N"
+    if not same_within_errors(cur["flow_rate"], cur.get("flow_rate_err", math.nan),
+                              prev["flow_rate"], prev.get("flow_rate_err", math.nan)):
+        return False, "the flow rate changed between N / 2 and N"
+    return True, ""
+
+
+def _fit(lx, ly, w, weighted):
+    A_ = np.vstack([lx, np.ones_like(lx)]).T
+    cov = np.linalg.inv((A_.T * w) @ A_)
+    coef = cov @ (A_.T * w) @ ly
+    resid = ly - A_ @ coef
+    dof = max(lx.size - 2, 1)
+    chi2 = float(np.sum(w * resid ** 2)) / dof
+    if not weighted:  # the scatter is the error
+        cov = cov * chi2
+        chi2 = 1.0
+    return coef, cov, chi2
+
+
+def fit_power_law(x: Sequence[float], y: Sequence[float], yerr: Sequence[float] | None = None,
+                  law: str = "x^-a", chi2_max: float = 3.0) -> dict | None:
+    """Weighted least squares of ``log y = log A - a log x``, over the widest contiguous
+    range of points (in ``x``) that a power law describes.
+
+    A range is described when the fit's ``chi2 / dof <= chi2_max``; the widest such range
+    of at least 3 points is reported (``holds: True``), else the fit over all points with
+    ``holds: False`` (the data do not follow one power law). Returns ``{"law",
+    "exponent", "exponent_err", "prefactor", "range", "points", "chi2_dof", "holds"}``
+    (``exponent = a``; its error from the fit's covariance, scaled by ``sqrt(chi2 /
+    dof)`` when that exceeds 1), or None with fewer than 3 usable points.
+    """
+    x = np.asarray(x, float)
+    y = np.asarray(y, float)
+    ok = np.isfinite(x) & np.isfinite(y) & (x > 0) & (y > 0)
+    weighted = yerr is not None
+    if weighted:
+        e = np.asarray(yerr, float)
+        ok &= np.isfinite(e) & (e > 0)
+    if ok.sum() < 3:
+        return None
+    order = np.argsort(x[ok])
+    xs, ys = x[ok][order], y[ok][order]
+    ws = (ys / e[ok][order]) ** 2 if weighted else np.ones(xs.size)
+    lx, ly = np.log(xs), np.log(ys)
+    best = None
+    n = xs.size
+    for width in range(n, 2, -1):  # widest first
+        for i in range(n - width + 1):
+            sl = slice(i, i + width)
+            coef, cov, chi2 = _fit(lx[sl], ly[sl], ws[sl], weighted)
+            if chi2 <= chi2_max and (best is None or chi2 < best[2]):
+                best = (coef, cov, chi2, sl)
+        if best is not None:
+            break
+    holds = best is not None
+    if best is None:
+        coef, cov, chi2 = _fit(lx, ly, ws, weighted)
+        best = (coef, cov, chi2, slice(0, n))
+    coef, cov, chi2, sl = best
+    return {"law": law, "exponent": float(-coef[0]),
+            "exponent_err": math.sqrt(cov[0, 0] * max(chi2, 1.0)),
+            "prefactor": float(math.exp(coef[1])),
+            "range": [float(xs[sl][0]), float(xs[sl][-1])], "points": int(sl.stop - sl.start),
+            "chi2_dof": chi2, "holds": holds}
+
+
+def transition(nu: Sequence[float], fano: Sequence[float],
+               thresholds: Sequence[float] = (1.0, 2.0, 10.0)) -> dict:
+    """Where the flocculent regime begins on a cut of fixed ``mu``, from the Fano factor.
+
+    The order parameter's natural reference is 1, the value of independent uniformly
+    placed grains: the gas of this model is more regular than that (``F`` ~ 0.1-1), the
+    flocculent regime far less (clusters: ``F`` of the order of the grains per cluster).
+    ``nu_c`` is where ``log F`` crosses 0, interpolated linearly in ``nu`` across the
+    bracketing pair of neighbouring points (the first point above 1 scanning ``nu``
+    upwards, the one below it); ``nu_c_err`` is half that bracket. The crossings of the
+    other ``thresholds`` show how much the location moves with the choice of 1. The change
+    is ``"sudden"`` when ``log10 F`` rises by at least one decade across the bracket, the
+    finest step of the scan, else ``"continuous"``; ``jump_decades`` is that rise, and
+    ``rise_decades`` the whole rise along the cut, for comparison.
+    """
+    order = np.argsort(nu)
+    x = np.asarray(nu, float)[order]
+    f = np.asarray(fano, float)[order]
+    lf = np.log10(np.maximum(f, 1e-12))
+    out = {"order_parameter": "fano", "points": int(x.size)}
+    above = np.flatnonzero(f >= thresholds[0])
+    if above.size == 0 or above[0] == 0:
+        out.update(nu_c=math.nan, nu_c_err=math.nan, kind="undecided",
+                   reason="no crossing of F = 1 on the cut")
+        return out
+    i = int(above[0])
+    lo, hi = x[i - 1], x[i]
+    out["nu_c"] = float(lo + (hi - lo) * (0.0 - lf[i - 1]) / (lf[i] - lf[i - 1]))
+    out["nu_c_err"] = float(0.5 * (hi - lo))
+    out["bracket"] = [float(lo), float(hi)]
+    jump = float(lf[i] - lf[i - 1])
+    out["jump_decades"] = jump
+    out["rise_decades"] = float(lf.max() - lf.min())
+    out["kind"] = "sudden" if jump >= 1.0 else "continuous"
+    for t in thresholds[1:]:
+        j = np.flatnonzero(f >= t)
+        if j.size and j[0] > 0:
+            a, b = int(j[0]) - 1, int(j[0])
+            lt = math.log10(t)
+            out[f"nu_c_F{t:g}"] = float(x[a] + (x[b] - x[a]) * (lt - lf[a]) / (lf[b] - lf[a]))
+        else:
+            out[f"nu_c_F{t:g}"] = math.nan
+    return out
+
+
+def refine_between(nu: Sequence[float], fano: Sequence[float]) -> float | None:
+    """The next ``nu`` to measure to narrow the bracket of :func:`transition`: the
+    midpoint of the bracketing pair (None if there is none)."""
+    t = transition(nu, fano)
+    if not math.isfinite(t.get("nu_c", math.nan)):
+        return None
+    lo, hi = t["bracket"]
+    return round(0.5 * (lo + hi), 6)
+
+
+def depends_on_regularisation(values: Sequence[tuple[float, float]], rel: float = 0.05,
+                              z: float = 3.0) -> bool:
+    """Whether measurements ``(value, err)`` at different regularisations differ: some
+    pair by more than ``z`` combined errors and by more than ``rel`` relative."""
+    vals = [(v, e) for v, e in values if math.isfinite(v)]
+    for i, (a, ea) in enumerate(vals):
+        for b, eb in vals[i + 1:]:
+            err = math.hypot(ea, eb) if math.isfinite(ea) and math.isfinite(eb) else 0.0
+            if abs(a - b) > z * err and abs(a - b) > rel * max(abs(a), abs(b)):
+                return True
+    return False

@@ -1,0 +1,387 @@
+"""The atlas's outputs: its datasets (netCDF), figures (PNG + PDF) and ATLAS.md, drawn
+from the parts' data alone."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..figures import save, style
+from ..summary import encode_floats
+from . import analysis as A
+
+__all__ = ["datasets", "figures", "write_atlas_json", "write_atlas_md"]
+
+
+def _nan(x):
+    return math.nan if x is None else float(x)
+
+
+# ---------------------------------------------------------------------------- datasets
+def datasets(data: dict) -> dict:
+    """``xarray.Dataset`` per figure: cuts, transition, regularisation (points and map)."""
+    import xarray as xr
+
+    out = {}
+    if "cuts" in data:
+        rows = [(c["name"], p) for c in data["cuts"] for p in c["points"]]
+        keys = ("mu", "nu", "N", "grains_per_wave", "grains_per_wave_err", "flow_rate",
+                "flow_rate_err", "t_therm", "t_therm_final", "wave_velocity", "wave_size",
+                "collision_rate", "fano", "cold_ratio")
+        ds = xr.Dataset({k: ("point", [_nan(p.get(k)) for _, p in rows]) for k in keys})
+        ds["converged"] = ("point", [int(bool(p["converged"])) for _, p in rows])
+        ds["cut"] = ("point", [c for c, _ in rows])
+        ds.attrs["description"] = ("divergence cuts: asymptotic points (grains_per_wave a "
+                                   "lower bound where converged = 0)")
+        out["cuts"] = ds
+    if "transition_curves" in data:
+        rows = [(c["mu"], c["N"], i) for c in data["transition_curves"]
+                for i in range(len(c["nu"]))]
+        cur = {(c["mu"], c["N"]): c for c in data["transition_curves"]}
+        ds = xr.Dataset({k: ("point", [_nan(cur[(m, n)][k][i]) for m, n, i in rows])
+                         for k in ("nu", "fano", "fano_err", "n_waves", "cold_ratio",
+                                   "flow_rate")})
+        ds["mu"] = ("point", [m for m, _, _ in rows])
+        ds["N"] = ("point", [n for _, n, _ in rows])
+        ds["steady"] = ("point", [int(cur[(m, n)]["steady"][i]) for m, n, i in rows])
+        ds.attrs["description"] = "Fano factor of window counts (200 grains) across mu = nu"
+        out["transition"] = ds
+    if "regularisation" in data:
+        rows = data["regularisation"]
+        ds = xr.Dataset({k: ("run", [_nan(r.get(k)) for r in rows])
+                         for k in ("mu", "nu", "N", "t_c", "flow_rate", "flow_rate_err",
+                                   "collision_rate", "grains_per_wave", "cold_ratio",
+                                   "elastic_events", "events_total")})
+        ds["tc_rule"] = ("run", [r["tc_rule"] for r in rows])
+        ds["steady"] = ("run", [int(r["steady"]) for r in rows])
+        ds.attrs["description"] = "the regularisation study: results against t_c and rule"
+        out["regularisation"] = ds
+    if data.get("regularisation_map"):
+        rows = data["regularisation_map"]
+        ds = xr.Dataset({"mu": ("point", [r["mu"] for r in rows]),
+                         "nu": ("point", [r["nu"] for r in rows]),
+                         "depends": ("point", [int(r["depends"]) for r in rows])})
+        for j, t in enumerate(rows[0]["t_c"]):
+            for k in ("flow_rate", "grains_per_wave", "collision_rate", "cold_ratio"):
+                ds[f"{k}_tc{j}"] = ("point", [_nan(r[k][j]) for r in rows])
+                ds[f"{k}_tc{j}"].attrs["t_c"] = t
+        ds.attrs["description"] = "where the results depend on the regularisation"
+        out["regularisation_map"] = ds
+    return out
+
+
+# ---------------------------------------------------------------------------- figures
+def figures(data: dict, out: Path) -> list[str]:
+    """Draw every figure the data allows; returns the paths written (PNG and PDF)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    with style():
+        if "cuts" in data:
+            fig = _figure_cuts(data["cuts"], plt)
+            written += save(fig, out / "atlas_cuts")
+        if "transition_curves" in data:
+            fig = _figure_transition(data, plt)
+            written += save(fig, out / "atlas_transition")
+        if "regularisation" in data:
+            fig = _figure_regularisation(data, plt)
+            written += save(fig, out / "atlas_regularisation")
+    plt.close("all")
+    return written
+
+
+def _figure_cuts(cuts, plt):
+    fig, axes = plt.subplots(2, len(cuts), figsize=(2.6 * len(cuts), 4.6), squeeze=False)
+    for j, c in enumerate(cuts):
+        pts = c["points"]
+        x = np.array([(1 - p["nu"]) if c["name"] == "nu_to_1" else p["mu"] for p in pts])
+        nw = np.array([_nan(p["grains_per_wave"]) for p in pts])
+        enw = np.array([_nan(p["grains_per_wave_err"]) for p in pts])
+        q = np.array([_nan(p["flow_rate"]) for p in pts])
+        eq = np.array([_nan(p["flow_rate_err"]) for p in pts])
+        conv = np.array([bool(p["converged"]) for p in pts])
+        ax = axes[0, j]
+        ax.errorbar(x[conv], nw[conv], yerr=enw[conv], fmt="o", ms=4, color="C0",
+                    label="asymptotic")
+        if (~conv).any():
+            ax.plot(x[~conv], nw[~conv], "^", ms=5, mfc="none", color="C3",
+                    label="lower bound")
+        f = c.get("fit") or {}
+        if math.isfinite(f.get("exponent", math.nan)) and f.get("holds", True):
+            xs = np.geomspace(*f["range"], 20)
+            ax.plot(xs, f["prefactor"] * xs ** (-f["exponent"]), "k--", lw=0.8,
+                    label=f"$a = {f['exponent']:.2f} \\pm {f['exponent_err']:.2f}$")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        _plain_log_ticks(ax)
+        var = "1 - \\nu" if c["name"] == "nu_to_1" else "\\mu"
+        fixed = f"$\\mu = {c['mu']}$" if "mu" in c else f"$\\nu = {c['nu']}$"
+        ax.set_title(f"{c['name']}: {fixed}")
+        ax.set_ylabel("$N_w$")
+        ax.legend(fontsize=6)
+        ax = axes[1, j]
+        ax.errorbar(x, q, yerr=np.where(np.isfinite(eq), eq, 0), fmt="o", ms=4, color="C1")
+        ax.set_xscale("log")
+        _plain_log_ticks(ax, y=False)
+        ax.set_xlabel(f"${var}$")
+        ax.set_ylabel("flow rate")
+    fig.tight_layout()
+    return fig
+
+
+def _plain_log_ticks(ax, y: bool = True) -> None:
+    """Log axes labelled at their major ticks only, in plain numbers (the minor labels of
+    an axis spanning less than a decade overlap)."""
+    from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
+
+    axes = [ax.xaxis, ax.yaxis] if y else [ax.xaxis]
+    for axis in axes:
+        axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+        axis.set_major_formatter(ScalarFormatter())
+        axis.set_minor_formatter(NullFormatter())
+
+
+def _figure_transition(data, plt):
+    curves = data["transition_curves"]
+    mus = sorted({c["mu"] for c in curves})
+    fig, axes = plt.subplots(1, len(mus), figsize=(3.2 * len(mus), 2.8), squeeze=False)
+    decisions = {(t["mu"], t["N"]): t for t in data.get("transition", [])}
+    for j, mu in enumerate(mus):
+        ax = axes[0, j]
+        for k, c in enumerate(sorted((c for c in curves if c["mu"] == mu),
+                                     key=lambda c: c["N"])):
+            nu, f = np.array(c["nu"]), np.array(c["fano"], float)
+            st = np.array(c["steady"], bool)
+            ax.plot(nu, f, "-", color=f"C{k}", lw=0.8, label=f"N = {c['N']}")
+            ax.plot(nu[st], f[st], "o", ms=3, color=f"C{k}")
+            ax.plot(nu[~st], f[~st], "o", ms=3, mfc="none", color=f"C{k}")
+            t = decisions.get((mu, c["N"]), {})
+            if math.isfinite(t.get("nu_c", math.nan)):
+                ax.axvline(t["nu_c"], color=f"C{k}", lw=0.6, ls=":")
+        ax.axhline(1.0, color="0.5", lw=0.6)
+        ax.axvline(mu, color="k", lw=0.6, ls="--")
+        ax.set_yscale("log")
+        ax.set_xlabel(r"$\nu$")
+        ax.set_ylabel("Fano factor $F$")
+        ax.set_title(f"$\\mu = {mu}$ (dashed: $\\nu = \\mu$; open: not steady)")
+        ax.legend(fontsize=6)
+    fig.tight_layout()
+    return fig
+
+
+def _figure_regularisation(data, plt):
+    rows = data["regularisation"]
+    maps = data.get("regularisation_map") or []
+    fig, axes = plt.subplots(1, 2 if maps else 1, figsize=(7.0 if maps else 3.6, 2.9),
+                             squeeze=False)
+    ax = axes[0, 0]
+    pts = sorted({(r["mu"], r["nu"]) for r in rows})
+    for k, (mu, nu) in enumerate(pts):
+        el = sorted((r for r in rows if (r["mu"], r["nu"]) == (mu, nu)
+                     and r["tc_rule"] == "elastic"), key=lambda r: r["t_c"])
+        t = np.array([r["t_c"] for r in el])
+        q = np.array([r["flow_rate"] for r in el], float)
+        ax.plot(t, q, "o-", ms=3, color=f"C{k}", label=f"({mu}, {nu})")
+        for r in rows:
+            if (r["mu"], r["nu"]) == (mu, nu) and r["tc_rule"] == "mu":
+                ax.plot([r["t_c"]], [r["flow_rate"]], "s", mfc="none", color=f"C{k}")
+    ax.set_xscale("log")
+    ax.set_xlabel("$t_c$ (natural time units)")
+    ax.set_ylabel("flow rate")
+    ax.set_title("squares: TC rule keeping $\\nu$")
+    ax.legend(fontsize=6)
+    if maps:
+        ax = axes[0, 1]
+        mu = np.array([r["mu"] for r in maps])
+        nu = np.array([r["nu"] for r in maps])
+        rel = np.array([abs(r["flow_rate"][-1] - r["flow_rate"][0])
+                        / max(abs(r["flow_rate"][0]), 1e-300) for r in maps])
+        dep = np.array([r["depends"] for r in maps])
+        sc = ax.scatter(mu, nu, c=np.log10(np.maximum(rel, 1e-4)), cmap="viridis",
+                        s=60, vmin=-4, vmax=0)
+        ax.scatter(mu[dep], nu[dep], s=140, facecolors="none", edgecolors="r", lw=1)
+        ax.plot([0, 1], [0, 1], "k--", lw=0.6)
+        fig.colorbar(sc, ax=ax, label="log10 |relative change of the flow rate|")
+        ts = maps[0]["t_c"]
+        ax.set_title(f"$t_c$ {ts[0]:g} vs {ts[-1]:g} (red: depends)")
+        ax.set_xlabel(r"$\mu$")
+        ax.set_ylabel(r"$\nu$")
+    fig.tight_layout()
+    return fig
+
+
+# ---------------------------------------------------------------------------- json, md
+def write_atlas_json(data: dict, path: Path) -> Path:
+    """``atlas.json``: strict JSON (inf as "inf", NaN as null) of everything computed."""
+    def clean(o):
+        if isinstance(o, dict):
+            return {k: clean(v) for k, v in encode_floats(o).items()}
+        if isinstance(o, list | tuple):
+            return [clean(v) for v in o]
+        if isinstance(o, float) and not math.isfinite(o):
+            return encode_floats({"x": o})["x"]
+        if isinstance(o, np.floating | np.integer):
+            return clean(o.item())
+        return o
+    path.write_text(json.dumps(clean(data), indent=1, allow_nan=False))
+    return path
+
+
+def _f(x, e=None, d=3):
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "n/a"
+    if isinstance(x, float) and math.isinf(x):
+        return "inf"
+    s = f"{x:.{d}g}"
+    return s if e is None or not math.isfinite(e) else f"{s} ± {e:.2g}"
+
+
+def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
+    """``ATLAS.md``: each finding in plain words with its numbers, and what is open."""
+    L = [f"# grainpipe atlas ({mode} mode)", "",
+         "Every point: the paper's model with rho = 100, g = 0.01, the paper's uniform "
+         "[0, 1] start (or a warm start from it), TC model t_c = 1e-9 natural time units "
+         "unless stated, thermalization detected and every window tested for drift "
+         "(docs/measurement.md). Definitions and the convergence rule: docs/atlas.md.", ""]
+    if "cuts" in data:
+        L += ["## Divergence cuts", "",
+              "Asymptotic = steady, N >= 10 N_w, and N_w and the flow rate unchanged within "
+              f"{A.Z_SAME:g} combined errors between N/2 and N; otherwise N_w is a lower "
+              "bound.", ""]
+        for c in data["cuts"]:
+            fixed = f"mu = {c['mu']}" if "mu" in c else f"nu = {c['nu']}"
+            L += [f"### {c['name']} ({fixed})", "",
+                  "| mu | nu | N | asymptotic | N_w | flow rate | t_therm (cold, N0) | why not |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+            for p in c["points"]:
+                nw = _f(p["grains_per_wave"], p["grains_per_wave_err"])
+                L.append(f"| {p['mu']} | {p['nu']} | {p['N']} | "
+                         f"{'yes' if p['converged'] else 'no'} | "
+                         f"{nw if p['converged'] else '>= ' + _f(p['grains_per_wave'])} | "
+                         f"{_f(p['flow_rate'], p['flow_rate_err'])} | {_f(p['t_therm'])} | "
+                         f"{p.get('reason') or ''} |")
+            f = c["fit"]
+            n_conv = sum(p["converged"] for p in c["points"])
+            if math.isfinite(f.get("exponent", math.nan)) and f.get("holds", True):
+                L += ["", f"{f['law']}: a = {f['exponent']:.2f} ± {f['exponent_err']:.2f} "
+                      f"over [{f['range'][0]:.3g}, {f['range'][1]:.3g}] ({f['points']} of "
+                      f"the {n_conv} asymptotic points; chi2/dof {f['chi2_dof']:.2g})."]
+            elif math.isfinite(f.get("exponent", math.nan)):
+                L += ["", f"{f['law']}: no power law describes the {n_conv} asymptotic "
+                      f"points (best over all: a = {f['exponent']:.2f}, chi2/dof "
+                      f"{f['chi2_dof']:.2g}): N_w is not monotonic along this cut."]
+            else:
+                L += ["", f"{f['law']}: no fit ({n_conv} asymptotic points of "
+                      f"{len(c['points'])}; at least 3 are needed)."]
+            ft = c.get("fit_t_therm")
+            if ft:
+                L += [f"{ft['law']} (the end of the cold start's transient at N0, all "
+                      f"points): a = {ft['exponent']:.2f} ± {ft['exponent_err']:.2f} over "
+                      f"[{ft['range'][0]:.3g}, {ft['range'][1]:.3g}]"
+                      + ("." if ft.get("holds", True) else
+                         f", which does not describe the data (chi2/dof "
+                         f"{ft['chi2_dof']:.2g}).")]
+            L.append("")
+        total = sum(len(c["points"]) for c in data["cuts"])
+        conv = sum(p["converged"] for c in data["cuts"] for p in c["points"])
+        L += [f"**The paper's conjecture** (an asymptotic regime everywhere in the open "
+              f"square): reached at {conv} of {total} cut points in this mode"
+              + ("." if conv == total else "; at the others N_w is only bounded from "
+                 "below within this mode's N_max, so the conjecture is neither confirmed "
+                 "nor refuted there."), ""]
+    if "transition" in data:
+        L += ["## The transition at mu = nu", "",
+              "Order parameter: the Fano factor F of grain counts in windows of 200 grains "
+              "tiling the pipe (1 for independent uniform grains; no wave detector). nu_c: "
+              "where F crosses 1 (interpolated in log F between the bracketing points, "
+              "error half the bracket); sudden: log10 F rises by at least one decade "
+              "across the final bracket.", "",
+              "| mu | N | nu_c | kind | jump (decades) | nu_c for F = 2, 10 | steady points |",
+              "| --- | --- | --- | --- | --- | --- | --- |"]
+        for t in data["transition"]:
+            L.append(f"| {t['mu']} | {t['N']} | {_f(t.get('nu_c'), t.get('nu_c_err'), 4)} | "
+                     f"{t['kind']} | {_f(t.get('jump_decades'))} | "
+                     f"{_f(t.get('nu_c_F2'), None, 4)}, {_f(t.get('nu_c_F10'), None, 4)} | "
+                     f"{t['steady_fraction']:.0%} |")
+        L.append("")
+    if "regularisation" in data:
+        L += ["## Dependence on the regularisation of collapse", "",
+              "| mu | nu | N | t_c | rule | flow rate | N_w | collisions / grain / time | "
+              "cold ratio | regularised share | steady |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for r in data["regularisation"]:
+            share = r["elastic_events"] / r["events_total"] if r["events_total"] else 0.0
+            L.append(f"| {r['mu']} | {r['nu']} | {r['N']} | {r['t_c']:g} | {r['tc_rule']} | "
+                     f"{_f(r['flow_rate'], r['flow_rate_err'])} | "
+                     f"{_f(r['grains_per_wave'])} | {_f(r['collision_rate'])} | "
+                     f"{_f(r['cold_ratio'])} | {share:.1e} | "
+                     f"{'yes' if r['steady'] else 'no'} |")
+        maps = data.get("regularisation_map") or []
+        if maps:
+            dep = [(r["mu"], r["nu"]) for r in maps if r["depends"]]
+            ts = maps[0]["t_c"]
+            L += ["", f"Map (N = {maps[0]['N']}, t_c = {ts[0]:g} against {ts[-1]:g}): the "
+                  f"flow rate or N_w depends on the regularisation (more than 3 combined "
+                  f"errors and 5 %) at {len(dep)} of {len(maps)} points"
+                  + (": " + ", ".join(f"({m}, {n})" for m, n in dep) if dep else "") + "."]
+            L += _claims_without_regularisation(maps)
+        L.append("")
+    if "warm_starts" in data:
+        L += ["## Warm starts", "",
+              "The second doubling of a cut point, started from two copies of the steady "
+              "state at N0, against a cold start from the paper's start at the same N.", "",
+              "| cut | mu | nu | N | flow rate warm / cold | N_w warm / cold | same | "
+              "t_therm warm / cold |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for w in data["warm_starts"]:
+            a, b = w["warm"], w["cold"]
+            same = w["same_flow_rate"] and w["same_grains_per_wave"]
+            L.append(f"| {w['cut']} | {w['mu']} | {w['nu']} | {w['N']} | "
+                     f"{_f(a['flow_rate'], a['flow_rate_err'])} / "
+                     f"{_f(b['flow_rate'], b['flow_rate_err'])} | "
+                     f"{_f(a['grains_per_wave'], a['grains_per_wave_err'])} / "
+                     f"{_f(b['grains_per_wave'], b['grains_per_wave_err'])} | "
+                     f"{'yes' if same else 'no'} | {_f(a['t_therm'])} / {_f(b['t_therm'])} |")
+        L.append("")
+    L += ["## Still open", "",
+          "* The response of the slow corner to a small continuous friction (linear air "
+          "drag) waits for the drag law (the physics issue).",
+          "* Where a point is a lower bound, larger N (the full mode, or a cluster) decides.",
+          "", "Wall time per part (s): " + ", ".join(f"{k} {v:.0f}"
+                                                    for k, v in timings.items()), ""]
+    path.write_text("\n".join(L))
+    return path
+
+
+def _claims_without_regularisation(maps) -> list[str]:
+    """The paper's claims evaluated on the map's points that do not depend on the
+    regularisation, at the smallest t_c."""
+    from ..report import correlation_interval
+
+    lines = []
+    keep = [r for r in maps if not r["depends"] and r["nu"] > r["mu"]
+            and math.isfinite(r["grains_per_wave"][0]) and r["steady"][0]]
+    if len(keep) >= 4:
+        lw = [math.log10(r["grains_per_wave"][0]) for r in keep]
+        q = [r["flow_rate"][0] for r in keep]
+        rr, lo, hi, n = correlation_interval(lw, q)
+        lines.append(f"\"Flow rate highest where waves are large\", on the {n} flocculent "
+                     f"points that do not depend on the regularisation: correlation of "
+                     f"log10 N_w and the flow rate {rr:.2f} (95 % interval {lo:.2f} to "
+                     f"{hi:.2f}).")
+    by = {(r["mu"], r["nu"]): r for r in maps}
+    if (0.3, 0.5) in by and (0.3, 0.7) in by:
+        a, b = by[(0.3, 0.5)], by[(0.3, 0.7)]
+        ratios = [qa / qb for qa, qb in zip(a["flow_rate"], b["flow_rate"], strict=True)]
+        flag = "depend" if a["depends"] or b["depends"] else "do not depend"
+        lines.append(f"The conclusion's ratio (flow at (0.3, 0.5) over (0.3, 0.7)) at "
+                     f"N = {a['N']}: " + ", ".join(
+                         f"{r:.2f} (t_c {t:g})" for r, t in zip(ratios, a["t_c"],
+                                                                  strict=True))
+                     + f"; both points {flag} on the regularisation.")
+    return lines

@@ -1,0 +1,113 @@
+"""The atlas's point function: one steady-state measurement with the density field and
+the coldness of the flow, cold or warm started, its final state kept for the next
+doubling of N. Module level and with JSON arguments, so that process pools and Dask run it
+and the point store keys it.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from ..schema import by_key
+
+__all__ = ["atlas_point", "state_path"]
+
+#: the result keys an atlas point keeps (besides the warm-start bookkeeping)
+KEEP = ("mu", "nu", "grains", "t_c", "tc_rule", "seed", "t_therm", "t_steady", "steady",
+        "t_run", "windows", "events", "events_total", "elastic_events", "flow_rate",
+        "flow_rate_err", "collision_rate", "collision_rate_err", "n_waves", "n_waves_err",
+        "grains_per_wave", "grains_per_wave_err", "wave_velocity", "wave_size",
+        "wave_fraction", "regime", "flow_rate_drift", "flow_rate_drift_err",
+        "n_waves_drift", "n_waves_drift_err", "drift_z", "fano", "fano_err",
+        "structure_low_k", "windows_fano", "neighbour_speed", "velocity_spread",
+        "cold_ratio", "start", "wall_s", "errors_reliable")
+
+
+def state_path(store: str | os.PathLike, key: str) -> Path:
+    """Where the final state of the point with store key ``key`` is kept."""
+    return Path(store) / "states" / f"{key}.npz"
+
+
+def _save_state(path: Path, sim) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    x, v = sim.state
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, x=x, v=v, N=sim.params.N, L=sim.params.L)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def atlas_point(mu: float, nu: float, N: int, rho: float = by_key("density").default_for(
+                "sweep"), g: float = by_key("gravity").default, seed: int = 1,
+                t_run: float = 1000.0, t_c: float = by_key("t_c").default,
+                tc_rule: str = "elastic", t_therm_max: float | None = None,
+                target_rel_err: float | None = None, waves: bool = True,
+                density: bool = True, warm: bool = False, warm_from: str | None = None,
+                save_state: str | None = None) -> dict:
+    """One measurement of the atlas.
+
+    Parameters
+    ----------
+    mu, nu, N, rho, g, seed, t_c, tc_rule
+        The model (:class:`grainpipe.params.Params`; the paper's start when cold).
+    t_run, t_therm_max, target_rel_err
+        As :func:`grainpipe.experiment.run_experiment` (drift-tested windows, early
+        stopping by the error bar).
+    waves, density
+        Track density waves; measure the density field and the coldness of the flow.
+    warm : bool
+        Start from two copies end to end (:func:`grainpipe.warm.doubled`) of the state at
+        ``N / 2`` grains kept in ``warm_from`` (:func:`state_path`); a missing file gives a
+        cold start, recorded in ``start``. A parameter of the point (part of its store
+        key: warm and cold starts can end in different states); ``warm_from`` only says
+        where the file is.
+    save_state : path, optional
+        Keep the final state here, for the next doubling.
+
+    Returns
+    -------
+    dict
+        The kept result keys (``KEEP``) of the run.
+    """
+    from ..experiment import run_experiment
+    from ..params import Params
+    from ..simulation import Simulation
+    from ..warm import doubled
+
+    params = Params(N=N, mu=mu, nu=nu, rho=rho, g=g, seed=seed, t_c=t_c, tc_rule=tc_rule)
+    sim, start = None, "cold"
+    if warm and warm_from is not None:
+        path = Path(warm_from)
+        if path.exists():
+            with np.load(path) as z:
+                if int(z["N"]) * 2 == N and math.isclose(float(z["L"]) * 2, params.L):
+                    half = Simulation.from_state(params.replace(N=N // 2), z["x"], z["v"])
+                    sim = doubled(half, seed=seed)
+                    start = f"warm: two copies of the steady state at N = {N // 2}"
+        if sim is None:
+            start = "cold (no state to start from)"
+        else:  # the doubled state under exactly these parameters
+            sim = Simulation.from_state(params, *sim.state)
+    if sim is None:
+        sim = Simulation(params)
+    r = run_experiment(params, "auto", t_run, waves=waves, density=density, sim=sim,
+                       t_therm_max=t_therm_max, target_rel_err=target_rel_err, start=start)
+    if save_state is not None:
+        _save_state(Path(save_state), sim)
+    d = r.to_dict()
+    out = {k: d[k] for k in KEEP if d.get(k) is not None}
+    # the end of the transient: MSER's cut when the first window passed, else the start of
+    # the first window that passed (an upper bound, at the resolution of the windows)
+    steady_at = d["t_steady"] if d["windows"] == 1 and d["t_steady"] is not None \
+        else d["t_therm"]
+    out["t_transient"] = steady_at
+    return out

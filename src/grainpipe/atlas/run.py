@@ -1,0 +1,414 @@
+"""Computing the atlas: its modes, the parts and their resumable point batches.
+
+Every measurement goes through :func:`grainpipe.executor.run_points` into a point store
+under ``DIR/points/MODE/PART/``, so an interrupted atlas resumes with the same command and
+loses at most the points in flight; the final states kept for warm starts are beside them
+(``states/``). Each part's data is also saved as ``DIR/atlas_PART.nc``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..executor import run_points
+from ..store import make_dir, point_key, point_seed
+from . import analysis as A
+from .points import atlas_point, state_path
+
+__all__ = ["MODES", "AtlasMode", "compute_cuts", "compute_regularisation",
+           "compute_transition", "compute_warm_check", "estimate_cost", "run_asymptotic"]
+
+CUT_AXES = {"nu_to_1": ("mu", "nu"), "mu_to_0": ("nu", "mu"), "mu_to_0_slow": ("nu", "mu")}
+
+
+@dataclass(frozen=True)
+class AtlasMode:
+    """Sizes of one atlas mode (``quick``: minutes; ``full``: hours, resumable)."""
+
+    name: str
+    #: cut name -> (the fixed coefficient's value, the values along the cut)
+    cuts: dict = field(default_factory=dict)
+    N0: int = 500
+    N_max: int = 8000
+    t_run: float = 1000.0
+    t_therm_max: float = 1e5
+    #: cuts whose doublings start warm (two copies of the previous steady state); the
+    #: others start every N from the paper's start (in the slow corner a doubled state
+    #: keeps its wave spacing for longer than any budget: docs/atlas.md)
+    warm_cuts: tuple[str, ...] = ("nu_to_1",)
+    target_rel_err: float | None = None
+    transition_mus: tuple[float, ...] = (0.5,)
+    transition_half: float = 0.15
+    transition_step: float = 0.05
+    transition_N: tuple[int, ...] = (1000, 10000)
+    transition_refine: int = 3
+    transition_t_run: float = 1000.0
+    transition_t_therm_max: float = 5e4
+    regularisation_points: tuple[tuple[float, float], ...] = ((0.2, 0.4), (0.3, 0.85))
+    regularisation_N: int = 2000
+    regularisation_t_c: tuple[float, ...] = (1e-10, 1e-8, 1e-6)
+    regularisation_t_run: float = 1000.0
+    map_grid: tuple[float, ...] = (0.1, 0.3, 0.5, 0.7, 0.9)
+    map_N: int = 500
+    map_t_c: tuple[float, ...] = (1e-10, 1e-6)
+    warm_check: tuple[tuple[str, float], ...] = (("nu_to_1", 0.95), ("mu_to_0", 0.15),
+                                                 ("mu_to_0_slow", 0.2))
+    seed: int = 1
+
+
+MODES = {
+    "quick": AtlasMode(
+        "quick",
+        cuts={"nu_to_1": (0.3, (0.85, 0.9, 0.95, 0.99)),
+              "mu_to_0": (0.85, (0.3, 0.15, 0.07, 0.03)),
+              "mu_to_0_slow": (0.5, (0.45, 0.3, 0.2, 0.1))}),
+    "full": AtlasMode(
+        "full",
+        cuts={"nu_to_1": (0.3, (0.85, 0.9, 0.93, 0.95, 0.97, 0.98, 0.99)),
+              "mu_to_0": (0.85, (0.3, 0.2, 0.15, 0.1, 0.07, 0.05, 0.03)),
+              "mu_to_0_slow": (0.5, (0.45, 0.4, 0.3, 0.25, 0.2, 0.15, 0.1, 0.05))},
+        N0=1000, N_max=1 << 17, t_run=2000.0, t_therm_max=2e5, target_rel_err=0.03,
+        transition_mus=(0.15, 0.3, 0.5, 0.7), transition_step=0.025,
+        transition_N=(1000, 10000, 100000), transition_refine=4,
+        transition_t_run=2000.0, transition_t_therm_max=1e5,
+        regularisation_points=((0.2, 0.4), (0.3, 0.85), (0.1, 0.6), (0.15, 0.65),
+                               (0.3, 0.5), (0.3, 0.7)),
+        regularisation_N=4000, regularisation_t_c=(1e-11, 1e-10, 1e-9, 1e-8, 1e-7, 1e-6),
+        regularisation_t_run=2000.0,
+        map_grid=tuple(np.round(np.arange(0.1, 0.91, 0.1), 2)), map_N=1000),
+}
+
+
+def _sites(mode: AtlasMode) -> list[tuple[str, float, float]]:
+    out = []
+    for cut, (fixed, values) in mode.cuts.items():
+        fixed_name, _ = CUT_AXES[cut]
+        for v in values:
+            mu, nu = (fixed, v) if fixed_name == "mu" else (v, fixed)
+            out.append((cut, float(mu), float(nu)))
+    return out
+
+
+# ---------------------------------------------------------------------------- asymptotic
+def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_max: int,
+                   t_run: float, t_therm_max: float | None, target_rel_err: float | None,
+                   seed: int = 1, workers=None, client=None, progress=False, desc="levels",
+                   accept_old=False, extra: dict | None = None,
+                   warm: bool | set = True) -> dict:
+    """The asymptotic limit at each ``(mu, nu)`` site: N doubles from ``N0`` at fixed
+    density, each doubling warm-started from two copies of the previous steady state
+    (sites in ``warm``, or all if it is True; the others start from the paper's start),
+    until the point is asymptotic (:func:`grainpipe.atlas.analysis.asymptotic`) or the
+    next N would exceed ``N_max``.
+
+    All sites of one doubling run as one batch of points (in parallel, resumable).
+
+    Returns
+    -------
+    dict
+        ``(mu, nu) -> {"levels": [result, ...], "converged": bool, "reason": str}``.
+    """
+    store = make_dir(store, "the atlas point store")
+    sites = list(dict.fromkeys(sites))
+    levels: dict[tuple[float, float], list[dict]] = {s: [] for s in sites}
+    verdict: dict[tuple[float, float], tuple[bool, str]] = {}
+    active = list(sites)
+    k = 0
+    common = {"t_run": t_run, "t_therm_max": t_therm_max, "target_rel_err": target_rel_err,
+              **(extra or {})}
+    while active:
+        N = N0 * 2 ** k
+        points = []
+        for mu, nu in active:
+            starts_warm = k > 0 and (warm is True or (mu, nu) in warm)
+            pt = {"mu": mu, "nu": nu, "N": N, "seed": point_seed(seed, mu, nu), **common,
+                  **({"warm": True} if starts_warm else {})}
+            pt["save_state"] = str(state_path(store, point_key(pt)))
+            if starts_warm:
+                prev = {"mu": mu, "nu": nu, "N": N // 2, "seed": pt["seed"], **common,
+                        **({"warm": True} if k > 1 else {})}
+                pt["warm_from"] = str(state_path(store, point_key(prev)))
+            points.append(pt)
+        entries = run_points(atlas_point, points, store, workers=workers, client=client,
+                             progress=progress, desc=f"{desc} N={N}", accept_old=accept_old,
+                             cost=lambda p: p["nu"] / max(p["mu"], 0.05))
+        still = []
+        for (mu, nu), e in zip(active, entries, strict=True):
+            if not e.get("ok"):
+                verdict[(mu, nu)] = (False, f"failed at N = {N}: {e.get('error')}")
+                continue
+            r = e["result"]
+            levels[(mu, nu)].append(r)
+            prev = levels[(mu, nu)][-2] if len(levels[(mu, nu)]) > 1 else None
+            ok, why = A.asymptotic(prev, r)
+            if ok:
+                verdict[(mu, nu)] = (True, "")
+            elif 2 * N > N_max:
+                verdict[(mu, nu)] = (False, f"N_max = {N_max} reached: {why}")
+            else:
+                still.append((mu, nu))
+        active = still
+        k += 1
+    return {s: {"levels": levels[s], "converged": verdict[s][0], "reason": verdict[s][1]}
+            for s in sites}
+
+
+def _json_point(mu: float, nu: float, site: dict) -> dict:
+    """An atlas.json point: the last level, a lower bound on N_w where not converged."""
+    lv = site["levels"]
+    if not lv:
+        return {"mu": mu, "nu": nu, "N": None, "converged": False,
+                "grains_per_wave": math.nan, "grains_per_wave_err": math.nan,
+                "flow_rate": math.nan, "flow_rate_err": math.nan, "t_therm": math.nan,
+                "reason": site["reason"]}
+    last = lv[-1]
+    return {
+        "mu": mu, "nu": nu, "N": last["grains"], "converged": site["converged"],
+        "grains_per_wave": last.get("grains_per_wave", math.nan),
+        "grains_per_wave_err": last.get("grains_per_wave_err", math.nan),
+        "flow_rate": last.get("flow_rate", math.nan),
+        "flow_rate_err": last.get("flow_rate_err", math.nan),
+        # the end of the cold start's transient (N0, from the paper's start)
+        "t_therm": lv[0].get("t_transient", lv[0].get("t_therm", math.nan)),
+        "t_therm_final": last.get("t_therm", math.nan),
+        "wave_velocity": last.get("wave_velocity", math.nan),
+        "wave_size": last.get("wave_size", math.nan),
+        "collision_rate": last.get("collision_rate", math.nan),
+        "fano": last.get("fano", math.nan), "cold_ratio": last.get("cold_ratio", math.nan),
+        "steady": bool(last.get("steady")), "reason": site["reason"],
+        "levels": [{"N": r["grains"], "grains_per_wave": r.get("grains_per_wave"),
+                    "flow_rate": r.get("flow_rate"), "steady": bool(r.get("steady")),
+                    "t_therm": r.get("t_therm"), "start": r.get("start"),
+                    "wall_s": r.get("wall_s")} for r in lv],
+    }
+
+
+def compute_cuts(mode: AtlasMode, store: Path, **run) -> dict:
+    """The three divergence cuts: asymptotic points and power-law fits of N_w and of the
+    cold start's thermalization time."""
+    sites = _sites(mode)
+    unique = list(dict.fromkeys((mu, nu) for _, mu, nu in sites))  # cuts share points
+    warm = {(mu, nu) for c, mu, nu in sites if c in mode.warm_cuts}
+    res = run_asymptotic(unique, store, warm=warm, N0=mode.N0,
+                         N_max=mode.N_max, t_run=mode.t_run, t_therm_max=mode.t_therm_max,
+                         target_rel_err=mode.target_rel_err, seed=mode.seed, desc="cuts",
+                         **run)
+    cuts = []
+    for cut, (fixed, _values) in mode.cuts.items():
+        fixed_name, _var = CUT_AXES[cut]
+        pts = [_json_point(mu, nu, res[(mu, nu)]) for c, mu, nu in sites if c == cut]
+        x = [(1.0 - p["nu"]) if cut == "nu_to_1" else p["mu"] for p in pts]
+        law = "(1 - nu)^-a" if cut == "nu_to_1" else "mu^-a"
+        conv = [p["converged"] for p in pts]
+        fit = A.fit_power_law([xi for xi, c in zip(x, conv, strict=True) if c],
+                              [p["grains_per_wave"] for p, c in zip(pts, conv, strict=True)
+                               if c],
+                              [p["grains_per_wave_err"] for p, c in
+                               zip(pts, conv, strict=True) if c], law=f"N_w ~ {law}")
+        fit_t = A.fit_power_law(x, [p["t_therm"] for p in pts], None,
+                                law=f"t_therm ~ {law}")
+        cuts.append({"name": cut, fixed_name: fixed, "points": pts,
+                     "fit": fit or {"law": f"N_w ~ {law}", "exponent": math.nan,
+                                    "exponent_err": math.nan, "range": [],
+                                    "reason": "fewer than 3 converged points"},
+                     "fit_t_therm": fit_t})
+    return {"cuts": cuts}
+
+
+# ---------------------------------------------------------------------------- transition
+def compute_transition(mode: AtlasMode, store: Path, **run) -> dict:
+    """Fano factor along cuts across the diagonal, refined around the crossing of F = 1
+    by bisection, at every N of the mode; the decision of
+    :func:`grainpipe.atlas.analysis.transition` per cut and N."""
+    store = make_dir(store, "the atlas point store")
+    data: dict[tuple[float, int], dict[float, dict]] = {}
+    common = {"t_run": mode.transition_t_run, "t_therm_max": mode.transition_t_therm_max}
+
+    def batch(pairs):
+        points = [{"mu": mu, "nu": nu, "N": N, "seed": point_seed(mode.seed, mu, nu, N),
+                   "waves": N <= 10_000, **common} for mu, nu, N in pairs]
+        entries = run_points(atlas_point, points, store, desc="transition",
+                             cost=lambda p: p["N"], **run)
+        for (mu, nu, N), e in zip(pairs, entries, strict=True):
+            if e.get("ok"):
+                data.setdefault((mu, N), {})[nu] = e["result"]
+
+    coarse = []
+    for mu in mode.transition_mus:
+        n = round(2 * mode.transition_half / mode.transition_step)
+        nus = [round(mu - mode.transition_half + i * mode.transition_step, 6)
+               for i in range(n + 1)]
+        coarse += [(mu, nu, N) for N in mode.transition_N for nu in nus if 0 <= nu <= 1]
+    batch(coarse)
+    for _ in range(mode.transition_refine):
+        more = []
+        for (mu, N), pts in data.items():
+            nus = sorted(pts)
+            nxt = A.refine_between(nus, [pts[v]["fano"] for v in nus])
+            if nxt is not None and nxt not in pts:
+                more.append((mu, nxt, N))
+        if not more:
+            break
+        batch(more)
+    entries, curves = [], []
+    for (mu, N), pts in sorted(data.items()):
+        nus = sorted(pts)
+        t = A.transition(nus, [pts[v]["fano"] for v in nus])
+        entries.append({"mu": mu, "N": N, **t,
+                        "steady_fraction": float(np.mean([bool(pts[v].get("steady"))
+                                                          for v in nus]))})
+        curves.append({"mu": mu, "N": N, "nu": nus,
+                       "fano": [pts[v]["fano"] for v in nus],
+                       "fano_err": [pts[v].get("fano_err", math.nan) for v in nus],
+                       "steady": [bool(pts[v].get("steady")) for v in nus],
+                       "n_waves": [pts[v].get("n_waves", math.nan) for v in nus],
+                       "cold_ratio": [pts[v].get("cold_ratio", math.nan) for v in nus],
+                       "flow_rate": [pts[v].get("flow_rate", math.nan) for v in nus]})
+    return {"transition": entries, "transition_curves": curves}
+
+
+# ---------------------------------------------------------------------------- regularisation
+def compute_regularisation(mode: AtlasMode, store: Path, **run) -> dict:
+    """Flow rate, N_w, collision rate and coldness against the TC duration (and the rule
+    that keeps the wall's nu) at a few points, and a coarse map of where the flow rate
+    depends on it."""
+    store = make_dir(store, "the atlas point store")
+    specs = []  # (part, mu, nu, N, t_c, rule): the study's points, then the map's
+    for mu, nu in mode.regularisation_points:
+        for t_c in mode.regularisation_t_c:
+            specs.append(("point", mu, nu, mode.regularisation_N, t_c, "elastic"))
+        specs.append(("point", mu, nu, mode.regularisation_N, mode.regularisation_t_c[-1],
+                      "mu"))
+    for mu in mode.map_grid:
+        for nu in mode.map_grid:
+            for t_c in mode.map_t_c:
+                specs.append(("map", mu, nu, mode.map_N, t_c, "elastic"))
+    points = [{"mu": mu, "nu": nu, "N": N, "seed": point_seed(mode.seed, mu, nu, N),
+               "t_c": t_c, "tc_rule": rule, "t_run": mode.regularisation_t_run,
+               "t_therm_max": mode.t_therm_max} for _, mu, nu, N, t_c, rule in specs]
+    entries = run_points(atlas_point, points, store, desc="regularisation",
+                         cost=lambda p: p["N"] * p["nu"] / max(p["mu"], 0.05), **run)
+    out, grid = [], {}
+    for (part, mu, nu, N, t_c, rule), e in zip(specs, entries, strict=True):
+        r = e["result"] if e.get("ok") else {}
+        row = {"mu": mu, "nu": nu, "N": N, "t_c": t_c, "tc_rule": rule,
+               "flow_rate": r.get("flow_rate", math.nan),
+               "flow_rate_err": r.get("flow_rate_err", math.nan),
+               "collision_rate": r.get("collision_rate", math.nan),
+               "grains_per_wave": r.get("grains_per_wave", math.nan),
+               "grains_per_wave_err": r.get("grains_per_wave_err", math.nan),
+               "cold_ratio": r.get("cold_ratio", math.nan),
+               "elastic_events": r.get("elastic_events", 0),
+               "events_total": r.get("events_total", 0),
+               "steady": bool(r.get("steady")), "t_therm": r.get("t_therm", math.nan)}
+        if part == "map":
+            grid.setdefault((mu, nu), []).append(row)
+        else:
+            out.append(row)
+    dep = []
+    for (mu, nu), rows in sorted(grid.items()):
+        q = [(r["flow_rate"], r["flow_rate_err"]) for r in rows]
+        nw = [(r["grains_per_wave"], r["grains_per_wave_err"]) for r in rows]
+        dep.append({"mu": mu, "nu": nu, "N": mode.map_N, "t_c": [r["t_c"] for r in rows],
+                    "flow_rate": [r["flow_rate"] for r in rows],
+                    "grains_per_wave": [r["grains_per_wave"] for r in rows],
+                    "collision_rate": [r["collision_rate"] for r in rows],
+                    "cold_ratio": [r["cold_ratio"] for r in rows],
+                    "steady": [r["steady"] for r in rows],
+                    "depends": A.depends_on_regularisation(q)
+                    or A.depends_on_regularisation(nw)})
+    return {"regularisation": out, "regularisation_map": dep}
+
+
+# ---------------------------------------------------------------------------- warm starts
+def compute_warm_check(mode: AtlasMode, store: Path, cuts_store: Path, **run) -> dict:
+    """At three cut points: the second level (2 N0, warm-started from the N0 state)
+    against a cold start at the same N: the same steady state within errors, and the
+    simulated time the warm start saved."""
+    store = make_dir(store, "the atlas point store")
+    specs = []
+    for cut, value in mode.warm_check:
+        fixed, _ = mode.cuts[cut]
+        fixed_name, _ = CUT_AXES[cut]
+        mu, nu = (fixed, value) if fixed_name == "mu" else (value, fixed)
+        specs.append((cut, float(mu), float(nu)))
+    N = 2 * mode.N0
+    common = {"t_run": mode.t_run, "t_therm_max": mode.t_therm_max,
+              "target_rel_err": mode.target_rel_err}
+    cold = [{"mu": mu, "nu": nu, "N": N, "seed": point_seed(mode.seed, mu, nu), **common}
+            for _, mu, nu in specs]
+    warm = [{**p, "warm": True} for p in cold]
+    for p in warm:  # the cuts' second level (already computed there, or computed now)
+        prev = {k: v for k, v in p.items() if k != "warm"} | {"N": N // 2}
+        p["save_state"] = str(state_path(cuts_store, point_key(p)))
+        p["warm_from"] = str(state_path(cuts_store, point_key(prev)))
+    first = [{**p, "N": N // 2, "save_state": str(state_path(cuts_store, point_key(
+        {**p, "N": N // 2})))} for p in cold]
+    run_points(atlas_point, first, cuts_store, desc="warm check (N0)", **run)
+    we = run_points(atlas_point, warm, cuts_store, desc="warm check (warm)", **run)
+    ce = run_points(atlas_point, cold, store, desc="warm check (cold)", **run)
+    out = []
+    for (cut, mu, nu), w, c in zip(specs, we, ce, strict=True):
+        w, c = w.get("result", {}), c.get("result", {})
+        same_q = A.same_within_errors(w.get("flow_rate", math.nan),
+                                      w.get("flow_rate_err", math.nan),
+                                      c.get("flow_rate", math.nan),
+                                      c.get("flow_rate_err", math.nan))
+        same_nw = A.same_within_errors(w.get("grains_per_wave", math.nan),
+                                       w.get("grains_per_wave_err", math.nan),
+                                       c.get("grains_per_wave", math.nan),
+                                       c.get("grains_per_wave_err", math.nan))
+        out.append({"cut": cut, "mu": mu, "nu": nu, "N": N,
+                    "warm": {k: w.get(k) for k in ("flow_rate", "flow_rate_err",
+                                                   "grains_per_wave", "grains_per_wave_err",
+                                                   "t_therm", "steady", "start", "wall_s")},
+                    "cold": {k: c.get(k) for k in ("flow_rate", "flow_rate_err",
+                                                   "grains_per_wave", "grains_per_wave_err",
+                                                   "t_therm", "steady", "start", "wall_s")},
+                    "same_flow_rate": same_q, "same_grains_per_wave": same_nw,
+                    "thermalization_saved": (c.get("t_therm", math.nan)
+                                             - w.get("t_therm", math.nan))})
+    return {"warm_starts": out}
+
+
+# ---------------------------------------------------------------------------- cost
+def estimate_cost(mode: AtlasMode, workers: int) -> str:
+    """One line with a rough estimate of the wall time, printed before the atlas starts.
+
+    The model: a measurement window with waves and the density field costs about
+    2e-6 s per grain per time unit, windows drift and are redone about twice on
+    average near the slow corner and the diagonal, and a thermalization costs about 2e-8
+    s per grain per time unit of its budget where it is spent (calibrated on this
+    project's 2-core machine: the quick atlas, estimated 9-10 minutes, took 9.7).
+    """
+    per = 2e-6
+    sites = _sites(mode)
+    levels = int(math.log2(mode.N_max / mode.N0)) + 1
+    cuts = sum(mode.N0 * 2 ** k * mode.t_run * 2 * per for k in range(levels)) * len(sites)
+    n_trans = len(mode.transition_mus) * (2 * mode.transition_half / mode.transition_step
+                                          + 1 + mode.transition_refine)
+    trans = sum(N * mode.transition_t_run * per for N in mode.transition_N) * n_trans
+    reg = (len(mode.regularisation_points) * (len(mode.regularisation_t_c) + 1)
+           * mode.regularisation_N + len(mode.map_grid) ** 2 * len(mode.map_t_c)
+           * mode.map_N) * mode.regularisation_t_run * per
+    therm = 2e-8 * (mode.t_therm_max * len(sites) * mode.N_max / 4
+                    + mode.transition_t_therm_max * n_trans * max(mode.transition_N) / 2)
+    low = (cuts + trans + reg) / workers
+    high = (cuts + trans + reg + therm) / workers
+
+    def fmt(s):
+        return f"{s / 60:.0f} minutes" if s < 3600 else f"{s / 3600:.1f} hours"
+    return (f"grainpipe: {mode.name} atlas: expected {fmt(low)} to {fmt(high)} on {workers} "
+            "worker(s) (a rough estimate; slow points may need their whole thermalization "
+            "budget). Interrupt at any time: rerunning the same command resumes.")
+
+
+def timed(fn, *args, **kw):
+    """``(result, seconds)`` of ``fn(*args, **kw)``."""
+    t0 = time.perf_counter()
+    return fn(*args, **kw), time.perf_counter() - t0

@@ -1,0 +1,181 @@
+"""The atlas: its judgements on synthetic data, and every part run on tiny inputs (the data,
+not the pixels)."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from grainpipe.atlas import AtlasMode, run_atlas
+from grainpipe.atlas import analysis as A
+
+TINY = AtlasMode(
+    "tiny", cuts={"nu_to_1": (0.3, (0.85, 0.9, 0.95)), "mu_to_0": (0.85, (0.3, 0.2)),
+                  "mu_to_0_slow": (0.5, (0.3, 0.2))},
+    N0=100, N_max=200, t_run=60.0, t_therm_max=600.0, transition_mus=(0.5,),
+    transition_half=0.1, transition_step=0.05, transition_N=(100,), transition_refine=1,
+    transition_t_run=60.0, transition_t_therm_max=500.0,
+    regularisation_points=((0.3, 0.85),), regularisation_N=100,
+    regularisation_t_c=(1e-10, 1e-6), regularisation_t_run=60.0, map_grid=(0.3, 0.5, 0.7),
+    map_N=100, map_t_c=(1e-10, 1e-6), warm_check=(("nu_to_1", 0.9),))
+
+
+# ---------------------------------------------------------------------------- judgements
+def test_same_within_errors():
+    assert A.same_within_errors(10.0, 1.0, 12.0, 1.0)
+    assert not A.same_within_errors(10.0, 1.0, 13.0, 1.0)
+    assert A.same_within_errors(math.inf, math.nan, math.inf, math.nan)
+    assert not A.same_within_errors(10.0, math.nan, 10.0, 1.0)
+
+
+def _r(N, nw, q=5.0, steady=True, e=0.01):
+    return {"grains": N, "grains_per_wave": nw, "grains_per_wave_err": e * nw,
+            "flow_rate": q, "flow_rate_err": e * q, "steady": steady}
+
+
+def test_the_asymptotic_rule():
+    assert A.asymptotic(_r(500, 40.0), _r(1000, 40.5)) == (True, "")
+    ok, why = A.asymptotic(_r(500, 40.0), _r(1000, 60.0))
+    assert not ok and "N_w changed" in why
+    ok, why = A.asymptotic(_r(500, 150.0), _r(1000, 150.0))
+    assert not ok and "10 N_w" in why
+    ok, why = A.asymptotic(_r(500, 40.0, steady=False), _r(1000, 40.0))
+    assert not ok and "steady" in why
+    ok, why = A.asymptotic(_r(500, 40.0, q=5.0), _r(1000, 40.0, q=6.0))
+    assert not ok and "flow rate" in why
+    assert A.asymptotic(None, _r(1000, 40.0))[0] is False
+
+
+def test_power_law_fit_recovers_a_known_exponent():
+    rng = np.random.default_rng(3)
+    x = np.array([0.15, 0.1, 0.05, 0.03, 0.02, 0.01])
+    y = 7.0 * x ** -0.7
+    err = 0.02 * y
+    fits = [A.fit_power_law(x, y * (1 + 0.02 * rng.standard_normal(x.size)), err)
+            for _ in range(200)]
+    a = np.array([f["exponent"] for f in fits])
+    assert a.mean() == pytest.approx(0.7, abs=0.01)
+    # the reported error is the scatter of the exponent over repetitions
+    assert np.median([f["exponent_err"] for f in fits]) == pytest.approx(a.std(), rel=0.35)
+    assert fits[0]["range"] == [0.01, 0.15] and fits[0]["points"] == 6
+    assert fits[0]["holds"]
+    assert A.fit_power_law([1, 2], [1, 2]) is None
+    # a power law over part of the cut only: the widest range it describes is reported
+    y_break = np.where(x < 0.025, y[2] * (x / 0.05) ** 0.5, y)  # turns over at small x
+    f = A.fit_power_law(x, y_break, err)
+    assert f["holds"] and f["range"] == [0.03, 0.15] and f["exponent"] == pytest.approx(0.7)
+    f = A.fit_power_law(x, np.array([40, 120, 250, 110, 300, 90.0]), err)
+    assert not f["holds"]  # no contiguous range of 3 follows one power law
+
+
+def test_a_sudden_transition_and_a_continuous_one():
+    nu = np.round(np.arange(0.35, 0.651, 0.025), 3)
+    step = np.where(nu > 0.5, 60.0, 0.3)  # a gas below, clusters above: one jump
+    t = A.transition(nu, step)
+    assert t["kind"] == "sudden" and t["bracket"] == [0.5, 0.525]
+    assert 0.5 < t["nu_c"] < 0.525 and t["nu_c_err"] == pytest.approx(0.0125)
+    assert 0.5 < t["nu_c_F10"] < 0.525 and t["jump_decades"] > 2
+    ramp = 0.3 * 10 ** ((nu - 0.35) / 0.3 * 2.5)  # the same rise, spread over the cut
+    t = A.transition(nu, ramp)
+    assert t["kind"] == "continuous" and t["jump_decades"] < 1
+    assert t["nu_c_F2"] > t["nu_c"]  # the location moves with the threshold here
+    flat = A.transition(nu, np.full(nu.size, 0.3))
+    assert flat["kind"] == "undecided" and math.isnan(flat["nu_c"])
+    assert A.refine_between(nu, step) == pytest.approx(0.5125)
+
+
+def test_dependence_on_the_regularisation():
+    assert A.depends_on_regularisation([(50.0, 0.5), (40.0, 0.5)])
+    assert not A.depends_on_regularisation([(50.0, 0.5), (50.5, 0.5)])
+    assert not A.depends_on_regularisation([(50.0, 5.0), (40.0, 5.0)])  # within errors
+
+
+# ---------------------------------------------------------------------------- the parts
+@pytest.fixture(scope="module")
+def atlas(tmp_path_factory):
+    out = tmp_path_factory.mktemp("atlas")
+    written = run_atlas(out, TINY, workers=1, log=lambda m: None)
+    return out, written
+
+
+def test_atlas_json_has_the_fixed_schema(atlas):
+    out, _ = atlas
+    d = json.loads((out / "atlas.json").read_text())
+    assert [c["name"] for c in d["cuts"]] == ["nu_to_1", "mu_to_0", "mu_to_0_slow"]
+    assert d["cuts"][0]["mu"] == 0.3 and d["cuts"][1]["nu"] == 0.85
+    assert d["cuts"][2]["nu"] == 0.5
+    warm_sites = {(p["mu"], p["nu"]) for c in d["cuts"] if c["name"] in TINY.warm_cuts
+                  for p in c["points"]}  # a point shared with a warm cut is warm
+    for c in d["cuts"]:
+        assert {"law", "exponent", "exponent_err", "range"} <= set(c["fit"])
+        for p in c["points"]:
+            assert {"mu", "nu", "N", "converged", "grains_per_wave",
+                    "grains_per_wave_err", "flow_rate", "flow_rate_err",
+                    "t_therm"} <= set(p)
+            assert p["N"] in (100, 200) and isinstance(p["converged"], bool)
+            assert p["levels"][0]["start"] == "cold"
+            if len(p["levels"]) > 1:  # doublings start warm on the cuts that ask for it
+                warm = p["levels"][1]["start"].startswith("warm")
+                assert warm == ((p["mu"], p["nu"]) in warm_sites), (c["name"], p["levels"])
+    for t in d["transition"]:
+        assert {"mu", "nu_c", "nu_c_err", "kind", "order_parameter", "N"} <= set(t)
+        assert t["kind"] in ("sudden", "continuous", "undecided")
+        assert t["order_parameter"] == "fano"
+    assert len(d["regularisation"]) == 3
+    for r in d["regularisation"]:
+        assert {"mu", "nu", "N", "t_c", "tc_rule", "flow_rate", "flow_rate_err",
+                "collision_rate"} <= set(r)
+    assert {r["tc_rule"] for r in d["regularisation"]} == {"elastic", "mu"}
+    assert len(d["regularisation_map"]) == 9
+    (w,) = d["warm_starts"]
+    assert w["warm"]["start"].startswith("warm") and w["cold"]["start"] == "cold"
+
+
+def test_atlas_writes_its_figures_data_and_report(atlas):
+    out, written = atlas
+    assert set(written) == {"figures", "data", "json", "report"}
+    for name in ("atlas_cuts", "atlas_transition", "atlas_regularisation"):
+        assert (out / f"{name}.png").stat().st_size > 1000
+        assert (out / f"{name}.pdf").exists()
+    import xarray as xr
+
+    with xr.open_dataset(out / "atlas_cuts.nc") as ds:
+        assert ds.sizes["point"] == 7 and set(ds["cut"].values) == {
+            "nu_to_1", "mu_to_0", "mu_to_0_slow"}
+    text = (out / "ATLAS.md").read_text()
+    for head in ("## Divergence cuts", "## The transition at mu = nu",
+                 "## Dependence on the regularisation", "## Warm starts", "## Still open"):
+        assert head in text
+
+
+def test_atlas_resumes_without_recomputing(atlas, monkeypatch):
+    import grainpipe.atlas.run as R
+
+    out, _ = atlas
+    calls = []
+    real = R.run_points
+
+    def counting(func, points, store, **kw):
+        entries = real(func, points, store, **kw)
+        calls.append(sum(1 for _ in points))
+        return entries
+
+    def fail(**kw):  # nothing may be computed again
+        raise AssertionError("a finished point was recomputed")
+
+    monkeypatch.setattr(R, "run_points", counting)
+    monkeypatch.setattr(R, "atlas_point", fail)
+    run_atlas(out, TINY, workers=1, log=lambda m: None)
+    assert sum(calls) > 0
+
+
+def test_cli_atlas_bad_input(capsys):
+    from grainpipe.cli import main
+
+    for argv in (["atlas", "--out", "x", "--workers", "0"],
+                 ["atlas", "--out", "x", "--part", "nothing"]):
+        with pytest.raises(SystemExit) as info:
+            main(argv)
+        assert info.value.code == 2
+    assert "Traceback" not in capsys.readouterr().err
