@@ -143,6 +143,10 @@ def test_atlas_writes_its_figures_data_and_report(atlas):
     with xr.open_dataset(out / "atlas_cuts.nc") as ds:
         assert ds.sizes["point"] == 7 and set(ds["cut"].values) == {
             "nu_to_1", "mu_to_0", "mu_to_0_slow"}
+    from test_reproduce import _check_html_offline
+
+    page, n = _check_html_offline(out / "REPORT.html")
+    assert n == 3 and "Divergence cuts" in page and "href='atlas_cuts.nc'" in page
     text = (out / "ATLAS.md").read_text()
     for head in ("## Divergence cuts", "## The transition at mu = nu",
                  "## Dependence on the regularisation", "## Warm starts", "## Still open"):

@@ -208,3 +208,71 @@ def test_figure_data_of_another_version_is_recomputed(tmp_path, monkeypatch):
     assert any("computed by grainpipe 0.0.1; recomputing" in m for m in messages)
     with xr.open_dataset(out / "fig4.nc") as ds:
         assert ds.attrs["grainpipe_version"] == R.__version__
+
+
+def _check_html_offline(path):
+    """The page parses, references nothing on the network, and every embedded image
+    decodes."""
+    import base64
+    import io
+    import re
+    from html.parser import HTMLParser
+
+    from PIL import Image
+
+    text = path.read_text(encoding="utf-8")
+    HTMLParser().feed(text)  # raises on nothing, but exercises the whole document
+    assert "http://" not in text and "https://" not in text
+    images = re.findall(r"src='data:image/png;base64,([A-Za-z0-9+/=]+)'", text)
+    for data in images:
+        with Image.open(io.BytesIO(base64.b64decode(data))) as im:
+            im.load()
+            assert im.size[0] > 100 and im.size[1] > 100
+    return text, len(images)
+
+
+def _browser():
+    import shutil
+
+    return shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                  "--no-first-run", "--disable-background-networking",
+                  "--disable-component-update", "--disable-sync"]
+
+
+def test_report_html_is_self_contained_and_every_figure_renders(tmp_path, monkeypatch):
+    import re
+    import subprocess
+
+    import grainpipe.reproduce as R
+
+    monkeypatch.setitem(R.MODES, "quick", TINY)
+    out = tmp_path / "out"
+    written = reproduce(out, "quick", workers=1, log=lambda m: None)
+    page = out / "REPORT.html"
+    assert str(page) in written["report"]
+    text, n = _check_html_offline(page)
+    assert n == 4  # Figs. 1-4 (the conclusion has data, no figure)
+    for fig in ("fig1", "fig2", "fig3", "fig4"):
+        assert f"href='{fig}.nc'" in text and f"href='{fig}.pdf'" in text
+    assert "Rough pipe flows faster" in text and "href='conclusion.nc'" in text
+    browser = _browser()
+    if browser is None:
+        pytest.skip("no chromium here: the page was validated offline only")
+    profile = tmp_path / "profile"
+    dom = subprocess.run([browser, *CHROMIUM_FLAGS, f"--user-data-dir={profile}",
+                          "--virtual-time-budget=5000", "--dump-dom", page.as_uri()],
+                         capture_output=True, text=True, timeout=120).stdout
+    assert re.search(r'data-images="4/4"', dom), dom[-500:]
+    shot = tmp_path / "report.png"
+    subprocess.run([browser, *CHROMIUM_FLAGS, f"--user-data-dir={profile}",
+                    "--window-size=1200,3000", f"--screenshot={shot}", page.as_uri()],
+                   capture_output=True, timeout=120)
+    from PIL import Image
+
+    with Image.open(shot) as im:
+        assert im.size == (1200, 3000)
+        colours = im.convert("L").getextrema()
+        assert colours[0] < 60 and colours[1] > 200  # drawn, not a blank page

@@ -14,7 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["claims", "correlation_interval", "verdict", "write_report"]
+__all__ = ["claims", "correlation_interval", "figure_of", "markdown_html", "verdict",
+           "write_html_report", "write_report", "write_report_html"]
 
 
 def _fmt(x, err=None, digits=3) -> str:
@@ -215,3 +216,156 @@ def write_report(out: Path, rows, mode: str, timings: dict, t_c: float) -> list[
         [dict(zip(("claim", "paper", "measured", "holds"), r, strict=True)) for r in rows],
         indent=1))
     return [path, rows_json]
+
+
+def figure_of(claim: str) -> str:
+    """The figure a claim is about (``fig1`` ... ``fig4``, or ``conclusion``)."""
+    import re
+
+    m = re.search(r"Fig\. (\d)", claim)
+    if m:
+        return f"fig{m.group(1)}"
+    return "fig3" if "slower" in claim else "conclusion"
+
+
+def _verdict_class(holds: str) -> str:
+    return {"yes": "yes", "no": "no"}.get(holds, "undecided" if holds.startswith(
+        "undecided") else "partly")
+
+
+def write_report_html(out: Path, rows, mode: str, t_c: float, title: str = "reproduction "
+                      "of the paper", intro: str | None = None) -> Path:
+    """Write ``out/REPORT.html``: one self-contained page (figures embedded, no network)
+    with the claims grouped by figure, each figure beside its claims and linked to its
+    netCDF data (and PDF) in ``out``."""
+    import base64
+    import html
+
+    groups: dict[str, list] = {}
+    for row in rows:
+        groups.setdefault(figure_of(row[0]), []).append(row)
+    css = (
+        "body{font-family:Georgia,serif;max-width:1100px;margin:2em auto;padding:0 1em;"
+        "color:#222}h1{font-size:1.5em}h2{font-size:1.15em;margin-top:2em;border-bottom:"
+        "1px solid #ccc}.fig{display:flex;gap:1.5em;align-items:flex-start}.claims{flex:1}"
+        ".claim{margin:0 0 1em 0}.claim b{display:block}.paper{color:#555}"
+        ".v{display:inline-block;padding:0 .4em;border-radius:3px;font-weight:bold}"
+        ".yes{background:#d7f0d7}.no{background:#f6d0d0}.partly{background:#f6ecc8}"
+        ".undecided{background:#dde4f2}figure{margin:0;flex:0 0 440px}"
+        "figure img{width:440px;border:1px solid #ddd}figcaption{font-size:.85em}")
+    parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
+             f"<title>grainpipe: {html.escape(title)}</title><style>{css}</style></head>"
+             f"<body><h1>grainpipe: {html.escape(title)} ({html.escape(mode)} mode)</h1>",
+             f"<p>{html.escape(intro or '')} All runs: TC model with t_c = {t_c:g} natural "
+             "time units, thermalization detected, every measurement window tested for "
+             "drift (a point still drifting is reported as not steady, without error "
+             "bars).</p>"]
+    names = {"fig1": "Fig. 1: trajectories", "fig2": "Fig. 2: N_w and velocity against N",
+             "fig3": "Fig. 3: the (mu, nu) plane", "fig4": "Fig. 4: the power spectrum",
+             "conclusion": "The conclusion"}
+    for fig in ("fig1", "fig2", "fig3", "fig4", "conclusion"):
+        if fig not in groups:
+            continue
+        parts.append(f"<h2 id='{fig}'>{html.escape(names[fig])}</h2><div class='fig'>"
+                     "<div class='claims'>")
+        for claim, paper, measured, holds in groups[fig]:
+            parts.append(
+                f"<div class='claim'><b>{html.escape(claim)}</b>"
+                f"<span class='paper'>The paper: {html.escape(paper)}</span><br>"
+                f"Measured: {html.escape(measured)}<br>"
+                f"<span class='v {_verdict_class(holds)}'>{html.escape(holds)}</span></div>")
+        parts.append("</div>")
+        png, nc, pdf = out / f"{fig}.png", out / f"{fig}.nc", out / f"{fig}.pdf"
+        links = [f"<a href='{p.name}'>{label}</a>" for p, label in
+                 ((nc, "data (netCDF)"), (pdf, "PDF")) if p.exists()]
+        if png.exists():
+            data = base64.b64encode(png.read_bytes()).decode()
+            parts.append(f"<figure><img alt='{fig}' src='data:image/png;base64,{data}'>"
+                         f"<figcaption>{' · '.join(links)}</figcaption></figure>")
+        elif links:
+            parts.append(f"<figure><figcaption>{' · '.join(links)}</figcaption></figure>")
+        parts.append("</div>")
+    parts.append(_IMAGE_CHECK + "</body></html>")
+    path = out / "REPORT.html"
+    path.write_text("\n".join(parts), encoding="utf-8")
+    return path
+
+
+#: marks on the body how many images decoded (``data-images="4/4"``), for a browser test
+_IMAGE_CHECK = ("<script>window.addEventListener('load',function(){var i=document.images,"
+                "n=0;for(var k=0;k<i.length;k++){if(i[k].complete&&i[k].naturalWidth>0)"
+                "n++;}document.body.setAttribute('data-images',n+'/'+i.length);});"
+                "</script>")
+
+
+def _inline(text: str) -> str:
+    import html
+    import re
+
+    t = html.escape(text)
+    t = re.sub(r"\*\*(.+?)\*\*", r"<b>\1</b>", t)
+    return re.sub(r"`(.+?)`", r"<code>\1</code>", t)
+
+
+def markdown_html(text: str) -> str:
+    """The markdown this package writes (headings, paragraphs, bullets, tables) as HTML."""
+    out, table, items = [], [], []
+
+    def flush():
+        if table:
+            rows = [r for r in table if not set(r.replace("|", "").strip()) <= {"-", " "}]
+            cells = [[c.strip() for c in r.strip().strip("|").split("|")] for r in rows]
+            out.append("<table><tr>" + "".join(f"<th>{_inline(c)}</th>" for c in cells[0])
+                       + "</tr>" + "".join("<tr>" + "".join(f"<td>{_inline(c)}</td>"
+                                                            for c in r) + "</tr>"
+                                           for r in cells[1:]) + "</table>")
+            table.clear()
+        if items:
+            out.append("<ul>" + "".join(f"<li>{_inline(i)}</li>" for i in items) + "</ul>")
+            items.clear()
+
+    for line in text.splitlines():
+        if line.startswith("|"):
+            table.append(line)
+            continue
+        if line.startswith("* "):
+            items.append(line[2:])
+            continue
+        flush()
+        if line.startswith("#"):
+            level = len(line) - len(line.lstrip("#"))
+            out.append(f"<h{level}>{_inline(line.lstrip('#').strip())}</h{level}>")
+        elif line.strip():
+            out.append(f"<p>{_inline(line)}</p>")
+    flush()
+    return "\n".join(out)
+
+
+def write_html_report(path: Path, title: str, markdown: str,
+                      figures: dict[str, Path]) -> Path:
+    """A self-contained HTML page of ``markdown`` with each figure of ``figures``
+    (section heading -> PNG path, its ``.nc`` and ``.pdf`` beside it) embedded after the
+    section it belongs to."""
+    import base64
+    import html
+
+    css = ("body{font-family:Georgia,serif;max-width:1100px;margin:2em auto;padding:0 1em;"
+           "color:#222}table{border-collapse:collapse;font-size:.85em;margin:.5em 0}"
+           "td,th{border:1px solid #ccc;padding:2px 6px}img{max-width:100%;border:1px solid "
+           "#ddd}figcaption{font-size:.85em}")
+    body = markdown_html(markdown)
+    for heading, png in figures.items():
+        if not png.exists():
+            continue
+        data = base64.b64encode(png.read_bytes()).decode()
+        links = " · ".join(f"<a href='{p.name}'>{label}</a>" for p, label in
+                           ((png.with_suffix(".nc"), "data (netCDF)"),
+                            (png.with_suffix(".pdf"), "PDF")) if p.exists())
+        fig = (f"<figure><img alt='{png.stem}' src='data:image/png;base64,{data}'>"
+               f"<figcaption>{links}</figcaption></figure>")
+        marker = f"<h2>{_inline(heading)}</h2>"
+        body = body.replace(marker, marker + fig, 1) if marker in body else body + fig
+    path.write_text(f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>"
+                    f"{html.escape(title)}</title><style>{css}</style></head><body>{body}"
+                    f"{_IMAGE_CHECK}</body></html>", encoding="utf-8")
+    return path

@@ -22,7 +22,7 @@ from .executor import run_points
 from .io import metadata
 from .params import DEFAULT_T_C, Params
 from .points import asymptotic_point, measure_point
-from .report import claims, write_report
+from .report import claims, write_report, write_report_html
 from .schema import output_attrs
 from .simulation import Simulation
 from .store import make_dir, point_seed
@@ -366,4 +366,8 @@ def reproduce(out: str | Path, mode: str = "quick", *, only: tuple[str, ...] = F
         rows = claims(data["fig1"], data["fig2"], data["fig3"], data["fig4"],
                       data["conclusion"], mode)
         written["report"] = [str(p) for p in write_report(out, rows, m.name, timings, T_C)]
+        written["report"].append(str(write_report_html(
+            out, rows, m.name, T_C, intro="Every claim of Ellingsen, Gjerden, Grøva & "
+            "Hansen, arXiv:1001.0669, with our measurement; each figure beside its claims "
+            "and linked to its data.")))
     return written

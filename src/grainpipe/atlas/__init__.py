@@ -12,7 +12,8 @@ Parts (each resumable, each saved as ``DIR/atlas_PART.nc`` with its figure):
   duration and rule, at a few points and on a coarse map;
 * ``warm``: warm against cold starts at three points.
 
-``DIR/atlas.json`` and ``DIR/ATLAS.md`` hold every result; docs/atlas.md the definitions.
+``DIR/atlas.json``, ``DIR/ATLAS.md`` and ``DIR/REPORT.html`` (the same, with the figures
+embedded) hold every result; docs/atlas.md the definitions.
 """
 
 from __future__ import annotations
@@ -91,7 +92,15 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
     data["grainpipe_version"] = __version__
     data["timings_s"] = timings
     written["json"] = [str(output.write_atlas_json(data, out / "atlas.json"))]
-    written["report"] = [str(output.write_atlas_md(data, out / "ATLAS.md", m.name,
-                                                   timings))]
+    md = output.write_atlas_md(data, out / "ATLAS.md", m.name, timings)
+    from ..report import write_html_report
+
+    html = write_html_report(out / "REPORT.html", f"grainpipe atlas ({m.name} mode)",
+                             md.read_text(), {
+                                 "Divergence cuts": out / "atlas_cuts.png",
+                                 "The transition at mu = nu": out / "atlas_transition.png",
+                                 "Dependence on the regularisation of collapse":
+                                     out / "atlas_regularisation.png"})
+    written["report"] = [str(md), str(html)]
     (out / "atlas_parts.json").write_text(json.dumps(sorted(parts)))
     return written
