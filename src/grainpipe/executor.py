@@ -15,7 +15,7 @@ from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 
-from tqdm.auto import tqdm
+from tqdm import tqdm
 
 from ._version import __version__
 from .errors import GrainpipeError, GrainpipeWarning, ParameterError
