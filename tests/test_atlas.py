@@ -18,7 +18,8 @@ TINY = AtlasMode(
     transition_t_run=60.0, transition_t_therm_max=500.0,
     regularisation_points=((0.3, 0.85),), regularisation_N=100,
     regularisation_t_c=(1e-10, 1e-6), regularisation_t_run=60.0, map_grid=(0.3, 0.5, 0.7),
-    map_N=100, map_t_c=(1e-10, 1e-6), warm_check=(("nu_to_1", 0.9),))
+    map_N=100, map_t_c=(1e-10, 1e-6), warm_check=(("nu_to_1", 0.9),),
+    plane_grid=(0.3, 0.6), plane_N0=100)
 
 
 # ---------------------------------------------------------------------------- judgements
@@ -130,12 +131,17 @@ def test_atlas_json_has_the_fixed_schema(atlas):
     assert len(d["regularisation_map"]) == 9
     (w,) = d["warm_starts"]
     assert w["warm"]["start"].startswith("warm") and w["cold"]["start"] == "cold"
+    assert {(p["mu"], p["nu"]) for p in d["plane"]} == {(0.3, 0.3), (0.3, 0.6), (0.6, 0.3),
+                                                         (0.6, 0.6)}
+    for p in d["plane"]:  # cold starts at every N of the plane
+        assert {"N", "converged", "grains_per_wave"} <= set(p)
+        assert all(lv["start"] == "cold" for lv in p["levels"])
 
 
 def test_atlas_writes_its_figures_data_and_report(atlas):
     out, written = atlas
     assert set(written) == {"figures", "data", "json", "report"}
-    for name in ("atlas_cuts", "atlas_transition", "atlas_regularisation"):
+    for name in ("atlas_cuts", "atlas_transition", "atlas_regularisation", "atlas_plane"):
         assert (out / f"{name}.png").stat().st_size > 1000
         assert (out / f"{name}.pdf").exists()
     import xarray as xr
@@ -146,7 +152,7 @@ def test_atlas_writes_its_figures_data_and_report(atlas):
     from test_reproduce import _check_html_offline
 
     page, n = _check_html_offline(out / "REPORT.html")
-    assert n == 3 and "Divergence cuts" in page and "href='atlas_cuts.nc'" in page
+    assert n == 4 and "Divergence cuts" in page and "href='atlas_cuts.nc'" in page
     text = (out / "ATLAS.md").read_text()
     for head in ("## Divergence cuts", "## The transition at mu = nu",
                  "## Dependence on the regularisation", "## Warm starts", "## Still open"):

@@ -189,10 +189,11 @@ def _add_atlas(sub) -> None:
                            "on 2 cores)")
     mode.add_argument("--full", dest="mode", action="store_const", const="full",
                       help="every cut point to N = 131072, four transition cuts at N up "
-                           "to 1e5, the regularisation study at six points (hours)")
+                           "to 1e5, the regularisation study at six points, the 19 x 19 "
+                           "asymptotic plane (hours; resumable)")
     p.set_defaults(mode="quick")
     p.add_argument("--part", action="append", dest="parts", metavar="PART",
-                   choices=["cuts", "transition", "regularisation", "warm"],
+                   choices=["cuts", "transition", "regularisation", "warm", "plane"],
                    help="only these parts (repeatable; default all)")
     ex = p.add_mutually_exclusive_group()
     ex.add_argument("--workers", type=int, default=None,

@@ -10,7 +10,8 @@ Parts (each resumable, each saved as ``DIR/atlas_PART.nc`` with its figure):
   change is sudden;
 * ``regularisation``: how flow rate, N_w and the coldness of the flow move with the TC
   duration and rule, at a few points and on a coarse map;
-* ``warm``: warm against cold starts at three points.
+* ``warm``: warm against cold starts at three points;
+* ``plane`` (full mode): Fig. 3 with every point asymptotic, and the N used at each.
 
 ``DIR/atlas.json``, ``DIR/ATLAS.md`` and ``DIR/REPORT.html`` (the same, with the figures
 embedded) hold every result; docs/atlas.md the definitions.
@@ -28,6 +29,7 @@ from .run import (
     MODES,
     AtlasMode,
     compute_cuts,
+    compute_plane,
     compute_regularisation,
     compute_transition,
     compute_warm_check,
@@ -36,7 +38,7 @@ from .run import (
 
 __all__ = ["MODES", "PARTS", "AtlasMode", "estimate_cost", "run_atlas"]
 
-PARTS = ("cuts", "transition", "regularisation", "warm")
+PARTS = ("cuts", "transition", "regularisation", "warm", "plane")
 
 
 def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
@@ -66,6 +68,7 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
         "regularisation": lambda: compute_regularisation(m, store / "regularisation",
                                                          **run),
         "warm": lambda: compute_warm_check(m, store / "warm", store / "cuts", **run),
+        "plane": lambda: compute_plane(m, store / "plane", **run),
     }
     data: dict = {}
     timings: dict[str, float] = {}
@@ -100,7 +103,8 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
                                  "Divergence cuts": out / "atlas_cuts.png",
                                  "The transition at mu = nu": out / "atlas_transition.png",
                                  "Dependence on the regularisation of collapse":
-                                     out / "atlas_regularisation.png"})
+                                     out / "atlas_regularisation.png",
+                                 "The asymptotic plane": out / "atlas_plane.png"})
     written["report"] = [str(md), str(html)]
     (out / "atlas_parts.json").write_text(json.dumps(sorted(parts)))
     return written

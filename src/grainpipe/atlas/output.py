@@ -92,6 +92,9 @@ def figures(data: dict, out: Path) -> list[str]:
         if "regularisation" in data:
             fig = _figure_regularisation(data, plt)
             written += save(fig, out / "atlas_regularisation")
+        if data.get("plane"):
+            fig = _figure_plane(data["plane"], plt)
+            written += save(fig, out / "atlas_plane")
     plt.close("all")
     return written
 
@@ -216,6 +219,39 @@ def _figure_regularisation(data, plt):
     return fig
 
 
+def _figure_plane(points, plt):
+    mus = sorted({p["mu"] for p in points})
+    nus = sorted({p["nu"] for p in points})
+    grids = {k: np.full((len(nus), len(mus)), np.nan) for k in ("nw", "q", "N", "conv")}
+    for p in points:
+        i, j = nus.index(p["nu"]), mus.index(p["mu"])
+        grids["nw"][i, j] = np.log10(_nan(p["grains_per_wave"])) \
+            if math.isfinite(_nan(p["grains_per_wave"])) else np.nan
+        grids["q"][i, j] = _nan(p["flow_rate"])
+        grids["N"][i, j] = np.log2(p["N"]) if p["N"] else np.nan
+        grids["conv"][i, j] = float(p["converged"])
+    fig, axes = plt.subplots(1, 3, figsize=(10.5, 3.2))
+    dm = (mus[-1] - mus[0]) / max(len(mus) - 1, 1)
+    dn = (nus[-1] - nus[0]) / max(len(nus) - 1, 1)
+    ext = (mus[0] - dm / 2, mus[-1] + dm / 2, nus[0] - dn / 2, nus[-1] + dn / 2)
+    for ax, key, label in zip(axes, ("nw", "q", "N"),
+                              ("log10 N_w (x: a lower bound)", "flow rate",
+                               "log2 N used"), strict=True):
+        im = ax.imshow(grids[key], origin="lower", extent=ext, aspect="auto",
+                       cmap="viridis", interpolation="nearest")
+        fig.colorbar(im, ax=ax, label=label)
+        ax.plot([0, 1], [0, 1], "w--", lw=0.6)
+        ax.set_xlim(ext[0], ext[1])
+        ax.set_ylim(ext[2], ext[3])
+        ax.set_xlabel(r"$\mu$")
+        ax.set_ylabel(r"$\nu$")
+    bad = np.argwhere(grids["conv"] == 0)
+    for i, j in bad:
+        axes[0].plot(mus[j], nus[i], "x", color="r", ms=3)
+    fig.tight_layout()
+    return fig
+
+
 # ---------------------------------------------------------------------------- json, md
 def write_atlas_json(data: dict, path: Path) -> Path:
     """``atlas.json``: strict JSON (inf as "inf", NaN as null) of everything computed."""
@@ -331,6 +367,22 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
                   f"errors and 5 %) at {len(dep)} of {len(maps)} points"
                   + (": " + ", ".join(f"({m}, {n})" for m, n in dep) if dep else "") + "."]
             L += _claims_without_regularisation(maps)
+        L.append("")
+    if data.get("plane"):
+        pl = data["plane"]
+        conv = [p for p in pl if p["converged"]]
+        floc = [p for p in conv if p["nu"] > p["mu"]
+                and math.isfinite(_nan(p["grains_per_wave"]))]
+        L += ["## The asymptotic plane", "",
+              f"{len(conv)} of {len(pl)} grid points asymptotic (the others: N_w a lower "
+              "bound at the mode's N_max, marked in the figure)."]
+        if floc:
+            lo = min(floc, key=lambda p: p["grains_per_wave"])
+            hi = max(floc, key=lambda p: p["grains_per_wave"])
+            L += [f"N_w over the asymptotic flocculent points: from "
+                  f"{_f(lo['grains_per_wave'])} at ({lo['mu']}, {lo['nu']}), N = {lo['N']}, "
+                  f"to {_f(hi['grains_per_wave'])} at ({hi['mu']}, {hi['nu']}), "
+                  f"N = {hi['N']}."]
         L.append("")
     if "warm_starts" in data:
         L += ["## Warm starts", "",

@@ -20,7 +20,7 @@ from ..store import make_dir, point_key, point_seed
 from . import analysis as A
 from .points import atlas_point, state_path
 
-__all__ = ["MODES", "AtlasMode", "compute_cuts", "compute_regularisation",
+__all__ = ["MODES", "AtlasMode", "compute_cuts", "compute_plane", "compute_regularisation",
            "compute_transition", "compute_warm_check", "estimate_cost", "run_asymptotic"]
 
 CUT_AXES = {"nu_to_1": ("mu", "nu"), "mu_to_0": ("nu", "mu"), "mu_to_0_slow": ("nu", "mu")}
@@ -58,6 +58,9 @@ class AtlasMode:
     map_t_c: tuple[float, ...] = (1e-10, 1e-6)
     warm_check: tuple[tuple[str, float], ...] = (("nu_to_1", 0.95), ("mu_to_0", 0.15),
                                                  ("mu_to_0_slow", 0.2))
+    #: the asymptotic plane (Fig. 3 with every point asymptotic): its grid (empty: none)
+    plane_grid: tuple[float, ...] = ()
+    plane_N0: int = 500
     seed: int = 1
 
 
@@ -80,7 +83,8 @@ MODES = {
                                (0.3, 0.5), (0.3, 0.7)),
         regularisation_N=4000, regularisation_t_c=(1e-11, 1e-10, 1e-9, 1e-8, 1e-7, 1e-6),
         regularisation_t_run=2000.0,
-        map_grid=tuple(np.round(np.arange(0.1, 0.91, 0.1), 2)), map_N=1000),
+        map_grid=tuple(np.round(np.arange(0.1, 0.91, 0.1), 2)), map_N=1000,
+        plane_grid=tuple(np.round(np.arange(0.05, 0.951, 0.05), 2))),
 }
 
 
@@ -125,7 +129,7 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
         N = N0 * 2 ** k
         points = []
         for mu, nu in active:
-            starts_warm = k > 0 and (warm is True or (mu, nu) in warm)
+            starts_warm = k > 0 and (warm is True or (warm is not False and (mu, nu) in warm))
             pt = {"mu": mu, "nu": nu, "N": N, "seed": point_seed(seed, mu, nu), **common,
                   **({"warm": True} if starts_warm else {})}
             pt["save_state"] = str(state_path(store, point_key(pt)))
@@ -218,6 +222,20 @@ def compute_cuts(mode: AtlasMode, store: Path, **run) -> dict:
                                     "reason": "fewer than 3 converged points"},
                      "fit_t_therm": fit_t})
     return {"cuts": cuts}
+
+
+def compute_plane(mode: AtlasMode, store: Path, **run) -> dict:
+    """Fig. 3 again with every grid point asymptotic (cold starts at every N: warm ones are
+    unsafe in the slow corner), or a lower bound on N_w where the mode's N_max does not
+    suffice; the N used at each point."""
+    sites = [(float(mu), float(nu)) for mu in mode.plane_grid for nu in mode.plane_grid]
+    if not sites:
+        return {}
+    res = run_asymptotic(sites, store, warm=False, N0=mode.plane_N0, N_max=mode.N_max,
+                         t_run=mode.t_run, t_therm_max=mode.t_therm_max,
+                         target_rel_err=mode.target_rel_err, seed=mode.seed, desc="plane",
+                         **run)
+    return {"plane": [_json_point(mu, nu, res[(mu, nu)]) for mu, nu in sites]}
 
 
 # ---------------------------------------------------------------------------- transition
