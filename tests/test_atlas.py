@@ -115,6 +115,9 @@ def test_atlas_json_has_the_fixed_schema(atlas):
                     "grains_per_wave_err", "flow_rate", "flow_rate_err",
                     "t_therm"} <= set(p)
             assert p["N"] in (100, 200) and isinstance(p["converged"], bool)
+            reg = p["regularisation"]  # every cut point with the other regularisations
+            assert reg["t_c"] == [1e-10, 1e-06, 1e-06] and reg["tc_rule"][-1] == "mu"
+            assert isinstance(reg["depends"], bool) and len(reg["flow_rate"]) == 3
             assert p["levels"][0]["start"] == "cold"
             if len(p["levels"]) > 1:  # doublings start warm on the cuts that ask for it
                 warm = p["levels"][1]["start"].startswith("warm")

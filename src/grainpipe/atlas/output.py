@@ -293,14 +293,16 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
         for c in data["cuts"]:
             fixed = f"mu = {c['mu']}" if "mu" in c else f"nu = {c['nu']}"
             L += [f"### {c['name']} ({fixed})", "",
-                  "| mu | nu | N | asymptotic | N_w | flow rate | t_therm (cold, N0) | why not |",
-                  "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+                  "| mu | nu | N | asymptotic | N_w | flow rate | t_therm (cold, N0) | "
+                  "with other regularisations (flow rate, N_w) | why not |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
             for p in c["points"]:
                 nw = _f(p["grains_per_wave"], p["grains_per_wave_err"])
                 L.append(f"| {p['mu']} | {p['nu']} | {p['N']} | "
                          f"{'yes' if p['converged'] else 'no'} | "
                          f"{nw if p['converged'] else '>= ' + _f(p['grains_per_wave'])} | "
                          f"{_f(p['flow_rate'], p['flow_rate_err'])} | {_f(p['t_therm'])} | "
+                         f"{_regularisation_cell(p.get('regularisation'))} | "
                          f"{p.get('reason') or ''} |")
             f = c["fit"]
             n_conv = sum(p["converged"] for p in c["points"])
@@ -408,6 +410,18 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
                                                     for k, v in timings.items()), ""]
     path.write_text("\n".join(L))
     return path
+
+
+def _regularisation_cell(reg) -> str:
+    """``t_c rule: flow rate, N_w`` for each other regularisation of a cut point, and
+    whether the point depends on it."""
+    if not reg:
+        return ""
+    parts = [f"{t:g} {rule}: {_f(q)}, {_f(nw)}" for t, rule, q, nw in
+             zip(reg["t_c"], reg["tc_rule"], reg["flow_rate"], reg["grains_per_wave"],
+                 strict=True)]
+    return (("**depends** (N = " if reg["depends"] else "independent (N = ")
+            + f"{reg['N']}): " + "; ".join(parts))
 
 
 def _claims_without_regularisation(maps) -> list[str]:

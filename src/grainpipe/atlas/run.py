@@ -58,6 +58,11 @@ class AtlasMode:
     map_t_c: tuple[float, ...] = (1e-10, 1e-6)
     warm_check: tuple[tuple[str, float], ...] = (("nu_to_1", 0.95), ("mu_to_0", 0.15),
                                                  ("mu_to_0_slow", 0.2))
+    #: every cut point measured again with these regularisations (t_c, rule) at its last
+    #: N (at most ``cut_regularisation_N``), against the default
+    cut_regularisation: tuple[tuple[float, str], ...] = ((1e-10, "elastic"),
+                                                         (1e-6, "elastic"), (1e-6, "mu"))
+    cut_regularisation_N: int = 4000
     #: the asymptotic plane (Fig. 3 with every point asymptotic): its grid (empty: none)
     plane_grid: tuple[float, ...] = ()
     plane_N0: int = 500
@@ -82,7 +87,7 @@ MODES = {
         regularisation_points=((0.2, 0.4), (0.3, 0.85), (0.1, 0.6), (0.15, 0.65),
                                (0.3, 0.5), (0.3, 0.7)),
         regularisation_N=4000, regularisation_t_c=(1e-11, 1e-10, 1e-9, 1e-8, 1e-7, 1e-6),
-        regularisation_t_run=2000.0,
+        regularisation_t_run=2000.0, cut_regularisation_N=16384,
         map_grid=tuple(np.round(np.arange(0.1, 0.91, 0.1), 2)), map_N=1000,
         plane_grid=tuple(np.round(np.arange(0.05, 0.951, 0.05), 2))),
 }
@@ -202,10 +207,12 @@ def compute_cuts(mode: AtlasMode, store: Path, **run) -> dict:
                          N_max=mode.N_max, t_run=mode.t_run, t_therm_max=mode.t_therm_max,
                          target_rel_err=mode.target_rel_err, seed=mode.seed, desc="cuts",
                          **run)
+    reg = _cut_regularisation(mode, store, res, **run)
     cuts = []
     for cut, (fixed, _values) in mode.cuts.items():
         fixed_name, _var = CUT_AXES[cut]
-        pts = [_json_point(mu, nu, res[(mu, nu)]) for c, mu, nu in sites if c == cut]
+        pts = [_json_point(mu, nu, res[(mu, nu)]) | {"regularisation": reg.get((mu, nu))}
+               for c, mu, nu in sites if c == cut]
         x = [(1.0 - p["nu"]) if cut == "nu_to_1" else p["mu"] for p in pts]
         law = "(1 - nu)^-a" if cut == "nu_to_1" else "mu^-a"
         conv = [p["converged"] for p in pts]
@@ -222,6 +229,52 @@ def compute_cuts(mode: AtlasMode, store: Path, **run) -> dict:
                                     "reason": "fewer than 3 converged points"},
                      "fit_t_therm": fit_t})
     return {"cuts": cuts}
+
+
+def _cut_regularisation(mode: AtlasMode, store: Path, res: dict, **run) -> dict:
+    """Every cut point at its last N (at most ``cut_regularisation_N``) with the mode's
+    other regularisations, cold-started, against the default's result at that N: how its
+    flow rate and N_w move, and whether they depend on it
+    (:func:`grainpipe.atlas.analysis.depends_on_regularisation`)."""
+    if not mode.cut_regularisation:
+        return {}
+    specs, base = [], {}
+    for (mu, nu), site in res.items():
+        lv = [r for r in site["levels"] if r["grains"] <= mode.cut_regularisation_N]
+        if not lv:
+            continue
+        base[(mu, nu)] = lv[-1]
+        for t_c, rule in mode.cut_regularisation:
+            specs.append((mu, nu, lv[-1]["grains"], t_c, rule))
+    points = [{"mu": mu, "nu": nu, "N": N, "seed": point_seed(mode.seed, mu, nu), "t_c": t_c,
+               "tc_rule": rule, "t_run": mode.t_run, "t_therm_max": mode.t_therm_max,
+               "target_rel_err": mode.target_rel_err} for mu, nu, N, t_c, rule in specs]
+    entries = run_points(atlas_point, points, store, desc="cuts: regularisation",
+                         cost=lambda p: p["N"] * p["nu"] / max(p["mu"], 0.05), **run)
+    out: dict = {}
+    for (mu, nu, N, t_c, rule), e in zip(specs, entries, strict=True):
+        r = e.get("result", {}) if e.get("ok") else {}
+        row = out.setdefault((mu, nu), {"N": N, "t_c": [], "tc_rule": [], "flow_rate": [],
+                                        "flow_rate_err": [], "grains_per_wave": [],
+                                        "grains_per_wave_err": [], "steady": [],
+                                        "error": []})
+        for k in ("flow_rate", "flow_rate_err", "grains_per_wave", "grains_per_wave_err"):
+            row[k].append(r.get(k, math.nan))
+        row["t_c"].append(t_c)
+        row["tc_rule"].append(rule)
+        row["steady"].append(bool(r.get("steady")))
+        row["error"].append(None if e.get("ok") else e.get("error"))
+    for (mu, nu), row in out.items():
+        b = base[(mu, nu)]
+        q = [(b.get("flow_rate", math.nan), b.get("flow_rate_err", math.nan)),
+             *zip(row["flow_rate"], row["flow_rate_err"], strict=True)]
+        nw = [(b.get("grains_per_wave", math.nan), b.get("grains_per_wave_err", math.nan)),
+              *zip(row["grains_per_wave"], row["grains_per_wave_err"], strict=True)]
+        row["default"] = {"t_c": b.get("t_c"), "flow_rate": b.get("flow_rate"),
+                          "grains_per_wave": b.get("grains_per_wave"),
+                          "steady": bool(b.get("steady"))}
+        row["depends"] = A.depends_on_regularisation(q) or A.depends_on_regularisation(nw)
+    return out
 
 
 def compute_plane(mode: AtlasMode, store: Path, **run) -> dict:
