@@ -154,7 +154,8 @@ def test_console_script_help_and_version():
     (["run", "--mu", "0.5", "--nu", "0.6", "--t-run", "10", "--record", "/proc/x.nc",
       "--quiet"], "cannot record"),
     (["sweep", "--mu", "0.5", "--nu", "0.6", "--grains", "10", "--t-run", "10",
-      "--out", "/proc/x.nc", "--quiet"], "cannot create the point store"),
+      "--out", "/proc/x.nc", "--quiet"], "cannot write the sweep dataset"),
+    (["atlas", "--out", "/proc/at", "--quiet"], "cannot create the output directory"),
     (["reproduce", "--out", "/proc/res", "--quiet"], "cannot create the output directory"),
     (["animate", "--mu", "0.3", "--nu", "0.8", "--frames", "2", "--duration", "1",
       "--out", "/proc/a.gif"], "grainpipe: error:"),
@@ -162,7 +163,7 @@ def test_console_script_help_and_version():
 def test_unwritable_paths_are_one_line_errors(capsys, argv, match):
     with pytest.raises(SystemExit) as info:
         main(argv)
-    assert info.value.code == 2
+    assert info.value.code == 4  # a file could not be written
     err = capsys.readouterr().err
     assert match in err and "Traceback" not in err
     assert len([ln for ln in err.splitlines() if "error" in ln]) == 1

@@ -88,6 +88,11 @@ def animate(params: Params, out: str | Path, *, duration: float = 40.0, fps: int
     try:
         anim.save(tmp, writer=writer)
         tmp.replace(out)
+    except OSError as exc:
+        from .files import WriteError, _reason
+
+        raise WriteError(f"cannot write the animation {str(out)!r}: {_reason(exc)}") \
+            from None
     finally:
         plt.close(fig)
         if tmp.exists():

@@ -24,10 +24,15 @@ import numpy as np
 from . import _kernel as K
 from ._version import __version__
 from .errors import CheckpointError
+from .files import WriteError, _reason
 from .params import Params
 
 __all__ = ["CHECKPOINT_FORMAT", "CHECKPOINT_VERSION", "STATE_ARRAYS", "read_checkpoint",
            "write_checkpoint"]
+
+class CheckpointWriteError(WriteError, CheckpointError):
+    """A checkpoint could not be written (a full disk, an unwritable directory)."""
+
 
 CHECKPOINT_FORMAT = "grainpipe-checkpoint"
 #: 3: t_c in natural time units and tc_rule; 2: the queue is stored as its leaves (1: the
@@ -66,7 +71,8 @@ def write_checkpoint(path: str | os.PathLike, params: Params, engine: dict[str, 
             os.fsync(fh.fileno())
         os.replace(tmp, path)
     except OSError as exc:
-        raise CheckpointError(f"cannot write checkpoint {str(path)!r}: {exc}") from None
+        raise CheckpointWriteError(f"cannot write checkpoint {str(path)!r}: {_reason(exc)}; "
+                                   "the checkpoint there before (if any) is intact") from None
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)

@@ -1,4 +1,5 @@
-"""Command line: parse, delegate, print. Exit status 2 for bad input, 3 for inelastic collapse.
+"""Command line: parse, delegate, print. Exit status 2 for bad input, 3 for inelastic
+collapse, 4 for a file that could not be written (a full disk, an unwritable directory).
 
 The options of ``run``, ``sweep``, ``bench`` and ``animate`` are those of
 :mod:`grainpipe.schema`. Run ``grainpipe --help`` or ``grainpipe COMMAND --help``.
@@ -17,10 +18,12 @@ from typing import Any, NoReturn
 from ._version import __version__
 from .config import keys, load_config, model_kwargs, resolve
 from .errors import CollapseError, GrainpipeError, GrainpipeWarning
+from .files import WriteError
 from .interrupt import interruptible
 
 EXIT_USAGE = 2
 EXIT_COLLAPSE = 3
+EXIT_WRITE = 4
 
 
 class _Parser(argparse.ArgumentParser):
@@ -390,6 +393,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return commands[args.command](args)
         except CollapseError as exc:
             _fail(str(exc), EXIT_COLLAPSE)
+        except WriteError as exc:
+            _fail(str(exc), EXIT_WRITE)
         except GrainpipeError as exc:
             _fail(str(exc))
         except OSError as exc:  # unwritable or vanished paths, full disks

@@ -240,10 +240,14 @@ def save(fig, stem) -> list[str]:
     """Write ``stem.png`` and ``stem.pdf``; returns the paths."""
     import matplotlib.pyplot as plt
 
+    from .files import save_figure
+
     paths = [f"{stem}.png", f"{stem}.pdf"]
-    for p in paths:
-        fig.savefig(p)
-    plt.close(fig)
+    try:
+        for p in paths:
+            save_figure(fig, p)
+    finally:
+        plt.close(fig)
     return paths
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import math
 import os
 import shutil
 import sys
@@ -70,15 +71,11 @@ def metadata(params: Params, **extra: Any) -> dict[str, Any]:
 
 
 def _write_atomic(ds, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    try:
-        ds.to_netcdf(tmp, engine=ENGINE)
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    # serialised in memory, written with plain I/O (grainpipe.files: a failing HDF5 write
+    # on a full disk crashed the process later)
+    from .files import write_netcdf_atomic
+
+    write_netcdf_atomic(ds, path, what="recording part")
 
 
 class SnapshotRecorder:
@@ -120,8 +117,11 @@ class SnapshotRecorder:
         if self.path.exists() and not overwrite:
             raise RecordingError(f"{str(self.path)!r} exists; choose another path or "
                                  "remove it (nothing is overwritten)")
+        from .files import WriteError, _reason
+
         if not os.access(self.path.parent, os.W_OK):
-            raise RecordingError(f"cannot write to directory {str(self.path.parent)!r}")
+            raise WriteError(f"cannot record to {str(self.path)!r}: not allowed to write in "
+                             f"{str(self.path.parent)!r}")
         self.N = N
         self.attrs = dict(attrs) | {"format": RECORDING_FORMAT,
                                     "format_version": RECORDING_VERSION}
@@ -130,11 +130,13 @@ class SnapshotRecorder:
         self._buffered = 0
         self._parts = 0
         self.rows = 0
+        self.t_written = math.nan
+        self.failed = False
         try:
             self.parts_dir.mkdir()
             (self.parts_dir / "attrs.json").write_text(json.dumps(self.attrs))
         except OSError as exc:
-            raise RecordingError(f"cannot record to {str(self.path)!r}: {exc.strerror}") \
+            raise WriteError(f"cannot record to {str(self.path)!r}: {_reason(exc)}") \
                 from None
 
     def append(self, samples: Samples) -> None:
@@ -154,21 +156,51 @@ class SnapshotRecorder:
                          (getattr(joined, f) for f in Samples.__dataclass_fields__)))
         self._buffer = [rest] if len(rest) else []
         self._buffered = len(rest)
-        _write_atomic(_part_dataset(part, self.N),
-                      self.parts_dir / f"part-{self._parts:06d}.nc")
+        from .files import WriteError
+
+        try:
+            _write_atomic(_part_dataset(part, self.N),
+                          self.parts_dir / f"part-{self._parts:06d}.nc")
+        except WriteError as exc:
+            self.failed = True
+            raise WriteError(f"{exc}; {self._safe()}") from None
         self._parts += 1
         self.rows += len(part)
+        self.t_written = float(part.time[-1])
+
+    def _safe(self) -> str:
+        """What is intact after a failed write, and how to get it."""
+        if not self.rows:
+            return (f"nothing was recorded yet ({str(self.parts_dir)!r} holds no complete "
+                    "part); free space and run again")
+        return (f"{self.rows} snapshots up to t = {self.t_written:g} are intact in "
+                f"{self.parts_dir!s}/; free space and run 'grainpipe recover "
+                f"{self.path}'")
 
     def close(self, *, complete: bool = True, **final_attrs: Any) -> Path:
         """Write what is buffered and merge all parts into :attr:`path`.
 
         ``complete=False`` marks an interrupted recording (attribute ``complete = 0``).
         """
+        from .files import WriteError, free_bytes
+
+        if self.failed:  # a write failed already: leave the parts as they are
+            return self.parts_dir
         if self._buffered:
             self._write_part(self._buffered)
         attrs = {k: v for k, v in final_attrs.items() if v is not None}
         attrs = {k: int(v) if isinstance(v, bool) else v for k, v in attrs.items()}
-        return _merge(self.parts_dir, self.path, attrs | {"complete": int(complete)})
+        need = sum(f.stat().st_size for f in self.parts_dir.glob("part-*.nc"))
+        if need * 1.05 + (1 << 20) > free_bytes(self.path):
+            self.failed = True
+            raise WriteError(f"cannot merge the recording {str(self.path)!r}: it needs about "
+                             f"{need / 1e6:.1f} MB and the disk has less free; "
+                             f"{self._safe()}")
+        try:
+            return _merge(self.parts_dir, self.path, attrs | {"complete": int(complete)})
+        except RecordingError as exc:
+            self.failed = True
+            raise WriteError(f"{exc}; {self._safe()}") from None
 
 
 def _part_dataset(s: Samples, N: int):

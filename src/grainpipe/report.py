@@ -209,12 +209,12 @@ def write_report(out: Path, rows, mode: str, timings: dict, t_c: float) -> list[
     lines += [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rows]
     lines += ["", "Wall time per part (s): " + ", ".join(f"{k} {v:.0f}"
                                                        for k, v in timings.items()), ""]
-    path = out / "REPORT.md"
-    path.write_text("\n".join(lines))
-    rows_json = out / "report.json"
-    rows_json.write_text(json.dumps(
+    from .files import write_text_atomic
+
+    path = write_text_atomic(out / "REPORT.md", "\n".join(lines), what="report")
+    rows_json = write_text_atomic(out / "report.json", json.dumps(
         [dict(zip(("claim", "paper", "measured", "holds"), r, strict=True)) for r in rows],
-        indent=1))
+        indent=1), what="report")
     return [path, rows_json]
 
 
@@ -286,9 +286,9 @@ def write_report_html(out: Path, rows, mode: str, t_c: float, title: str = "repr
             parts.append(f"<figure><figcaption>{' · '.join(links)}</figcaption></figure>")
         parts.append("</div>")
     parts.append(_IMAGE_CHECK + "</body></html>")
-    path = out / "REPORT.html"
-    path.write_text("\n".join(parts), encoding="utf-8")
-    return path
+    from .files import write_text_atomic
+
+    return write_text_atomic(out / "REPORT.html", "\n".join(parts), what="report")
 
 
 #: marks on the body how many images decoded (``data-images="4/4"``), for a browser test
@@ -365,7 +365,9 @@ def write_html_report(path: Path, title: str, markdown: str,
                f"<figcaption>{links}</figcaption></figure>")
         marker = f"<h2>{_inline(heading)}</h2>"
         body = body.replace(marker, marker + fig, 1) if marker in body else body + fig
-    path.write_text(f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>"
-                    f"{html.escape(title)}</title><style>{css}</style></head><body>{body}"
-                    f"{_IMAGE_CHECK}</body></html>", encoding="utf-8")
-    return path
+    from .files import write_text_atomic
+
+    return write_text_atomic(
+        path, f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>"
+        f"{html.escape(title)}</title><style>{css}</style></head><body>{body}"
+        f"{_IMAGE_CHECK}</body></html>", what="report")

@@ -19,6 +19,7 @@ import numpy as np
 from ._version import __version__
 from .errors import ParameterError
 from .executor import run_points
+from .files import check_writable, write_netcdf_atomic
 from .io import metadata
 from .params import DEFAULT_T_C, Params
 from .points import asymptotic_point, measure_point
@@ -317,6 +318,7 @@ def reproduce(out: str | Path, mode: str = "quick", *, only: tuple[str, ...] = F
                              f"{', '.join(FIGURES)}")
     m = MODES[mode]
     out = make_dir(out, "the output directory")
+    check_writable(out, "the reproduction")  # before anything is computed
     store = out / "points" / mode
     written: dict[str, list[str]] = {}
     timings: dict[str, float] = {}
@@ -351,9 +353,9 @@ def reproduce(out: str | Path, mode: str = "quick", *, only: tuple[str, ...] = F
             ds = builders[name]()
             ds.attrs.update({k: v for k, v in meta.items() if k in
                              ("grainpipe_version", "command", "created", "mode")})
-            tmp = path.with_name(f".{path.name}.tmp")
-            ds.to_netcdf(tmp, engine="h5netcdf")
-            tmp.replace(path)
+            write_netcdf_atomic(ds, path, what="figure data",
+                                safe=f"the finished points are kept in {store}/; free "
+                                     "space and rerun the same command")
             data[name] = ds
         if name != "conclusion":
             fig = {"fig1": F.figure1, "fig2": F.figure2,

@@ -19,19 +19,20 @@ from pathlib import Path
 from typing import Any
 
 from ._version import __version__
-from .errors import ParameterError
 from .summary import decode_floats, encode_floats
 
 __all__ = ["load_result", "make_dir", "point_key", "point_seed", "save_result"]
 
 
 def make_dir(path: str | os.PathLike, what: str) -> Path:
-    """Create ``path`` (and parents) or raise a ParameterError naming ``what`` and why."""
+    """Create ``path`` (and parents) or raise a WriteError naming ``what`` and why."""
+    from .files import WriteError, _reason
+
     path = Path(path)
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise ParameterError(f"cannot create {what} {str(path)!r}: {exc.strerror}") from None
+        raise WriteError(f"cannot create {what} {str(path)!r}: {_reason(exc)}") from None
     return path
 
 
@@ -62,11 +63,12 @@ def point_seed(base: int, *values: float) -> int:
 
 
 def _write_json(path: Path, data: dict) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, default=_json_default))
-    with open(tmp, "rb+") as fh:
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    from .files import write_text_atomic
+
+    write_text_atomic(path, json.dumps(data, default=_json_default), what="point file",
+                      safe=f"the points finished before are intact in "
+                           f"{path.parent!s}/; free space and rerun the same command "
+                           "to resume")
 
 
 def _json_default(v):

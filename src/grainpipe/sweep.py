@@ -169,6 +169,10 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike, *, workers: int | None = 
     if not out.parent.is_dir():
         raise ParameterError(f"directory {str(out.parent)!r} does not exist")
     store = out.with_name(out.name + ".points")
+    from .files import check_writable
+
+    check_writable(out.parent, "the sweep dataset")  # before anything is computed
+    check_writable(store, "the sweep's point store")
     func = asymptotic_point if spec.N is None else measure_point
     entries = run_points(func, spec.points(), store, workers=workers, cost=_cost,
                          progress=progress, desc="sweep", client=client,
@@ -215,7 +219,9 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike, *, workers: int | None = 
                      "points": len(entries),
                      "failed": int((ok == 0).sum()),
                      "asymptotic": int(spec.N is None)})
-    tmp = out.with_name(f".{out.name}.tmp")
-    ds.to_netcdf(tmp, engine="h5netcdf")
-    os.replace(tmp, out)
+    from .files import write_netcdf_atomic
+
+    write_netcdf_atomic(ds, out, what="sweep dataset",
+                        safe=f"every point is kept in {store!s}/; free space and rerun "
+                             "the same command to write it")
     return ds

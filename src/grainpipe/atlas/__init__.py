@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 
 from ..errors import ParameterError
+from ..files import check_writable, write_netcdf_atomic, write_text_atomic
 from ..store import make_dir
 from .run import (
     MODES,
@@ -59,6 +60,7 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
         raise ParameterError(f"unknown atlas part(s) {', '.join(sorted(bad))}; allowed: "
                              f"{', '.join(PARTS)}")
     out = make_dir(out, "the output directory")
+    check_writable(out, "the atlas")  # before anything is computed
     store = out / "points" / m.name
     run = {"workers": workers, "client": client, "progress": progress,
            "accept_old": accept_old}
@@ -86,9 +88,9 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
     for name, ds in output.datasets(data).items():
         ds.attrs.update({"grainpipe_version": __version__, "atlas_mode": m.name})
         path = out / f"atlas_{name}.nc"
-        tmp = path.with_name(f".{path.name}.tmp")
-        ds.to_netcdf(tmp, engine="h5netcdf")
-        tmp.replace(path)
+        write_netcdf_atomic(ds, path, what="atlas data",
+                            safe=f"every point is kept in {store}/; free space and rerun "
+                                 "the same command")
         nc.append(str(path))
     written["data"] = nc
     data["mode"] = m.name
@@ -106,5 +108,5 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
                                      out / "atlas_regularisation.png",
                                  "The asymptotic plane": out / "atlas_plane.png"})
     written["report"] = [str(md), str(html)]
-    (out / "atlas_parts.json").write_text(json.dumps(sorted(parts)))
+    write_text_atomic(out / "atlas_parts.json", json.dumps(sorted(parts)))
     return written

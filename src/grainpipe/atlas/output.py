@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..figures import save, style
+from ..files import write_text_atomic
 from ..summary import encode_floats
 from . import analysis as A
 
@@ -265,8 +266,8 @@ def write_atlas_json(data: dict, path: Path) -> Path:
         if isinstance(o, np.floating | np.integer):
             return clean(o.item())
         return o
-    path.write_text(json.dumps(clean(data), indent=1, allow_nan=False))
-    return path
+    return write_text_atomic(path, json.dumps(clean(data), indent=1, allow_nan=False),
+                             what="atlas.json")
 
 
 def _f(x, e=None, d=3):
@@ -408,8 +409,7 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
           "* Where a point is a lower bound, larger N (the full mode, or a cluster) decides.",
           "", "Wall time per part (s): " + ", ".join(f"{k} {v:.0f}"
                                                     for k, v in timings.items()), ""]
-    path.write_text("\n".join(L))
-    return path
+    return write_text_atomic(path, "\n".join(L), what="report")
 
 
 def _regularisation_cell(reg) -> str:

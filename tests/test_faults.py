@@ -1,0 +1,135 @@
+"""Faults of the machine, not of the input: a full disk, failing writes at every writer,
+an unwritable place; each a clear error that says what is safe, nothing complete lost."""
+
+import errno
+import json
+import os
+import shutil
+import subprocess
+import sys
+import uuid
+
+import pytest
+
+from grainpipe import Params, Simulation
+from grainpipe import files as F
+from grainpipe.files import WriteError
+
+RUN = [sys.executable, "-m", "grainpipe"]
+
+
+def _enospc(*args, **kwargs):
+    raise OSError(errno.ENOSPC, "No space left on device")
+
+
+@pytest.fixture
+def full_disk(monkeypatch):
+    """Every atomic write fails as on a full disk (after its temporary file was made)."""
+    monkeypatch.setattr(F.os, "fsync", _enospc)
+
+
+def test_a_failed_write_leaves_the_previous_file_and_no_temporary(tmp_path, full_disk):
+    target = tmp_path / "a.json"
+    target.write_text("old")
+    with pytest.raises(WriteError, match="no space left on the device; kept"):
+        F.write_text_atomic(target, "new", safe="kept")
+    assert target.read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.json"]
+
+
+def test_point_store_dataset_and_checkpoint_writers(tmp_path, monkeypatch):
+    from grainpipe.checkpoint import CheckpointWriteError
+    from grainpipe.errors import CheckpointError
+    from grainpipe.executor import run_points
+
+    def square(x):
+        return {"y": x * x}
+
+    run_points(square, [{"x": 1.0}], tmp_path / "store", workers=1, progress=False)
+    sim = Simulation(Params(N=10, mu=0.5, nu=0.8))
+    sim.save(tmp_path / "c.gpck")
+    before = (tmp_path / "c.gpck").read_bytes()
+    monkeypatch.setattr(F.os, "fsync", _enospc)
+    with pytest.raises(WriteError, match="points finished before are intact"):
+        run_points(square, [{"x": 1.0}, {"x": 2.0}], tmp_path / "store", workers=1,
+                   progress=False)
+    assert json.loads(next((tmp_path / "store").glob("*.json")).read_text())["ok"]
+    sim.step(100)
+    with pytest.raises(CheckpointWriteError, match=r"before \(if any\) is intact") as info:
+        sim.save(tmp_path / "c.gpck")
+    assert isinstance(info.value, CheckpointError) and isinstance(info.value, WriteError)
+    assert (tmp_path / "c.gpck").read_bytes() == before
+
+
+def test_a_sweep_reproduction_and_atlas_that_cannot_write_say_so(tmp_path, full_disk,
+                                                                capsys):
+    from grainpipe.cli import main
+
+    for argv in (["sweep", "--mu", "0.5", "--nu", "0.6", "--grains", "20", "--t-run", "20",
+                  "--out", str(tmp_path / "s.nc"), "--quiet", "--workers", "1"],
+                 ["reproduce", "--out", str(tmp_path / "r"), "--quiet", "--workers", "1"],
+                 ["atlas", "--out", str(tmp_path / "a"), "--quiet", "--workers", "1"]):
+        with pytest.raises(SystemExit) as info:
+            main(argv)
+        assert info.value.code == 4, argv
+        err = capsys.readouterr().err
+        assert "Traceback" not in err and "no space left on the device" in err, err
+        assert len([ln for ln in err.splitlines() if "error" in ln]) == 1
+
+
+# ---------------------------------------------------------------------------- a real one
+@pytest.fixture
+def small_fs(tmp_path):
+    """A 40 MB tmpfs, where the tests have the rights to mount one."""
+    mnt = tmp_path / f"small-{uuid.uuid4().hex[:6]}"
+    mnt.mkdir()
+    if shutil.which("mount") is None or os.geteuid() != 0:
+        pytest.skip("mounting a small filesystem needs root")
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=40m", "tmpfs", str(mnt)],
+                       capture_output=True, text=True)
+    if r.returncode:
+        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip()}")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", str(mnt)], capture_output=True)
+
+
+@pytest.mark.timeout(120)
+def test_a_recording_on_a_full_disk_keeps_its_parts_and_says_how_to_recover(small_fs):
+    import xarray as xr
+
+    out = small_fs / "out.nc"
+    r = subprocess.run([*RUN, "run", "--mu", "0.3", "--nu", "0.85", "--grains", "500",
+                        "--density", "100", "--t-therm", "10", "--t-run", "2000", "--record",
+                        str(out), "--sample-dt", "0.1", "--quiet"],
+                       capture_output=True, text=True, timeout=110)
+    assert r.returncode == 4, r.stderr  # not 139: no crash
+    assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+    assert "no space left on the device" in r.stderr
+    assert f"grainpipe recover {out}" in r.stderr and "snapshots up to t =" in r.stderr
+    parts = sorted((small_fs / "out.nc.parts").glob("part-*.nc"))
+    assert len(parts) == 2  # two parts of ~16 MB fit, the third did not
+    for p in parts:  # every part written is whole
+        with xr.open_dataset(p) as ds:
+            assert ds.sizes["grain"] == 500
+    said = float(r.stderr.split("up to t = ")[1].split(" ")[0])
+    subprocess.run(["mount", "-o", "remount,size=200m", str(small_fs)], check=True)
+    rec = subprocess.run([*RUN, "recover", str(out)], capture_output=True, text=True)
+    assert rec.returncode == 0, rec.stderr
+    with xr.open_dataset(out) as ds:
+        assert float(ds["time"][-1]) == pytest.approx(said) and ds.attrs["complete"] == 0
+
+
+def test_an_unwritable_place_is_refused_before_anything_is_computed(tmp_path, capsys):
+    from grainpipe.cli import main
+
+    blocker = tmp_path / "file"
+    blocker.write_text("x")  # a file where a directory is needed
+    with pytest.raises(SystemExit) as info:
+        main(["atlas", "--out", str(blocker / "atlas"), "--quiet"])
+    assert info.value.code == 4
+    assert not (tmp_path / "points").exists()
+    assert "cannot create the output directory" in capsys.readouterr().err
+
+
