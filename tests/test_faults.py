@@ -102,7 +102,7 @@ def test_a_recording_on_a_full_disk_keeps_its_parts_and_says_how_to_recover(smal
     out = small_fs / "out.nc"
     r = subprocess.run([*RUN, "run", "--mu", "0.3", "--nu", "0.85", "--grains", "500",
                         "--density", "100", "--t-therm", "10", "--t-run", "2000", "--record",
-                        str(out), "--sample-dt", "0.1", "--quiet"],
+                        str(out), "--sample-dt", "0.1", "--quiet", "--no-space-check"],
                        capture_output=True, text=True, timeout=110)
     assert r.returncode == 4, r.stderr  # not 139: no crash
     assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
@@ -121,6 +121,19 @@ def test_a_recording_on_a_full_disk_keeps_its_parts_and_says_how_to_recover(smal
         assert float(ds["time"][-1]) == pytest.approx(said) and ds.attrs["complete"] == 0
 
 
+def test_a_recording_that_cannot_fit_is_refused_before_anything_is_computed(small_fs):
+    # the case: 20000 snapshots of 500 grains (~170 MB) onto a 40 MB disk
+    out = small_fs / "out.nc"
+    r = subprocess.run([*RUN, "run", "--mu", "0.3", "--nu", "0.85", "--grains", "500",
+                        "--density", "100", "--t-therm", "1e6", "--t-run", "2000", "--record",
+                        str(out), "--sample-dt", "0.1", "--quiet"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 4 and r.stderr.count("\n") == 1
+    assert "needs about 170.8 MB" in r.stderr and "--no-space-check" in r.stderr
+    assert list(small_fs.iterdir()) == []  # refused at once: no recording, no parts
+    # (t_therm = 1e6 would take minutes: the refusal came first)
+
+
 def test_an_unwritable_place_is_refused_before_anything_is_computed(tmp_path, capsys):
     from grainpipe.cli import main
 
@@ -133,3 +146,78 @@ def test_an_unwritable_place_is_refused_before_anything_is_computed(tmp_path, ca
     assert "cannot create the output directory" in capsys.readouterr().err
 
 
+
+
+# ---------------------------------------------------------------------------- two runs
+@pytest.mark.timeout(240)
+def test_two_sweeps_on_one_output_compute_each_point_once(tmp_path):
+    import xarray as xr
+
+    out = tmp_path / "s.nc"
+    argv = [*RUN, "sweep", "--mu", "0.3,0.5,0.7", "--nu", "0.4,0.6,0.8", "--grains", "100",
+            "--t-run", "150", "--out", str(out), "--workers", "1", "--quiet"]
+    procs = [subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True) for _ in range(2)]
+    results = [p.communicate(timeout=220) for p in procs]
+    for p, (_, stderr) in zip(procs, results, strict=True):
+        assert p.returncode == 0, stderr
+        assert "Traceback" not in stderr
+    journal = (tmp_path / "s.nc.points" / "journal.txt").read_text().split("\n")
+    keys = [line.split()[0] for line in journal if line]
+    assert len(keys) == 9 and len(set(keys)) == 9  # every point computed once
+    pids = {line.split()[2] for line in journal if line}
+    assert len(pids) == 2  # by both processes: they shared the work
+    assert not list((tmp_path / "s.nc.points").glob("*.lock"))
+    alone = tmp_path / "alone.nc"
+    subprocess.run([*argv[:-5], "--out", str(alone), "--workers", "1", "--quiet"],
+                   check=True, capture_output=True, timeout=220)
+    with xr.open_dataset(out) as a, xr.open_dataset(alone) as b:
+        keep = [v for v in a.data_vars if v not in ("wall_s",)]
+        xr.testing.assert_identical(a[keep].drop_attrs(), b[keep].drop_attrs())
+
+
+def test_a_claim_left_by_a_killed_run_does_not_block(tmp_path):
+    from grainpipe.executor import run_points
+    from grainpipe.store import Claims, point_key
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True).stdout.strip()
+    store = tmp_path / "store"
+    store.mkdir()
+    point = {"x": 3.0}
+    (store / f"{point_key(point)}.lock").write_text(json.dumps(
+        {"host": Claims(store).host, "pid": int(dead), "time": 0}))
+    out = run_points(_square, [point], store, workers=1, progress=False)
+    assert out[0]["result"]["y"] == 9.0
+    other = {"x": 4.0}  # another host's claim, not touched for longer than STALE
+    lock = store / f"{point_key(other)}.lock"
+    lock.write_text(json.dumps({"host": "elsewhere", "pid": 1, "time": 0}))
+    os.utime(lock, (1.0, 1.0))
+    assert run_points(_square, [other], store, workers=1, progress=False)[0]["ok"]
+    fresh = {"x": 5.0}  # a live claim is respected (here: this process's own pid)
+    c = Claims(store)
+    assert c.take(fresh) and not Claims(store).take(fresh)
+    c.release(fresh)
+    assert Claims(store).take(fresh)
+
+
+def _square(x):
+    return {"y": x * x}
+
+
+# ---------------------------------------------------------------------------- memory
+def test_a_system_that_cannot_fit_is_refused_with_its_estimate(capsys):
+    from grainpipe import ParameterError
+    from grainpipe.cli import main
+
+    with pytest.raises(ParameterError, match=r"N = 1000000000 grains needs about 64\.2 GB"):
+        Simulation(Params(N=10**9, mu=0.3, nu=0.85))
+    with pytest.raises(SystemExit) as info:
+        main(["run", "--mu", "0.3", "--nu", "0.85", "--grains", "1000000000", "--quiet"])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "of memory; this machine has" in err
+    sim = Simulation(Params(N=1000, mu=0.3, nu=0.85))
+    with pytest.raises(ParameterError, match="snapshots of 1000 grains in memory"):
+        sim.sample(0.1, 10**9, snapshots=True)
+    assert sim.events == 0  # refused before running

@@ -91,7 +91,7 @@ def _start_recording(tmp_path, name):
     proc = subprocess.Popen(
         [sys.executable, "-m", "grainpipe", "run", "--mu", "0.55", "--nu", "0.65",
          "--grains", "100", "--t-therm", "10", "--t-run", "1e7", "--sample-dt", "0.01",
-         "--record", str(path), "--quiet"],
+         "--no-space-check", "--record", str(path), "--quiet"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     parts = tmp_path / (name + ".parts")
     deadline = time.time() + 60

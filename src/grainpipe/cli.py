@@ -92,6 +92,8 @@ def _add_run(sub) -> None:
     add_schema_options(p, "run")
     p.add_argument("--overwrite", action="store_true",
                    help="let --record replace an existing file")
+    p.add_argument("--no-space-check", action="store_true",
+                   help="record even where the estimated size exceeds the free space")
     p.add_argument("--no-waves", action="store_true",
                    help="skip density-wave tracking (it needs snapshots of all grains)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a "
@@ -252,6 +254,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
                                 sample_dt=values["sample_dt"], record=values["record"],
                                 t_therm_max=values["t_therm_max"],
                                 overwrite=args.overwrite, waves=not args.no_waves,
+                                space_check=not args.no_space_check,
                                 progress=not (args.quiet or args.json))
     except KeyboardInterrupt:
         if values["record"] and os.path.exists(values["record"]):

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import threading
 import traceback
 import warnings
 from collections.abc import Callable, Iterable
@@ -21,7 +22,7 @@ from ._version import __version__
 from .errors import GrainpipeError, GrainpipeWarning, ParameterError
 from .interrupt import check as check_interrupt
 from .interrupt import requested as interrupt_requested
-from .store import load_result, make_dir, save_result
+from .store import Claims, load_result, make_dir, save_result
 
 __all__ = ["dask_client", "run_points"]
 
@@ -120,37 +121,98 @@ def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | o
     failed = sum(1 for e in entries.values() if not e.get("ok"))
     bar = tqdm(total=len(points), initial=len(entries), desc=desc, unit="pt",
                disable=None if progress else True, dynamic_ncols=True)
+    claims = Claims(store)
+    theirs: list[int] = []  # claimed by another live process: wait for their results
 
     def finish(i: int, outcome: dict) -> None:
         nonlocal failed
         entry = save_result(store, points[i], outcome)
+        claims.note(points[i])
+        claims.release(points[i])
         if not outcome.get("ok"):
             failed += 1
         entries[i] = entry
         bar.update(1)
         bar.set_postfix(failed=failed)
 
+    def claimed(i: int) -> bool:
+        """Claim point i before computing it; else leave it to its holder. A point that
+        another process finished since the store was read is taken from the store."""
+        if not claims.take(points[i]):
+            theirs.append(i)
+            return False
+        stored = load_result(store, points[i], accept_old=accept_old)
+        if stored is not None:
+            claims.release(points[i])
+            entries[i] = stored
+            bar.update(1)
+            return False
+        return True
+
+    stop = threading.Event()
+
+    def beat():
+        while not stop.wait(Claims.HEARTBEAT):
+            claims.heartbeat()
+
+    threading.Thread(target=beat, daemon=True).start()
     try:
         if client is not None:
-            _run_dask(client, func, points, todo, finish)
+            _run_dask(client, func, points, todo, finish, claimed)
         elif workers == 1 or len(todo) <= 1:
             for i in todo:
-                finish(i, _call(func, points[i]))
+                if claimed(i):
+                    finish(i, _call(func, points[i]))
                 check_interrupt()
         else:
-            _run_pool(workers, func, points, todo, finish)
+            _run_pool(workers, func, points, todo, finish, claimed)
+        _wait_for_others(func, points, theirs, store, claims, entries, finish, bar,
+                         accept_old)
     finally:
+        stop.set()
+        claims.release_all()
         bar.close()
     return [entries[i] for i in range(len(points))]
 
 
-def _run_pool(workers, func, points, todo, finish) -> None:
-    """Local processes; on an interrupt the running points are abandoned (they were not
-    finished, so nothing is lost) and the workers stopped."""
+def _wait_for_others(func, points, theirs, store, claims, entries, finish, bar,
+                     accept_old) -> None:
+    """Points another process claimed: wait for its results; compute one here if its
+    holder died (its claim went stale)."""
+    import time
+
+    if theirs:
+        bar.set_postfix(waiting=len(theirs))
+    while theirs:
+        for i in list(theirs):
+            stored = load_result(store, points[i], accept_old=accept_old)
+            if stored is not None:
+                entries[i] = stored
+                theirs.remove(i)
+                bar.update(1)
+            elif claims.stale(points[i]) and claims.take(points[i]):
+                theirs.remove(i)
+                finish(i, _call(func, points[i]))
+        check_interrupt()
+        if theirs:
+            time.sleep(0.5)
+
+
+def _run_pool(workers, func, points, todo, finish, claimed) -> None:
+    """Local processes, at most two points per worker in flight (each claimed when it is
+    submitted); on an interrupt the running points are abandoned (they were not finished,
+    so nothing is lost) and the workers stopped."""
     pool = ProcessPoolExecutor(max_workers=workers, initializer=_die_with_parent)
-    pending = {pool.submit(_call, func, points[i]): i for i in todo}
+    queue = list(todo)
+    pending: dict = {}
     try:
-        while pending:
+        while queue or pending:
+            while queue and len(pending) < 2 * workers:
+                i = queue.pop(0)
+                if claimed(i):
+                    pending[pool.submit(_call, func, points[i])] = i
+            if not pending:
+                break
             done, _ = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
             for fut in done:
                 try:
@@ -171,15 +233,24 @@ def _run_pool(workers, func, points, todo, finish) -> None:
     pool.shutdown()
 
 
-def _run_dask(client, func, points, todo, finish) -> None:
-    """A Dask cluster; points are submitted expensive first (priority) and collected as
-    they finish."""
+def _run_dask(client, func, points, todo, finish, claimed) -> None:
+    """A Dask cluster; points are submitted expensive first (priority), at most two per
+    worker thread in flight (each claimed when it is submitted), and collected as they
+    finish."""
     from distributed import wait as dask_wait
 
-    pending = {client.submit(_call, func, points[i], pure=False, priority=-rank): i
-               for rank, i in enumerate(todo)}
+    limit = max(4, 2 * sum(client.nthreads().values()))
+    queue = list(enumerate(todo))
+    pending: dict = {}
     try:
-        while pending:
+        while queue or pending:
+            while queue and len(pending) < limit:
+                rank, i = queue.pop(0)
+                if claimed(i):
+                    fut = client.submit(_call, func, points[i], pure=False, priority=-rank)
+                    pending[fut] = i
+            if not pending:
+                break
             try:
                 done, _ = dask_wait(list(pending), timeout=0.5,
                                     return_when="FIRST_COMPLETED")
@@ -191,8 +262,6 @@ def _run_dask(client, func, points, todo, finish) -> None:
     except BaseException:
         client.cancel(list(pending))
         raise
-
-
 
 
 @contextlib.contextmanager

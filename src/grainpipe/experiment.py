@@ -214,7 +214,8 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
                    overwrite: bool = False, progress: bool = False,
                    t_therm_max: float | None = None, waves: bool = True,
                    density: bool = False, sim: Simulation | None = None,
-                   target_rel_err: float | None = None, start: str = "params") -> RunResult:
+                   target_rel_err: float | None = None, start: str = "params",
+                   space_check: bool = True) -> RunResult:
     """Thermalize, then measure over ``t_run``, and test the window for drift.
 
     With ``t_therm="auto"`` a window whose flow rate, collision rate or number of waves
@@ -263,6 +264,9 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
     start : str
         How the initial state was made, recorded in the result (``"params"``: from the
         parameters' initial condition).
+    space_check : bool
+        Refuse a recording, before anything is computed, whose first window clearly does
+        not fit on its disk (snapshots x grains x 17 bytes, against the free space).
 
     Returns
     -------
@@ -293,6 +297,25 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
             "equal): no collision will ever happen, and the run is a rigid free fall, not a "
             "steady flow (steady: false, no error bars)", GrainpipeWarning, stacklevel=2)
 
+    recorder = None
+    if record is not None:
+        from .io import SnapshotRecorder, metadata
+
+        # made before the thermalization, so that a bad path or a full disk is found
+        # before anything is computed; the final t_therm is set when it closes
+        recorder = SnapshotRecorder(record, params.N, metadata(
+            params, t_run=t_run, sample_dt=sample_dt), overwrite=overwrite)
+    if record is not None and space_check:
+        from .files import WriteError, check_space
+        from .observables import default_sample_dt
+
+        dt = sample_dt or default_sample_dt(sim)
+        try:
+            check_space(record, (t_run / dt) * (17.0 * params.N + 40.0),
+                        f"a recording of {t_run / dt:.0f} snapshots of {params.N} grains")
+        except WriteError:
+            recorder.discard()
+            raise
     def bar(total, desc):
         # disable=None: no bar when standard error is not a terminal
         return tqdm(total=total, unit="t", desc=desc, disable=None if progress else True,
@@ -300,23 +323,21 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
 
     t_steady = None
     therm_ok = True
-    if auto and not never:
-        with bar(None, "thermalizing") as b:
-            state = thermalize(sim, t_max=budget, progress=b.update)
-        t_steady, therm_ok = state.t_steady, state.converged
-    elif not auto:
-        with bar(t_therm, "thermalizing") as b:
-            for i in range(1, _PROGRESS_STEPS + 1):
-                before = sim.time
-                sim.run(t_therm * i / _PROGRESS_STEPS)
-                b.update(sim.time - before)
-    recorder = None
-    if record is not None:
-        from .io import SnapshotRecorder, metadata
-
-        recorder = SnapshotRecorder(record, params.N, metadata(
-            params, t_therm=sim.time, t_run=t_run, sample_dt=sample_dt,
-            t_steady=t_steady), overwrite=overwrite)
+    try:
+        if auto and not never:
+            with bar(None, "thermalizing") as b:
+                state = thermalize(sim, t_max=budget, progress=b.update)
+            t_steady, therm_ok = state.t_steady, state.converged
+        elif not auto:
+            with bar(t_therm, "thermalizing") as b:
+                for i in range(1, _PROGRESS_STEPS + 1):
+                    before = sim.time
+                    sim.run(t_therm * i / _PROGRESS_STEPS)
+                    b.update(sim.time - before)
+    except BaseException:
+        if recorder is not None:  # nothing was recorded: leave no recording behind
+            recorder.discard()
+        raise
     complete = False
     windows = 0
     window = t_run
@@ -348,7 +369,7 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
         if recorder is not None:
             recorder.close(complete=complete, t_end=sim.time, events=sim.events,
                            elastic_events=sim.elastic_events, t_therm=t_start,
-                           t_run=window, windows=windows)
+                           t_run=window, windows=windows, t_steady=t_steady)
     events = sim.events - e0
     if events == 0 and not never:
         warnings.warn(

@@ -177,6 +177,12 @@ class SnapshotRecorder:
                 f"{self.parts_dir!s}/; free space and run 'grainpipe recover "
                 f"{self.path}'")
 
+    def discard(self) -> None:
+        """Give up a recording in which nothing was recorded (its run failed before the
+        measurement): the parts directory is removed, nothing else existed."""
+        if not self.rows and not self._buffered and self.parts_dir.is_dir():
+            shutil.rmtree(self.parts_dir, ignore_errors=True)
+
     def close(self, *, complete: bool = True, **final_attrs: Any) -> Path:
         """Write what is buffered and merge all parts into :attr:`path`.
 

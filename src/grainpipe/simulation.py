@@ -23,7 +23,23 @@ from .errors import CollapseError, ParameterError, SimulationError
 from .interrupt import check as _check_interrupt
 from .params import Params, initial_state
 
-__all__ = ["EventLog", "Samples", "Simulation"]
+__all__ = ["BYTES_PER_GRAIN", "EventLog", "Samples", "Simulation", "check_memory"]
+
+#: memory of a simulation per grain (measured: 581 MB peak at 1e7 grains, 58 bytes a grain,
+#: with the arrays of the initial condition), and a base for the interpreter and the kernel
+BYTES_PER_GRAIN = 64
+BASE_BYTES = 200e6
+
+
+def check_memory(needed: float, what: str) -> None:
+    """Refuse up front what would not fit in the memory available now (an out-of-memory
+    kill halfway loses everything); a ParameterError naming the estimate."""
+    from .files import _size, available_memory
+
+    free = available_memory()
+    if free is not None and needed > 0.9 * free:
+        raise ParameterError(f"{what} needs about {_size(needed)} of memory; this machine "
+                             f"has {_size(free)} available")
 
 # numba's cache does not see changes to the modules the kernel inlines: check them all
 _refresh_kernel_cache([K, _layout, _physics, _queue])
@@ -152,6 +168,7 @@ class Simulation:
             raise ParameterError(f"Simulation needs a Params object, got {type(params).__name__}")
         self._params = params
         N = params.N
+        check_memory(BYTES_PER_GRAIN * N + BASE_BYTES, f"a system of N = {N} grains")
         if rebase_every is None:
             rebase_every = max(4 * N, 1024)
         self._rebase_every = _positive_int("rebase_every", rebase_every)
@@ -502,7 +519,10 @@ class Simulation:
             _check_interrupt()
 
     def sample(self, dt: float, n: int, **kwargs) -> Samples:
-        """All of :meth:`iter_samples` at once, as one :class:`Samples`."""
+        """All of :meth:`iter_samples` at once, as one :class:`Samples` (refused up front
+        when its snapshots would not fit in memory: use :meth:`iter_samples`)."""
+        if kwargs.get("snapshots") and isinstance(n, int):
+            check_memory(n * self.N * 17.0, f"{n} snapshots of {self.N} grains in memory")
         parts = list(self.iter_samples(dt, n, **kwargs))
         if not parts:
             empty_i = np.empty(0, dtype=np.int64)

@@ -21,7 +21,7 @@ from typing import Any
 from ._version import __version__
 from .summary import decode_floats, encode_floats
 
-__all__ = ["load_result", "make_dir", "point_key", "point_seed", "save_result"]
+__all__ = ["Claims", "load_result", "make_dir", "point_key", "point_seed", "save_result"]
 
 
 def make_dir(path: str | os.PathLike, what: str) -> Path:
@@ -111,3 +111,101 @@ def save_result(store: Path, point: dict, outcome: dict) -> dict:
     if outcome.get("ok"):
         entry["result"] = decode_floats(entry["result"])
     return entry
+
+
+class Claims:
+    """Claims on the points of a store, so that processes working on the same store (two
+    sweeps started on one output, a common mistake on clusters with a shared filesystem)
+    compute each point once.
+
+    A claim is a file ``STORE/<key>.lock``, created exclusively (``O_EXCL``), holding the
+    claiming process's host, pid and time, and touched every :data:`HEARTBEAT` seconds
+    while it is held (:meth:`heartbeat`). A claim is stale, and may be taken over, when its
+    process is gone (same host: the pid no longer exists) or its file has not been touched
+    for :data:`STALE` seconds (another host): a killed run never blocks the next one.
+    Every point computed here is also noted in ``STORE/journal.txt``.
+    """
+
+    HEARTBEAT = 30.0
+    STALE = 300.0
+
+    def __init__(self, store: str | os.PathLike):
+        import socket
+
+        self.store = Path(store)
+        self.host = socket.gethostname()
+        self.pid = os.getpid()
+        self.held: dict[str, Path] = {}
+
+    def _path(self, point: dict) -> Path:
+        return self.store / f"{point_key(point)}.lock"
+
+    def take(self, point: dict) -> bool:
+        """Claim ``point``; False if another live process holds it."""
+        import time
+
+        path = self._path(point)
+        for _ in range(2):
+            try:
+                fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                if not self.stale(point):
+                    return False
+                path.unlink(missing_ok=True)  # a dead run's claim: take it over
+                continue
+            with os.fdopen(fd, "w") as fh:
+                json.dump({"host": self.host, "pid": self.pid, "time": time.time()}, fh)
+            self.held[point_key(point)] = path
+            return True
+        return False
+
+    def stale(self, point: dict) -> bool:
+        """Whether the claim on ``point`` (if any) belongs to nobody alive."""
+        import time
+
+        path = self._path(point)
+        try:
+            age = time.time() - path.stat().st_mtime
+            holder = json.loads(path.read_text() or "{}")
+        except FileNotFoundError:
+            return True
+        except (OSError, ValueError):
+            holder = {}
+        if holder.get("host") == self.host and isinstance(holder.get("pid"), int):
+            try:
+                os.kill(holder["pid"], 0)
+            except ProcessLookupError:
+                return True
+            except PermissionError:  # alive, another user's
+                return False
+            return False
+        return age > self.STALE
+
+    def release(self, point: dict) -> None:
+        path = self.held.pop(point_key(point), None)
+        if path is not None:
+            path.unlink(missing_ok=True)
+
+    def release_all(self) -> None:
+        for path in self.held.values():
+            path.unlink(missing_ok=True)
+        self.held.clear()
+
+    def heartbeat(self) -> None:
+        """Touch every held claim (called from a background thread)."""
+        for path in list(self.held.values()):
+            try:
+                os.utime(path)
+            except OSError:
+                pass
+
+    def note(self, point: dict) -> None:
+        """Append ``key host pid`` to the journal of points computed here."""
+        import time
+
+        line = f"{point_key(point)} {self.host} {self.pid} {time.time():.0f}\n"
+        try:
+            with open(self.store / "journal.txt", "a") as fh:
+                fh.write(line)
+        except OSError:
+            pass
