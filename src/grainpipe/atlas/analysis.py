@@ -167,14 +167,22 @@ def refine_between(nu: Sequence[float], fano: Sequence[float]) -> float | None:
     return round(0.5 * (lo + hi), 6)
 
 
-def depends_on_regularisation(values: Sequence[tuple[float, float]], rel: float = 0.05,
-                              z: float = 3.0) -> bool:
+def depends_on_regularisation(values: Sequence[tuple[float, float]], rel: float = 0.10,
+                              z: float = 3.0, inflation: float = 1.5) -> bool:
     """Whether measurements ``(value, err)`` at different regularisations differ: some
-    pair by more than ``z`` combined errors and by more than ``rel`` relative."""
+    pair by more than ``rel`` relative and by more than ``z`` combined errors, each error
+    inflated by ``inflation``.
+
+    Another ``t_c`` gives another trajectory, so two runs differ as two seeds do; the
+    reported errors are up to 1.4 times smaller than the scatter over seeds
+    (docs/measurement.md), hence the inflation, and a change of a few per cent is within
+    that scatter at this resolution, hence ``rel``.
+    """
     vals = [(v, e) for v, e in values if math.isfinite(v)]
     for i, (a, ea) in enumerate(vals):
         for b, eb in vals[i + 1:]:
-            err = math.hypot(ea, eb) if math.isfinite(ea) and math.isfinite(eb) else 0.0
+            err = inflation * math.hypot(ea, eb) if math.isfinite(ea) and math.isfinite(eb) \
+                else 0.0
             if abs(a - b) > z * err and abs(a - b) > rel * max(abs(a), abs(b)):
                 return True
     return False

@@ -366,8 +366,8 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
             dep = [(r["mu"], r["nu"]) for r in maps if r["depends"]]
             ts = maps[0]["t_c"]
             L += ["", f"Map (N = {maps[0]['N']}, t_c = {ts[0]:g} against {ts[-1]:g}): the "
-                  f"flow rate or N_w depends on the regularisation (more than 3 combined "
-                  f"errors and 5 %) at {len(dep)} of {len(maps)} points"
+                  f"flow rate or N_w depends on the regularisation (by more than 10 % and 3 "
+                  f"combined errors, inflated 1.5 times) at {len(dep)} of {len(maps)} points"
                   + (": " + ", ".join(f"({m}, {n})" for m, n in dep) if dep else "") + "."]
             L += _claims_without_regularisation(maps)
         L.append("")
