@@ -14,17 +14,23 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["claims", "correlation_interval", "figure_of", "markdown_html", "verdict",
+__all__ = ["claims", "correlation_interval", "figure_of", "fmt_value", "markdown_html",
+           "verdict",
            "write_html_report", "write_report", "write_report_html"]
 
 
-def _fmt(x, err=None, digits=3) -> str:
+def fmt_value(x, err=None, digits=3) -> str:
+    """``x`` to ``digits`` significant digits, ``± err`` where finite; "n/a" for None or
+    NaN, "inf" for infinity (the reports' number format)."""
     if x is None or (isinstance(x, float) and math.isnan(x)):
         return "n/a"
     if isinstance(x, float) and math.isinf(x):
         return "inf"
     s = f"{x:.{digits}g}"
     return s if err is None or not math.isfinite(err) else f"{s} ± {err:.2g}"
+
+
+_fmt = fmt_value
 
 
 def correlation_interval(x, y, level: float = 0.95) -> tuple[float, float, float, int]:

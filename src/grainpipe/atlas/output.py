@@ -11,6 +11,7 @@ import numpy as np
 
 from ..figures import save, style
 from ..files import write_text_atomic
+from ..report import fmt_value as _f
 from ..summary import encode_floats
 from . import analysis as A
 
@@ -268,15 +269,6 @@ def write_atlas_json(data: dict, path: Path) -> Path:
         return o
     return write_text_atomic(path, json.dumps(clean(data), indent=1, allow_nan=False),
                              what="atlas.json")
-
-
-def _f(x, e=None, d=3):
-    if x is None or (isinstance(x, float) and math.isnan(x)):
-        return "n/a"
-    if isinstance(x, float) and math.isinf(x):
-        return "inf"
-    s = f"{x:.{d}g}"
-    return s if e is None or not math.isfinite(e) else f"{s} ± {e:.2g}"
 
 
 def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
