@@ -146,10 +146,11 @@ def _add_sweep(sub) -> None:
 
 def _add_reproduce(sub) -> None:
     p = sub.add_parser(
-        "reproduce", help="reproduce the paper: Figs. 1-4, the conclusion, REPORT.md",
+        "reproduce", help="reproduce the paper: Figs. 1-4, the conclusion, REPORT.md/.html",
         description="Compute the data behind the paper's figures, draw them (PNG + PDF + "
                     "netCDF each) and write DIR/REPORT.md, a table of every claim with our "
-                    "measurement. Resumable: rerun the same command after an interruption.")
+                    "measurement, and DIR/REPORT.html, the same with each figure beside its "
+                    "claims. Resumable: rerun the same command after an interruption.")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--quick", dest="mode", action="store_const", const="quick",
@@ -184,7 +185,8 @@ def _add_atlas(sub) -> None:
                     "until asymptotic), the Fano factor of the density field across "
                     "mu = nu at several N, and how the results move with the "
                     "regularisation of collapse. Writes figures (PNG, PDF, netCDF), "
-                    "DIR/atlas.json and DIR/ATLAS.md; prints its estimated cost first. "
+                    "DIR/atlas.json, DIR/ATLAS.md and DIR/REPORT.html; prints its estimated "
+                    "cost first. "
                     "Resumable: rerun the same command after an interruption.")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     mode = p.add_mutually_exclusive_group()
