@@ -16,6 +16,7 @@ nav:
       - Recordings: tutorials/04_recordings.py
   - Guides:
       - The engine: engine.md
+      - Physics beyond the paper: physics.md
       - Measurement and steady state: measurement.md
       - Density waves: waves.md
       - Reproducing the paper: reproduce.md

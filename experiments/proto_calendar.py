@@ -140,7 +140,7 @@ def run_calendar(x, v, tc, tlast, L, g, d, mu, nu, t_c, n_events, W, NB,
     cur_end = -np.inf
 
     for j in range(N):
-        qt[j] = K._predict(j, 0.0, x, v, tc, N, L, g, d)
+        qt[j] = K._predict(j, 0.0, x, v, tc, N, L, g, d, 0, 0.0, 0.0)
     # every initial prediction into its bucket
     for j in range(N):
         t = qt[j]
@@ -268,7 +268,7 @@ def run_calendar(x, v, tc, tlast, L, g, d, mu, nu, t_c, n_events, W, NB,
                 if a == km:
                     break
                 j = a
-            t = K._predict(j, te, x, v, tc, N, L, g, d)
+            t = K._predict(j, te, x, v, tc, N, L, g, d, 0, 0.0, 0.0)
             qt[j] = t
             ver[j] += 1
             if t == np.inf:

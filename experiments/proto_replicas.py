@@ -98,9 +98,9 @@ _EVENT = """
             log_k[{i}, n] = k
             log_t[{i}, n] = te
         km = k - 1 if k > 0 else N - 1
-        qt{i}[np.uint64(km)] = K._predict(km, te, x{i}, v{i}, tc{i}, N, L, g, d)
+        qt{i}[np.uint64(km)] = K._predict(km, te, x{i}, v{i}, tc{i}, N, L, g, d, 0, 0.0, 0.0)
         if a != km:
-            qt{i}[ua] = K._predict(a, te, x{i}, v{i}, tc{i}, N, L, g, d)
+            qt{i}[ua] = K._predict(a, te, x{i}, v{i}, tc{i}, N, L, g, d, 0, 0.0, 0.0)
         if 0 < k < N - 1:
             if pf_levels > 0:
                 K._fix_up(km, a, qt{i}, qk{i}, qo)
@@ -147,7 +147,7 @@ def make(N: int, R: int, seed0: int = 1):
         tc = np.zeros(N)
         tl = np.full(N, -np.inf)
         qt, qk, qo = K.empty_queue(N)
-        K.build_queue(x, v, tc, qt, qk, qo, N, p.L, p.g, p.d, 0.0)
+        K.build_queue(x, v, tc, qt, qk, qo, N, p.L, p.g, p.d, 0.0, 0, 0.0, 0.0)
         states.append((x, v, tc, tl, qt, qk))
         params.append(p)
     return params, states, qo

@@ -22,6 +22,8 @@ EXPERIMENTS = ROOT / "experiments"
     ("ab_versions.py", ["--base", str(BENCH.parent / "src"), "--new", str(BENCH.parent / "src"),
                         "--sizes", "200", "--events", "20000", "--repeat", "1"],
      ["ratio", "\n      200 "]),
+    ("bench_laws.py", ["--grains", "100", "--events", "20000", "--repeat", "1",
+                       "--variants", "mcnamara,drag"], ["ratio", "      drag "]),
     ("proto_calendar.py", ["--grains", "2000", "--events", "7000", "--repeat", "1"],
      ["same event sequence as the package over 7000 collisions: True", "calendar"]),
     ("proto_replicas.py", ["--grains", "300", "--replicas", "1,2", "--events", "20000",

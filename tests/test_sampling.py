@@ -105,9 +105,9 @@ def test_hinted_search_equals_the_binary_search_for_every_hint(N):
     zs = np.concatenate((x, x + 1e-12, [-1.0, 0.0, 0.3, 0.95, 2.0]))  # edges on grains
     hints = np.zeros(1, dtype=np.int64)
     for z in zs:
-        want = K._below(z, 0.0, x, v, tc, 0.0)
+        want = K._below(z, 0.0, x, v, tc, 0.0, 0, 0.0, 0.0)
         assert want == np.sum(x < z)
         for h in range(N + 1):
             hints[0] = h
-            assert K._below_near(z, 0.0, x, v, tc, 0.0, hints, 0) == want
+            assert K._below_near(z, 0.0, x, v, tc, 0.0, hints, 0, 0, 0.0, 0.0) == want
             assert hints[0] == want

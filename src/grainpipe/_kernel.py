@@ -20,6 +20,12 @@ Every grain carries a lazy clock: ``(x[i], v[i])`` hold its state at local time
 (:func:`grainpipe._physics.flight_x`, ``flight_v``: ``x + dt (v - g dt / 2)``,
 ``v - g dt``). Gravity is common to all grains, so the gap of a pair changes linearly in
 time and collision times are exact divisions (:func:`grainpipe._physics.meeting_time`).
+With linear air drag (a physics variant) the gap still closes in closed form, with one
+logarithm (:func:`grainpipe._physics.drag_meeting_time`).
+
+Every function that moves grains takes the physics ``variant`` (:func:`variant`) and the
+drag's ``gam, u``; the event loop is compiled for each variant with the variant as a
+literal, so the paper's model (variant 0) compiles to the code of free fall alone.
 
 The event queue (:mod:`grainpipe._queue`) is a tournament tree of branching ``B = 8``
 over the ``N`` pairs whose root is the next event. For large ``N`` the
@@ -38,6 +44,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 from llvmlite import ir
 from numba import njit, types
@@ -47,6 +54,7 @@ from ._layout import *  # noqa: F403  (the state layout, re-exported for the ker
 from ._layout import (
     B_SHIFT,
     COLLAPSE,
+    DRAG,
     F_BLOCK_T0,
     F_EPOCH_HI,
     F_EPOCH_LO,
@@ -65,14 +73,20 @@ from ._layout import (
     I_RECENT,
     I_SHIFTS,
     I_SINCE_REBASE,
+    LAW_CONSTANT,
+    NLAWS,
     NO_MORE_EVENTS,
     P_D,
     P_G,
+    P_GAMMA,
     P_L,
     P_MU,
+    P_MU_C,
     P_NU,
+    P_NU_C,
     P_RATIO,
     P_TC,
+    P_U,
     Q_BLOCK,
     Q_LOOKAHEAD,
     Q_PREFETCH,
@@ -85,12 +99,14 @@ from ._layout import (
 )
 from ._physics import (
     collide,
-    flight_dp,
-    flight_ds2,
-    flight_v,
-    flight_x,
-    meeting_time,
+    fly_dp,
+    fly_ds2,
+    fly_v,
+    fly_x,
+    law_codes,
+    meet,
     regularised,
+    restitution,
 )
 from ._queue import (
     _fix_to_root,
@@ -138,39 +154,54 @@ def _two_sum(a, b):
 
 
 @njit(cache=True, inline="always")
-def _predict(j, t, x, v, tc, N, L, g, d):
+def _predict(j, t, x, v, tc, N, L, g, d, variant, gam, u):
     """Local time of the next collision of pair ``j`` seen from local time ``t``."""
     b = np.uint64(j)
     a = np.uint64(j + 1 if j + 1 < N else 0)
     dtb = t - tc[b]
     dta = t - tc[a]
-    w = flight_v(v[a], dta, g) - flight_v(v[b], dtb, g)
+    w = fly_v(variant, v[a], dta, g, gam, u) - fly_v(variant, v[b], dtb, g, gam, u)
     if w >= 0.0:  # (tested before the gap is computed: most pairs separate)
         return np.inf
-    gap = flight_x(x[a], v[a], dta, g) - flight_x(x[b], v[b], dtb, g) - d
+    gap = (fly_x(variant, x[a], v[a], dta, g, gam, u)
+           - fly_x(variant, x[b], v[b], dtb, g, gam, u) - d)
     if j + 1 == N:
         gap += L
-    return meeting_time(t, gap, w)
+    return meet(variant, t, gap, w, gam)
 
 
 @njit(cache=True)
-def build_queue(x, v, tc, qt, qk, qo, N, L, g, d, t):
-    """Predict every pair from local time ``t`` and build the queue."""
+def build_queue(x, v, tc, qt, qk, qo, N, L, g, d, t, variant, gam, u):
+    """Predict every pair from local time ``t`` and build the queue (``variant``,
+    ``gam``, ``u``: the physics, :func:`variant`, and the drag's parameters)."""
     for j in range(N):
-        qt[j] = _predict(j, t, x, v, tc, N, L, g, d)
+        qt[j] = _predict(j, t, x, v, tc, N, L, g, d, variant, gam, u)
     build_from_leaves(qt, qk, qo, N)
 
 
 @njit(cache=True)
 def _rebase(te, x, v, tc, tlast, qt, fs, ic, N, L, g):
+    """:func:`_rebase_impl` of free fall (a function of its own, so that the paper's event
+    loop calls what it always called)."""
+    _rebase_impl(te, x, v, tc, tlast, qt, fs, ic, N, L, g, 0, 0.0, 0.0)
+
+
+@njit(cache=True)
+def _rebase_v(te, x, v, tc, tlast, qt, fs, ic, N, L, g, variant, gam, u):
+    """:func:`_rebase_impl` of any physics variant."""
+    _rebase_impl(te, x, v, tc, tlast, qt, fs, ic, N, L, g, variant, gam, u)
+
+
+@njit(cache=True, inline="always")
+def _rebase_impl(te, x, v, tc, tlast, qt, fs, ic, N, L, g, variant, gam, u):
     """Move the local time origin to ``te``, shift positions by whole pipe lengths, and
     recompute the running sums of ``v`` and ``v**2`` exactly."""
     p = 0.0
     s2 = 0.0
     for i in range(N):
         dt = te - tc[i]
-        x[i] = flight_x(x[i], v[i], dt, g)
-        v[i] = flight_v(v[i], dt, g)
+        x[i] = fly_x(variant, x[i], v[i], dt, g, gam, u)
+        v[i] = fly_v(variant, v[i], dt, g, gam, u)
         tc[i] = 0.0
         tlast[i] -= te
         p += v[i]
@@ -199,8 +230,12 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
           t_until, max_events, log_t, log_k, log_va, log_vb,
           t_start, dt, k0, n_samples, win_lo, win_len, x_cross,
           out_t, out_p, out_s2, out_ev, out_cnt, out_cross,
-          snap_x, snap_v, snap_side, hist, hist_lo, hist_hi):
+          snap_x, snap_v, snap_side, hist, hist_lo, hist_hi, variant):
     """The event loop of :func:`advance` and :func:`sample` (see those).
+
+    ``variant`` names the physics (:func:`variant`), compiled as a literal
+    (:func:`_run_loop`): each combination of laws is its own machine code, and variant 0
+    compiles to exactly the paper's model.
 
     With ``n_samples = 0`` it stops at ``t_until``; otherwise it observes at the sample
     times and stops after the last one. One loop serves both: a call of the event loop
@@ -214,6 +249,13 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
     d = pf[P_D]
     mu = pf[P_MU]
     nu = pf[P_NU]
+    mu_c = pf[P_MU_C]
+    nu_c = pf[P_NU_C]
+    gam = 0.0
+    u = 0.0
+    if variant >= DRAG:  # (pruned in the other variants)
+        gam = pf[P_GAMMA]
+        u = pf[P_U]
     t_c = pf[P_TC]
     collapse_ratio = pf[P_RATIO]
     rebase_every = pi[Q_REBASE]
@@ -251,16 +293,17 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
             t = fs[F_TNOW]
             dtp = t - fs[F_TP]
             out_t[ki] = fs[F_EPOCH_HI] + (fs[F_EPOCH_LO] + t)
-            out_p[ki] = fs[F_P] - flight_dp(N, g, dtp)
-            out_s2[ki] = fs[F_S2] + flight_ds2(fs[F_P], N, g, dtp)
+            out_p[ki] = fs[F_P] - fly_dp(variant, fs[F_P], N, dtp, g, gam, u)
+            out_s2[ki] = fs[F_S2] + fly_ds2(variant, fs[F_P], fs[F_S2], N, dtp, g, gam, u)
             out_ev[ki] = ic[I_EVENTS]
             # window count and crossings as differences of floor sums (one search each)
-            y0 = _pos(0, t, x, v, tc, g)
-            s_lo = _floor_sum_near(win_lo, t, x, v, tc, g, L, y0, hints, 0)
+            y0 = _pos(0, t, x, v, tc, g, variant, gam, u)
+            s_lo = _floor_sum_near(win_lo, t, x, v, tc, g, L, y0, hints, 0, variant, gam, u)
             out_cnt[ki] = s_lo - _floor_sum_near(win_lo + win_len, t, x, v, tc, g, L, y0,
-                                                hints, 1)
+                                                hints, 1, variant, gam, u)
             if x_cross != win_lo:
-                s_lo = _floor_sum_near(x_cross, t, x, v, tc, g, L, y0, hints, 2)
+                s_lo = _floor_sum_near(x_cross, t, x, v, tc, g, L, y0, hints, 2, variant,
+                                       gam, u)
             out_cross[ki] = s_lo - N * ic[I_SHIFTS]
             if ks < nsnap:
                 sx = snap_x[ki]
@@ -268,18 +311,18 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
                 ss = snap_side[ki]
                 for i in range(N):
                     ddt = t - tc[i]
-                    xi = flight_x(x[i], v[i], ddt, g)
+                    xi = fly_x(variant, x[i], v[i], ddt, g, gam, u)
                     xi -= L * math.floor(xi / L)  # cheaper than fmod; frame is near [0, L)
                     if xi >= L:
                         xi -= L
                     elif xi < 0.0:
                         xi += L
                     sx[i] = xi if 0.0 <= xi < L else 0.0
-                    sv[i] = v[i] - g * ddt
+                    sv[i] = fly_v(variant, v[i], ddt, g, gam, u)
                     ss[i] = side[i]
             if nbins > 0:
                 for i in range(N):
-                    vi = flight_v(v[i], t - tc[i], g)
+                    vi = fly_v(variant, v[i], t - tc[i], g, gam, u)
                     f = (vi - hist_lo) / width
                     j = 0
                     if f >= nbins:
@@ -337,10 +380,10 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
                     _prefetch(qk, qo[lev] - q1 + node)
                     node >>= B_SHIFT
         dtb = te - tc[ub]
-        xb = flight_x(x[ub], v[ub], dtb, g)
-        vb = flight_v(v[ub], dtb, g)
+        xb = fly_x(variant, x[ub], v[ub], dtb, g, gam, u)
+        vb = fly_v(variant, v[ub], dtb, g, gam, u)
         dta = te - tc[ua]
-        va = flight_v(v[ua], dta, g)
+        va = fly_v(variant, v[ua], dta, g, gam, u)
         xa = xb + d
         if a == 0:
             xa -= L
@@ -351,12 +394,19 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
                 ic[I_ELASTIC] += 1
             tlast[ua] = te
             tlast[ub] = te
-        mu_e, nu_e = regularised(fast, mu, nu, tc_keeps_nu)
+        if variant == 0:  # the paper's model (pruned by numba in every other variant)
+            mu_e, nu_e = regularised(fast, mu, nu, tc_keeps_nu)
+        else:  # the laws see the approach speed and the centre-of-mass speed
+            mu_law, nu_law = law_codes(variant)
+            mu_e = restitution(mu_law, mu, math.fabs(vb - va), mu_c)
+            nu_e = restitution(nu_law, nu, 0.5 * math.fabs(va + vb), nu_c)
+            mu_e, nu_e = regularised(fast, mu_e, nu_e, tc_keeps_nu)
         va_new, vb_new = collide(va, vb, mu_e, nu_e)
         dtp = te - fs[F_TP]
         p_old = fs[F_P]
-        fs[F_P] = p_old - flight_dp(N, g, dtp) + (va_new + vb_new) - (va + vb)
-        fs[F_S2] += (flight_ds2(p_old, N, g, dtp)
+        fs[F_P] = p_old - fly_dp(variant, p_old, N, dtp, g, gam, u) + (va_new + vb_new) \
+            - (va + vb)
+        fs[F_S2] += (fly_ds2(variant, p_old, fs[F_S2], N, dtp, g, gam, u)
                      + (va_new * va_new + vb_new * vb_new) - (va * va + vb * vb))
         fs[F_TP] = te
         side[ua] = -1
@@ -384,9 +434,9 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
         # the colliding pair now separates (v_a' - v_b' = -mu (v_a - v_b) >= 0 exactly,
         # by monotone rounding of cm +- h); its neighbours are re-predicted
         km = k - 1 if k > 0 else N - 1
-        qt[np.uint64(km)] = _predict(km, te, x, v, tc, N, L, g, d)
+        qt[np.uint64(km)] = _predict(km, te, x, v, tc, N, L, g, d, variant, gam, u)
         if a != km:
-            qt[ua] = _predict(a, te, x, v, tc, N, L, g, d)
+            qt[ua] = _predict(a, te, x, v, tc, N, L, g, d, variant, gam, u)
         if 0 < k < N - 1:
             if pf_levels > 0:
                 _fix_up(km, a, qt, qk, qo)
@@ -410,7 +460,10 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
 
         ic[I_SINCE_REBASE] += 1
         if ic[I_SINCE_REBASE] >= rebase_every or xb < -2.0 * L or xb > 4.0 * L:
-            _rebase(te, x, v, tc, tlast, qt, fs, ic, N, L, g)
+            if variant < DRAG:
+                _rebase(te, x, v, tc, tlast, qt, fs, ic, N, L, g)
+            else:
+                _rebase_v(te, x, v, tc, tlast, qt, fs, ic, N, L, g, variant, gam, u)
             t_loc = (t_target - fs[F_EPOCH_HI]) - fs[F_EPOCH_LO]
     return status, n, ks
 
@@ -424,8 +477,37 @@ _NO_SAMPLES = (_EMPTY_F, _EMPTY_F, _EMPTY_F, _EMPTY_I, _EMPTY_I, _EMPTY_I, np.ze
                np.zeros((3, 0), dtype=np.int64), 0.0, 1.0)
 
 
+_COMPILED: dict = {}
+
+
+def _type_key(a):
+    if isinstance(a, np.ndarray):
+        return a.dtype.num, a.ndim, a.flags.c_contiguous
+    return type(a)
+
+
+def variant(mu_law: int = LAW_CONSTANT, nu_law: int = LAW_CONSTANT,
+            drag: bool = False) -> int:
+    """The code of the event loop's physics: the restitution laws of ``mu`` and ``nu``
+    (``LAW_*``) and whether the grains feel linear air drag; 0 is the paper's model."""
+    return mu_law * NLAWS + nu_law + (DRAG if drag else 0)
+
+
+def _run_loop(args: tuple, code: int):
+    """Call the event loop compiled for the types of ``args`` and the physics ``code``
+    (:func:`variant`) as a literal, through its machine code's entry point (numba's
+    dispatch would retype a literal argument at every call: 22 ms a call, measured)."""
+    key = (code, *map(_type_key, args))
+    entry = _COMPILED.get(key)
+    if entry is None:
+        sig = (*map(numba.typeof, args), types.literal(code))
+        _loop.compile(sig)
+        entry = _COMPILED[key] = _loop.overloads[sig].entry_point
+    return entry(*args, code)
+
+
 def advance(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
-            t_until, max_events, log_t, log_k, log_va, log_vb):
+            t_until, max_events, log_t, log_k, log_va, log_vb, physics=0):
     """Process collisions in time order up to absolute time ``t_until``.
 
     Parameters
@@ -469,22 +551,22 @@ def advance(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
     n : int
         Collisions processed in this call.
     """
-    status, n, _ = _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
-                         float(t_until), np.int64(max_events), log_t, log_k, log_va, log_vb,
-                         0.0, 0.0, np.int64(0), np.int64(0), 0.0, 1.0, 0.0,
-                         *_NO_SAMPLES)
+    status, n, _ = _run_loop((x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
+                              float(t_until), np.int64(max_events), log_t, log_k, log_va,
+                              log_vb, 0.0, 0.0, np.int64(0), np.int64(0), 0.0, 1.0, 0.0,
+                              *_NO_SAMPLES), physics)
     return status, n
 
 
 @njit(cache=True, inline="always")
-def _pos(i, t, x, v, tc, g):
-    u = np.uint64(i)  # unsigned: no wrap-around code (see _argmin8)
-    dt = t - tc[u]
-    return flight_x(x[u], v[u], dt, g)
+def _pos(i, t, x, v, tc, g, variant, gam, u):
+    k = np.uint64(i)  # unsigned: no wrap-around code (see _argmin8)
+    dt = t - tc[k]
+    return fly_x(variant, x[k], v[k], dt, g, gam, u)
 
 
 @njit(cache=True)
-def _below(z, t, x, v, tc, g):
+def _below(z, t, x, v, tc, g, variant, gam, u):
     """Number of grains whose frame position at local time ``t`` is below ``z``.
 
     Frame positions increase with the grain index, so this is a binary search with
@@ -494,7 +576,7 @@ def _below(z, t, x, v, tc, g):
     hi = x.shape[0]
     while lo < hi:
         mid = (lo + hi) >> 1
-        if _pos(mid, t, x, v, tc, g) < z:
+        if _pos(mid, t, x, v, tc, g, variant, gam, u) < z:
             lo = mid + 1
         else:
             hi = mid
@@ -502,16 +584,16 @@ def _below(z, t, x, v, tc, g):
 
 
 @njit(cache=True, inline="always")
-def _pos_ext(i, t, x, v, tc, g):
+def _pos_ext(i, t, x, v, tc, g, variant, gam, u):
     """:func:`_pos` extended by ``-inf`` below grain 0 and ``+inf`` above grain ``N - 1``."""
     N = x.shape[0]
-    p = _pos(min(max(i, 0), N - 1), t, x, v, tc, g)
+    p = _pos(min(max(i, 0), N - 1), t, x, v, tc, g, variant, gam, u)
     p = -np.inf if i < 0 else p
     return np.inf if i >= N else p
 
 
 @njit(cache=True, inline="always")
-def _below_near(z, t, x, v, tc, g, hints, slot):
+def _below_near(z, t, x, v, tc, g, hints, slot, variant, gam, u):
     """:func:`_below` when the answer is probably within one of ``hints[slot]``.
 
     Between two samples a window edge moves past a grain or two at most (at N = 100 and 10
@@ -522,20 +604,20 @@ def _below_near(z, t, x, v, tc, g, hints, slot):
     sorted positions.
     """
     h = hints[slot]
-    p0 = _pos_ext(h - 2, t, x, v, tc, g)
-    p1 = _pos_ext(h - 1, t, x, v, tc, g)
-    p2 = _pos_ext(h, t, x, v, tc, g)
-    p3 = _pos_ext(h + 1, t, x, v, tc, g)
+    p0 = _pos_ext(h - 2, t, x, v, tc, g, variant, gam, u)
+    p1 = _pos_ext(h - 1, t, x, v, tc, g, variant, gam, u)
+    p2 = _pos_ext(h, t, x, v, tc, g, variant, gam, u)
+    p3 = _pos_ext(h + 1, t, x, v, tc, g, variant, gam, u)
     if p0 < z <= p3:
         c = h - 1 + np.int64(p1 < z) + np.int64(p2 < z)
     else:
-        c = _below(z, t, x, v, tc, g)
+        c = _below(z, t, x, v, tc, g, variant, gam, u)
     hints[slot] = c
     return c
 
 
 @njit(cache=True, inline="always")
-def _floor_sum_near(z, t, x, v, tc, g, L, y0, hints, slot):
+def _floor_sum_near(z, t, x, v, tc, g, L, y0, hints, slot, variant, gam, u):
     """``sum_i floor((y_i - z) / L)`` over the frame positions ``y_i`` at local time ``t``
     (``y0``: that of grain 0), its search started from ``hints[slot]``.
 
@@ -550,38 +632,40 @@ def _floor_sum_near(z, t, x, v, tc, g, L, y0, hints, slot):
     """
     N = x.shape[0]
     m = math.floor((y0 - z) / L)
-    return np.int64(N * (m + 1)) - _below_near(z + (m + 1) * L, t, x, v, tc, g, hints, slot)
+    return np.int64(N * (m + 1)) - _below_near(z + (m + 1) * L, t, x, v, tc, g, hints, slot,
+                                               variant, gam, u)
 
 
 @njit(cache=True)
-def window_count(t, x, v, tc, g, L, lo, length):
+def window_count(t, x, v, tc, g, L, lo, length, variant, gam, u):
     """Grains with wrapped position in ``[lo, lo + length)`` (mod L) at local time ``t``:
     ``S(lo) - S(lo + length)`` (:func:`_floor_sum_near`).
 
     ``0 <= lo < L`` and ``0 < length <= L``. O(log N).
     """
-    y0 = _pos(0, t, x, v, tc, g)
+    y0 = _pos(0, t, x, v, tc, g, variant, gam, u)
     hints = np.full(2, x.shape[0] // 2, dtype=np.int64)
-    return (_floor_sum_near(lo, t, x, v, tc, g, L, y0, hints, 0)
-            - _floor_sum_near(lo + length, t, x, v, tc, g, L, y0, hints, 1))
+    return (_floor_sum_near(lo, t, x, v, tc, g, L, y0, hints, 0, variant, gam, u)
+            - _floor_sum_near(lo + length, t, x, v, tc, g, L, y0, hints, 1, variant, gam, u))
 
 
 @njit(cache=True)
-def crossing_count(t, x, v, tc, g, L, x0, shifts):
+def crossing_count(t, x, v, tc, g, L, x0, shifts, variant, gam, u):
     """``sum_i floor((u_i - x0) / L)`` over the unwrapped positions ``u_i`` at time ``t``.
 
     Its decrease between two times is the net number of grains that crossed the
     cross-section ``x0`` downwards. O(log N): all frame positions lie in one period.
     """
-    y0 = _pos(0, t, x, v, tc, g)
+    y0 = _pos(0, t, x, v, tc, g, variant, gam, u)
     hints = np.full(1, x.shape[0] // 2, dtype=np.int64)
-    return _floor_sum_near(x0, t, x, v, tc, g, L, y0, hints, 0) - x.shape[0] * shifts
+    return (_floor_sum_near(x0, t, x, v, tc, g, L, y0, hints, 0, variant, gam, u)
+            - x.shape[0] * shifts)
 
 
 def sample(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
            t_start, dt, k0, n, win_lo, win_len, x_cross,
            out_t, out_p, out_s2, out_ev, out_cnt, out_cross,
-           snap_x, snap_v, snap_side, hist, hist_lo, hist_hi):
+           snap_x, snap_v, snap_side, hist, hist_lo, hist_hi, physics=0):
     """Run to the sample times ``t_start + (k0 + k) dt`` (absolute, ``0 <= k < n``),
     observing at each.
 
@@ -605,19 +689,20 @@ def sample(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
     k : int
         Samples taken.
     """
-    status, _, k = _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
-                         np.inf, np.int64(2**62), _EMPTY_F, _EMPTY_I, _EMPTY_F, _EMPTY_F,
-                         float(t_start), float(dt), np.int64(k0), np.int64(n), float(win_lo),
-                         float(win_len), float(x_cross),
-                         out_t, out_p, out_s2, out_ev, out_cnt, out_cross,
-                         snap_x, snap_v, snap_side, hist, float(hist_lo), float(hist_hi))
+    status, _, k = _run_loop((x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
+                              np.inf, np.int64(2**62), _EMPTY_F, _EMPTY_I, _EMPTY_F,
+                              _EMPTY_F, float(t_start), float(dt), np.int64(k0), np.int64(n),
+                              float(win_lo), float(win_len), float(x_cross),
+                              out_t, out_p, out_s2, out_ev, out_cnt, out_cross,
+                              snap_x, snap_v, snap_side, hist, float(hist_lo),
+                              float(hist_hi)), physics)
     return status, k
 
 
 @njit(cache=True)
-def state_at(x, v, tc, g, t, out_x, out_v):
+def state_at(x, v, tc, g, t, out_x, out_v, variant, gam, u):
     """Positions (same frame as ``x``) and velocities of all grains at local time ``t``."""
     for i in range(x.shape[0]):
         dt = t - tc[i]
-        out_x[i] = flight_x(x[i], v[i], dt, g)
-        out_v[i] = flight_v(v[i], dt, g)
+        out_x[i] = fly_x(variant, x[i], v[i], dt, g, gam, u)
+        out_v[i] = fly_v(variant, v[i], dt, g, gam, u)

@@ -22,13 +22,23 @@ F_S2 = 9  # sum_i v_i**2 at local time F_TP
 NF = 12
 
 # model parameters ``pf`` and engine settings ``pi``, by name
-PF_FIELDS = ("L", "g", "d", "mu", "nu", "t_c", "collapse_ratio")
+PF_FIELDS = ("L", "g", "d", "mu", "nu", "t_c", "collapse_ratio", "mu_c", "nu_c", "gamma",
+             "u_air")
 PI_FIELDS = ("rebase_every", "collapse_block", "prefetch", "lookahead", "tc_rule")
-P_L, P_G, P_D, P_MU, P_NU, P_TC, P_RATIO = (PF_FIELDS.index(n) for n in PF_FIELDS)
+(P_L, P_G, P_D, P_MU, P_NU, P_TC, P_RATIO, P_MU_C, P_NU_C, P_GAMMA,
+ P_U) = (PF_FIELDS.index(n) for n in PF_FIELDS)
 NPF = len(PF_FIELDS)
 Q_REBASE, Q_BLOCK, Q_PREFETCH, Q_LOOKAHEAD, Q_TC_RULE = (PI_FIELDS.index(n) for n in PI_FIELDS)
 NPI = len(PI_FIELDS)
 TC_ELASTIC, TC_MU = 0, 1  # pi[Q_TC_RULE]: a fast collision gets mu = nu = 1, or mu = 1 only
+# restitution laws of mu and nu (compile-time literals of the event loop; the law's
+# parameter is pf[P_MU_C] / pf[P_NU_C]): the constant, McNamara & Falcon, viscoelastic
+LAW_CONSTANT, LAW_MCNAMARA, LAW_VISCOELASTIC = 0, 1, 2
+LAWS = ("constant", "mcnamara", "viscoelastic")
+NLAWS = len(LAWS)
+# the event loop's physics variant (grainpipe._kernel.variant): mu_law * NLAWS + nu_law,
+# plus DRAG with linear air drag (pf[P_GAMMA] > 0, towards the air velocity pf[P_U])
+DRAG = NLAWS * NLAWS
 
 # integer scalars ``ic``
 I_EVENTS = 0  # collisions processed
@@ -56,7 +66,9 @@ NO_MORE_EVENTS = 3
 
 def engine_floats(**values: float) -> np.ndarray:
     """``pf`` from its fields by name (:data:`PF_FIELDS`: ``L, g, d, mu, nu, t_c``
-    (time units), ``collapse_ratio``)."""
+    (time units), ``collapse_ratio``, ``mu_c``, ``nu_c`` (the parameters of the
+    restitution laws, :func:`grainpipe._physics.restitution`), ``gamma``, ``u_air`` (the
+    linear drag and the air velocity))."""
     if set(values) != set(PF_FIELDS):
         raise ValueError(f"pf needs exactly {PF_FIELDS}, got {sorted(values)}")
     return np.array([float(values[n]) for n in PF_FIELDS])

@@ -373,7 +373,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         _fail(f"--t-end must be > 0, got {args.t_end}")
     r = bench_kernel(v["grains"], t_end=args.t_end, events=events, mu=v["mu"], nu=v["nu"],
                      seed=v["seed"], L=v["length"], g=v["gravity"], t_c=v["t_c"],
-                     repeat=args.repeat)
+                     repeat=args.repeat, mu_law=v["mu_law"], nu_law=v["nu_law"],
+                     drag=v["drag"])
     if args.json:
         print(json.dumps(r))
     else:

@@ -33,6 +33,8 @@ def _check_type(key: str, value: Any, kind: str, where: str) -> Any:
             return value
         raise ConfigError(f"{where}: {key} must be 'START:STOP:STEP', 'a,b,c' or a list of "
                           f"numbers, got {value!r}")
+    if key == "drag" and isinstance(value, int | float) and not isinstance(value, bool):
+        return repr(float(value))  # drag = 0.5 is GAMMA alone
     if kind == "bool":
         if isinstance(value, bool):
             return value
@@ -93,6 +95,12 @@ def resolve(entry_point: str, config: dict[str, Any], cli: dict[str, Any]) -> di
     values = {key: spec.default_for(entry_point) for key, spec in keys(entry_point).items()}
     values.update(config)
     values.update({k: v for k, v in cli.items() if v is not None})
+    for name in ("mu", "nu"):  # a restitution law replaces the constant: its E is mu / nu
+        law = values.get(name + "_law")
+        if name in values and values[name] is None and law not in (None, "constant"):
+            from .laws import parse_law
+
+            values[name] = parse_law(law, name + "_law").e
     return values
 
 

@@ -50,6 +50,13 @@ class RunResult:
         TC-model duration in natural time units ``1 / sqrt(rho g)`` (0: off).
     tc_rule : str
         What the TC model does to a fast collision (``"elastic"`` or ``"mu"``).
+    mu_law, nu_law : str
+        The restitution laws (``"constant"``: the paper's model; :mod:`grainpipe.laws`).
+    laws : dict
+        The laws and their parameters by name, ``{"mu": {"law": ..., ...}, "nu": ...,
+        "drag": {"gamma": ..., "u": ...}}``.
+    drag : str
+        The linear air drag ``GAMMA[,U]`` in natural units (``"0"``: none).
     t_therm : float
         Time discarded before the reported measurement window: the fixed ``t_therm``, or
         where the detector of :func:`grainpipe.steady.thermalize` judged the transient
@@ -194,6 +201,10 @@ class RunResult:
     positions: str = "equidistant"
     velocities: str = "uniform:0,1"
     t_therm_max: float | None = None
+    mu_law: str = "constant"
+    nu_law: str = "constant"
+    laws: dict | None = None
+    drag: str = "0"
 
     def to_dict(self) -> dict[str, Any]:
         """The result as a plain dict (the ``grainpipe run --json`` object)."""
@@ -392,7 +403,12 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
         m["errors_reliable"] = False
     return RunResult(
         **{s.key: getattr(params, s.attr) for s in SPECS
-           if s.attr and s.attr not in ("positions", "velocities")},
+           if s.attr and s.attr not in ("positions", "velocities", "mu_law", "nu_law",
+                                        "drag")},
+        drag=params.drag.spec(),
+        mu_law=params.mu_law.spec(), nu_law=params.nu_law.spec(),
+        laws={"mu": params.mu_law.describe(), "nu": params.nu_law.describe(),
+              "drag": params.drag.describe()},
         t_therm=t_start, t_steady=t_steady, steady=steady, t_run=window, windows=windows,
         events=events, events_total=sim.events - e_start, start=start,
         elastic_events=sim.elastic_events, wall_s=_time.perf_counter() - wall0,

@@ -21,15 +21,18 @@ from typing import Any
 import numpy as np
 
 from .errors import GrainpipeWarning, ParameterError
+from .laws import Drag, RestitutionLaw, parse_drag, parse_law
 from .schema import DEFAULT_T_C, SPECS, TC_RULES, by_attr, check_real
 
 __all__ = [
     "DEFAULT_T_C",
     "TC_RULES",
     "Constant",
+    "Drag",
     "Given",
     "Normal",
     "Params",
+    "RestitutionLaw",
     "Uniform",
     "VelocityInit",
     "initial_state",
@@ -38,7 +41,8 @@ __all__ = [
 
 POSITION_SCHEMES = ("equidistant", "random")
 #: fields of Params validated together with the others (L or rho; the initial condition)
-_CHECKED_BELOW = ("L", "rho", "positions", "velocities")
+_CHECKED_BELOW = ("L", "rho", "positions", "velocities", "mu", "nu", "mu_law", "nu_law",
+                  "drag")
 
 
 def _checked(attr: str, value: Any) -> Any:
@@ -255,6 +259,15 @@ class Params:
     tc_rule : {"elastic", "mu"}
         ``"elastic"`` (default): such a collision is elastic, ``mu = nu = 1``. ``"mu"``: only
         the grain-grain restitution becomes 1; the wall keeps dissipating with ``nu``.
+    mu_law, nu_law : str or RestitutionLaw
+        ``"constant"`` (default, the paper's model) or a law of the impact speed that
+        replaces the constant: ``"mcnamara:E0,V0"`` or ``"viscoelastic:E1,V1"``
+        (:mod:`grainpipe.laws`). ``mu`` / ``nu`` is then the law's ``E0`` / ``E1``
+        (``None`` takes it from the law; another value is an error).
+    drag : str, float or Drag
+        Linear air drag ``"GAMMA[,U]"`` (:class:`~grainpipe.laws.Drag`): every grain feels
+        ``dv/dt = -g - gamma (v - u)``, ``gamma`` in natural units ``sqrt(rho g)``, ``u`` in
+        ``sqrt(g / rho)``. Default none (``"0"``, the paper's model).
 
     Examples
     --------
@@ -277,9 +290,25 @@ class Params:
     velocities: Any = field(default_factory=Uniform)
     t_c: float = by_attr("t_c").default
     tc_rule: str = by_attr("tc_rule").default
+    mu_law: Any = by_attr("mu_law").default
+    nu_law: Any = by_attr("nu_law").default
+    drag: Any = by_attr("drag").default
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
+        set_(self, "drag", parse_drag(self.drag))
+        for name in ("mu", "nu"):
+            law = parse_law(getattr(self, name + "_law"), name + "_law")
+            set_(self, name + "_law", law)
+            value = getattr(self, name)
+            if law.kind != "constant":
+                if value is None:
+                    value = law.e
+                elif value != law.e:
+                    raise ParameterError(
+                        f"{name}={value!r} and {name}_law={law.spec()!r} disagree: a law "
+                        f"replaces the constant ({name} is its E = {law.e!r}); give one")
+            set_(self, name, _checked(name, value))
         for spec in SPECS:  # every field the schema can check on its own
             if spec.attr and spec.attr not in _CHECKED_BELOW:
                 set_(self, spec.attr, spec.check(getattr(self, spec.attr)))
@@ -339,6 +368,18 @@ class Params:
         return ts if math.isfinite(ts) else 1.0
 
     @property
+    def gamma_abs(self) -> float:
+        """The drag rate in 1/time units (what the kernel uses)."""
+        return self.drag.gamma / self.time_unit
+
+    @property
+    def u_abs(self) -> float:
+        """The air velocity in length/time units: ``u`` times ``sqrt(g / rho)`` (times 1
+        when ``g = 0``)."""
+        vs = self.velocity_scale
+        return self.drag.u * (vs if math.isfinite(vs) else 1.0)
+
+    @property
     def t_c_abs(self) -> float:
         """TC-model duration in time units: ``t_c * time_unit`` (what the kernel uses)."""
         return self.t_c * self.time_unit
@@ -364,7 +405,8 @@ class Params:
             "positions": self.positions if isinstance(self.positions, str)
             else list(self.positions),
             "velocities": self.velocities.spec(), "t_c": self.t_c,
-            "tc_rule": self.tc_rule,
+            "tc_rule": self.tc_rule, "mu_law": self.mu_law.spec(),
+            "nu_law": self.nu_law.spec(), "drag": self.drag.spec(),
         }
 
     @classmethod

@@ -7,12 +7,23 @@ skipped when popped). No rebasing, no tournament tree, no lazy clocks.
 
 The TC model (``t_c > 0``): a collision within ``t_c`` (time units) of either grain's
 previous collision has ``mu = nu = 1`` (rule ``"elastic"``) or ``mu = 1`` (rule ``"mu"``).
+
+Restitution laws (``mu_law``, ``nu_law``: any callable of the speed, e.g. a
+:class:`grainpipe.laws.RestitutionLaw`) replace the constants: ``mu`` is evaluated at the
+approach speed ``|v_a - v_b|``, ``nu`` at the centre-of-mass speed ``|v_a + v_b| / 2``.
+
+Linear air drag (``gamma > 0``, air velocity ``u``, both in time and length units): every
+grain follows ``v(t) = c + (v0 - c) exp(-gamma t)`` with the terminal velocity
+``c = u - g / gamma``, and collision times are found by a root finder (``brentq``) on the
+gap, not by the kernel's closed form.
 """
 
 from __future__ import annotations
 
 import heapq
 import math
+
+from scipy.optimize import brentq
 
 
 class ReferenceSimulation:
@@ -23,7 +34,7 @@ class ReferenceSimulation:
     """
 
     def __init__(self, x, v, L, g, mu, nu, d=0.0, t=0.0, t_c=0.0, tc_rule="elastic",
-                 tlast=None):
+                 tlast=None, mu_law=None, nu_law=None, gamma=0.0, u=0.0):
         self.x = [float(a) for a in x]
         self.v = [float(a) for a in v]
         self.N = len(self.x)
@@ -31,6 +42,8 @@ class ReferenceSimulation:
             float(d)
         self.t = float(t)
         self.t_c, self.tc_rule = float(t_c), tc_rule
+        self.mu_law, self.nu_law = mu_law, nu_law
+        self.gamma, self.u = float(gamma), float(u)
         self.tlast = [-math.inf] * self.N if tlast is None else [float(a) for a in tlast]
         self.elastic = 0
         self.heap: list[tuple[float, int, int]] = []
@@ -43,8 +56,25 @@ class ReferenceSimulation:
         b, a = j, (j + 1) % self.N
         w = self.v[a] - self.v[b]  # upper minus lower: negative when approaching
         if w < 0:
-            gap = self.x[a] - self.x[b] - self.d + (self.L if a == 0 else 0.0)
-            heapq.heappush(self.heap, (self.t + max(gap, 0.0) / -w, j, self.version[j]))
+            gap = max(self.x[a] - self.x[b] - self.d + (self.L if a == 0 else 0.0), 0.0)
+            if self.gamma == 0.0:
+                dt = gap / -w
+            else:  # gap(s) = gap + w (1 - exp(-gamma s)) / gamma, falling to gap + w / gamma
+                k = self.gamma
+
+                def f(s):
+                    return gap + w * (-math.expm1(-k * s)) / k
+
+                if gap == 0.0:
+                    dt = 0.0
+                elif f(math.inf) >= 0.0:
+                    return
+                else:
+                    hi = gap / -w
+                    while f(hi) > 0.0:
+                        hi *= 2.0
+                    dt = brentq(f, 0.0, hi, xtol=1e-300, rtol=8.9e-16, maxiter=500)
+            heapq.heappush(self.heap, (self.t + dt, j, self.version[j]))
 
     def next_event(self):
         """Process the next collision; return (time, pair, v_upper_before, v_lower_before)."""
@@ -55,13 +85,25 @@ class ReferenceSimulation:
             if ver == self.version[j]:
                 break
         dt = t - self.t
-        for i in range(self.N):
-            self.x[i] += self.v[i] * dt - 0.5 * self.g * dt * dt
-            self.v[i] -= self.g * dt
+        if self.gamma == 0.0:
+            for i in range(self.N):
+                self.x[i] += self.v[i] * dt - 0.5 * self.g * dt * dt
+                self.v[i] -= self.g * dt
+        else:
+            k = self.gamma
+            c = self.u - self.g / k
+            decay = math.exp(-k * dt)
+            for i in range(self.N):
+                self.x[i] += c * dt + (self.v[i] - c) * (1.0 - decay) / k
+                self.v[i] = c + (self.v[i] - c) * decay
         self.t = t
         b, a = j, (j + 1) % self.N
         va, vb = self.v[a], self.v[b]
         mu, nu = self.mu, self.nu
+        if self.mu_law is not None:
+            mu = float(self.mu_law(abs(va - vb)))
+        if self.nu_law is not None:
+            nu = float(self.nu_law(0.5 * abs(va + vb)))
         if self.t_c > 0:
             if t - self.tlast[a] < self.t_c or t - self.tlast[b] < self.t_c:
                 mu = 1.0

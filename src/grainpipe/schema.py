@@ -152,10 +152,12 @@ _ALL = ("run", "sweep", "bench", "animate")
 
 _MODEL_AND_RUN: tuple[Spec, ...] = (
     # ------------------------------------------------------------------ model
-    Spec("mu", "real", None, "grain-grain restitution coefficient mu, in [0, 1]", _ALL,
+    Spec("mu", "real", None, "grain-grain restitution coefficient mu, in [0, 1] (or "
+         "--mu-law)", _ALL,
          attr="mu", low=0.0, high=1.0, defaults={"bench": 0.5},
          required=("run", "sweep", "animate")),
-    Spec("nu", "real", None, "grain-wall restitution coefficient nu, in [0, 1]", _ALL,
+    Spec("nu", "real", None, "grain-wall restitution coefficient nu, in [0, 1] (or "
+         "--nu-law)", _ALL,
          attr="nu", low=0.0, high=1.0, defaults={"bench": 0.9},
          required=("run", "sweep", "animate")),
     Spec("grains", "int", 100, "number of grains N", _ALL, attr="N",
@@ -168,6 +170,18 @@ _MODEL_AND_RUN: tuple[Spec, ...] = (
     Spec("density", "real", None, "number density rho = N / L, instead of the length",
          ("run", "sweep"), attr="rho", label="rho (density)", unit="1/length", low=0.0,
          low_open=True, defaults={"sweep": 100.0}),
+    Spec("mu_law", "str", "constant",
+         "mu as a law of the impact speed, instead of the constant: mcnamara:E0,V0 "
+         "(McNamara & Falcon 2005) or viscoelastic:E1,V1 (Schwager & Poeschel 2008); "
+         "--mu is then E0 / E1 (docs/physics.md)", ("run", "bench", "animate"),
+         attr="mu_law"),
+    Spec("nu_law", "str", "constant",
+         "nu as a law of the pair's centre-of-mass speed, spelled as --mu-law",
+         ("run", "bench", "animate"), attr="nu_law"),
+    Spec("drag", "str", "0",
+         "linear air drag GAMMA[,U]: dv/dt = -g - GAMMA (v - U) for every grain, GAMMA >= 0 "
+         "in sqrt(rho g), U the air velocity in sqrt(g/rho) (> 0: air pushed up the pipe)",
+         ("run", "bench", "animate"), attr="drag"),
     Spec("gravity", "real", 0.01, "gravitational acceleration g, towards x = 0", _ALL,
          attr="g", label="g (gravity)", unit="length/time^2", low=0.0),
     Spec("diameter", "real", 0.0, "grain diameter d (neighbours touch at separation d)",

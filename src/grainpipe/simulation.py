@@ -193,7 +193,8 @@ class Simulation:
             self.fs[K.F_S2] = np.sum(v * v)
         self._set_engine_arrays()
         p = params
-        K.build_queue(self.x, self.v, self.tc, self.qt, self.qk, self.qo, N, p.L, p.g, p.d, 0.0)
+        K.build_queue(self.x, self.v, self.tc, self.qt, self.qk, self.qo, N, p.L, p.g, p.d, 0.0,
+                      *self._flight)
 
     @classmethod
     def from_state(cls, params: Params, positions, velocities, **options) -> Simulation:
@@ -229,7 +230,8 @@ class Simulation:
         with np.errstate(over="ignore"):
             sim.fs[K.F_P] = np.sum(v)
             sim.fs[K.F_S2] = np.sum(v * v)
-        K.build_queue(sim.x, sim.v, sim.tc, sim.qt, sim.qk, sim.qo, N, L, params.g, d, 0.0)
+        K.build_queue(sim.x, sim.v, sim.tc, sim.qt, sim.qk, sim.qo, N, L, params.g, d, 0.0,
+                      *sim._flight)
         return sim
 
     @property
@@ -242,7 +244,13 @@ class Simulation:
     def _set_engine_arrays(self) -> None:
         p = self._params
         self.pf = _layout.engine_floats(L=p.L, g=p.g, d=p.d, mu=p.mu, nu=p.nu, t_c=p.t_c_abs,
-                                        collapse_ratio=self._ratio)
+                                        collapse_ratio=self._ratio, gamma=p.gamma_abs,
+                                        u_air=p.u_abs,
+                                        mu_c=p.mu_law.kernel_parameter,
+                                        nu_c=p.nu_law.kernel_parameter)
+        self._physics = K.variant(p.mu_law.code, p.nu_law.code, p.drag.gamma > 0)
+        # the physics and the drag's parameters, as the kernel's functions take them
+        self._flight = (self._physics, p.gamma_abs, p.u_abs)
         self.pi = _layout.engine_ints(
             rebase_every=self._rebase_every, collapse_block=self._block,
             prefetch=self._prefetch,
@@ -286,7 +294,8 @@ class Simulation:
     def _state_now(self) -> tuple[np.ndarray, np.ndarray]:
         xs = np.empty(self.N)
         vs = np.empty(self.N)
-        K.state_at(self.x, self.v, self.tc, self._params.g, self.fs[K.F_TNOW], xs, vs)
+        K.state_at(self.x, self.v, self.tc, self._params.g, self.fs[K.F_TNOW], xs, vs,
+                   *self._flight)
         return xs, vs
 
     @property
@@ -327,7 +336,7 @@ class Simulation:
         if not 0 < length <= p.L:
             raise ParameterError(f"window length must be in (0, L={p.L!r}], got {length!r}")
         return int(K.window_count(self.fs[K.F_TNOW], self.x, self.v, self.tc, p.g, p.L,
-                                  _time("window start", lo) % p.L, length))
+                                  _time("window start", lo) % p.L, length, *self._flight))
 
     def crossings(self, x0: float = 0.0) -> int:
         """``sum_i floor((u_i - x0) / L)`` over the unwrapped positions now; O(log N).
@@ -337,7 +346,8 @@ class Simulation:
         """
         p = self._params
         return int(K.crossing_count(self.fs[K.F_TNOW], self.x, self.v, self.tc, p.g, p.L,
-                                    _time("cross_section", x0) % p.L, self.ic[K.I_SHIFTS]))
+                                    _time("cross_section", x0) % p.L, self.ic[K.I_SHIFTS],
+                                    *self._flight))
 
     @property
     def momentum_loss(self) -> float:
@@ -358,7 +368,8 @@ class Simulation:
     def _advance(self, t_until: float, max_events: int, log: tuple | None = None):
         if log is None:
             log = (_EMPTY_F, _EMPTY_I, _EMPTY_F, _EMPTY_F)
-        status, n = K.advance(*self._state, float(t_until), np.int64(max_events), *log)
+        status, n = K.advance(*self._state, float(t_until), np.int64(max_events), *log,
+                              physics=self._physics)
         self._check(status, n)
         return status, n
 
@@ -511,7 +522,7 @@ class Simulation:
             snap = (np.empty((rows, N)), np.empty((rows, N)),
                     np.empty((rows, N), dtype=np.int8))
             status, k = K.sample(*self._state, t0, dt, done + 1, m, lo, length, x0, *out, *snap,
-                                 hist, h_lo, h_hi)
+                                 hist, h_lo, h_hi, physics=self._physics)
             self._check(status, k)  # with a finite target only a collapse stops early
             done += k
             parts = [a[:k] for a in out] + ([a[:k] for a in snap] if snapshots else [None] * 3)

@@ -49,6 +49,11 @@ def run_summary(d: dict[str, Any]) -> str:
         err = d.get(key + "_err")
         return "" if err is None or err != err else f" +- {err:.2g}"
 
+    extra = [f"{k} {d[k]}" for k in ("mu_law", "nu_law") if d.get(k, "constant") != "constant"]
+    if d.get("drag", "0") != "0":
+        extra.append(f"drag {d['drag']} (gamma[,u] in natural units)")
+    if extra:
+        row("physics", "; ".join(extra))
     therm = f"{d['t_therm']:g}"
     if d["t_steady"] is not None:
         therm += f" (detected: transient over by t={d['t_steady']:g}"

@@ -197,7 +197,7 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike, *, workers: int | None = 
         r.setdefault("N_used", r.get("grains"))
         regime[i, j, k] = r.get("regime", "")
         for key, v in r.items():
-            if key in skip or isinstance(v, str) or v is None:
+            if key in skip or isinstance(v, str | dict) or v is None:
                 continue
             arr = numeric.setdefault(key, np.full(shape, np.nan))
             arr[i, j, k] = float(v)

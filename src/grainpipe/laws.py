@@ -1,0 +1,260 @@
+"""The physics beyond the paper's two constants: restitution laws of the impact speed
+(:class:`RestitutionLaw`) and linear air drag (:class:`Drag`).
+
+Restitution laws: ``mu`` and ``nu`` as functions of the impact speed.
+
+The paper's model has two constants. Real grains restitute more at low impact speed,
+which is also the physical cure for the inelastic collapse (instead of the TC model's
+cut-off). A law replaces a constant: ``mu`` sees the pair's approach speed
+``|v_a - v_b|``, ``nu`` the pair's centre-of-mass speed ``|v_a + v_b| / 2``. The kernel
+evaluates the law at every collision (:func:`grainpipe._physics.restitution`), compiled
+for the chosen law only.
+
+Spellings (CLI ``--mu-law`` / ``--nu-law``, config keys ``mu_law`` / ``nu_law``,
+``Params(mu_law=...)``):
+
+``constant``
+    The paper's constant coefficient (default).
+``mcnamara:E0,V0``
+    McNamara & Falcon, PRE 71, 031302 (2005): ``e(v) = 1 - (1 - E0) (v / V0)**(3/4)``
+    for ``v < V0``, ``E0`` above. ``E0`` in ``[0, 1]``, ``V0 > 0`` (length/time).
+``viscoelastic:E1,V1``
+    Viscoelastic spheres, Schwager & Pöschel, PRE 78, 051304 (2008): the series
+    ``eps = 1 - C1 x**2 + C2 x**4 - ...`` in ``x = sqrt(beta) v**(1/10)`` (``C1 =
+    1.15344``, ``C2 = 0.79826``), summed by its Padé approximant
+    ``(1 + A1 x) / (1 + A1 x + B2 x**2 + B3 x**3 + B4 x**4)``; monotone, 1 at ``v = 0``,
+    0 as ``v -> inf``. The material constant ``beta`` is fixed by the coefficient ``E1``
+    in ``(0, 1)`` at the impact speed ``V1 > 0``.
+
+With a law, the constant (``mu`` / ``nu``) is the law's ``E0`` or ``E1``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import _layout
+from ._physics import VE_A1, VE_B2, VE_B3, VE_B4
+from .errors import ParameterError
+
+__all__ = ["LAW_NAMES", "Drag", "RestitutionLaw", "parse_drag", "parse_law"]
+
+#: the laws' names, in the order of their kernel codes
+LAW_NAMES = _layout.LAWS
+
+_ARGS = {"constant": 0, "mcnamara": 2, "viscoelastic": 2}
+_SPELLING = {"constant": "constant", "mcnamara": "mcnamara:E0,V0",
+             "viscoelastic": "viscoelastic:E1,V1"}
+
+
+def _pade(x: np.ndarray | float) -> np.ndarray | float:
+    num = 1.0 + VE_A1 * x
+    return num / (num + x * x * (VE_B2 + x * VE_B3 + x * x * VE_B4))
+
+
+def _pade_inverse(e: float) -> float:
+    """The ``x > 0`` at which the Padé approximant equals ``e`` in (0, 1) (bisection: it
+    is monotone)."""
+    lo, hi = 0.0, 1.0
+    while _pade(hi) > e:
+        hi *= 2.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if _pade(mid) > e:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo <= 1e-16 * hi:
+            break
+    return 0.5 * (lo + hi)
+
+
+@dataclass(frozen=True)
+class RestitutionLaw:
+    """A restitution coefficient as a function of the impact speed.
+
+    Parameters
+    ----------
+    kind : {"constant", "mcnamara", "viscoelastic"}
+        The law (see the module's docstring).
+    e : float
+        ``E0`` (McNamara: the value above ``V0``) or ``E1`` (viscoelastic: the value at
+        ``V1``); for ``constant`` it is unset (the constant is ``mu`` / ``nu``).
+    v : float
+        ``V0`` or ``V1`` (length/time).
+
+    Examples
+    --------
+    >>> law = parse_law("mcnamara:0.5,0.1")
+    >>> law.spec(), float(law(0.1)), float(law(0.0))
+    ('mcnamara:0.5,0.1', 0.5, 1.0)
+    """
+
+    kind: str = "constant"
+    e: float = math.nan
+    v: float = math.nan
+
+    def __post_init__(self) -> None:
+        if self.kind not in LAW_NAMES:
+            raise ParameterError(f"unknown restitution law {self.kind!r}; allowed: "
+                                 + ", ".join(_SPELLING.values()))
+        if self.kind == "constant":
+            return
+        if not (math.isfinite(self.v) and self.v > 0):
+            raise ParameterError(f"the speed of a {self.kind} law must be > 0 "
+                                 f"(length/time), got {self.v!r}")
+        if self.kind == "mcnamara" and not 0.0 <= self.e <= 1.0:
+            raise ParameterError(f"E0 of a mcnamara law must be in [0, 1], got {self.e!r}")
+        if self.kind == "viscoelastic" and not 0.0 < self.e < 1.0:
+            raise ParameterError(f"E1 of a viscoelastic law must be in (0, 1), got "
+                                 f"{self.e!r}")
+
+    @property
+    def code(self) -> int:
+        """The kernel's code of the law (``grainpipe._layout.LAW_*``)."""
+        return LAW_NAMES.index(self.kind)
+
+    @property
+    def kernel_parameter(self) -> float:
+        """The law's parameter in the kernel: ``V0`` (McNamara), ``sqrt(beta)``
+        (viscoelastic, in (time/length)**(1/10)), 0 (constant)."""
+        if self.kind == "mcnamara":
+            return float(self.v)
+        if self.kind == "viscoelastic":
+            return _pade_inverse(self.e) / self.v ** 0.1
+        return 0.0
+
+    @property
+    def beta(self) -> float:
+        """The viscoelastic material constant ``beta`` ((time/length)**(1/5)); nan for
+        the other laws."""
+        return self.kernel_parameter ** 2 if self.kind == "viscoelastic" else math.nan
+
+    def __call__(self, speed, constant: float | None = None):
+        """The coefficient at impact speed(s) ``speed`` (``constant``: the value of the
+        constant law)."""
+        s = np.abs(np.asarray(speed, dtype=float))
+        if self.kind == "mcnamara":
+            return np.where(s >= self.v, self.e, 1.0 - (1.0 - self.e)
+                            * (np.minimum(s, self.v) / self.v) ** 0.75)
+        if self.kind == "viscoelastic":
+            return _pade(self.kernel_parameter * s ** 0.1)
+        return np.full_like(s, math.nan if constant is None else constant)
+
+    def spec(self) -> str:
+        """The law's spelling (what :func:`parse_law` reads)."""
+        if self.kind == "constant":
+            return "constant"
+        return f"{self.kind}:{self.e!r},{self.v!r}"
+
+    def describe(self) -> dict:
+        """The law and its parameters, for JSON outputs."""
+        out = {"law": self.kind}
+        if self.kind == "mcnamara":
+            out.update(E0=self.e, V0=self.v)
+        elif self.kind == "viscoelastic":
+            out.update(E1=self.e, V1=self.v, beta=self.beta)
+        return out
+
+
+def parse_law(spec, name: str = "restitution law") -> RestitutionLaw:
+    """A :class:`RestitutionLaw` from its spelling (``None`` or ``"constant"``: the
+    constant); ``name`` (``mu_law``) names it in error messages."""
+    if spec is None:
+        return RestitutionLaw()
+    if isinstance(spec, RestitutionLaw):
+        return spec
+    if not isinstance(spec, str):
+        raise ParameterError(f"{name} must be a string such as 'mcnamara:0.5,0.1', got "
+                             f"{spec!r}")
+    kind, _, args = spec.strip().partition(":")
+    kind = kind.strip().lower()
+    if kind not in _ARGS:
+        raise ParameterError(f"{name} {spec!r}: unknown law; allowed: "
+                             + ", ".join(_SPELLING.values()))
+    parts = [a for a in args.split(",") if a.strip()] if args else []
+    if len(parts) != _ARGS[kind]:
+        raise ParameterError(f"{name} {spec!r}: write it {_SPELLING[kind]}")
+    try:
+        values = [float(a) for a in parts]
+    except ValueError:
+        raise ParameterError(f"{name} {spec!r}: its parameters must be numbers "
+                             f"({_SPELLING[kind]})") from None
+    try:
+        return RestitutionLaw(kind, *values)
+    except ParameterError as exc:
+        raise ParameterError(f"{name} {spec!r}: {exc}") from None
+
+
+@dataclass(frozen=True)
+class Drag:
+    """Linear air drag: every grain feels ``dv/dt = -g - gamma (v - u)``.
+
+    Parameters
+    ----------
+    gamma : float
+        Drag rate, ``>= 0``, in natural units ``sqrt(rho g)`` (0: no air, the paper's
+        model, bitwise).
+    u : float
+        Air velocity in natural velocity units ``sqrt(g / rho)`` (0: still air; > 0: air
+        pushed up the pipe). A grain alone falls at the terminal velocity
+        ``u - g / gamma``.
+
+    With ``g = 0`` the natural units are undefined and ``gamma``, ``u`` are in time and
+    length units (as ``t_c``).
+
+    Examples
+    --------
+    >>> parse_drag("0.5,0.2").spec(), parse_drag(None).spec()
+    ('0.5,0.2', '0')
+    """
+
+    gamma: float = 0.0
+    u: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("gamma", "u"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) \
+                    or not math.isfinite(value):
+                raise ParameterError(f"drag {name} must be a finite number, got {value!r}")
+            object.__setattr__(self, name, float(value))
+        if self.gamma < 0:
+            raise ParameterError(f"drag gamma must be >= 0 (in sqrt(rho g)), got "
+                                 f"{self.gamma!r}")
+
+    def spec(self) -> str:
+        """The spelling ``GAMMA[,U]`` (what :func:`parse_drag` reads)."""
+        if self.u == 0.0:
+            return "0" if self.gamma == 0.0 else f"{self.gamma!r}"
+        return f"{self.gamma!r},{self.u!r}"
+
+    def describe(self) -> dict:
+        """The drag's parameters by name (natural units), for JSON outputs."""
+        return {"gamma": self.gamma, "u": self.u}
+
+
+def parse_drag(spec) -> Drag:
+    """A :class:`Drag` from ``"GAMMA[,U]"``, a number (``gamma``), a pair, or ``None``
+    (no drag)."""
+    if spec is None:
+        return Drag()
+    if isinstance(spec, Drag):
+        return spec
+    if isinstance(spec, int | float) and not isinstance(spec, bool):
+        return Drag(float(spec))
+    if isinstance(spec, list | tuple) and 1 <= len(spec) <= 2:
+        return Drag(*spec)
+    if not isinstance(spec, str):
+        raise ParameterError(f"drag must be GAMMA[,U], got {spec!r}")
+    parts = [a.strip() for a in spec.split(",")]
+    if not 1 <= len(parts) <= 2:
+        raise ParameterError(f"drag {spec!r}: write it GAMMA[,U]")
+    try:
+        values = [float(a) for a in parts]
+    except ValueError:
+        raise ParameterError(f"drag {spec!r}: GAMMA and U must be numbers") from None
+    return Drag(*values)
