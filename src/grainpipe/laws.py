@@ -203,6 +203,8 @@ class Drag:
         pushed up the pipe). A grain alone falls at the terminal velocity
         ``u - g / gamma``.
 
+    Notes
+    -----
     With ``g = 0`` the natural units are undefined and ``gamma``, ``u`` are in time and
     length units (as ``t_c``).
 
