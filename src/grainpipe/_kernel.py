@@ -74,6 +74,7 @@ from ._layout import (
     I_SHIFTS,
     I_SINCE_REBASE,
     LAW_CONSTANT,
+    MASSES,
     NLAWS,
     NO_MORE_EVENTS,
     P_D,
@@ -99,10 +100,12 @@ from ._layout import (
 )
 from ._physics import (
     collide,
+    collide_masses,
     fly_dp,
     fly_ds2,
     fly_v,
     fly_x,
+    has_masses,
     law_codes,
     meet,
     regularised,
@@ -230,10 +233,11 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
           t_until, max_events, log_t, log_k, log_va, log_vb,
           t_start, dt, k0, n_samples, win_lo, win_len, x_cross,
           out_t, out_p, out_s2, out_ev, out_cnt, out_cross,
-          snap_x, snap_v, snap_side, hist, hist_lo, hist_hi, variant):
+          snap_x, snap_v, snap_side, hist, hist_lo, hist_hi, m, variant):
     """The event loop of :func:`advance` and :func:`sample` (see those).
 
-    ``variant`` names the physics (:func:`variant`), compiled as a literal
+    ``m`` holds the grains' masses in the variants with unequal masses (empty
+    otherwise). ``variant`` names the physics (:func:`variant`), compiled as a literal
     (:func:`_run_loop`): each combination of laws is its own machine code, and variant 0
     compiles to exactly the paper's model.
 
@@ -396,12 +400,24 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
             tlast[ub] = te
         if variant == 0:  # the paper's model (pruned by numba in every other variant)
             mu_e, nu_e = regularised(fast, mu, nu, tc_keeps_nu)
-        else:  # the laws see the approach speed and the centre-of-mass speed
+            va_new, vb_new = collide(va, vb, mu_e, nu_e)
+            loss = (1.0 - nu_e) * (va + vb)
+        elif not has_masses(variant):  # the laws see the approach and the cm speed
             mu_law, nu_law = law_codes(variant)
             mu_e = restitution(mu_law, mu, math.fabs(vb - va), mu_c)
             nu_e = restitution(nu_law, nu, 0.5 * math.fabs(va + vb), nu_c)
             mu_e, nu_e = regularised(fast, mu_e, nu_e, tc_keeps_nu)
-        va_new, vb_new = collide(va, vb, mu_e, nu_e)
+            va_new, vb_new = collide(va, vb, mu_e, nu_e)
+            loss = (1.0 - nu_e) * (va + vb)
+        else:  # unequal masses: the mass-weighted centre of mass
+            ma = m[ua]
+            mb = m[ub]
+            mu_law, nu_law = law_codes(variant)
+            mu_e = restitution(mu_law, mu, math.fabs(vb - va), mu_c)
+            nu_e = restitution(nu_law, nu, math.fabs(ma * va + mb * vb) / (ma + mb), nu_c)
+            mu_e, nu_e = regularised(fast, mu_e, nu_e, tc_keeps_nu)
+            va_new, vb_new = collide_masses(va, vb, mu_e, nu_e, ma, mb)
+            loss = (1.0 - nu_e) * (ma * va + mb * vb)  # of the mass-weighted momentum
         dtp = te - fs[F_TP]
         p_old = fs[F_P]
         fs[F_P] = p_old - fly_dp(variant, p_old, N, dtp, g, gam, u) + (va_new + vb_new) \
@@ -417,7 +433,7 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
         x[ub] = xb
         v[ub] = vb_new
         tc[ub] = te
-        hi, err = _two_sum(fs[F_MLOSS_HI], (1.0 - nu_e) * (va + vb))
+        hi, err = _two_sum(fs[F_MLOSS_HI], loss)
         fs[F_MLOSS_HI] = hi
         fs[F_MLOSS_LO] += err
         fs[F_TNOW] = te
@@ -487,10 +503,11 @@ def _type_key(a):
 
 
 def variant(mu_law: int = LAW_CONSTANT, nu_law: int = LAW_CONSTANT,
-            drag: bool = False) -> int:
+            drag: bool = False, masses: bool = False) -> int:
     """The code of the event loop's physics: the restitution laws of ``mu`` and ``nu``
-    (``LAW_*``) and whether the grains feel linear air drag; 0 is the paper's model."""
-    return mu_law * NLAWS + nu_law + (DRAG if drag else 0)
+    (``LAW_*``), whether the grains feel linear air drag and whether their masses differ;
+    0 is the paper's model."""
+    return mu_law * NLAWS + nu_law + (DRAG if drag else 0) + (MASSES if masses else 0)
 
 
 def _run_loop(args: tuple, code: int):
@@ -507,7 +524,7 @@ def _run_loop(args: tuple, code: int):
 
 
 def advance(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
-            t_until, max_events, log_t, log_k, log_va, log_vb, physics=0):
+            t_until, max_events, log_t, log_k, log_va, log_vb, physics=0, masses=None):
     """Process collisions in time order up to absolute time ``t_until``.
 
     Parameters
@@ -554,7 +571,8 @@ def advance(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
     status, n, _ = _run_loop((x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
                               float(t_until), np.int64(max_events), log_t, log_k, log_va,
                               log_vb, 0.0, 0.0, np.int64(0), np.int64(0), 0.0, 1.0, 0.0,
-                              *_NO_SAMPLES), physics)
+                              *_NO_SAMPLES, _EMPTY_F if masses is None else masses),
+                             physics)
     return status, n
 
 
@@ -665,7 +683,7 @@ def crossing_count(t, x, v, tc, g, L, x0, shifts, variant, gam, u):
 def sample(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
            t_start, dt, k0, n, win_lo, win_len, x_cross,
            out_t, out_p, out_s2, out_ev, out_cnt, out_cross,
-           snap_x, snap_v, snap_side, hist, hist_lo, hist_hi, physics=0):
+           snap_x, snap_v, snap_side, hist, hist_lo, hist_hi, physics=0, masses=None):
     """Run to the sample times ``t_start + (k0 + k) dt`` (absolute, ``0 <= k < n``),
     observing at each.
 
@@ -695,7 +713,8 @@ def sample(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
                               float(win_lo), float(win_len), float(x_cross),
                               out_t, out_p, out_s2, out_ev, out_cnt, out_cross,
                               snap_x, snap_v, snap_side, hist, float(hist_lo),
-                              float(hist_hi)), physics)
+                              float(hist_hi), _EMPTY_F if masses is None else masses),
+                             physics)
     return status, k
 
 

@@ -37,8 +37,10 @@ LAW_CONSTANT, LAW_MCNAMARA, LAW_VISCOELASTIC = 0, 1, 2
 LAWS = ("constant", "mcnamara", "viscoelastic")
 NLAWS = len(LAWS)
 # the event loop's physics variant (grainpipe._kernel.variant): mu_law * NLAWS + nu_law,
-# plus DRAG with linear air drag (pf[P_GAMMA] > 0, towards the air velocity pf[P_U])
+# plus DRAG with linear air drag (pf[P_GAMMA] > 0, towards the air velocity pf[P_U]), plus
+# MASSES with unequal grain masses (the event loop's array ``m``)
 DRAG = NLAWS * NLAWS
+MASSES = 2 * DRAG
 
 # integer scalars ``ic``
 I_EVENTS = 0  # collisions processed

@@ -23,7 +23,7 @@ import numpy as np
 from numba import njit, types
 from numba.extending import overload
 
-from ._layout import DRAG, LAW_MCNAMARA, LAW_VISCOELASTIC, NLAWS
+from ._layout import DRAG, LAW_MCNAMARA, LAW_VISCOELASTIC, MASSES, NLAWS
 
 
 @njit(cache=True, inline="always")
@@ -78,6 +78,24 @@ def collide(va, vb, mu, nu):
     h = 0.5 * mu * (vb - va)
     return cm + h, cm - h
 
+
+
+@njit(cache=True, inline="always")
+def collide_masses(va, vb, mu, nu, ma, mb):
+    """:func:`collide` for grains of masses ``ma`` (upper) and ``mb`` (lower): the
+    relative velocity is restituted by ``mu`` and the mass-weighted centre-of-mass
+    velocity reduced by ``nu``, ``v_a' - v_b' = -mu (v_a - v_b)``,
+    ``ma v_a' + mb v_b' = nu (ma v_a + mb v_b)``. Equal masses give eq. (1)."""
+    M = ma + mb
+    cm = nu * ((ma * va + mb * vb) / M)
+    h = mu * (vb - va)
+    return cm + h * (mb / M), cm - h * (ma / M)
+
+
+@njit(cache=True, inline="always")
+def has_masses(variant):
+    """Whether the physics ``variant`` has unequal masses."""
+    return variant >= MASSES
 
 
 @njit(cache=True, inline="always")
@@ -224,7 +242,7 @@ def drag_meeting_time(t, gap, w, gam):
 def _chosen(variant, free, drag, both):
     """The implementation of a flight function for the numba type of ``variant``."""
     if isinstance(variant, types.IntegerLiteral):
-        return drag if variant.literal_value >= DRAG else free
+        return drag if (variant.literal_value // DRAG) % 2 == 1 else free
     if isinstance(variant, types.Integer):
         return both
     return None
@@ -263,35 +281,35 @@ def meet(variant, t, gap, w, gam):
 
 @njit(cache=True)
 def _fly_x_rt(variant, x, v, dt, g, gam, u):
-    if variant >= DRAG:
+    if (variant // DRAG) % 2 == 1:
         return drag_x(x, v, dt, g, gam, u)
     return flight_x(x, v, dt, g)
 
 
 @njit(cache=True)
 def _fly_v_rt(variant, v, dt, g, gam, u):
-    if variant >= DRAG:
+    if (variant // DRAG) % 2 == 1:
         return drag_v(v, dt, g, gam, u)
     return flight_v(v, dt, g)
 
 
 @njit(cache=True)
 def _fly_dp_rt(variant, p, N, dt, g, gam, u):
-    if variant >= DRAG:
+    if (variant // DRAG) % 2 == 1:
         return drag_dp(p, N, dt, g, gam, u)
     return flight_dp(N, g, dt)
 
 
 @njit(cache=True)
 def _fly_ds2_rt(variant, p, s2, N, dt, g, gam, u):
-    if variant >= DRAG:
+    if (variant // DRAG) % 2 == 1:
         return drag_ds2(p, s2, N, dt, g, gam, u)
     return flight_ds2(p, N, g, dt)
 
 
 @njit(cache=True)
 def _meet_rt(variant, t, gap, w, gam):
-    if variant >= DRAG:
+    if (variant // DRAG) % 2 == 1:
         return drag_meeting_time(t, gap, w, gam)
     return meeting_time(t, gap, w)
 

@@ -32,7 +32,7 @@ def bench_kernel(N: int = _bench_default("grains"), *, t_end: float | None = Non
                  L: float = _bench_default("length"), g: float = _bench_default("gravity"),
                  t_c: float = _bench_default("t_c"), repeat: int = 1,
                  mu_law: str = "constant", nu_law: str = "constant",
-                 drag: str = "0") -> dict[str, Any]:
+                 drag: str = "0", masses: str = "equal") -> dict[str, Any]:
     """Time the event loop of one simulation from the paper's initial condition.
 
     Equidistant positions, velocities uniform on ``[0, 1]``; the simulation runs to time
@@ -43,7 +43,7 @@ def bench_kernel(N: int = _bench_default("grains"), *, t_end: float | None = Non
     -------
     dict
         The parameters by their keys (:mod:`grainpipe.schema`: ``grains, mu, nu, seed,
-        length, gravity, t_c, mu_law, nu_law, drag``), ``events, wall_s, events_per_s``
+        length, gravity, t_c, mu_law, nu_law, drag, masses``), ``events, wall_s, events_per_s``
         (medians over ``repeat`` runs), ``compile_s`` (first call of the kernel in this process),
         ``prefetch_levels`` (the kernel's prefetching for this N, 0 = off), ``lookahead``
         (whether it also prefetches a guess of the event two ahead) and the package
@@ -55,7 +55,7 @@ def bench_kernel(N: int = _bench_default("grains"), *, t_end: float | None = Non
         raise ParameterError(f"repeat must be >= 1, got {repeat}")
     compile_s = warm_up()
     params = Params(N=N, mu=mu, nu=nu, seed=seed, L=L, g=g, t_c=t_c, mu_law=mu_law,
-                    nu_law=nu_law, drag=drag)
+                    nu_law=nu_law, drag=drag, masses=masses)
     Simulation(params).step(10)  # compiles the event loop of these laws (once per machine)
     walls, counts = [], []
     for _ in range(repeat):
@@ -74,6 +74,7 @@ def bench_kernel(N: int = _bench_default("grains"), *, t_end: float | None = Non
         "grains": N, "mu": params.mu, "nu": params.nu, "seed": seed, "length": L,
         "gravity": g, "t_c": t_c, "mu_law": params.mu_law.spec(),
         "nu_law": params.nu_law.spec(), "drag": params.drag.spec(),
+        "masses": params.masses.spec() if isinstance(params.masses.spec(), str) else "given",
         "events": counts[med], "wall_s": wall,
         "events_per_s": counts[med] / wall if wall > 0 else float("inf"),
         "repeat": repeat, "compile_s": compile_s,

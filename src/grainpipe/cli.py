@@ -374,7 +374,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     r = bench_kernel(v["grains"], t_end=args.t_end, events=events, mu=v["mu"], nu=v["nu"],
                      seed=v["seed"], L=v["length"], g=v["gravity"], t_c=v["t_c"],
                      repeat=args.repeat, mu_law=v["mu_law"], nu_law=v["nu_law"],
-                     drag=v["drag"])
+                     drag=v["drag"], masses=v["masses"])
     if args.json:
         print(json.dumps(r))
     else:

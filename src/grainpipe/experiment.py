@@ -57,6 +57,8 @@ class RunResult:
         "drag": {"gamma": ..., "u": ...}}``.
     drag : str
         The linear air drag ``GAMMA[,U]`` in natural units (``"0"``: none).
+    masses : str
+        ``"equal"``, ``"uniform:LOW,HIGH"`` or ``"given"``.
     t_therm : float
         Time discarded before the reported measurement window: the fixed ``t_therm``, or
         where the detector of :func:`grainpipe.steady.thermalize` judged the transient
@@ -205,6 +207,7 @@ class RunResult:
     nu_law: str = "constant"
     laws: dict | None = None
     drag: str = "0"
+    masses: str = "equal"
 
     def to_dict(self) -> dict[str, Any]:
         """The result as a plain dict (the ``grainpipe run --json`` object)."""
@@ -404,8 +407,9 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
     return RunResult(
         **{s.key: getattr(params, s.attr) for s in SPECS
            if s.attr and s.attr not in ("positions", "velocities", "mu_law", "nu_law",
-                                        "drag")},
+                                        "drag", "masses")},
         drag=params.drag.spec(),
+        masses=(params.masses.spec() if isinstance(params.masses.spec(), str) else "given"),
         mu_law=params.mu_law.spec(), nu_law=params.nu_law.spec(),
         laws={"mu": params.mu_law.describe(), "nu": params.nu_law.describe(),
               "drag": params.drag.describe()},

@@ -40,7 +40,8 @@ from . import _layout
 from ._physics import VE_A1, VE_B2, VE_B3, VE_B4
 from .errors import ParameterError
 
-__all__ = ["LAW_NAMES", "Drag", "RestitutionLaw", "parse_drag", "parse_law"]
+__all__ = ["LAW_NAMES", "Drag", "Masses", "RestitutionLaw", "parse_drag", "parse_law",
+           "parse_masses"]
 
 #: the laws' names, in the order of their kernel codes
 LAW_NAMES = _layout.LAWS
@@ -260,3 +261,117 @@ def parse_drag(spec) -> Drag:
     except ValueError:
         raise ParameterError(f"drag {spec!r}: GAMMA and U must be numbers") from None
     return Drag(*values)
+
+
+#: seed stream of the masses, apart from the positions' and velocities' (so that a run
+#: with drawn masses starts from the same positions and velocities as one without)
+MASS_STREAM = 0x6D617373
+
+
+@dataclass(frozen=True)
+class Masses:
+    """The grains' masses: equal (the paper's model), drawn from a distribution, or given.
+
+    Parameters
+    ----------
+    kind : {"equal", "uniform", "given"}
+        ``uniform``: independent draws from ``[low, high]`` with the run's seed (a stream of
+        its own: the positions and velocities are those of the equal-mass run).
+    low, high : float
+        The uniform distribution's bounds, ``0 < low <= high``.
+    values : tuple of float
+        One mass per grain (``given``), all ``> 0``, grain 0 the lowest.
+
+    Notes
+    -----
+    Only ratios of masses matter for the dynamics (gravity and drag act alike on all);
+    the momentum identity is mass-weighted.
+
+    Examples
+    --------
+    >>> parse_masses("uniform:0.5,2").spec(), parse_masses(None).spec()
+    ('uniform:0.5,2.0', 'equal')
+    """
+
+    kind: str = "equal"
+    low: float = 1.0
+    high: float = 1.0
+    values: tuple = ()
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("equal", "uniform", "given"):
+            raise ParameterError(f"unknown masses {self.kind!r}; allowed: equal, "
+                                 "uniform:LOW,HIGH, FILE.npy or one mass per grain")
+        if self.kind == "uniform" and not (
+                math.isfinite(self.low) and math.isfinite(self.high)
+                and 0.0 < self.low <= self.high):
+            raise ParameterError(f"masses uniform:LOW,HIGH need 0 < LOW <= HIGH, got "
+                                 f"{self.low!r}, {self.high!r}")
+        if self.kind == "given":
+            arr = np.asarray(self.values, dtype=float)
+            if arr.ndim != 1 or arr.size < 2:
+                raise ParameterError(f"masses must be one number per grain, got shape "
+                                     f"{arr.shape}")
+            bad = np.flatnonzero(~(np.isfinite(arr) & (arr > 0)))
+            if bad.size:
+                raise ParameterError(f"masses must be finite and > 0; the mass of grain "
+                                     f"{bad[0]} is {arr[bad[0]]!r}")
+            object.__setattr__(self, "values", tuple(float(a) for a in arr))
+
+    @property
+    def equal(self) -> bool:
+        """Whether all grains have the same mass (the paper's model)."""
+        return self.kind == "equal" or (self.kind == "uniform" and self.low == self.high) \
+            or (self.kind == "given" and len(set(self.values)) == 1)
+
+    def sample(self, seed: int, N: int) -> np.ndarray | None:
+        """The ``N`` masses (``None`` when they are equal)."""
+        if self.equal:
+            return None
+        if self.kind == "given":
+            if len(self.values) != N:
+                raise ParameterError(f"{len(self.values)} masses given for N={N} grains")
+            return np.array(self.values)
+        rng = np.random.default_rng([int(seed), MASS_STREAM])
+        return rng.uniform(self.low, self.high, N)
+
+    def spec(self):
+        """The spelling (what :func:`parse_masses` reads; a list for given masses)."""
+        if self.kind == "equal":
+            return "equal"
+        if self.kind == "uniform":
+            return f"uniform:{self.low!r},{self.high!r}"
+        return list(self.values)
+
+
+def parse_masses(spec) -> Masses:
+    """:class:`Masses` from ``"equal"`` (or ``None``), ``"uniform:LOW,HIGH"``, the path of
+    a ``.npy`` file of one mass per grain, or a sequence of masses."""
+    if spec is None:
+        return Masses()
+    if isinstance(spec, Masses):
+        return spec
+    if isinstance(spec, np.ndarray | list | tuple):
+        return Masses("given", values=tuple(np.asarray(spec, dtype=float).ravel()))
+    if not isinstance(spec, str):
+        raise ParameterError(f"masses must be equal, uniform:LOW,HIGH or FILE.npy, got "
+                             f"{spec!r}")
+    text = spec.strip()
+    if text.lower() == "equal":
+        return Masses()
+    if text.lower().endswith(".npy"):
+        try:
+            arr = np.load(text, allow_pickle=False)
+        except (OSError, ValueError) as exc:
+            raise ParameterError(f"masses file {text!r} cannot be read: "
+                                 f"{str(exc).splitlines()[0]}") from None
+        return Masses("given", values=tuple(np.asarray(arr, dtype=float).ravel()))
+    kind, _, args = text.partition(":")
+    if kind.lower() != "uniform":
+        raise ParameterError(f"masses {spec!r}: allowed are equal, uniform:LOW,HIGH and "
+                             "FILE.npy")
+    try:
+        low, high = (float(a) for a in args.split(","))
+    except ValueError:
+        raise ParameterError(f"masses {spec!r}: write it uniform:LOW,HIGH") from None
+    return Masses("uniform", low, high)

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from .errors import GrainpipeWarning, ParameterError
-from .laws import Drag, RestitutionLaw, parse_drag, parse_law
+from .laws import Drag, Masses, RestitutionLaw, parse_drag, parse_law, parse_masses
 from .schema import DEFAULT_T_C, SPECS, TC_RULES, by_attr, check_real
 
 __all__ = [
@@ -30,6 +30,7 @@ __all__ = [
     "Constant",
     "Drag",
     "Given",
+    "Masses",
     "Normal",
     "Params",
     "RestitutionLaw",
@@ -42,7 +43,7 @@ __all__ = [
 POSITION_SCHEMES = ("equidistant", "random")
 #: fields of Params validated together with the others (L or rho; the initial condition)
 _CHECKED_BELOW = ("L", "rho", "positions", "velocities", "mu", "nu", "mu_law", "nu_law",
-                  "drag")
+                  "drag", "masses")
 
 
 def _checked(attr: str, value: Any) -> Any:
@@ -268,6 +269,11 @@ class Params:
         Linear air drag ``"GAMMA[,U]"`` (:class:`~grainpipe.laws.Drag`): every grain feels
         ``dv/dt = -g - gamma (v - u)``, ``gamma`` in natural units ``sqrt(rho g)``, ``u`` in
         ``sqrt(g / rho)``. Default none (``"0"``, the paper's model).
+    masses : str, sequence or Masses
+        ``"equal"`` (default, the paper's model), ``"uniform:LOW,HIGH"`` (drawn with
+        ``seed``, a stream of their own), a ``.npy`` file or one mass per grain
+        (:class:`~grainpipe.laws.Masses`). The collision then restitutes the relative
+        velocity by ``mu`` and the mass-weighted centre-of-mass velocity by ``nu``.
 
     Examples
     --------
@@ -293,10 +299,12 @@ class Params:
     mu_law: Any = by_attr("mu_law").default
     nu_law: Any = by_attr("nu_law").default
     drag: Any = by_attr("drag").default
+    masses: Any = by_attr("masses").default
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
         set_(self, "drag", parse_drag(self.drag))
+        set_(self, "masses", parse_masses(self.masses))
         for name in ("mu", "nu"):
             law = parse_law(getattr(self, name + "_law"), name + "_law")
             set_(self, name + "_law", law)
@@ -339,6 +347,8 @@ class Params:
         if isinstance(vel, Given) and len(vel.values) != N:
             raise ParameterError(f"{len(vel.values)} initial velocities given for N={N} grains")
         set_(self, "velocities", vel)
+        if self.masses.kind == "given" and len(self.masses.values) != N:
+            raise ParameterError(f"{len(self.masses.values)} masses given for N={N} grains")
         if self.mu == 0.0 and self.t_c == 0.0:
             raise ParameterError(
                 "mu=0 makes every contact permanent: a grain hitting a resting cluster starts "
@@ -407,6 +417,7 @@ class Params:
             "velocities": self.velocities.spec(), "t_c": self.t_c,
             "tc_rule": self.tc_rule, "mu_law": self.mu_law.spec(),
             "nu_law": self.nu_law.spec(), "drag": self.drag.spec(),
+            "masses": self.masses.spec(),
         }
 
     @classmethod

@@ -16,6 +16,9 @@ Linear air drag (``gamma > 0``, air velocity ``u``, both in time and length unit
 grain follows ``v(t) = c + (v0 - c) exp(-gamma t)`` with the terminal velocity
 ``c = u - g / gamma``, and collision times are found by a root finder (``brentq``) on the
 gap, not by the kernel's closed form.
+
+Unequal masses (``masses``): the collision keeps the pair's relative velocity times
+``-mu`` and its mass-weighted centre-of-mass velocity times ``nu``.
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ class ReferenceSimulation:
     """
 
     def __init__(self, x, v, L, g, mu, nu, d=0.0, t=0.0, t_c=0.0, tc_rule="elastic",
-                 tlast=None, mu_law=None, nu_law=None, gamma=0.0, u=0.0):
+                 tlast=None, mu_law=None, nu_law=None, gamma=0.0, u=0.0, masses=None):
         self.x = [float(a) for a in x]
         self.v = [float(a) for a in v]
         self.N = len(self.x)
@@ -44,6 +47,7 @@ class ReferenceSimulation:
         self.t_c, self.tc_rule = float(t_c), tc_rule
         self.mu_law, self.nu_law = mu_law, nu_law
         self.gamma, self.u = float(gamma), float(u)
+        self.m = None if masses is None else [float(a) for a in masses]
         self.tlast = [-math.inf] * self.N if tlast is None else [float(a) for a in tlast]
         self.elastic = 0
         self.heap: list[tuple[float, int, int]] = []
@@ -100,18 +104,25 @@ class ReferenceSimulation:
         b, a = j, (j + 1) % self.N
         va, vb = self.v[a], self.v[b]
         mu, nu = self.mu, self.nu
+        ma, mb = (1.0, 1.0) if self.m is None else (self.m[a], self.m[b])
         if self.mu_law is not None:
             mu = float(self.mu_law(abs(va - vb)))
         if self.nu_law is not None:
-            nu = float(self.nu_law(0.5 * abs(va + vb)))
+            nu = float(self.nu_law(abs(ma * va + mb * vb) / (ma + mb)))
         if self.t_c > 0:
             if t - self.tlast[a] < self.t_c or t - self.tlast[b] < self.t_c:
                 mu = 1.0
                 nu = 1.0 if self.tc_rule == "elastic" else nu
                 self.elastic += 1
             self.tlast[a] = self.tlast[b] = t
-        self.v[a] = 0.5 * (nu - mu) * va + 0.5 * (nu + mu) * vb
-        self.v[b] = 0.5 * (nu + mu) * va + 0.5 * (nu - mu) * vb
+        if self.m is None:
+            self.v[a] = 0.5 * (nu - mu) * va + 0.5 * (nu + mu) * vb
+            self.v[b] = 0.5 * (nu + mu) * va + 0.5 * (nu - mu) * vb
+        else:  # centre of mass V' = nu V, relative velocity w' = -mu w
+            V = (ma * va + mb * vb) / (ma + mb)
+            w = va - vb
+            self.v[a] = nu * V - mu * w * mb / (ma + mb)
+            self.v[b] = nu * V + mu * w * ma / (ma + mb)
         for jj in {(j - 1) % self.N, j, (j + 1) % self.N}:
             self._schedule(jj)
         return t, j, va, vb

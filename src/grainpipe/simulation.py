@@ -248,7 +248,10 @@ class Simulation:
                                         u_air=p.u_abs,
                                         mu_c=p.mu_law.kernel_parameter,
                                         nu_c=p.nu_law.kernel_parameter)
-        self._physics = K.variant(p.mu_law.code, p.nu_law.code, p.drag.gamma > 0)
+        m = p.masses.sample(p.seed, p.N)
+        self.m = np.zeros(0) if m is None else np.ascontiguousarray(m, dtype=float)
+        self._physics = K.variant(p.mu_law.code, p.nu_law.code, p.drag.gamma > 0,
+                                  m is not None)
         # the physics and the drag's parameters, as the kernel's functions take them
         self._flight = (self._physics, p.gamma_abs, p.u_abs)
         self.pi = _layout.engine_ints(
@@ -326,8 +329,15 @@ class Simulation:
 
     @property
     def momentum(self) -> float:
-        """Total momentum ``sum_i v_i`` (unit grain mass) at the current time."""
-        return float(np.sum(self._state_now()[1]))
+        """Total momentum ``sum_i m_i v_i`` at the current time (unit masses: ``sum_i
+        v_i``)."""
+        v = self._state_now()[1]
+        return float(np.sum(v if self.m.size == 0 else self.m * v))
+
+    @property
+    def masses(self) -> np.ndarray:
+        """The grains' masses, shape (N,) (ones for the paper's equal masses)."""
+        return np.ones(self.N) if self.m.size == 0 else self.m.copy()
 
     def window_count(self, lo: float, length: float) -> int:
         """Grains with wrapped position in ``[lo, lo + length)`` (mod L) now; O(log N)."""
@@ -351,10 +361,12 @@ class Simulation:
 
     @property
     def momentum_loss(self) -> float:
-        """``sum over collisions of (1 - nu)(v_a + v_b)`` (pre-collision velocities).
+        """``sum over collisions of (1 - nu)(m_a v_a + m_b v_b)`` (pre-collision
+        velocities; unit masses for the paper's model).
 
         With it the momentum identity reads
-        ``P(t) - P(0) = -N g t - momentum_loss`` (exactly, up to round-off).
+        ``P(t) - P(0) = -M g t - momentum_loss`` (``M = sum_i m_i``; exactly, up to
+        round-off; without air drag).
         """
         return float(self.fs[K.F_MLOSS_HI] + self.fs[K.F_MLOSS_LO])
 
@@ -369,7 +381,7 @@ class Simulation:
         if log is None:
             log = (_EMPTY_F, _EMPTY_I, _EMPTY_F, _EMPTY_F)
         status, n = K.advance(*self._state, float(t_until), np.int64(max_events), *log,
-                              physics=self._physics)
+                              physics=self._physics, masses=self.m)
         self._check(status, n)
         return status, n
 
@@ -522,7 +534,7 @@ class Simulation:
             snap = (np.empty((rows, N)), np.empty((rows, N)),
                     np.empty((rows, N), dtype=np.int8))
             status, k = K.sample(*self._state, t0, dt, done + 1, m, lo, length, x0, *out, *snap,
-                                 hist, h_lo, h_hi, physics=self._physics)
+                                 hist, h_lo, h_hi, physics=self._physics, masses=self.m)
             self._check(status, k)  # with a finite target only a collapse stops early
             done += k
             parts = [a[:k] for a in out] + ([a[:k] for a in snap] if snapshots else [None] * 3)

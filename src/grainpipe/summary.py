@@ -50,6 +50,8 @@ def run_summary(d: dict[str, Any]) -> str:
         return "" if err is None or err != err else f" +- {err:.2g}"
 
     extra = [f"{k} {d[k]}" for k in ("mu_law", "nu_law") if d.get(k, "constant") != "constant"]
+    if d.get("masses", "equal") != "equal":
+        extra.append(f"masses {d['masses']}")
     if d.get("drag", "0") != "0":
         extra.append(f"drag {d['drag']} (gamma[,u] in natural units)")
     if extra:
