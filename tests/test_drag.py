@@ -155,3 +155,19 @@ def test_a_config_file_takes_the_drag_as_a_number_or_a_string(tmp_path):
     assert p.drag == Drag(0.25) and p.mu == 0.5 and p.mu_law.kind == "mcnamara"
     f.write_text('mu = 0.5\nnu = 0.9\ndrag = "0.25,-1"\n')
     assert Params(**model_kwargs(resolve("run", load_config(f, "run"), {}))).drag.u == -1.0
+
+
+def test_a_sweep_takes_drag_and_masses_and_a_default_sweep_keeps_its_points(tmp_path):
+    from grainpipe.sweep import SweepSpec, run_sweep
+
+    assert all("drag" not in p and "masses" not in p
+               for p in SweepSpec(mu=(0.5,), nu=(0.9,)).points())  # store keys as before
+    spec = SweepSpec(mu=(0.5,), nu=(0.9,), N=40, t_run=30.0, drag="0.05",
+                     masses="uniform:0.5,2")
+    assert spec.points()[0]["drag"] == "0.05" and spec.points()[0]["masses"] == \
+        "uniform:0.5,2.0"
+    ds = run_sweep(spec, tmp_path / "s.nc", workers=1, progress=False)
+    assert ds.attrs["drag"] == "0.05" and ds.attrs["masses"] == "uniform:0.5,2.0"
+    assert int(ds["ok"].sum()) == 1
+    with pytest.raises(ParameterError, match="sweep takes masses"):
+        SweepSpec(mu=(0.5,), nu=(0.9,), masses=[1.0, 2.0])

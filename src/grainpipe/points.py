@@ -20,13 +20,15 @@ def measure_point(mu: float, nu: float, N: int, rho: float = _sweep_default("den
                   g: float = _sweep_default("gravity"), seed: int = _sweep_default("seed"),
                   t_run: float = _sweep_default("t_run"), t_c: float = _sweep_default("t_c"),
                   waves: bool = True, tc_rule: str = _sweep_default("tc_rule"),
-                  t_therm_max: float | None = None) -> dict:
+                  t_therm_max: float | None = None, drag: str = _sweep_default("drag"),
+                  masses: str = _sweep_default("masses")) -> dict:
     """One steady-state measurement (``run_experiment`` with detected thermalization and
     the drift test); defaults are the sweep's (:mod:`grainpipe.schema`)."""
     from .experiment import run_experiment
     from .params import Params
 
-    params = Params(N=N, mu=mu, nu=nu, rho=rho, g=g, seed=seed, t_c=t_c, tc_rule=tc_rule)
+    params = Params(N=N, mu=mu, nu=nu, rho=rho, g=g, seed=seed, t_c=t_c, tc_rule=tc_rule,
+                    drag=drag, masses=masses)
     r = run_experiment(params, "auto", t_run, waves=waves, t_therm_max=t_therm_max)
     return {k: v for k, v in r.to_dict().items() if v is not None}
 
@@ -36,7 +38,9 @@ def asymptotic_point(mu: float, nu: float, N0: int = 500, N_max: int = 4000,
                      g: float = _sweep_default("gravity"), seed: int = _sweep_default("seed"),
                      t_run: float = _sweep_default("t_run"), tol: float = 0.1,
                      factor: float = 4.0, t_c: float = _sweep_default("t_c"),
-                     tc_rule: str = _sweep_default("tc_rule")) -> dict:
+                     tc_rule: str = _sweep_default("tc_rule"),
+                     drag: str = _sweep_default("drag"),
+                     masses: str = _sweep_default("masses")) -> dict:
     """The paper's asymptotic limit at one (mu, nu): double N at fixed density until N_w
     and the flow rate change by less than ``tol`` (relative) and ``N >= factor N_w``,
     both measurements steady (their windows passed the drift test).
@@ -48,7 +52,7 @@ def asymptotic_point(mu: float, nu: float, N0: int = 500, N_max: int = 4000,
     history = []
     while True:
         r = measure_point(mu, nu, N, rho, g, point_seed(seed, mu, nu, N), t_run, t_c,
-                          tc_rule=tc_rule)
+                          tc_rule=tc_rule, drag=drag, masses=masses)
         nw = r["grains_per_wave"]
         history.append(nw)
         done = False

@@ -181,11 +181,12 @@ _MODEL_AND_RUN: tuple[Spec, ...] = (
     Spec("drag", "str", "0",
          "linear air drag GAMMA[,U]: dv/dt = -g - GAMMA (v - U) for every grain, GAMMA >= 0 "
          "in sqrt(rho g), U the air velocity in sqrt(g/rho) (> 0: air pushed up the pipe)",
-         ("run", "bench", "animate"), attr="drag"),
+         ("run", "sweep", "bench", "animate"), attr="drag"),
     Spec("masses", "str", "equal",
          "grain masses: equal, uniform:LOW,HIGH (drawn with the seed) or FILE.npy (one per "
          "grain); the collision restitutes the relative velocity by mu and the mass-weighted "
-         "centre-of-mass velocity by nu", ("run", "bench", "animate"), attr="masses"),
+         "centre-of-mass velocity by nu", ("run", "sweep", "bench", "animate"),
+         attr="masses"),
     Spec("gravity", "real", 0.01, "gravitational acceleration g, towards x = 0", _ALL,
          attr="g", label="g (gravity)", unit="length/time^2", low=0.0),
     Spec("diameter", "real", 0.0, "grain diameter d (neighbours touch at separation d)",

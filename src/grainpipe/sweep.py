@@ -69,7 +69,7 @@ def _default(key: str):
 #: field of SweepSpec -> the schema key that declares (and validates) it
 _SPEC_KEYS = {"N": "grains", "rho": "density", "g": "gravity", "t_run": "t_run", "t_c": "t_c",
               "tc_rule": "tc_rule", "seeds": "seeds", "seed": "seed",
-              "t_therm_max": "t_therm_max"}
+              "t_therm_max": "t_therm_max", "drag": "drag", "masses": "masses"}
 
 
 @dataclass(frozen=True)
@@ -95,6 +95,8 @@ class SweepSpec:
     N0: int = 500
     N_max: int = 4000
     t_therm_max: float | None = _default("t_therm_max")
+    drag: str = _default("drag")
+    masses: str = _default("masses")
 
     def __post_init__(self):
         for name in ("mu", "nu"):
@@ -108,12 +110,24 @@ class SweepSpec:
                 object.__setattr__(self, name, by_key(key).check(value))
         if 0 in self.mu and self.t_c == 0:
             raise ParameterError("mu = 0 needs the TC model (t_c > 0)")
+        from .laws import parse_drag, parse_masses
+
+        object.__setattr__(self, "drag", parse_drag(self.drag).spec())
+        masses = parse_masses(self.masses)
+        if masses.kind == "given":
+            raise ParameterError("a sweep takes masses as equal or uniform:LOW,HIGH (one "
+                                 "list of masses cannot fit every N)")
+        object.__setattr__(self, "masses", masses.spec())
 
     def points(self) -> list[dict]:
         # the rule and the budget are named only where they are not the default, so that
         # the points (and their store keys) of a default sweep stay those of earlier
         # versions
         rule = {} if self.tc_rule == "elastic" else {"tc_rule": self.tc_rule}
+        if self.drag != "0":
+            rule["drag"] = self.drag
+        if self.masses != "equal":
+            rule["masses"] = self.masses
         if self.t_therm_max is not None and self.N is not None:
             rule["t_therm_max"] = self.t_therm_max
         out = []
@@ -218,7 +232,8 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike, *, workers: int | None = 
                      "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
                      "points": len(entries),
                      "failed": int((ok == 0).sum()),
-                     "asymptotic": int(spec.N is None)})
+                     "asymptotic": int(spec.N is None), "drag": spec.drag,
+                     "masses": spec.masses})
     from .files import write_netcdf_atomic
 
     write_netcdf_atomic(ds, out, what="sweep dataset",
