@@ -18,12 +18,10 @@ Usage::
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 from concurrent.futures import ProcessPoolExecutor
 
-import numpy as np
+from _study import load, parser, pyplot, seed_mean, write
 
 RHO, G = 100.0, 0.01
 GAMMAS = [0.0, 0.003, 0.01, 0.03, 0.1, 0.3, 1.0]
@@ -44,12 +42,6 @@ def one(job):
             "collision_rate": r.collision_rate}
 
 
-def _mean(values):
-    a = np.array([x for x in values if x is not None and math.isfinite(x)])
-    if a.size == 0:
-        return math.nan, math.nan
-    return float(a.mean()), (float(a.std(ddof=1) / math.sqrt(a.size)) if a.size > 1
-                             else math.nan)
 
 
 def summarise(runs, keys=("gamma", "u"), part="plane"):
@@ -62,7 +54,7 @@ def summarise(runs, keys=("gamma", "u"), part="plane"):
     for key, rs in sorted(rows.items()):
         row = dict(zip(keys, key, strict=True))
         for q in ("n_w", "flow_rate", "fano", "collision_rate"):
-            row[q], row[q + "_err"] = _mean(r[q] for r in rs)
+            row[q], row[q + "_err"] = seed_mean(r[q] for r in rs)
         row["steady"] = sum(r["steady"] for r in rs)
         row["runs"] = len(rs)
         out.append(row)
@@ -70,13 +62,7 @@ def summarise(runs, keys=("gamma", "u"), part="plane"):
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--t-run", type=float, default=4000.0)
-    ap.add_argument("--grains", type=int, default=2000)
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--out", default="docs/figures/drag")
-    ap.add_argument("--replot", action="store_true", help="redraw OUT.png from OUT.json")
+    ap = parser(__doc__, "docs/figures/drag")
     ap.add_argument("--gammas", help="comma list of drags at (0.3, 0.85) instead of the "
                     "default " + ",".join(map(str, GAMMAS)))
     ap.add_argument("--parts", default="plane,u,cut", help="which measurements: plane "
@@ -87,9 +73,7 @@ def main() -> None:
     gammas = [float(x) for x in a.gammas.split(",")] if a.gammas else GAMMAS
     parts = set(a.parts.split(","))
     if a.replot:
-        with open(a.out + ".json") as fh:
-            data = json.load(fh)
-        plot(data, a.out)
+        plot(load(a.out), a.out)
         return
     seeds = range(1, a.seeds + 1)
     jobs = []
@@ -105,8 +89,7 @@ def main() -> None:
     with ProcessPoolExecutor(a.workers) as pool:
         runs = list(pool.map(one, jobs))
     if a.merge:
-        with open(a.out + ".json") as fh:
-            old = json.load(fh)
+        old = load(a.out)
         new = {(r["part"], r["mu"], r["nu"], r["gamma"], r["u"], r["seed"]) for r in runs}
         runs += [r for r in old["runs"]
                  if (r["part"], r["mu"], r["nu"], r["gamma"], r["u"], r["seed"]) not in new]
@@ -124,17 +107,11 @@ def main() -> None:
     for r in data["cut"]:
         print(f"gamma {r['gamma']:5g} nu {r['nu']:.2f}: F = {r['fano']:.3f} +- "
               f"{r['fano_err']:.3f}, N_w = {r['n_w']:.1f}, steady {r['steady']}/{r['runs']}")
-    with open(a.out + ".json", "w") as fh:
-        json.dump(data, fh, indent=1)
-    plot(data, a.out)
-    print(f"wrote {a.out}.png and {a.out}.json")
+    write(data, a.out, plot)
 
 
 def plot(data, out) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), constrained_layout=True)
     still = [r for r in data["plane"] if r["u"] == 0.0]

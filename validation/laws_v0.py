@@ -16,12 +16,10 @@ Usage::
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 from concurrent.futures import ProcessPoolExecutor
 
-import numpy as np
+from _study import load, parser, pyplot, seed_mean, write
 
 MU, NU, RHO, G = 0.3, 0.85, 100.0, 0.01
 # v0 in natural velocity units; 0: the constant law
@@ -42,28 +40,13 @@ def one(args):
             "elastic_events": r.elastic_events}
 
 
-def _mean(values):
-    a = np.array([x for x in values if math.isfinite(x)])
-    if a.size == 0:
-        return math.nan, math.nan
-    return float(a.mean()), (float(a.std(ddof=1) / math.sqrt(a.size)) if a.size > 1
-                             else math.nan)
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--t-run", type=float, default=2000.0)
-    ap.add_argument("--grains", type=int, default=1000)
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--out", default="docs/figures/laws_v0")
-    ap.add_argument("--replot", action="store_true", help="redraw OUT.png from OUT.json")
+    ap = parser(__doc__, "docs/figures/laws_v0", t_run=2000.0, grains=1000)
     a = ap.parse_args()
     if a.replot:
-        with open(a.out + ".json") as fh:
-            data = json.load(fh)
-        a.grains, a.seeds = data["grains"], data["seeds"]
-        plot(data["rows"], a)
+        plot(load(a.out), a.out)
         return
     jobs = [(v0, s, a.t_run, a.grains) for v0 in V0S for s in range(1, a.seeds + 1)]
     with ProcessPoolExecutor(a.workers) as pool:
@@ -74,40 +57,35 @@ def main() -> None:
     print(f"{'v0 / sqrt(g/rho)':>17} {'N_w':>15} {'flow rate':>19} {'steady':>7}")
     for v0 in V0S:
         rs = [r for r in res if r["v0"] == v0]
-        nw, nw_e = _mean(r["n_w"] for r in rs)
-        q, q_e = _mean(r["flow_rate"] for r in rs)
+        nw, nw_e = seed_mean(r["n_w"] for r in rs)
+        q, q_e = seed_mean(r["flow_rate"] for r in rs)
         steady = sum(r["steady"] for r in rs)
         rows.append({"v0": v0, "n_w": nw, "n_w_err": nw_e, "flow_rate": q,
                      "flow_rate_err": q_e, "steady": steady, "runs": len(rs)})
         label = "constant" if v0 == 0 else f"{v0:g}"
         print(f"{label:>17} {nw:7.1f} +- {nw_e:5.1f} {q:9.4f} +- {q_e:6.4f} "
               f"{steady:>4}/{len(rs)}")
-    with open(a.out + ".json", "w") as fh:
-        json.dump({"mu": MU, "nu": NU, "rho": RHO, "g": G, "grains": a.grains,
-                   "t_run": a.t_run, "seeds": a.seeds, "rows": rows, "runs": res}, fh,
-                  indent=1)
-    plot(rows, a)
+    write({"mu": MU, "nu": NU, "rho": RHO, "g": G, "grains": a.grains, "t_run": a.t_run,
+           "seeds": a.seeds, "rows": rows, "runs": res}, a.out, plot)
 
 
-def plot(rows, a) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def plot(data, out) -> None:
+    plt = pyplot()
+    rows, grains = data["rows"], data["grains"]
 
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), constrained_layout=True)
     law = [r for r in rows if r["v0"] > 0]
     const = rows[0]
     for ax, key, label in ((axes[0], "n_w", "grains per wave $N_w$"),
                            (axes[1], "flow_rate", "flow rate $-\\rho\\langle v\\rangle$")):
-        shown = [r for r in law if key != "n_w" or r[key] <= a.grains]
+        shown = [r for r in law if key != "n_w" or r[key] <= grains]
         ax.errorbar([r["v0"] for r in shown], [r[key] for r in shown],
                     [r[key + "_err"] for r in shown], fmt="o-", capsize=3,
                     label="McNamara law, $e_0 = 0.3$")
-        gas = [r for r in law if key == "n_w" and r[key] > a.grains]
+        gas = [r for r in law if key == "n_w" and r[key] > grains]
         if gas:  # fewer than one wave in the pipe on average: a gas
-            ax.plot([r["v0"] for r in gas], [a.grains] * len(gas), "^", color="C3",
-                    label=f"no waves ($N_w > N$ = {a.grains})")
+            ax.plot([r["v0"] for r in gas], [grains] * len(gas), "^", color="C3",
+                    label=f"no waves ($N_w > N$ = {grains})")
         ax.axhline(const[key], color="k", ls="--", label="constant $\\mu = 0.3$")
         if math.isfinite(const[key + "_err"]):
             ax.axhspan(const[key] - const[key + "_err"], const[key] + const[key + "_err"],
@@ -118,9 +96,9 @@ def plot(rows, a) -> None:
         ax.set_xlabel("$v_0 / \\sqrt{g/\\rho}$")
         ax.set_ylabel(label)
     axes[0].legend(fontsize=8)
-    fig.suptitle(f"(mu, nu) = ({MU}, {NU}), N = {a.grains}, {a.seeds} seeds", fontsize=10)
-    fig.savefig(a.out + ".png", dpi=110)
-    print(f"wrote {a.out}.png and {a.out}.json")
+    fig.suptitle(f"(mu, nu) = ({MU}, {NU}), N = {grains}, {data['seeds']} seeds",
+                 fontsize=10)
+    fig.savefig(out + ".png", dpi=110)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,59 @@
+"""What the measured studies of validation/ share: seed means with standard errors, and
+writing their data (JSON) and figure (PNG) side by side."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+
+
+def seed_mean(values) -> tuple[float, float]:
+    """Mean over seeds of the finite ``values`` and its standard error (nan where there
+    are fewer than 2)."""
+    a = np.array([x for x in values if x is not None and math.isfinite(x)])
+    if a.size == 0:
+        return math.nan, math.nan
+    return float(a.mean()), (float(a.std(ddof=1) / math.sqrt(a.size)) if a.size > 1
+                             else math.nan)
+
+
+def pyplot():
+    """matplotlib's pyplot on the file-only Agg backend."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def write(data: dict, out: str, plot) -> None:
+    """``OUT.json`` from ``data`` and ``OUT.png`` by ``plot(data, out)``."""
+    with open(out + ".json", "w") as fh:
+        json.dump(data, fh, indent=1)
+    plot(data, out)
+    print(f"wrote {out}.png and {out}.json")
+
+
+def load(out: str) -> dict:
+    """The data of ``OUT.json`` (to redraw its figure)."""
+    with open(out + ".json") as fh:
+        return json.load(fh)
+
+
+def parser(doc: str, out: str, *, seeds: int = 3, t_run: float = 4000.0,
+           grains: int = 2000):
+    """The options every study takes (``--seeds --t-run --grains --workers --out
+    --replot``), with its defaults; ``doc`` is the script's docstring."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description=doc.split("\n\n")[0])
+    ap.add_argument("--seeds", type=int, default=seeds)
+    ap.add_argument("--t-run", type=float, default=t_run)
+    ap.add_argument("--grains", type=int, default=grains)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", default=out)
+    ap.add_argument("--replot", action="store_true", help="redraw OUT.png from OUT.json")
+    return ap
