@@ -57,3 +57,14 @@ def parser(doc: str, out: str, *, seeds: int = 3, t_run: float = 4000.0,
     ap.add_argument("--out", default=out)
     ap.add_argument("--replot", action="store_true", help="redraw OUT.png from OUT.json")
     return ap
+
+
+def run_all(one, jobs: list, workers: int) -> list:
+    """``[one(job) for job in jobs]`` on ``workers`` processes, in order, with a progress
+    bar and an ETA on stderr."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from tqdm import tqdm
+
+    with ProcessPoolExecutor(workers) as pool:
+        return list(tqdm(pool.map(one, jobs), total=len(jobs), unit="run", smoothing=0.1))

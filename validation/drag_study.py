@@ -19,9 +19,8 @@ Usage::
 from __future__ import annotations
 
 import math
-from concurrent.futures import ProcessPoolExecutor
 
-from _study import load, parser, pyplot, seed_mean, write
+from _study import load, parser, pyplot, run_all, seed_mean, write
 
 RHO, G = 100.0, 0.01
 GAMMAS = [0.0, 0.003, 0.01, 0.03, 0.1, 0.3, 1.0]
@@ -86,8 +85,7 @@ def main() -> None:
     if "cut" in parts:
         jobs += [("cut", CUT_MU, nu, gm, 0.0, s, a.t_run, a.grains // 2)
                  for gm in CUT_GAMMAS for nu in CUT_NUS for s in seeds]
-    with ProcessPoolExecutor(a.workers) as pool:
-        runs = list(pool.map(one, jobs))
+    runs = run_all(one, jobs, a.workers)
     if a.merge:
         old = load(a.out)
         new = {(r["part"], r["mu"], r["nu"], r["gamma"], r["u"], r["seed"]) for r in runs}

@@ -17,9 +17,8 @@ Usage::
 from __future__ import annotations
 
 import math
-from concurrent.futures import ProcessPoolExecutor
 
-from _study import load, parser, pyplot, seed_mean, write
+from _study import load, parser, pyplot, run_all, seed_mean, write
 
 MU, NU, RHO, G = 0.3, 0.85, 100.0, 0.01
 # v0 in natural velocity units; 0: the constant law
@@ -49,8 +48,7 @@ def main() -> None:
         plot(load(a.out), a.out)
         return
     jobs = [(v0, s, a.t_run, a.grains) for v0 in V0S for s in range(1, a.seeds + 1)]
-    with ProcessPoolExecutor(a.workers) as pool:
-        res = list(pool.map(one, jobs))
+    res = run_all(one, jobs, a.workers)
     rows = []
     print(f"(mu, nu) = ({MU}, {NU}), mu by McNamara's law (e0 = {MU}), N = {a.grains}, "
           f"rho = {RHO:g}, t_run = {a.t_run:g}, {a.seeds} seeds: mean +- standard error")

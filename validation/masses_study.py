@@ -15,9 +15,8 @@ Usage::
 from __future__ import annotations
 
 import math
-from concurrent.futures import ProcessPoolExecutor
 
-from _study import load, parser, pyplot, seed_mean, write
+from _study import load, parser, pyplot, run_all, seed_mean, write
 
 MU, NU, RHO, G = 0.3, 0.85, 100.0, 0.01
 SPREADS = [0.0, 0.1, 0.3, 0.5, 0.7, 0.9]
@@ -44,8 +43,7 @@ def main() -> None:
         plot(load(a.out), a.out)
         return
     jobs = [(s, k, a.t_run, a.grains) for s in SPREADS for k in range(1, a.seeds + 1)]
-    with ProcessPoolExecutor(a.workers) as pool:
-        runs = list(pool.map(one, jobs))
+    runs = run_all(one, jobs, a.workers)
     rows = []
     print(f"(mu, nu) = ({MU}, {NU}), masses uniform on [1 - s, 1 + s], N = {a.grains}, "
           f"rho = {RHO:g}, t_run = {a.t_run:g}, {a.seeds} seeds: mean +- standard error")
