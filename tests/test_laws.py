@@ -154,3 +154,21 @@ def test_cli_names_the_laws_and_rejects_bad_ones():
                          text=True)
     assert bad.returncode == 2 and "must be > 0" in bad.stderr
     assert len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_a_sweep_takes_a_law_whose_e_is_the_axis(tmp_path):
+    from grainpipe.laws import law_at
+    from grainpipe.sweep import SweepSpec, run_sweep
+
+    assert law_at("mcnamara:mu,0.01", 0.3, "mu") == "mcnamara:0.3,0.01"
+    assert law_at("constant", 0.3, "mu") == "constant"
+    with pytest.raises(ParameterError, match="in a sweep the law's E is the mu axis"):
+        SweepSpec(mu=(0.5,), nu=(0.9,), mu_law="mcnamara:0.5,0.01")
+    with pytest.raises(ParameterError, match="must be > 0"):
+        SweepSpec(mu=(0.5,), nu=(0.9,), mu_law="mcnamara:mu,-1")
+    spec = SweepSpec(mu=(0.4, 0.5), nu=(0.9,), N=40, t_run=30.0,
+                     mu_law="mcnamara:mu,0.01")
+    assert [p["mu_law"] for p in spec.points()] == ["mcnamara:0.4,0.01", "mcnamara:0.5,0.01"]
+    assert all("mu_law" not in p for p in SweepSpec(mu=(0.5,), nu=(0.9,)).points())
+    ds = run_sweep(spec, tmp_path / "s.nc", workers=1, progress=False)
+    assert int(ds["ok"].sum()) == 2 and ds.attrs["mu_law"] == "mcnamara:mu,0.01"

@@ -291,7 +291,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
                      N=None if v["asymptotic"] else v["grains"], rho=v["density"],
                      g=v["gravity"], t_run=v["t_run"], t_c=v["t_c"], tc_rule=v["tc_rule"],
                      seeds=v["seeds"], seed=v["seed"], t_therm_max=v["t_therm_max"],
-                     drag=v["drag"], masses=v["masses"])
+                     drag=v["drag"], masses=v["masses"], mu_law=v["mu_law"],
+                     nu_law=v["nu_law"])
     n = len(spec.mu) * len(spec.nu) * spec.seeds
     sys.stderr.write(f"grainpipe: sweep of {n} points -> {v['out']} (finished points are "
                      f"kept in {v['out']}.points/; rerun to resume)\n")

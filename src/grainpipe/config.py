@@ -97,7 +97,8 @@ def resolve(entry_point: str, config: dict[str, Any], cli: dict[str, Any]) -> di
     values.update({k: v for k, v in cli.items() if v is not None})
     for name in ("mu", "nu"):  # a restitution law replaces the constant: its E is mu / nu
         law = values.get(name + "_law")
-        if name in values and values[name] is None and law not in (None, "constant"):
+        if entry_point != "sweep" and name in values and values[name] is None \
+                and law not in (None, "constant"):
             from .laws import parse_law
 
             values[name] = parse_law(law, name + "_law").e

@@ -40,8 +40,8 @@ from . import _layout
 from ._physics import VE_A1, VE_B2, VE_B3, VE_B4
 from .errors import ParameterError
 
-__all__ = ["LAW_NAMES", "Drag", "Masses", "RestitutionLaw", "parse_drag", "parse_law",
-           "parse_masses"]
+__all__ = ["LAW_NAMES", "Drag", "Masses", "RestitutionLaw", "law_at", "parse_drag",
+           "parse_law", "parse_masses"]
 
 #: the laws' names, in the order of their kernel codes
 LAW_NAMES = _layout.LAWS
@@ -188,6 +188,32 @@ def parse_law(spec, name: str = "restitution law") -> RestitutionLaw:
         return RestitutionLaw(kind, *values)
     except ParameterError as exc:
         raise ParameterError(f"{name} {spec!r}: {exc}") from None
+
+
+def law_at(template, value: float, name: str) -> str:
+    """A sweep's law at one value of its axis: the template spells the law with the axis'
+    name in place of its ``E`` (``"mcnamara:mu,0.01"`` at ``mu = 0.3`` is
+    ``"mcnamara:0.3,0.01"``); ``"constant"`` stays the constant.
+
+    Examples
+    --------
+    >>> law_at("viscoelastic:nu,0.1", 0.8, "nu")
+    'viscoelastic:0.8,0.1'
+    """
+    if template is None or str(template).strip().lower() == "constant":
+        return "constant"
+    if not isinstance(template, str):
+        raise ParameterError(f"{name}_law must be a string such as 'mcnamara:{name},0.01', got "
+                             f"{template!r}")
+    kind, _, args = template.strip().partition(":")
+    parts = [a.strip() for a in args.split(",")] if args else []
+    if not parts or parts[0] != name:
+        raise ParameterError(
+            f"{name}_law {template!r}: in a sweep the law's E is the {name} axis; write it "
+            f"{kind.strip().lower()}:{name},{'V0' if 'mcn' in kind.lower() else 'V1'}")
+    spec = f"{kind.strip().lower()}:{float(value)!r}," + ",".join(parts[1:])
+    parse_law(spec, f"{name}_law")
+    return spec
 
 
 @dataclass(frozen=True)

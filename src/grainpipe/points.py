@@ -21,14 +21,15 @@ def measure_point(mu: float, nu: float, N: int, rho: float = _sweep_default("den
                   t_run: float = _sweep_default("t_run"), t_c: float = _sweep_default("t_c"),
                   waves: bool = True, tc_rule: str = _sweep_default("tc_rule"),
                   t_therm_max: float | None = None, drag: str = _sweep_default("drag"),
-                  masses: str = _sweep_default("masses")) -> dict:
+                  masses: str = _sweep_default("masses"), mu_law: str = "constant",
+                  nu_law: str = "constant") -> dict:
     """One steady-state measurement (``run_experiment`` with detected thermalization and
     the drift test); defaults are the sweep's (:mod:`grainpipe.schema`)."""
     from .experiment import run_experiment
     from .params import Params
 
     params = Params(N=N, mu=mu, nu=nu, rho=rho, g=g, seed=seed, t_c=t_c, tc_rule=tc_rule,
-                    drag=drag, masses=masses)
+                    drag=drag, masses=masses, mu_law=mu_law, nu_law=nu_law)
     r = run_experiment(params, "auto", t_run, waves=waves, t_therm_max=t_therm_max)
     return {k: v for k, v in r.to_dict().items() if v is not None}
 
@@ -40,7 +41,8 @@ def asymptotic_point(mu: float, nu: float, N0: int = 500, N_max: int = 4000,
                      factor: float = 4.0, t_c: float = _sweep_default("t_c"),
                      tc_rule: str = _sweep_default("tc_rule"),
                      drag: str = _sweep_default("drag"),
-                     masses: str = _sweep_default("masses")) -> dict:
+                     masses: str = _sweep_default("masses"), mu_law: str = "constant",
+                     nu_law: str = "constant") -> dict:
     """The paper's asymptotic limit at one (mu, nu): double N at fixed density until N_w
     and the flow rate change by less than ``tol`` (relative) and ``N >= factor N_w``,
     both measurements steady (their windows passed the drift test).
@@ -52,7 +54,8 @@ def asymptotic_point(mu: float, nu: float, N0: int = 500, N_max: int = 4000,
     history = []
     while True:
         r = measure_point(mu, nu, N, rho, g, point_seed(seed, mu, nu, N), t_run, t_c,
-                          tc_rule=tc_rule, drag=drag, masses=masses)
+                          tc_rule=tc_rule, drag=drag, masses=masses, mu_law=mu_law,
+                          nu_law=nu_law)
         nw = r["grains_per_wave"]
         history.append(nw)
         done = False

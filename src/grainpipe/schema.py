@@ -173,11 +173,11 @@ _MODEL_AND_RUN: tuple[Spec, ...] = (
     Spec("mu_law", "str", "constant",
          "mu as a law of the impact speed, instead of the constant: mcnamara:E0,V0 "
          "(McNamara & Falcon 2005) or viscoelastic:E1,V1 (Schwager & Poeschel 2008); "
-         "--mu is then E0 / E1 (docs/physics.md)", ("run", "bench", "animate"),
-         attr="mu_law"),
+         "--mu is then E0 / E1; in a sweep E is the axis: mcnamara:mu,V0 (docs/physics.md)",
+         ("run", "sweep", "bench", "animate"), attr="mu_law"),
     Spec("nu_law", "str", "constant",
-         "nu as a law of the pair's centre-of-mass speed, spelled as --mu-law",
-         ("run", "bench", "animate"), attr="nu_law"),
+         "nu as a law of the pair's centre-of-mass speed, spelled as --mu-law (in a sweep "
+         "mcnamara:nu,V0)", ("run", "sweep", "bench", "animate"), attr="nu_law"),
     Spec("drag", "str", "0",
          "linear air drag GAMMA[,U]: dv/dt = -g - GAMMA (v - U) for every grain, GAMMA >= 0 "
          "in sqrt(rho g), U the air velocity in sqrt(g/rho) (> 0: air pushed up the pipe)",

@@ -69,7 +69,8 @@ def _default(key: str):
 #: field of SweepSpec -> the schema key that declares (and validates) it
 _SPEC_KEYS = {"N": "grains", "rho": "density", "g": "gravity", "t_run": "t_run", "t_c": "t_c",
               "tc_rule": "tc_rule", "seeds": "seeds", "seed": "seed",
-              "t_therm_max": "t_therm_max", "drag": "drag", "masses": "masses"}
+              "t_therm_max": "t_therm_max", "drag": "drag", "masses": "masses",
+              "mu_law": "mu_law", "nu_law": "nu_law"}
 
 
 @dataclass(frozen=True)
@@ -97,6 +98,8 @@ class SweepSpec:
     t_therm_max: float | None = _default("t_therm_max")
     drag: str = _default("drag")
     masses: str = _default("masses")
+    mu_law: str = "constant"
+    nu_law: str = "constant"
 
     def __post_init__(self):
         for name in ("mu", "nu"):
@@ -118,6 +121,14 @@ class SweepSpec:
             raise ParameterError("a sweep takes masses as equal or uniform:LOW,HIGH (one "
                                  "list of masses cannot fit every N)")
         object.__setattr__(self, "masses", masses.spec())
+        from .laws import law_at
+
+        for name in ("mu", "nu"):  # a law template, checked at every value of its axis
+            template = getattr(self, name + "_law")
+            for value in getattr(self, name):
+                law_at(template, value, name)
+            if law_at(template, 1.0, name) == "constant":
+                object.__setattr__(self, name + "_law", "constant")
 
     def points(self) -> list[dict]:
         # the rule and the budget are named only where they are not the default, so that
@@ -130,20 +141,25 @@ class SweepSpec:
             rule["masses"] = self.masses
         if self.t_therm_max is not None and self.N is not None:
             rule["t_therm_max"] = self.t_therm_max
+        from .laws import law_at
+
         out = []
         for mu in self.mu:
             for nu in self.nu:
+                laws = {f"{n}_law": law_at(getattr(self, n + "_law"), value, n)
+                        for n, value in (("mu", mu), ("nu", nu))
+                        if getattr(self, n + "_law") != "constant"}
                 for k in range(self.seeds):
                     if self.N is None:
                         out.append({"mu": mu, "nu": nu, "N0": self.N0, "N_max": self.N_max,
                                     "rho": self.rho, "g": self.g,
                                     "seed": point_seed(self.seed + 1000 * k, mu, nu),
-                                    "t_run": self.t_run, "t_c": self.t_c, **rule})
+                                    "t_run": self.t_run, "t_c": self.t_c, **rule, **laws})
                     else:
                         out.append({"mu": mu, "nu": nu, "N": self.N, "rho": self.rho,
                                     "g": self.g, "t_run": self.t_run, "t_c": self.t_c,
                                     "seed": point_seed(self.seed + 1000 * k, mu, nu,
-                                                       self.N), **rule})
+                                                       self.N), **rule, **laws})
         return out
 
     def to_dict(self) -> dict:
@@ -233,7 +249,8 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike, *, workers: int | None = 
                      "points": len(entries),
                      "failed": int((ok == 0).sum()),
                      "asymptotic": int(spec.N is None), "drag": spec.drag,
-                     "masses": spec.masses})
+                     "masses": spec.masses, "mu_law": spec.mu_law,
+                     "nu_law": spec.nu_law})
     from .files import write_netcdf_atomic
 
     write_netcdf_atomic(ds, out, what="sweep dataset",
