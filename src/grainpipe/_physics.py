@@ -196,7 +196,9 @@ def drag_x(x, v, dt, g, gam, u):
 def drag_v(v, dt, g, gam, u):
     """Velocity after a flight of ``dt`` under gravity and linear drag."""
     z = gam * dt
-    return v * math.exp(-z) + (gam * u - g) * dt * phi1(z)
+    # e^-z as 1 + expm1(-z): the same call as phi1's and phi2's, so that LLVM computes it
+    # once for a grain's position and velocity (a prediction needs both)
+    return v * (1.0 + math.expm1(-z)) + (gam * u - g) * dt * phi1(z)
 
 
 @njit(cache=True, inline="always")
@@ -212,7 +214,7 @@ def drag_ds2(p, s2, N, dt, g, gam, u):
     """Change of ``s2 = sum_i v_i**2`` of ``N`` grains of total momentum ``p`` in a flight
     of ``dt`` under gravity and linear drag."""
     z = gam * dt
-    e = math.exp(-z)
+    e = 1.0 + math.expm1(-z)
     k = (gam * u - g) * dt * phi1(z)
     return math.expm1(-2.0 * z) * s2 + 2.0 * e * k * p + N * k * k
 
