@@ -8,7 +8,10 @@ sqrt(g / rho)). Two measurements, each a ``run_experiment`` with detected therma
 * at (mu, nu) = (0.3, 0.85): N_w, the flow rate and the Fano factor of the density
   against gamma (still air), and against u at one gamma;
 * across the transition at mu = 0.5 (nu from 0.44 to 0.56): the Fano factor of the
-  density (waves: F >> 1; gas: F < 1), for three values of gamma.
+  density (waves: F >> 1; gas: F < 1), for three values of gamma;
+* (``--parts warm``) hysteresis: each drag of ``WARM_GAMMAS`` started from the steady
+  flow without air instead of the paper's start (near the threshold these runs take
+  several minutes each at N = 2000).
 
 Usage::
 
@@ -26,15 +29,22 @@ RHO, G = 100.0, 0.01
 GAMMAS = [0.0, 0.003, 0.01, 0.03, 0.1, 0.3, 1.0]
 U_GAMMA, US = 0.1, [0.0, 3.0, 6.0]
 CUT_MU, CUT_NUS, CUT_GAMMAS = 0.5, [0.44, 0.47, 0.5, 0.53, 0.56], [0.0, 0.03, 0.1]
+WARM_GAMMAS = [0.2, 0.25, 0.3]
 
 
 def one(job):
     part, mu, nu, gamma, u, seed, t_run, N = job
-    from grainpipe import Params
+    from grainpipe import Params, Simulation
     from grainpipe.experiment import run_experiment
 
     p = Params(N=N, mu=mu, nu=nu, rho=RHO, g=G, seed=seed, drag=f"{gamma!r},{u!r}")
-    r = run_experiment(p, "auto", t_run, density=True)
+    sim = None
+    if part == "warm":  # start from the steady flow without air (t = 3000), not the paper's
+        still = Simulation(p.replace(drag="0"))
+        still.run(3000.0)
+        sim = Simulation.from_state(p, *still.state())
+    r = run_experiment(p, "auto", t_run, density=True, sim=sim,
+                       start="params" if sim is None else "warm")
     return {"part": part, "mu": mu, "nu": nu, "gamma": gamma, "u": u, "seed": seed,
             "flow_rate": r.flow_rate, "n_w": r.grains_per_wave, "fano": r.fano,
             "steady": bool(r.steady), "events": r.events_total,
@@ -64,8 +74,9 @@ def main() -> None:
     ap = parser(__doc__, "docs/figures/drag")
     ap.add_argument("--gammas", help="comma list of drags at (0.3, 0.85) instead of the "
                     "default " + ",".join(map(str, GAMMAS)))
-    ap.add_argument("--parts", default="plane,u,cut", help="which measurements: plane "
-                    "(gamma at (0.3, 0.85)), u (the air velocity), cut (the transition)")
+    ap.add_argument("--parts", default="plane,u,cut,warm", help="which measurements: "
+                    "plane (gamma at (0.3, 0.85)), u (the air velocity), cut (the "
+                    "transition), warm (gamma from the steady flow without air)")
     ap.add_argument("--merge", action="store_true",
                     help="add these runs to those in OUT.json (same N, t_run, seeds)")
     a = ap.parse_args()
@@ -82,6 +93,9 @@ def main() -> None:
     if "u" in parts:
         jobs += [("plane", 0.3, 0.85, U_GAMMA, u, s, a.t_run, a.grains) for u in US if u
                  for s in seeds]
+    if "warm" in parts:  # hysteresis: does a flowing pipe keep colliding at these drags?
+        jobs += [("warm", 0.3, 0.85, gm, 0.0, s, a.t_run, a.grains) for gm in WARM_GAMMAS
+                 for s in seeds]
     if "cut" in parts:
         jobs += [("cut", CUT_MU, nu, gm, 0.0, s, a.t_run, a.grains // 2)
                  for gm in CUT_GAMMAS for nu in CUT_NUS for s in seeds]
@@ -93,6 +107,7 @@ def main() -> None:
                  if (r["part"], r["mu"], r["nu"], r["gamma"], r["u"], r["seed"]) not in new]
     data = {"rho": RHO, "g": G, "grains": a.grains, "t_run": a.t_run, "seeds": a.seeds,
             "plane": summarise(runs), "cut": summarise(runs, ("gamma", "nu"), "cut"),
+            "warm": summarise(runs, ("gamma", "u"), "warm"),
             "runs": runs}
     print(f"(0.3, 0.85), N = {a.grains}, rho = {RHO:g}, t_run = {a.t_run:g}, {a.seeds} "
           "seeds: mean +- standard error (gamma in sqrt(rho g), u in sqrt(g/rho))")
@@ -101,6 +116,11 @@ def main() -> None:
         print(f"{r['gamma']:6g} {r['u']:4g} {r['n_w']:7.1f} +- {r['n_w_err']:4.1f} "
               f"{r['flow_rate']:7.3f} +- {r['flow_rate_err']:5.3f} {r['fano']:5.2f} +- "
               f"{r['fano_err']:4.2f} {r['steady']:>4}/{r['runs']}")
+    print("started from the steady flow without air:")
+    for r in data["warm"]:
+        print(f"gamma {r['gamma']:5g}: N_w = {r['n_w']:.1f} +- {r['n_w_err']:.1f}, flow rate "
+              f"{r['flow_rate']:.3f} +- {r['flow_rate_err']:.3f}, steady "
+              f"{r['steady']}/{r['runs']}")
     print(f"mu = {CUT_MU} across nu, N = {a.grains // 2}: Fano factor")
     for r in data["cut"]:
         print(f"gamma {r['gamma']:5g} nu {r['nu']:.2f}: F = {r['fano']:.3f} +- "
