@@ -402,21 +402,18 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
             mu_e, nu_e = regularised(fast, mu, nu, tc_keeps_nu)
             va_new, vb_new = collide(va, vb, mu_e, nu_e)
             loss = (1.0 - nu_e) * (va + vb)
-        elif not has_masses(variant):  # the laws see the approach and the cm speed
-            mu_law, nu_law = law_codes(variant)
-            mu_e = restitution(mu_law, mu, math.fabs(vb - va), mu_c)
-            nu_e = restitution(nu_law, nu, 0.5 * math.fabs(va + vb), nu_c)
-            mu_e, nu_e = regularised(fast, mu_e, nu_e, tc_keeps_nu)
-            va_new, vb_new = collide(va, vb, mu_e, nu_e)
-            loss = (1.0 - nu_e) * (va + vb)
-        else:  # unequal masses: the mass-weighted centre of mass
-            ma = m[ua]
-            mb = m[ub]
+        else:  # the laws see the approach speed and the (mass-weighted) cm speed; unit
+            # masses make the cm speed |va + vb| / 2 and the loss (1 - nu)(va + vb) exactly
+            ma = m[ua] if has_masses(variant) else 1.0
+            mb = m[ub] if has_masses(variant) else 1.0
             mu_law, nu_law = law_codes(variant)
             mu_e = restitution(mu_law, mu, math.fabs(vb - va), mu_c)
             nu_e = restitution(nu_law, nu, math.fabs(ma * va + mb * vb) / (ma + mb), nu_c)
             mu_e, nu_e = regularised(fast, mu_e, nu_e, tc_keeps_nu)
-            va_new, vb_new = collide_masses(va, vb, mu_e, nu_e, ma, mb)
+            if has_masses(variant):
+                va_new, vb_new = collide_masses(va, vb, mu_e, nu_e, ma, mb)
+            else:
+                va_new, vb_new = collide(va, vb, mu_e, nu_e)
             loss = (1.0 - nu_e) * (ma * va + mb * vb)  # of the mass-weighted momentum
         dtp = te - fs[F_TP]
         p_old = fs[F_P]

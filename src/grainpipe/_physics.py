@@ -93,6 +93,12 @@ def collide_masses(va, vb, mu, nu, ma, mb):
 
 
 @njit(cache=True, inline="always")
+def has_drag(variant):
+    """Whether the physics ``variant`` has linear air drag."""
+    return (variant // DRAG) % 2 == 1
+
+
+@njit(cache=True, inline="always")
 def has_masses(variant):
     """Whether the physics ``variant`` has unequal masses."""
     return variant >= MASSES
@@ -110,7 +116,7 @@ def regularised(fast, mu, nu, keeps_nu):
 
 @njit(cache=True, inline="always")
 def law_mcnamara(e0, speed, v0):
-    """McNamara & Falcon (PRE 71, 031302, 2005), eq. (2): ``e(v) = 1 - (1 - e0)
+    """McNamara & Falcon (PRE 71, 031302, 2005): ``e(v) = 1 - (1 - e0)
     (v / v0)**(3/4)`` below the speed ``v0``, ``e0`` above it."""
     if speed >= v0:
         return e0
@@ -244,7 +250,7 @@ def drag_meeting_time(t, gap, w, gam):
 def _chosen(variant, free, drag, both):
     """The implementation of a flight function for the numba type of ``variant``."""
     if isinstance(variant, types.IntegerLiteral):
-        return drag if (variant.literal_value // DRAG) % 2 == 1 else free
+        return drag if has_drag.py_func(variant.literal_value) else free
     if isinstance(variant, types.Integer):
         return both
     return None
@@ -283,35 +289,35 @@ def meet(variant, t, gap, w, gam):
 
 @njit(cache=True)
 def _fly_x_rt(variant, x, v, dt, g, gam, u):
-    if (variant // DRAG) % 2 == 1:
+    if has_drag(variant):
         return drag_x(x, v, dt, g, gam, u)
     return flight_x(x, v, dt, g)
 
 
 @njit(cache=True)
 def _fly_v_rt(variant, v, dt, g, gam, u):
-    if (variant // DRAG) % 2 == 1:
+    if has_drag(variant):
         return drag_v(v, dt, g, gam, u)
     return flight_v(v, dt, g)
 
 
 @njit(cache=True)
 def _fly_dp_rt(variant, p, N, dt, g, gam, u):
-    if (variant // DRAG) % 2 == 1:
+    if has_drag(variant):
         return drag_dp(p, N, dt, g, gam, u)
     return flight_dp(N, g, dt)
 
 
 @njit(cache=True)
 def _fly_ds2_rt(variant, p, s2, N, dt, g, gam, u):
-    if (variant // DRAG) % 2 == 1:
+    if has_drag(variant):
         return drag_ds2(p, s2, N, dt, g, gam, u)
     return flight_ds2(p, N, g, dt)
 
 
 @njit(cache=True)
 def _meet_rt(variant, t, gap, w, gam):
-    if (variant // DRAG) % 2 == 1:
+    if has_drag(variant):
         return drag_meeting_time(t, gap, w, gam)
     return meeting_time(t, gap, w)
 
