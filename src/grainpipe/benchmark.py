@@ -74,7 +74,7 @@ def bench_kernel(N: int = _bench_default("grains"), *, t_end: float | None = Non
         "grains": N, "mu": params.mu, "nu": params.nu, "seed": seed, "length": L,
         "gravity": g, "t_c": t_c, "mu_law": params.mu_law.spec(),
         "nu_law": params.nu_law.spec(), "drag": params.drag.spec(),
-        "masses": params.masses.spec() if isinstance(params.masses.spec(), str) else "given",
+        "masses": params.masses.label,
         "events": counts[med], "wall_s": wall,
         "events_per_s": counts[med] / wall if wall > 0 else float("inf"),
         "repeat": repeat, "compile_s": compile_s,

@@ -144,6 +144,15 @@ def _add_sweep(sub) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+def _add_mode(p: argparse.ArgumentParser, quick: str, full: str) -> None:
+    """``--quick`` (the default) or ``--full``, as ``mode``, with their help texts."""
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--quick", dest="mode", action="store_const", const="quick",
+                      help=quick)
+    mode.add_argument("--full", dest="mode", action="store_const", const="full", help=full)
+    p.set_defaults(mode="quick")
+
+
 def _add_reproduce(sub) -> None:
     p = sub.add_parser(
         "reproduce", help="reproduce the paper: Figs. 1-4, the conclusion, REPORT.md/.html",
@@ -152,12 +161,8 @@ def _add_reproduce(sub) -> None:
                     "measurement, and DIR/REPORT.html, the same with each figure beside its "
                     "claims. Resumable: rerun the same command after an interruption.")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
-    mode = p.add_mutually_exclusive_group()
-    mode.add_argument("--quick", dest="mode", action="store_const", const="quick",
-                      help="coarse grid, moderate N (default; minutes)")
-    mode.add_argument("--full", dest="mode", action="store_const", const="full",
-                      help="the paper's resolution, asymptotic N (hours; cost printed first)")
-    p.set_defaults(mode="quick")
+    _add_mode(p, "coarse grid, moderate N (default; minutes)",
+              "the paper's resolution, asymptotic N (hours; cost printed first)")
     p.add_argument("--workers", type=int, default=None,
                    help="processes for the many-point parts (default: all cores)")
     p.add_argument("--accept-old-points", action="store_true", help=_OLD_POINTS)
@@ -189,16 +194,11 @@ def _add_atlas(sub) -> None:
                     "cost first. "
                     "Resumable: rerun the same command after an interruption.")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
-    mode = p.add_mutually_exclusive_group()
-    mode.add_argument("--quick", dest="mode", action="store_const", const="quick",
-                      help="reduced cuts, one transition cut at N = 1e3 and 1e4, the "
-                           "regularisation study at a few points (default; <= 20 minutes "
-                           "on 2 cores)")
-    mode.add_argument("--full", dest="mode", action="store_const", const="full",
-                      help="every cut point to N = 131072, four transition cuts at N up "
-                           "to 1e5, the regularisation study at six points, the 19 x 19 "
-                           "asymptotic plane (hours; resumable)")
-    p.set_defaults(mode="quick")
+    _add_mode(p, "reduced cuts, one transition cut at N = 1e3 and 1e4, the regularisation "
+                 "study at a few points (default; <= 20 minutes on 2 cores)",
+              "every cut point to N = 131072, four transition cuts at N up to 1e5, the "
+              "regularisation study at six points, the 19 x 19 asymptotic plane (hours; "
+              "resumable)")
     p.add_argument("--part", action="append", dest="parts", metavar="PART",
                    choices=["cuts", "transition", "regularisation", "warm", "plane"],
                    help="only these parts (repeatable; default all)")

@@ -409,7 +409,7 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
            if s.attr and s.attr not in ("positions", "velocities", "mu_law", "nu_law",
                                         "drag", "masses")},
         drag=params.drag.spec(),
-        masses=(params.masses.spec() if isinstance(params.masses.spec(), str) else "given"),
+        masses=params.masses.label,
         mu_law=params.mu_law.spec(), nu_law=params.nu_law.spec(),
         laws={"mu": params.mu_law.describe(), "nu": params.nu_law.describe(),
               "drag": params.drag.describe()},

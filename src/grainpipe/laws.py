@@ -361,6 +361,12 @@ class Masses:
         rng = np.random.default_rng([int(seed), MASS_STREAM])
         return rng.uniform(self.low, self.high, N)
 
+    @property
+    def label(self) -> str:
+        """The spelling, or ``"given"`` for given masses (what outputs name)."""
+        spec = self.spec()
+        return spec if isinstance(spec, str) else "given"
+
     def spec(self):
         """The spelling (what :func:`parse_masses` reads; a list for given masses)."""
         if self.kind == "equal":

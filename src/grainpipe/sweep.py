@@ -18,6 +18,7 @@ import numpy as np
 from ._version import __version__
 from .errors import ParameterError
 from .executor import run_points
+from .laws import law_at, parse_drag, parse_masses
 from .points import asymptotic_point, measure_point
 from .schema import by_key
 from .store import point_seed
@@ -113,16 +114,12 @@ class SweepSpec:
                 object.__setattr__(self, name, by_key(key).check(value))
         if 0 in self.mu and self.t_c == 0:
             raise ParameterError("mu = 0 needs the TC model (t_c > 0)")
-        from .laws import parse_drag, parse_masses
-
         object.__setattr__(self, "drag", parse_drag(self.drag).spec())
         masses = parse_masses(self.masses)
         if masses.kind == "given":
             raise ParameterError("a sweep takes masses as equal or uniform:LOW,HIGH (one "
                                  "list of masses cannot fit every N)")
         object.__setattr__(self, "masses", masses.spec())
-        from .laws import law_at
-
         for name in ("mu", "nu"):  # a law template, checked at every value of its axis
             template = getattr(self, name + "_law")
             for value in getattr(self, name):
@@ -141,8 +138,6 @@ class SweepSpec:
             rule["masses"] = self.masses
         if self.t_therm_max is not None and self.N is not None:
             rule["t_therm_max"] = self.t_therm_max
-        from .laws import law_at
-
         out = []
         for mu in self.mu:
             for nu in self.nu:
