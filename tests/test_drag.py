@@ -10,11 +10,10 @@ import pytest
 from scipy.optimize import brentq
 
 from grainpipe import Params, Simulation
-from grainpipe import _kernel as K
 from grainpipe import _physics as P
 from grainpipe.errors import ParameterError
 from grainpipe.laws import Drag, parse_drag
-from grainpipe.reference import ReferenceSimulation
+from lockstep import lockstep
 
 
 def test_spellings_and_bad_values():
@@ -101,25 +100,7 @@ def test_drag_agrees_with_the_reference_collision_by_collision(drag, mu_law):
     p = Params(N=7, mu=None if mu_law != "constant" else 0.4, nu=0.8, L=2.0, g=0.05,
                seed=7, positions="random", velocities="uniform:-1,1", drag=drag,
                mu_law=mu_law)
-    sim = Simulation(p, collapse_block=10**9)
-    n = 1500
-    for i in range(n):
-        epoch = float(sim.fs[K.F_EPOCH_HI] + sim.fs[K.F_EPOCH_LO])
-        ref = ReferenceSimulation(
-            sim.unwrapped_positions, sim.velocities, p.L, p.g, p.mu, p.nu, p.d, t=sim.time,
-            t_c=p.t_c_abs, tlast=sim.tlast + epoch, gamma=p.gamma_abs, u=p.u_abs,
-            mu_law=None if p.mu_law.kind == "constant" else p.mu_law)
-        expected = ref.next_event()
-        got = sim.record_events(1)
-        if expected is None:
-            assert len(got) == 0
-            break
-        t, j, _va, _vb = expected
-        assert got.pair[0] == j, f"collision {i}"
-        assert got.time[0] == pytest.approx(t, rel=1e-11, abs=1e-300)
-        a = (j + 1) % p.N
-        np.testing.assert_allclose(sim.velocities[[a, j]], [ref.v[a], ref.v[j]],
-                                   rtol=1e-9, atol=1e-12)
+    sim, _ = lockstep(p, 1500, time_rel=1e-11)
     assert sim.events >= 500
 
 

@@ -8,10 +8,9 @@ import numpy as np
 import pytest
 
 from grainpipe import Params, Simulation
-from grainpipe import _kernel as K
 from grainpipe.errors import CollapseError, ParameterError
 from grainpipe.laws import RestitutionLaw, parse_law
-from grainpipe.reference import ReferenceSimulation
+from lockstep import lockstep
 
 
 def test_spellings_round_trip_and_name_their_parameters():
@@ -70,36 +69,13 @@ def test_params_a_law_replaces_the_constant():
     assert Params.from_dict(old).mu_law.kind == "constant"
 
 
-def _lockstep(p, n):
-    sim = Simulation(p, collapse_block=10**9)
-    for i in range(n):
-        epoch = float(sim.fs[K.F_EPOCH_HI] + sim.fs[K.F_EPOCH_LO])
-        ref = ReferenceSimulation(sim.unwrapped_positions, sim.velocities, p.L, p.g, p.mu,
-                                  p.nu, p.d, t=sim.time, t_c=p.t_c_abs, tc_rule=p.tc_rule,
-                                  tlast=sim.tlast + epoch,
-                                  mu_law=None if p.mu_law.kind == "constant" else p.mu_law,
-                                  nu_law=None if p.nu_law.kind == "constant" else p.nu_law)
-        expected = ref.next_event()
-        got = sim.record_events(1)
-        if expected is None:
-            assert len(got) == 0
-            return i
-        t, j, _va, _vb = expected
-        assert got.pair[0] == j, f"collision {i}"
-        assert got.time[0] == pytest.approx(t, rel=1e-9, abs=1e-300)
-        a = (j + 1) % p.N
-        np.testing.assert_allclose(sim.velocities[[a, j]], [ref.v[a], ref.v[j]],
-                                   rtol=1e-9, atol=1e-12)
-    return n
-
-
 @pytest.mark.parametrize("mu_law,nu_law,t_c", [
     ("mcnamara:0.3,0.5", "viscoelastic:0.8,0.3", 0.0),
     ("mcnamara:0.6,0.2", "viscoelastic:0.7,0.5", 0.02)])  # (one variant: compiled once)
 def test_laws_agree_with_the_reference_collision_by_collision(mu_law, nu_law, t_c):
     p = Params(N=7, mu=None, nu=None, L=2.0, g=0.05, seed=5, positions="random",
                velocities="uniform:-1,1", mu_law=mu_law, nu_law=nu_law, t_c=t_c)
-    assert _lockstep(p, 2000) == 2000
+    assert lockstep(p, 2000)[1] == 2000
 
 
 def test_mcnamara_below_every_speed_is_bitwise_the_constant_law():

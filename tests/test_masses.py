@@ -12,7 +12,7 @@ from grainpipe import Params, Simulation
 from grainpipe import _kernel as K
 from grainpipe.errors import ParameterError
 from grainpipe.laws import Masses, parse_masses
-from grainpipe.reference import ReferenceSimulation
+from lockstep import lockstep
 
 
 def test_spellings_and_bad_values(tmp_path):
@@ -51,21 +51,9 @@ def test_equal_masses_are_the_paper_bitwise_and_the_mass_kernel_agrees():
 def test_masses_agree_with_the_reference_collision_by_collision():
     p = Params(N=8, mu=0.4, nu=0.8, L=2.0, g=0.05, seed=9, positions="random",
                velocities="uniform:-1,1", masses="uniform:0.3,3")
-    sim = Simulation(p, collapse_block=10**9)
-    m = sim.masses
-    assert m.std() > 0.3
-    for i in range(1500):
-        epoch = float(sim.fs[K.F_EPOCH_HI] + sim.fs[K.F_EPOCH_LO])
-        ref = ReferenceSimulation(sim.unwrapped_positions, sim.velocities, p.L, p.g, p.mu,
-                                  p.nu, p.d, t=sim.time, t_c=p.t_c_abs,
-                                  tlast=sim.tlast + epoch, masses=m)
-        t, j, _va, _vb = ref.next_event()
-        got = sim.record_events(1)
-        assert got.pair[0] == j, f"collision {i}"
-        assert got.time[0] == pytest.approx(t, rel=1e-9, abs=1e-300)
-        a = (j + 1) % p.N
-        np.testing.assert_allclose(sim.velocities[[a, j]], [ref.v[a], ref.v[j]],
-                                   rtol=1e-9, atol=1e-12)
+    sim, done = lockstep(p, 1500)
+    assert sim.masses.std() > 0.3
+    assert done == 1500
 
 
 def test_the_mass_weighted_momentum_identity():
