@@ -5,6 +5,7 @@ Gjerden, Grøva & Hansen (density waves in granular pipe flow).
 """
 
 from ._version import __version__
+from .closed import ClosedPipe
 from .errors import (
     CheckpointError,
     CollapseError,
@@ -19,6 +20,7 @@ from .simulation import EventLog, Simulation
 
 __all__ = [
     "CheckpointError",
+    "ClosedPipe",
     "CollapseError",
     "ConfigError",
     "Constant",

@@ -19,6 +19,7 @@ F_SPAN_SUM = 6  # sum of the spans of completed blocks
 F_TP = 7  # local time at which F_P and F_S2 hold
 F_P = 8  # total momentum sum_i v_i at local time F_TP
 F_S2 = 9  # sum_i v_i**2 at local time F_TP
+F_SETTLED = 10  # the closed pipe (grainpipe._closed): absolute time the last grain rested
 NF = 12
 
 # model parameters ``pf`` and engine settings ``pi``, by name

@@ -109,6 +109,8 @@ def read_checkpoint(path: str | os.PathLike) -> tuple[Params, dict[str, Any],
                     f"grainpipe ({__version__}) reads versions up to {CHECKPOINT_VERSION}")
             arrays = {name: z[name] for name in STATE_ARRAYS}
             arrays["qleaf"] = z["qleaf"] if version >= 2 else z["qt"]
+            if "cl" in z.files:  # the closed pipe's scalars (grainpipe.closed)
+                arrays["cl"] = np.ascontiguousarray(z["cl"], dtype=np.int64)
     except CheckpointError:
         raise
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile,
@@ -122,6 +124,8 @@ def read_checkpoint(path: str | os.PathLike) -> tuple[Params, dict[str, Any],
         engine = {"rebase_every": int(meta["rebase_every"]),
                   "collapse_block": int(meta["collapse_block"]),
                   "collapse_ratio": float(meta["collapse_ratio"])}
+        if "rest_height" in meta:  # a closed pipe's (grainpipe.closed)
+            engine["rest_height"] = float(meta["rest_height"])
     except (KeyError, TypeError, ValueError) as exc:
         raise CheckpointError(f"{what} (bad metadata: {exc})") from None
     N = params.N

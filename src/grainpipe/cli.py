@@ -251,6 +251,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     values = _values(args, "run", args.config)
     params = Params(**model_kwargs(values))
+    if params.floor.closed:
+        return _run_closed(args, values, params)
+    if values["rest_height"] is not None:
+        _fail(f"--rest-height {values['rest_height']:g} applies to the closed pipe only "
+              "(--floor E)")
     try:
         result = run_experiment(params, values["t_therm"], values["t_run"],
                                 sample_dt=values["sample_dt"], record=values["record"],
@@ -265,6 +270,30 @@ def _cmd_run(args: argparse.Namespace) -> int:
         raise
     d = result.to_dict()
     print(dumps_json(d) if args.json else run_summary(d))
+    return 0
+
+
+def _run_closed(args: argparse.Namespace, values: dict, params) -> int:
+    from .closed import DEFAULT_REST_HEIGHT
+    from .sedimentation import Sedimentation, sedimentation_summary
+    from .summary import dumps_json
+
+    for key in ("record", "t_therm_max"):
+        if values[key] is not None:
+            _fail(f"--{key.replace('_', '-')} has no meaning for the closed pipe (--floor "
+                  f"{params.floor.spec()}): it follows the sedimentation from the start")
+    if values["t_therm"] != "auto":
+        _fail(f"--t-therm {values['t_therm']} has no meaning for the closed pipe (--floor "
+              f"{params.floor.spec()}): it follows the sedimentation from the start, for at "
+              "most --t-run")
+    rest = DEFAULT_REST_HEIGHT if values["rest_height"] is None else values["rest_height"]
+    s = Sedimentation(t_max=values["t_run"], sample_dt=values["sample_dt"],
+                      rest_height=rest).compute(params, progress=not (args.quiet or args.json))
+    d = s.to_dict()
+    if args.json:
+        print(dumps_json(d))
+    else:
+        print(sedimentation_summary(d))
     return 0
 
 

@@ -59,6 +59,9 @@ class RunResult:
         The linear air drag ``GAMMA[,U]`` in natural units (``"0"``: none).
     masses : str
         ``"equal"``, ``"uniform:LOW,HIGH"`` or ``"given"``.
+    floor, rest_height
+        ``"none"`` and ``None``: a run is of the periodic pipe (the closed pipe's,
+        ``--floor``, is a :class:`~grainpipe.sedimentation.Sedimentation`).
     t_therm : float
         Time discarded before the reported measurement window: the fixed ``t_therm``, or
         where the detector of :func:`grainpipe.steady.thermalize` judged the transient
@@ -208,6 +211,8 @@ class RunResult:
     laws: dict | None = None
     drag: str = "0"
     masses: str = "equal"
+    floor: str = "none"  # (the periodic pipe; the closed one is grainpipe.sedimentation's)
+    rest_height: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The result as a plain dict (the ``grainpipe run --json`` object)."""
@@ -407,7 +412,7 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
     return RunResult(
         **{s.key: getattr(params, s.attr) for s in SPECS
            if s.attr and s.attr not in ("positions", "velocities", "mu_law", "nu_law",
-                                        "drag", "masses")},
+                                        "drag", "masses", "floor")},
         drag=params.drag.spec(),
         masses=params.masses.label,
         mu_law=params.mu_law.spec(), nu_law=params.nu_law.spec(),

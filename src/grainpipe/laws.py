@@ -1,5 +1,6 @@
 """The physics beyond the paper's two constants: restitution laws of the impact speed
-(:class:`RestitutionLaw`) and linear air drag (:class:`Drag`).
+(:class:`RestitutionLaw`), linear air drag (:class:`Drag`), unequal masses
+(:class:`Masses`) and a closed pipe (:class:`Floor`).
 
 Restitution laws: ``mu`` and ``nu`` as functions of the impact speed.
 
@@ -40,8 +41,8 @@ from . import _layout
 from ._physics import VE_A1, VE_B2, VE_B3, VE_B4
 from .errors import ParameterError
 
-__all__ = ["LAW_NAMES", "Drag", "Masses", "RestitutionLaw", "law_at", "parse_drag",
-           "parse_law", "parse_masses"]
+__all__ = ["LAW_NAMES", "Drag", "Floor", "Masses", "RestitutionLaw", "law_at", "parse_drag",
+           "parse_floor", "parse_law", "parse_masses"]
 
 #: the laws' names, in the order of their kernel codes
 LAW_NAMES = _layout.LAWS
@@ -407,3 +408,105 @@ def parse_masses(spec) -> Masses:
     except ValueError:
         raise ParameterError(f"masses {spec!r}: write it uniform:LOW,HIGH") from None
     return Masses("uniform", low, high)
+
+
+@dataclass(frozen=True)
+class Floor:
+    """A closed pipe: a floor at ``x = 0`` instead of the periodic wrap.
+
+    Parameters
+    ----------
+    kind : {"none", "constant", "mcnamara", "viscoelastic"}
+        ``none``: no floor (the paper's periodic pipe). Otherwise the floor's restitution:
+        a constant ``e`` or a law of the impact speed (:class:`RestitutionLaw`).
+    e : float
+        The constant coefficient, or the law's ``E0`` / ``E1``, in ``[0, 1]``.
+    v : float
+        The law's ``V0`` / ``V1`` (length/time); unused by the constant.
+
+    Notes
+    -----
+    A grain hitting the floor at speed ``|v|`` leaves at ``e(|v|) |v|``. Grains at rest
+    on the floor or on the resting column below them are part of it: a grain landing on
+    the column's top grain bounces with the grain-grain restitution ``mu`` (or its law),
+    and comes to rest there when its next flight would last less than the TC duration
+    ``t_c`` (docs/physics.md, "A closed pipe").
+
+    Examples
+    --------
+    >>> parse_floor("0.8").spec(), parse_floor("mcnamara:0.8,0.05").spec()
+    ('0.8', 'mcnamara:0.8,0.05')
+    >>> parse_floor(None).closed
+    False
+    """
+
+    kind: str = "none"
+    e: float = math.nan
+    v: float = math.nan
+
+    def __post_init__(self) -> None:
+        if self.kind == "none":
+            return
+        if self.kind == "constant":
+            if isinstance(self.e, bool) or not (isinstance(self.e, int | float)
+                                                and 0.0 <= self.e <= 1.0):
+                raise ParameterError(f"the floor's restitution E must be in [0, 1], got "
+                                     f"{self.e!r}")
+            object.__setattr__(self, "e", float(self.e))
+            return
+        self.law  # noqa: B018  (validates the law's parameters)
+
+    @property
+    def closed(self) -> bool:
+        """Whether there is a floor (a closed pipe)."""
+        return self.kind != "none"
+
+    @property
+    def law(self) -> RestitutionLaw:
+        """The floor's restitution as a :class:`RestitutionLaw` (constant: ``e``)."""
+        if self.kind in ("none", "constant"):
+            return RestitutionLaw()
+        return RestitutionLaw(self.kind, self.e, self.v)
+
+    def spec(self) -> str:
+        """The spelling (what :func:`parse_floor` reads)."""
+        if self.kind == "none":
+            return "none"
+        if self.kind == "constant":
+            return f"{self.e!r}"
+        return self.law.spec()
+
+    def describe(self) -> dict:
+        """The floor and its restitution, for JSON outputs."""
+        if self.kind == "none":
+            return {"law": "none"}
+        if self.kind == "constant":
+            return {"law": "constant", "e": self.e}
+        return self.law.describe()
+
+
+def parse_floor(spec) -> Floor:
+    """A :class:`Floor` from ``"none"`` (or ``None``), a number ``E`` (a constant
+    restitution) or a law ``"mcnamara:E0,V0"`` / ``"viscoelastic:E1,V1"``."""
+    if spec is None:
+        return Floor()
+    if isinstance(spec, Floor):
+        return spec
+    if isinstance(spec, int | float) and not isinstance(spec, bool):
+        return Floor("constant", float(spec))
+    if not isinstance(spec, str):
+        raise ParameterError(f"floor must be none, a restitution E in [0, 1] or a law such "
+                             f"as mcnamara:E0,V0, got {spec!r}")
+    text = spec.strip()
+    if text.lower() in ("none", ""):
+        return Floor()
+    try:
+        e = float(text)
+    except ValueError:
+        e = None
+    if e is not None:
+        return Floor("constant", e)
+    law = parse_law(text, "floor")
+    if law.kind == "constant":
+        raise ParameterError(f"floor {spec!r}: give the floor's restitution as a number E")
+    return Floor(law.kind, law.e, law.v)

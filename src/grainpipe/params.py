@@ -21,7 +21,16 @@ from typing import Any
 import numpy as np
 
 from .errors import GrainpipeWarning, ParameterError
-from .laws import Drag, Masses, RestitutionLaw, parse_drag, parse_law, parse_masses
+from .laws import (
+    Drag,
+    Floor,
+    Masses,
+    RestitutionLaw,
+    parse_drag,
+    parse_floor,
+    parse_law,
+    parse_masses,
+)
 from .schema import DEFAULT_T_C, SPECS, TC_RULES, by_attr, check_real
 
 __all__ = [
@@ -29,6 +38,7 @@ __all__ = [
     "TC_RULES",
     "Constant",
     "Drag",
+    "Floor",
     "Given",
     "Masses",
     "Normal",
@@ -43,7 +53,7 @@ __all__ = [
 POSITION_SCHEMES = ("equidistant", "random")
 #: fields of Params validated together with the others (L or rho; the initial condition)
 _CHECKED_BELOW = ("L", "rho", "positions", "velocities", "mu", "nu", "mu_law", "nu_law",
-                  "drag", "masses")
+                  "drag", "masses", "floor")
 
 
 def _checked(attr: str, value: Any) -> Any:
@@ -274,6 +284,11 @@ class Params:
         ``seed``, a stream of their own), a ``.npy`` file or one mass per grain
         (:class:`~grainpipe.laws.Masses`). The collision then restitutes the relative
         velocity by ``mu`` and the mass-weighted centre-of-mass velocity by ``nu``.
+    floor : str, float or Floor
+        ``"none"`` (default, the paper's periodic pipe) or a closed pipe: a floor at
+        ``x = 0`` with restitution ``E`` (a number) or a law ``"mcnamara:E0,V0"`` /
+        ``"viscoelastic:E1,V1"`` (:class:`~grainpipe.laws.Floor`), simulated by
+        :class:`~grainpipe.closed.ClosedPipe`.
 
     Examples
     --------
@@ -300,11 +315,17 @@ class Params:
     nu_law: Any = by_attr("nu_law").default
     drag: Any = by_attr("drag").default
     masses: Any = by_attr("masses").default
+    floor: Any = by_attr("floor").default
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
         set_(self, "drag", parse_drag(self.drag))
         set_(self, "masses", parse_masses(self.masses))
+        set_(self, "floor", parse_floor(self.floor))
+        if self.floor.closed and self.drag.gamma > 0:
+            raise ParameterError(f"floor={self.floor.spec()!r} with drag="
+                                 f"{self.drag.spec()!r}: air drag in the closed pipe is not "
+                                 "supported yet; give one of them")
         for name in ("mu", "nu"):
             law = parse_law(getattr(self, name + "_law"), name + "_law")
             set_(self, name + "_law", law)
@@ -417,7 +438,7 @@ class Params:
             "velocities": self.velocities.spec(), "t_c": self.t_c,
             "tc_rule": self.tc_rule, "mu_law": self.mu_law.spec(),
             "nu_law": self.nu_law.spec(), "drag": self.drag.spec(),
-            "masses": self.masses.spec(),
+            "masses": self.masses.spec(), "floor": self.floor.spec(),
         }
 
     @classmethod

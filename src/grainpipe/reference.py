@@ -139,3 +139,94 @@ class ReferenceSimulation:
 
     def kinetic_energy(self) -> float:
         return 0.5 * math.fsum(v * v for v in self.v)
+
+
+class ReferenceClosedPipe:
+    """Pure-Python event-driven simulation of N grains above a floor at ``x = 0`` (the
+    closed pipe of :class:`grainpipe.closed.ClosedPipe`), written from the rules, not from
+    the kernel: at each event every candidate (each approaching pair, the lowest flying
+    grain's bounce) is predicted afresh from the current state, the earliest wins, and all
+    grains are advanced to it.
+
+    The lowest ``rest`` grains are at rest at heights ``0, d, 2 d, ...``; the lowest flying
+    grain bounces on the floor (restitution ``floor_law(speed)``) or on the column
+    (``mu``, or ``mu_law(speed)``) and comes to rest when it would rise less than
+    ``h_rest`` (a length) or when its previous event was less than ``t_c`` before.
+    Collisions of flying grains follow eq. (1) with the TC model.
+    """
+
+    def __init__(self, x, v, g, mu, nu, floor_law, d=0.0, t=0.0, t_c=0.0, rest=0,
+                 tlast=None, tc_rule="elastic", mu_law=None, nu_law=None, masses=None,
+                 h_rest=0.0):
+        self.x = [float(a) for a in x]
+        self.v = [float(a) for a in v]
+        self.N = len(self.x)
+        self.g, self.mu, self.nu, self.d = float(g), float(mu), float(nu), float(d)
+        self.floor_law = floor_law
+        self.h_rest = float(h_rest)
+        self.t, self.t_c, self.rest, self.tc_rule = float(t), float(t_c), int(rest), tc_rule
+        self.mu_law, self.nu_law = mu_law, nu_law
+        self.m = None if masses is None else [float(a) for a in masses]
+        self.tlast = [-math.inf] * self.N if tlast is None else [float(a) for a in tlast]
+
+    def _bounce_dt(self):
+        i = self.rest
+        h = self.x[i] - i * self.d  # height above the floor or the column's top
+        w = self.v[i]
+        if self.g == 0.0:
+            return h / -w if w < 0 else math.inf
+        # h + w s - g s^2 / 2 = 0, the positive root
+        return max((w + math.sqrt(max(w * w + 2.0 * self.g * h, 0.0))) / self.g, 0.0)
+
+    def next_event(self):
+        """Process the next event; return ``(time, pair, before, after)``: a collision of
+        grains ``j`` and ``j + 1`` as ``(t, j, v_upper, v_lower)`` before it, a bounce of
+        grain ``i`` as ``(t, -(i + 1), v_before, speed_after)``; ``None`` if none is left."""
+        if self.rest == self.N:
+            return None
+        best, which = self._bounce_dt(), -1
+        for j in range(self.rest, self.N - 1):
+            w = self.v[j + 1] - self.v[j]
+            if w < 0:
+                dt = max(self.x[j + 1] - self.x[j] - self.d, 0.0) / -w
+                if dt < best:
+                    best, which = dt, j
+        if best == math.inf:
+            return None
+        for i in range(self.rest, self.N):
+            self.x[i] += self.v[i] * best - 0.5 * self.g * best * best
+            self.v[i] -= self.g * best
+        self.t += best
+        t = self.t
+        if which < 0:
+            i = self.rest
+            speed = abs(self.v[i])
+            e = self.floor_law(speed) if i == 0 else (
+                self.mu if self.mu_law is None else float(self.mu_law(speed)))
+            before, out = self.v[i], e * speed
+            contact = t - self.tlast[i] < self.t_c
+            self.x[i] = i * self.d
+            self.tlast[i] = t
+            if out * out / (2.0 * self.g) <= self.h_rest or contact:
+                self.v[i] = 0.0
+                self.rest += 1
+            else:
+                self.v[i] = out
+            return t, -(i + 1), before, out
+        j, a = which, which + 1
+        va, vb = self.v[a], self.v[j]
+        ma, mb = (1.0, 1.0) if self.m is None else (self.m[a], self.m[j])
+        mu = self.mu if self.mu_law is None else float(self.mu_law(abs(va - vb)))
+        nu = self.nu if self.nu_law is None else float(
+            self.nu_law(abs(ma * va + mb * vb) / (ma + mb)))
+        if self.t_c > 0:
+            if t - self.tlast[a] < self.t_c or t - self.tlast[j] < self.t_c:
+                mu = 1.0
+                nu = 1.0 if self.tc_rule == "elastic" else nu
+            self.tlast[a] = self.tlast[j] = t
+        V = (ma * va + mb * vb) / (ma + mb)
+        w = va - vb
+        self.v[a] = nu * V - mu * w * mb / (ma + mb)
+        self.v[j] = nu * V + mu * w * ma / (ma + mb)
+        self.x[a] = self.x[j] + self.d
+        return t, j, va, vb

@@ -187,6 +187,11 @@ _MODEL_AND_RUN: tuple[Spec, ...] = (
          "grain); the collision restitutes the relative velocity by mu and the mass-weighted "
          "centre-of-mass velocity by nu", ("run", "sweep", "bench", "animate"),
          attr="masses"),
+    Spec("floor", "str", "none",
+         "a closed pipe: a floor at x = 0 with restitution E (a number in [0, 1]) or a law "
+         "mcnamara:E0,V0 / viscoelastic:E1,V1, instead of the periodic wrap; run then "
+         "follows the sedimentation until the column is at rest (docs/physics.md)",
+         ("run",), attr="floor"),
     Spec("gravity", "real", 0.01, "gravitational acceleration g, towards x = 0", _ALL,
          attr="g", label="g (gravity)", unit="length/time^2", low=0.0),
     Spec("diameter", "real", 0.0, "grain diameter d (neighbours touch at separation d)",
@@ -225,6 +230,9 @@ _MODEL_AND_RUN: tuple[Spec, ...] = (
          ("run",), unit="time", low=0.0, low_open=True),
     Spec("record", "str", None, "stream snapshots of the measurement to this netCDF file",
          ("run",)),
+    Spec("rest_height", "real", None,
+         "closed pipe (--floor): a bounce rising less than this, in natural lengths 1/rho, "
+         "is a rest (default 1e-6)", ("run",), unit="1/rho", low=0.0),
 )
 
 #: the axes of a sweep: the restitution coefficients, as ranges of values

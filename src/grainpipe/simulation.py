@@ -166,6 +166,9 @@ class Simulation:
                  prefetch: int | None = None):
         if not isinstance(params, Params):
             raise ParameterError(f"Simulation needs a Params object, got {type(params).__name__}")
+        if params.floor.closed:
+            raise ParameterError(f"floor={params.floor.spec()!r} is a closed pipe: simulate it "
+                                 "with grainpipe.ClosedPipe (Simulation is the periodic pipe)")
         self._params = params
         N = params.N
         check_memory(BYTES_PER_GRAIN * N + BASE_BYTES, f"a system of N = {N} grains")
