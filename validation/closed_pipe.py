@@ -15,7 +15,7 @@ Three parts, one figure:
 
 Usage::
 
-    python validation/closed_pipe.py [--grains 1000] [--seeds 3] [--t-run 4000]
+    python validation/closed_pipe.py [--grains 1000] [--seeds 10] [--t-run 4000]
         [--workers 2] [--out docs/figures/closed_pipe] [--replot]
 """
 
@@ -121,26 +121,26 @@ def plot(data: dict, out: str) -> None:
     a.legend(fontsize=7)
     for i, case in enumerate(CASES):
         runs = [x for x in data["runs"] if x["case"] == case]
-        for k, x in enumerate(runs):
-            if "time" not in x:
-                continue
+        drawn = [x for x in runs if "time" in x]
+        for k, x in enumerate(drawn):
             lab = case if k == 0 else None
             ke = np.array(x["kinetic"])
             ax[0, 1].semilogy(x["time"], np.where(ke > 0, ke, np.nan), color=f"C{i}",
                               lw=0.8, label=lab)
             ax[1, 0].plot(x["time"], np.array(x["n_rest"]) / data["N"], color=f"C{i}",
                           lw=0.8, label=lab)
-        collapsed = [x for x in runs if "collapse" in x]
+        collapsed = [x["collapse"] for x in runs if "collapse" in x]
         if collapsed:
-            ax[1, 0].plot([], [], color=f"C{i}", label=f"{case}: inelastic collapse in the "
-                          f"air at t = {collapsed[0]['collapse']:.3g}")
+            ax[1, 0].plot([], [], color=f"C{i}", label=f"   {len(collapsed)} of {len(runs)}: "
+                          f"inelastic collapse in the air, t = {min(collapsed):.2g} - "
+                          f"{max(collapsed):.2g}")
     ax[0, 1].set_xlabel("time (1/sqrt(rho g))")
     ax[0, 1].set_ylabel("kinetic energy")
     ax[0, 1].set_title(f"sedimentation, N = {data['N']}, (mu, nu) = ({MU}, {NU})",
                        fontsize=9)
     ax[1, 0].set_xlabel("time (1/sqrt(rho g))")
     ax[1, 0].set_ylabel("fraction of grains at rest")
-    ax[1, 0].legend(fontsize=7)
+    ax[1, 0].legend(fontsize=7, loc="lower right")
     tw = ax[1, 1].twinx()
     for i, case in enumerate(list(CASES)[:2]):
         rows = [r for r in data["rest_table"] if r["case"] == case]
@@ -155,14 +155,14 @@ def plot(data: dict, out: str) -> None:
     ax[1, 1].set_xlabel("rest height (mean spacings 1/rho)")
     ax[1, 1].set_ylabel("time until a fraction of the grains rests")
     tw.set_ylabel("events (dashed squares)")
-    ax[1, 1].legend(fontsize=7, loc="lower left")
+    ax[1, 1].legend(fontsize=7, loc="center right")
     ax[1, 1].set_title("the rest rule's threshold", fontsize=9)
     fig.tight_layout()
     fig.savefig(out + ".png", dpi=110)
 
 
 def main() -> None:
-    ap = parser(__doc__, "docs/figures/closed_pipe", seeds=3, t_run=4000.0, grains=1000)
+    ap = parser(__doc__, "docs/figures/closed_pipe", seeds=10, t_run=4000.0, grains=1000)
     args = ap.parse_args()
     if args.replot:
         plot(load(args.out), args.out)

@@ -85,8 +85,10 @@ def _add_run(sub) -> None:
     p = sub.add_parser(
         "run", help="thermalize, then measure flow rate and collision rate",
         description="Run one simulation of the paper's model: discard t_therm, then measure "
-                    "time averages over t_run, tested for drift. Options override the "
-                    "--config file, which overrides the defaults shown.")
+                    "time averages over t_run, tested for drift. With --floor, a closed "
+                    "pipe instead: its sedimentation from the start until every grain rests "
+                    "(at most t_run). Options override the --config file, which overrides "
+                    "the defaults shown.")
     p.add_argument("--config", metavar="FILE", help="TOML file with any of the keys below "
                    "(names as the options, with _ or -); unknown keys are rejected")
     add_schema_options(p, "run")

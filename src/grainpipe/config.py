@@ -33,8 +33,9 @@ def _check_type(key: str, value: Any, kind: str, where: str) -> Any:
             return value
         raise ConfigError(f"{where}: {key} must be 'START:STOP:STEP', 'a,b,c' or a list of "
                           f"numbers, got {value!r}")
-    if key == "drag" and isinstance(value, int | float) and not isinstance(value, bool):
-        return repr(float(value))  # drag = 0.5 is GAMMA alone
+    if key in ("drag", "floor") and isinstance(value, int | float) \
+            and not isinstance(value, bool):
+        return repr(float(value))  # drag = 0.5 is GAMMA alone; floor = 0.8 its E
     if kind == "bool":
         if isinstance(value, bool):
             return value
