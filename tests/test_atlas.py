@@ -17,7 +17,8 @@ TINY = AtlasMode(
     transition_half=0.1, transition_step=0.05, transition_N=(100,), transition_refine=1,
     transition_t_run=60.0, transition_t_therm_max=500.0,
     regularisation_points=((0.3, 0.85),), regularisation_N=100,
-    regularisation_t_c=(1e-10, 1e-6), regularisation_t_run=60.0, map_grid=(0.3, 0.5, 0.7),
+    regularisation_t_c=(1e-10, 1e-6), regularisation_t_run=60.0, regularisation_v0=(0.1,),
+    regularisation_drag=(1e-3,), map_grid=(0.3, 0.5, 0.7),
     map_N=100, map_t_c=(1e-10, 1e-6), warm_check=(("nu_to_1", 0.9),),
     plane_grid=(0.3, 0.6), plane_N0=100)
 
@@ -126,11 +127,16 @@ def test_atlas_json_has_the_fixed_schema(atlas):
         assert {"mu", "nu_c", "nu_c_err", "kind", "order_parameter", "N"} <= set(t)
         assert t["kind"] in ("sudden", "continuous", "undecided")
         assert t["order_parameter"] == "fano"
-    assert len(d["regularisation"]) == 3
+    assert len(d["regularisation"]) == 5
     for r in d["regularisation"]:
         assert {"mu", "nu", "N", "t_c", "tc_rule", "flow_rate", "flow_rate_err",
-                "collision_rate"} <= set(r)
+                "collision_rate", "mu_law", "drag"} <= set(r)
+        assert r["error"] is None and math.isfinite(r["flow_rate"])
     assert {r["tc_rule"] for r in d["regularisation"]} == {"elastic", "mu"}
+    law, drag = d["regularisation"][3:]  # McNamara's law instead of the TC model; drag
+    assert law["t_c"] == 0 and law["mu_law"] == f"mcnamara:0.3,{0.1 * 0.01!r}"
+    assert drag["drag"] == "0.001" and drag["t_c"] == 1e-9 and drag["mu_law"] == "constant"
+    assert d["physics"] == {}
     assert len(d["regularisation_map"]) == 9
     (w,) = d["warm_starts"]
     assert w["warm"]["start"].startswith("warm") and w["cold"]["start"] == "cold"
@@ -183,11 +189,31 @@ def test_atlas_resumes_without_recomputing(atlas, monkeypatch):
     assert sum(calls) > 0
 
 
+def test_atlas_physics_reaches_every_point_under_its_own_key(tmp_path):
+    from dataclasses import replace
+
+    from grainpipe.store import point_key
+
+    mode = replace(TINY, map_grid=(), regularisation_v0=(), regularisation_drag=())
+    run_atlas(tmp_path, mode, parts=("regularisation",), workers=1, log=lambda m: None,
+              physics={"drag": "0.01", "mu_law": "mcnamara:mu,0.001", "nu_law": "constant"})
+    d = json.loads((tmp_path / "atlas.json").read_text())
+    assert d["physics"] == {"drag": "0.01", "mu_law": "mcnamara:mu,0.001"}
+    for r in d["regularisation"]:
+        assert r["drag"] == "0.01" and r["mu_law"] == "mcnamara:0.3,0.001"
+    assert "drag 0.01" in (tmp_path / "ATLAS.md").read_text()
+    # the paper's points keep their keys: no physics keys unless given
+    assert point_key({"mu": 0.3, "nu": 0.85, "N": 100, **TINY.point_physics(0.3, 0.85)}) \
+        == point_key({"mu": 0.3, "nu": 0.85, "N": 100})
+
+
 def test_cli_atlas_bad_input(capsys):
     from grainpipe.cli import main
 
     for argv in (["atlas", "--out", "x", "--workers", "0"],
-                 ["atlas", "--out", "x", "--part", "nothing"]):
+                 ["atlas", "--out", "x", "--part", "nothing"],
+                 ["atlas", "--out", "x", "--drag", "-1"],
+                 ["atlas", "--out", "x", "--mu-law", "mcnamara:0.3,0.1"]):
         with pytest.raises(SystemExit) as info:
             main(argv)
         assert info.value.code == 2

@@ -213,6 +213,17 @@ def _add_atlas(sub) -> None:
                     help="address of a running Dask scheduler, e.g. tcp://host:8786")
     p.add_argument("--accept-old-points", action="store_true", help=_OLD_POINTS)
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    phys = p.add_argument_group("physics beyond the paper's model, at every point "
+                                "(docs/physics.md; default: the paper's)")
+    phys.add_argument("--mu-law", default=None, metavar="LAW",
+                      help="mu as a law of the impact speed, its E each point's mu: "
+                           "mcnamara:mu,V0 or viscoelastic:mu,V1")
+    phys.add_argument("--nu-law", default=None, metavar="LAW",
+                      help="nu likewise: mcnamara:nu,V0 or viscoelastic:nu,V1")
+    phys.add_argument("--drag", default=None, metavar="GAMMA[,U]",
+                      help="linear air drag (gamma in sqrt(rho g), u in sqrt(g/rho))")
+    phys.add_argument("--masses", default=None, metavar="uniform:LOW,HIGH",
+                      help="unequal masses, drawn with each point's seed")
 
 
 def _add_animate(sub) -> None:
@@ -356,7 +367,7 @@ def _cmd_reproduce(args: argparse.Namespace, only=None) -> int:
 
 
 def _cmd_atlas(args: argparse.Namespace) -> int:
-    from .atlas import MODES, PARTS, estimate_cost, run_atlas
+    from .atlas import MODES, PARTS, check_physics, estimate_cost, run_atlas
     from .executor import dask_client
 
     for name in ("workers", "dask_local"):
@@ -364,6 +375,8 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
         if value is not None and value < 1:
             _fail(f"--{name.replace('_', '-')} must be >= 1, got {value}")
     workers = args.workers or args.dask_local or os.cpu_count() or 1
+    physics = {k: getattr(args, k) for k in ("mu_law", "nu_law", "drag", "masses")}
+    check_physics(physics)  # (bad input before the estimate)
     sys.stderr.write(estimate_cost(MODES[args.mode], workers) + "\n")
     try:
         with dask_client(args.scheduler, args.dask_local) as client:
@@ -371,7 +384,8 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
                                 workers=args.workers, client=client,
                                 progress=not args.quiet,
                                 log=lambda m: sys.stderr.write(f"grainpipe: {m}\n"),
-                                accept_old=args.accept_old_points)
+                                accept_old=args.accept_old_points,
+                                physics=physics)
     except KeyboardInterrupt:
         sys.stderr.write(f"grainpipe: interrupted; finished points are kept in "
                          f"{args.out}/points/, rerun the same command to resume\n")

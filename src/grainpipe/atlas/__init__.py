@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from ..errors import ParameterError
@@ -37,15 +38,49 @@ from .run import (
     estimate_cost,
 )
 
-__all__ = ["MODES", "PARTS", "AtlasMode", "estimate_cost", "run_atlas"]
+__all__ = ["MODES", "PARTS", "AtlasMode", "check_physics", "estimate_cost", "run_atlas"]
 
 PARTS = ("cuts", "transition", "regularisation", "warm", "plane")
 
 
+def check_physics(physics: dict | None) -> tuple[tuple[str, str], ...]:
+    """The atlas' physics, checked, without the paper's defaults (their points keep the
+    keys of earlier versions)."""
+    from ..laws import law_at, parse_drag, parse_masses
+
+    defaults = {"mu_law": "constant", "nu_law": "constant", "drag": "0", "masses": "equal"}
+    out = []
+    for key, value in sorted((physics or {}).items()):
+        if key not in defaults:
+            raise ParameterError(f"unknown atlas physics {key!r}; allowed: "
+                                 + ", ".join(defaults))
+        if value is None or str(value).strip().lower() == defaults[key]:
+            continue
+        if key in ("mu_law", "nu_law"):
+            law_at(value, 0.5, key[:2])  # a template with the axis' name as its E
+        elif key == "drag":
+            value = parse_drag(value).spec()
+        else:
+            masses = parse_masses(value)
+            if masses.kind == "given":
+                raise ParameterError("atlas masses must be uniform:LOW,HIGH (its points "
+                                     "differ in N)")
+            value = masses.spec()
+        if value not in ("0", "equal"):
+            out.append((key, str(value)))
+    return tuple(out)
+
+
 def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
               parts: tuple[str, ...] = PARTS, workers: int | None = None, client=None,
-              progress: bool = False, log=print, accept_old: bool = False) -> dict:
+              progress: bool = False, log=print, accept_old: bool = False,
+              physics: dict | None = None) -> dict:
     """Compute (or resume) the atlas into ``out``; returns the paths written by part.
+
+    ``physics`` runs every point with physics beyond the paper's model: ``mu_law`` /
+    ``nu_law`` as sweep templates (``"mcnamara:mu,V0"``: the law's ``E`` is each point's
+    ``mu``), ``drag`` (``"GAMMA[,U]"``), ``masses`` (``"uniform:LOW,HIGH"``); the points
+    are stored under their own keys, next to the paper's.
 
     Every measurement is kept in ``out/points/MODE/PART/`` as it finishes, and every
     finished part as ``out/atlas_PART.json``: rerunning the same command resumes.
@@ -59,6 +94,7 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
     if bad:
         raise ParameterError(f"unknown atlas part(s) {', '.join(sorted(bad))}; allowed: "
                              f"{', '.join(PARTS)}")
+    m = replace(m, physics=check_physics(physics))
     out = make_dir(out, "the output directory")
     check_writable(out, "the atlas")  # before anything is computed
     store = out / "points" / m.name
@@ -94,6 +130,7 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
         nc.append(str(path))
     written["data"] = nc
     data["mode"] = m.name
+    data["physics"] = dict(m.physics)
     data["grainpipe_version"] = __version__
     data["timings_s"] = timings
     written["json"] = [str(output.write_atlas_json(data, out / "atlas.json"))]

@@ -14,6 +14,7 @@ from ..files import write_text_atomic
 from ..report import fmt_value as _f
 from ..summary import encode_floats
 from . import analysis as A
+from .run import VELOCITY_UNIT
 
 __all__ = ["datasets", "figures", "write_atlas_json", "write_atlas_md"]
 
@@ -58,6 +59,8 @@ def datasets(data: dict) -> dict:
                                    "collision_rate", "grains_per_wave", "cold_ratio",
                                    "elastic_events", "events_total")})
         ds["tc_rule"] = ("run", [r["tc_rule"] for r in rows])
+        ds["mu_law"] = ("run", [r.get("mu_law", "constant") for r in rows])
+        ds["drag"] = ("run", [r.get("drag", "0") for r in rows])
         ds["steady"] = ("run", [int(r["steady"]) for r in rows])
         ds.attrs["description"] = "the regularisation study: results against t_c and rule"
         out["regularisation"] = ds
@@ -180,27 +183,50 @@ def _figure_transition(data, plt):
     return fig
 
 
+def _tc_only(r) -> bool:
+    """A row of the TC study proper (no law on mu, no drag)."""
+    return r.get("mu_law", "constant") == "constant" and r.get("drag", "0") == "0"
+
+
 def _figure_regularisation(data, plt):
     rows = data["regularisation"]
     maps = data.get("regularisation_map") or []
-    fig, axes = plt.subplots(1, 2 if maps else 1, figsize=(7.0 if maps else 3.6, 2.9),
-                             squeeze=False)
+    other = [r for r in rows if not _tc_only(r)]
+    ncol = 1 + bool(maps) + bool(other)
+    fig, axes = plt.subplots(1, ncol, figsize=(3.6 * ncol, 2.9), squeeze=False)
     ax = axes[0, 0]
     pts = sorted({(r["mu"], r["nu"]) for r in rows})
     for k, (mu, nu) in enumerate(pts):
-        el = sorted((r for r in rows if (r["mu"], r["nu"]) == (mu, nu)
+        el = sorted((r for r in rows if (r["mu"], r["nu"]) == (mu, nu) and _tc_only(r)
                      and r["tc_rule"] == "elastic"), key=lambda r: r["t_c"])
         t = np.array([r["t_c"] for r in el])
         q = np.array([r["flow_rate"] for r in el], float)
         ax.plot(t, q, "o-", ms=3, color=f"C{k}", label=f"({mu}, {nu})")
         for r in rows:
-            if (r["mu"], r["nu"]) == (mu, nu) and r["tc_rule"] == "mu":
+            if (r["mu"], r["nu"]) == (mu, nu) and r["tc_rule"] == "mu" and _tc_only(r):
                 ax.plot([r["t_c"]], [r["flow_rate"]], "s", mfc="none", color=f"C{k}")
     ax.set_xscale("log")
     ax.set_xlabel("$t_c$ (natural time units)")
     ax.set_ylabel("flow rate")
     ax.set_title("squares: TC rule keeping $\\nu$")
     ax.legend(fontsize=6)
+    if other:
+        ax = axes[0, ncol - 1]
+        for k, (mu, nu) in enumerate(pts):
+            drag = sorted((float(r["drag"]), r["flow_rate"]) for r in other
+                          if (r["mu"], r["nu"]) == (mu, nu) and r["drag"] != "0")
+            if drag:
+                ax.plot(*zip(*drag, strict=True), "v-", ms=4, color=f"C{k}")
+            law = sorted((float(r["mu_law"].split(",")[1]) / VELOCITY_UNIT, r["flow_rate"])
+                         for r in other if (r["mu"], r["nu"]) == (mu, nu)
+                         and r["mu_law"] != "constant")
+            if law:
+                ax.plot(*zip(*law, strict=True), "D--", ms=4, mfc="none", color=f"C{k}")
+        ax.set_xscale("log")
+        ax.set_xlabel(r"drag $\gamma$ ($\sqrt{\rho g}$, triangles) or $V_0$ "
+                      r"($\sqrt{g/\rho}$, diamonds)", fontsize=7)
+        ax.set_ylabel("flow rate")
+        ax.set_title("drag (TC on); McNamara's law on $\\mu$ ($t_c$ = 0)", fontsize=8)
     if maps:
         ax = axes[0, 1]
         mu = np.array([r["mu"] for r in maps])
@@ -278,6 +304,10 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
          "[0, 1] start (or a warm start from it), TC model t_c = 1e-9 natural time units "
          "unless stated, thermalization detected and every window tested for drift "
          "(docs/measurement.md). Definitions and the convergence rule: docs/atlas.md.", ""]
+    if data.get("physics"):
+        L += ["**Physics beyond the paper's model at every point**: "
+              + "; ".join(f"{k} {v}" for k, v in sorted(data["physics"].items()))
+              + " (a law's E is each point's mu or nu; docs/physics.md).", ""]
     if "cuts" in data:
         L += ["## Divergence cuts", "",
               "Asymptotic = steady, N >= 10 N_w, and N_w and the flow rate unchanged within "
@@ -343,12 +373,17 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
         L.append("")
     if "regularisation" in data:
         L += ["## Dependence on the regularisation of collapse", "",
-              "| mu | nu | N | t_c | rule | flow rate | N_w | collisions / grain / time | "
-              "cold ratio | regularised share | steady |",
-              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+              "| mu | nu | N | t_c | rule | other physics | flow rate | N_w | "
+              "collisions / grain / time | cold ratio | regularised share | steady |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
         for r in data["regularisation"]:
             share = r["elastic_events"] / r["events_total"] if r["events_total"] else 0.0
+            phys = "; ".join(
+                ([f"mu law {r['mu_law']}"] if r.get("mu_law", "constant") != "constant"
+                 else []) + ([f"drag {r['drag']}"] if r.get("drag", "0") != "0" else [])) \
+                or "-"
             L.append(f"| {r['mu']} | {r['nu']} | {r['N']} | {r['t_c']:g} | {r['tc_rule']} | "
+                     f"{phys} | "
                      f"{_f(r['flow_rate'], r['flow_rate_err'])} | "
                      f"{_f(r['grains_per_wave'])} | {_f(r['collision_rate'])} | "
                      f"{_f(r['cold_ratio'])} | {share:.1e} | "

@@ -18,8 +18,9 @@ from ..schema import by_key
 __all__ = ["atlas_point", "state_path"]
 
 #: the result keys an atlas point keeps (besides the warm-start bookkeeping)
-KEEP = ("mu", "nu", "grains", "t_c", "tc_rule", "seed", "t_therm", "t_steady", "steady",
-        "t_run", "windows", "events", "events_total", "elastic_events", "flow_rate",
+KEEP = ("mu", "nu", "grains", "t_c", "tc_rule", "mu_law", "nu_law", "drag", "masses", "seed",
+        "t_therm", "t_steady", "steady", "t_run", "windows", "events", "events_total",
+        "elastic_events", "flow_rate",
         "flow_rate_err", "collision_rate", "collision_rate_err", "n_waves", "n_waves_err",
         "grains_per_wave", "grains_per_wave_err", "wave_velocity", "wave_size",
         "wave_fraction", "regime", "flow_rate_drift", "flow_rate_drift_err",
@@ -52,7 +53,8 @@ def atlas_point(mu: float, nu: float, N: int, rho: float = by_key("density").def
                 tc_rule: str = "elastic", t_therm_max: float | None = None,
                 target_rel_err: float | None = None, waves: bool = True,
                 density: bool = True, warm: bool = False, warm_from: str | None = None,
-                save_state: str | None = None) -> dict:
+                save_state: str | None = None, mu_law: str = "constant",
+                nu_law: str = "constant", drag: str = "0", masses: str = "equal") -> dict:
     """One measurement of the atlas.
 
     Parameters
@@ -72,6 +74,10 @@ def atlas_point(mu: float, nu: float, N: int, rho: float = by_key("density").def
         where the file is.
     save_state : path, optional
         Keep the final state here, for the next doubling.
+    mu_law, nu_law, drag, masses
+        The physics beyond the paper's model (:class:`grainpipe.params.Params`; the
+        laws' ``E`` is the point's ``mu`` / ``nu``). Given by the atlas only where they
+        differ from these defaults, so that the paper's points keep their store keys.
 
     Returns
     -------
@@ -83,7 +89,8 @@ def atlas_point(mu: float, nu: float, N: int, rho: float = by_key("density").def
     from ..simulation import Simulation
     from ..warm import doubled
 
-    params = Params(N=N, mu=mu, nu=nu, rho=rho, g=g, seed=seed, t_c=t_c, tc_rule=tc_rule)
+    params = Params(N=N, mu=mu, nu=nu, rho=rho, g=g, seed=seed, t_c=t_c, tc_rule=tc_rule,
+                    mu_law=mu_law, nu_law=nu_law, drag=drag, masses=masses)
     sim, start = None, "cold"
     if warm and warm_from is not None:
         path = Path(warm_from)

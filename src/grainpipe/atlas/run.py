@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from ..executor import run_points
+from ..laws import law_at
+from ..schema import by_key
 from ..store import make_dir, point_key, point_seed
 from . import analysis as A
 from .points import atlas_point, state_path
@@ -23,6 +25,9 @@ from .points import atlas_point, state_path
 __all__ = ["MODES", "AtlasMode", "compute_cuts", "compute_plane", "compute_regularisation",
            "compute_transition", "compute_warm_check", "estimate_cost", "run_asymptotic"]
 
+#: the natural velocity unit sqrt(g / rho) of the atlas' points (the sweep's g and rho)
+VELOCITY_UNIT = math.sqrt(by_key("gravity").default_for("sweep")
+                          / by_key("density").default_for("sweep"))
 CUT_AXES = {"nu_to_1": ("mu", "nu"), "mu_to_0": ("nu", "mu"), "mu_to_0_slow": ("nu", "mu")}
 
 
@@ -67,6 +72,24 @@ class AtlasMode:
     plane_grid: tuple[float, ...] = ()
     plane_N0: int = 500
     seed: int = 1
+    #: the physics beyond the paper's model of every point, as ``(key, spelling)`` pairs
+    #: (``mu_law``, ``nu_law``: sweep templates such as ``mcnamara:mu,V0``; ``drag``,
+    #: ``masses``); empty: the paper's model (and the points of earlier versions)
+    physics: tuple[tuple[str, str], ...] = ()
+    #: the regularisation study's other physics at each of its points: McNamara's law on
+    #: mu with these V0 (natural velocity units) and t_c = 0, and these drags (gamma in
+    #: sqrt(rho g)) with the default TC model
+    regularisation_v0: tuple[float, ...] = ()
+    regularisation_drag: tuple[float, ...] = ()
+
+    def point_physics(self, mu: float, nu: float) -> dict:
+        """The physics keys of a point at ``(mu, nu)`` (a law's ``E`` is the point's)."""
+        out = {}
+        for key, spec in self.physics:
+            if key in ("mu_law", "nu_law"):
+                spec = law_at(spec, mu if key == "mu_law" else nu, key[:2])
+            out[key] = spec
+        return out
 
 
 MODES = {
@@ -88,6 +111,7 @@ MODES = {
                                (0.3, 0.5), (0.3, 0.7)),
         regularisation_N=4000, regularisation_t_c=(1e-11, 1e-10, 1e-9, 1e-8, 1e-7, 1e-6),
         regularisation_t_run=2000.0, cut_regularisation_N=16384,
+        regularisation_v0=(0.01, 0.1, 1.0), regularisation_drag=(1e-4, 1e-3, 1e-2),
         map_grid=tuple(np.round(np.arange(0.1, 0.91, 0.1), 2)), map_N=1000,
         plane_grid=tuple(np.round(np.arange(0.05, 0.951, 0.05), 2))),
 }
@@ -108,12 +132,13 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                    t_run: float, t_therm_max: float | None, target_rel_err: float | None,
                    seed: int = 1, workers=None, client=None, progress=False, desc="levels",
                    accept_old=False, extra: dict | None = None,
-                   warm: bool | set = True) -> dict:
+                   warm: bool | set = True, physics=None) -> dict:
     """The asymptotic limit at each ``(mu, nu)`` site: N doubles from ``N0`` at fixed
     density, each doubling warm-started from two copies of the previous steady state
     (sites in ``warm``, or all if it is True; the others start from the paper's start),
     until the point is asymptotic (:func:`grainpipe.atlas.analysis.asymptotic`) or the
-    next N would exceed ``N_max``.
+    next N would exceed ``N_max``. ``physics(mu, nu)``, if given, adds a point's physics
+    keys (:meth:`AtlasMode.point_physics`).
 
     All sites of one doubling run as one batch of points (in parallel, resumable).
 
@@ -135,12 +160,13 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
         points = []
         for mu, nu in active:
             starts_warm = k > 0 and (warm is True or (warm is not False and (mu, nu) in warm))
+            phys = physics(mu, nu) if physics else {}
             pt = {"mu": mu, "nu": nu, "N": N, "seed": point_seed(seed, mu, nu), **common,
-                  **({"warm": True} if starts_warm else {})}
+                  **phys, **({"warm": True} if starts_warm else {})}
             pt["save_state"] = str(state_path(store, point_key(pt)))
             if starts_warm:
                 prev = {"mu": mu, "nu": nu, "N": N // 2, "seed": pt["seed"], **common,
-                        **({"warm": True} if k > 1 else {})}
+                        **phys, **({"warm": True} if k > 1 else {})}
                 pt["warm_from"] = str(state_path(store, point_key(prev)))
             points.append(pt)
         entries = run_points(atlas_point, points, store, workers=workers, client=client,
@@ -206,7 +232,7 @@ def compute_cuts(mode: AtlasMode, store: Path, **run) -> dict:
     res = run_asymptotic(unique, store, warm=warm, N0=mode.N0,
                          N_max=mode.N_max, t_run=mode.t_run, t_therm_max=mode.t_therm_max,
                          target_rel_err=mode.target_rel_err, seed=mode.seed, desc="cuts",
-                         **run)
+                         physics=mode.point_physics, **run)
     reg = _cut_regularisation(mode, store, res, **run)
     cuts = []
     for cut, (fixed, _values) in mode.cuts.items():
@@ -248,7 +274,8 @@ def _cut_regularisation(mode: AtlasMode, store: Path, res: dict, **run) -> dict:
             specs.append((mu, nu, lv[-1]["grains"], t_c, rule))
     points = [{"mu": mu, "nu": nu, "N": N, "seed": point_seed(mode.seed, mu, nu), "t_c": t_c,
                "tc_rule": rule, "t_run": mode.t_run, "t_therm_max": mode.t_therm_max,
-               "target_rel_err": mode.target_rel_err} for mu, nu, N, t_c, rule in specs]
+               "target_rel_err": mode.target_rel_err, **mode.point_physics(mu, nu)}
+              for mu, nu, N, t_c, rule in specs]
     entries = run_points(atlas_point, points, store, desc="cuts: regularisation",
                          cost=lambda p: p["N"] * p["nu"] / max(p["mu"], 0.05), **run)
     out: dict = {}
@@ -287,7 +314,7 @@ def compute_plane(mode: AtlasMode, store: Path, **run) -> dict:
     res = run_asymptotic(sites, store, warm=False, N0=mode.plane_N0, N_max=mode.N_max,
                          t_run=mode.t_run, t_therm_max=mode.t_therm_max,
                          target_rel_err=mode.target_rel_err, seed=mode.seed, desc="plane",
-                         **run)
+                         physics=mode.point_physics, **run)
     return {"plane": [_json_point(mu, nu, res[(mu, nu)]) for mu, nu in sites]}
 
 
@@ -302,7 +329,8 @@ def compute_transition(mode: AtlasMode, store: Path, **run) -> dict:
 
     def batch(pairs):
         points = [{"mu": mu, "nu": nu, "N": N, "seed": point_seed(mode.seed, mu, nu, N),
-                   "waves": N <= 10_000, **common} for mu, nu, N in pairs]
+                   "waves": N <= 10_000, **common, **mode.point_physics(mu, nu)}
+                  for mu, nu, N in pairs]
         entries = run_points(atlas_point, points, store, desc="transition",
                              cost=lambda p: p["N"], **run)
         for (mu, nu, N), e in zip(pairs, entries, strict=True):
@@ -349,25 +377,36 @@ def compute_regularisation(mode: AtlasMode, store: Path, **run) -> dict:
     that keeps the wall's nu) at a few points, and a coarse map of where the flow rate
     depends on it."""
     store = make_dir(store, "the atlas point store")
-    specs = []  # (part, mu, nu, N, t_c, rule): the study's points, then the map's
+    specs = []  # (part, mu, nu, N, t_c, rule, physics): the study's points, the map's
     for mu, nu in mode.regularisation_points:
+        phys = mode.point_physics(mu, nu)
         for t_c in mode.regularisation_t_c:
-            specs.append(("point", mu, nu, mode.regularisation_N, t_c, "elastic"))
+            specs.append(("point", mu, nu, mode.regularisation_N, t_c, "elastic", phys))
         specs.append(("point", mu, nu, mode.regularisation_N, mode.regularisation_t_c[-1],
-                      "mu"))
+                      "mu", phys))
+        for v0 in mode.regularisation_v0:  # McNamara's law on mu instead of the TC model
+            law = f"mcnamara:{mu!r},{v0 * VELOCITY_UNIT!r}"
+            specs.append(("point", mu, nu, mode.regularisation_N, 0.0, "elastic",
+                          phys | {"mu_law": law}))
+        for gamma in mode.regularisation_drag:  # a continuous dissipation
+            specs.append(("point", mu, nu, mode.regularisation_N, by_key("t_c").default,
+                          "elastic", phys | {"drag": f"{gamma!r}"}))
     for mu in mode.map_grid:
         for nu in mode.map_grid:
             for t_c in mode.map_t_c:
-                specs.append(("map", mu, nu, mode.map_N, t_c, "elastic"))
+                specs.append(("map", mu, nu, mode.map_N, t_c, "elastic",
+                              mode.point_physics(mu, nu)))
     points = [{"mu": mu, "nu": nu, "N": N, "seed": point_seed(mode.seed, mu, nu, N),
                "t_c": t_c, "tc_rule": rule, "t_run": mode.regularisation_t_run,
-               "t_therm_max": mode.t_therm_max} for _, mu, nu, N, t_c, rule in specs]
+               "t_therm_max": mode.t_therm_max, **phys}
+              for _, mu, nu, N, t_c, rule, phys in specs]
     entries = run_points(atlas_point, points, store, desc="regularisation",
                          cost=lambda p: p["N"] * p["nu"] / max(p["mu"], 0.05), **run)
     out, grid = [], {}
-    for (part, mu, nu, N, t_c, rule), e in zip(specs, entries, strict=True):
+    for (part, mu, nu, N, t_c, rule, phys), e in zip(specs, entries, strict=True):
         r = e["result"] if e.get("ok") else {}
         row = {"mu": mu, "nu": nu, "N": N, "t_c": t_c, "tc_rule": rule,
+               "mu_law": phys.get("mu_law", "constant"), "drag": phys.get("drag", "0"),
                "flow_rate": r.get("flow_rate", math.nan),
                "flow_rate_err": r.get("flow_rate_err", math.nan),
                "collision_rate": r.get("collision_rate", math.nan),
@@ -376,7 +415,8 @@ def compute_regularisation(mode: AtlasMode, store: Path, **run) -> dict:
                "cold_ratio": r.get("cold_ratio", math.nan),
                "elastic_events": r.get("elastic_events", 0),
                "events_total": r.get("events_total", 0),
-               "steady": bool(r.get("steady")), "t_therm": r.get("t_therm", math.nan)}
+               "steady": bool(r.get("steady")), "t_therm": r.get("t_therm", math.nan),
+               "error": None if e.get("ok") else e.get("error")}
         if part == "map":
             grid.setdefault((mu, nu), []).append(row)
         else:
@@ -411,8 +451,8 @@ def compute_warm_check(mode: AtlasMode, store: Path, cuts_store: Path, **run) ->
     N = 2 * mode.N0
     common = {"t_run": mode.t_run, "t_therm_max": mode.t_therm_max,
               "target_rel_err": mode.target_rel_err}
-    cold = [{"mu": mu, "nu": nu, "N": N, "seed": point_seed(mode.seed, mu, nu), **common}
-            for _, mu, nu in specs]
+    cold = [{"mu": mu, "nu": nu, "N": N, "seed": point_seed(mode.seed, mu, nu), **common,
+             **mode.point_physics(mu, nu)} for _, mu, nu in specs]
     warm = [{**p, "warm": True} for p in cold]
     for p in warm:  # the cuts' second level (already computed there, or computed now)
         prev = {k: v for k, v in p.items() if k != "warm"} | {"N": N // 2}
