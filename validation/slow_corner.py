@@ -11,7 +11,7 @@ means where the runs were steady.
 
 Usage::
 
-    python validation/slow_corner.py [--grains 4000] [--seeds 2] [--t-run 5000]
+    python validation/slow_corner.py [--grains 4000] [--seeds 4] [--t-run 5000]
         [--t-therm-max 60000] [--workers 1] [--out docs/figures/slow_corner] [--replot]
 """
 
@@ -76,22 +76,23 @@ def plot(data: dict, out: str) -> None:
     fig, ax = plt.subplots(figsize=(8, 4))
     rows = data["table"]
     for i, r in enumerate(rows):
-        for q in r["flow_rates"]:
-            if q is not None:
-                ax.plot(i, q, "o", color="0.6", ms=4)
-        if r["steady"]:
-            ax.errorbar(i, r["flow_rate"], yerr=r["flow_rate_err"], fmt="s", color="C0")
+        for x in data["runs"]:
+            if x["case"] == r["case"] and x.get("flow_rate") is not None:
+                ax.plot(i + 0.08 * (x["seed"] - 1), x["flow_rate"],
+                        "o" if x["steady"] else "x", ms=5, color="C1"
+                        if (x.get("collision_rate") or 0) > 0.1 else "C0")
     ax.set_xticks(range(len(rows)), [r["case"] for r in rows], rotation=30, ha="right",
                   fontsize=8)
     ax.set_ylabel("flow rate")
-    ax.set_title(f"(mu, nu) = ({MU}, {NU}), N = {data['N']}: grey every run, blue the "
-                 "steady seeds' mean", fontsize=9)
+    ax.set_title(f"(mu, nu) = ({MU}, {NU}), N = {data['N']}, after t = "
+                 f"{data['t_therm_max']:g}: one mark per seed (o steady, x drifting)\n"
+                 "blue: < 0.1 collisions per grain and time unit, orange: more", fontsize=8)
     fig.tight_layout()
     fig.savefig(out + ".png", dpi=110)
 
 
 def main() -> None:
-    ap = parser(__doc__, "docs/figures/slow_corner", seeds=2, t_run=5000.0, grains=4000)
+    ap = parser(__doc__, "docs/figures/slow_corner", seeds=4, t_run=5000.0, grains=4000)
     ap.add_argument("--t-therm-max", type=float, default=60000.0)
     args = ap.parse_args()
     if args.replot:
