@@ -192,16 +192,20 @@ def test_atlas_resumes_without_recomputing(atlas, monkeypatch):
 def test_atlas_physics_reaches_every_point_under_its_own_key(tmp_path):
     from dataclasses import replace
 
+    from grainpipe.atlas import check_physics
     from grainpipe.store import point_key
 
     mode = replace(TINY, map_grid=(), regularisation_v0=(), regularisation_drag=())
     run_atlas(tmp_path, mode, parts=("regularisation",), workers=1, log=lambda m: None,
-              physics={"drag": "0.01", "mu_law": "mcnamara:mu,0.001", "nu_law": "constant"})
+              physics={"drag": "0.01", "nu_law": "constant"})
     d = json.loads((tmp_path / "atlas.json").read_text())
-    assert d["physics"] == {"drag": "0.01", "mu_law": "mcnamara:mu,0.001"}
+    assert d["physics"] == {"drag": "0.01"}  # (the paper's default law left out)
     for r in d["regularisation"]:
-        assert r["drag"] == "0.01" and r["mu_law"] == "mcnamara:0.3,0.001"
+        assert r["drag"] == "0.01" and r["mu_law"] == "constant"
     assert "drag 0.01" in (tmp_path / "ATLAS.md").read_text()
+    # a law's template takes each point's mu as its E
+    with_law = replace(mode, physics=check_physics({"mu_law": "mcnamara:mu,0.001"}))
+    assert with_law.point_physics(0.3, 0.85) == {"mu_law": "mcnamara:0.3,0.001"}
     # the paper's points keep their keys: no physics keys unless given
     assert point_key({"mu": 0.3, "nu": 0.85, "N": 100, **TINY.point_physics(0.3, 0.85)}) \
         == point_key({"mu": 0.3, "nu": 0.85, "N": 100})
