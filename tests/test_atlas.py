@@ -71,6 +71,23 @@ def test_power_law_fit_recovers_a_known_exponent():
     assert not f["holds"]  # no contiguous range of 3 follows one power law
 
 
+def test_a_cut_is_fitted_over_the_points_that_do_not_depend_on_the_regularisation():
+    x = [0.01, 0.02, 0.05, 0.1, 0.2]
+    pts = [{"converged": True, "grains_per_wave": 3.0 * xi ** -0.6,
+            "grains_per_wave_err": 0.01 * 3.0 * xi ** -0.6,
+            "regularisation": {"depends": False}} for xi in x]
+    pts[0] |= {"grains_per_wave": 1e4, "regularisation": {"depends": True}}  # an outlier
+    pts[4] |= {"converged": False}
+    fit = A.cut_fit(x, pts, "N_w ~ (1 - nu)^-a")
+    assert fit["exponent"] == pytest.approx(0.6, abs=1e-9) and fit["holds"]
+    assert fit["range"] == [0.02, 0.1] and fit["excluded_depending"] == 1
+    for p in pts:
+        p["regularisation"] = {"depends": True}
+    none = A.cut_fit(x, pts, "N_w ~ mu^-a")
+    assert math.isnan(none["exponent"]) and none["excluded_depending"] == 4
+    assert "regularisation" in none["reason"]
+
+
 def test_a_sudden_transition_and_a_continuous_one():
     nu = np.round(np.arange(0.35, 0.651, 0.025), 3)
     step = np.where(nu > 0.5, 60.0, 0.3)  # a gas below, clusters above: one jump

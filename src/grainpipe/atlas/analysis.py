@@ -65,6 +65,28 @@ def _fit(lx, ly, w, weighted):
     return coef, cov, chi2
 
 
+def cut_fit(x: Sequence[float], points: Sequence[dict], law: str) -> dict:
+    """The power law of N_w along a cut (:func:`fit_power_law`) over the points that
+    measure the model itself: asymptotic (``converged``) and independent of the
+    regularisation of collapse (``regularisation["depends"]`` false or unmeasured); a
+    point that depends on it has no value of its own. ``excluded_depending`` counts the
+    asymptotic points left out for that; without 3 usable points the exponent is nan and
+    ``reason`` says why."""
+    use = [bool(p["converged"]) and not (p.get("regularisation") or {}).get("depends", False)
+           for p in points]
+    n_dep = sum(bool(p["converged"]) and not u for p, u in zip(points, use, strict=True))
+    fit = fit_power_law([xi for xi, u in zip(x, use, strict=True) if u],
+                        [p["grains_per_wave"] for p, u in zip(points, use, strict=True) if u],
+                        [p["grains_per_wave_err"] for p, u in zip(points, use, strict=True)
+                         if u], law=law)
+    if fit is None:
+        fit = {"law": law, "exponent": math.nan, "exponent_err": math.nan, "range": [],
+               "reason": "fewer than 3 asymptotic points that do not depend on the "
+                         "regularisation"}
+    fit["excluded_depending"] = n_dep
+    return fit
+
+
 def fit_power_law(x: Sequence[float], y: Sequence[float], yerr: Sequence[float] | None = None,
                   law: str = "x^-a", chi2_max: float = 3.0) -> dict | None:
     """Weighted least squares of ``log y = log A - a log x``, over the widest contiguous

@@ -114,9 +114,14 @@ def _figure_cuts(cuts, plt):
         q = np.array([_nan(p["flow_rate"]) for p in pts])
         eq = np.array([_nan(p["flow_rate_err"]) for p in pts])
         conv = np.array([bool(p["converged"]) for p in pts])
+        dep = np.array([bool((p.get("regularisation") or {}).get("depends", False))
+                        for p in pts])
         ax = axes[0, j]
-        ax.errorbar(x[conv], nw[conv], yerr=enw[conv], fmt="o", ms=4, color="C0",
-                    label="asymptotic")
+        ax.errorbar(x[conv & ~dep], nw[conv & ~dep], yerr=enw[conv & ~dep], fmt="o", ms=4,
+                    color="C0", label="asymptotic")
+        if (conv & dep).any():
+            ax.errorbar(x[conv & dep], nw[conv & dep], yerr=enw[conv & dep], fmt="o", ms=4,
+                        mfc="none", color="C0", label="asymptotic, depends on t_c")
         if (~conv).any():
             ax.plot(x[~conv], nw[~conv], "^", ms=5, mfc="none", color="C3",
                     label="lower bound")
@@ -328,18 +333,23 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
                          f"{_regularisation_cell(p.get('regularisation'))} | "
                          f"{p.get('reason') or ''} |")
             f = c["fit"]
-            n_conv = sum(p["converged"] for p in c["points"])
+            n_dep = f.get("excluded_depending", 0)
+            n_conv = sum(p["converged"] for p in c["points"]) - n_dep
+            what = (f"the {n_conv} asymptotic points that do not depend on the "
+                    f"regularisation; {n_dep} more {'does' if n_dep == 1 else 'do'} and "
+                    f"{'is' if n_dep == 1 else 'are'} left out" if n_dep else
+                    f"the {n_conv} asymptotic points")
             if math.isfinite(f.get("exponent", math.nan)) and f.get("holds", True):
                 L += ["", f"{f['law']}: a = {f['exponent']:.2f} ± {f['exponent_err']:.2f} "
                       f"over [{f['range'][0]:.3g}, {f['range'][1]:.3g}] ({f['points']} of "
-                      f"the {n_conv} asymptotic points; chi2/dof {f['chi2_dof']:.2g})."]
+                      f"{what}; chi2/dof {f['chi2_dof']:.2g})."]
             elif math.isfinite(f.get("exponent", math.nan)):
-                L += ["", f"{f['law']}: no power law describes the {n_conv} asymptotic "
-                      f"points (best over all: a = {f['exponent']:.2f}, chi2/dof "
-                      f"{f['chi2_dof']:.2g}): N_w is not monotonic along this cut."]
+                L += ["", f"{f['law']}: no power law describes {what} (best over all: a = "
+                      f"{f['exponent']:.2f}, chi2/dof {f['chi2_dof']:.2g}): N_w is not "
+                      "monotonic along this cut."]
             else:
-                L += ["", f"{f['law']}: no fit ({n_conv} asymptotic points of "
-                      f"{len(c['points'])}; at least 3 are needed)."]
+                L += ["", f"{f['law']}: no fit ({what}, of {len(c['points'])}; at least 3 "
+                      "are needed)."]
             ft = c.get("fit_t_therm")
             if ft:
                 L += [f"{ft['law']} (the end of the cold start's transient at N0, all "
@@ -351,11 +361,17 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
             L.append("")
         total = sum(len(c["points"]) for c in data["cuts"])
         conv = sum(p["converged"] for c in data["cuts"] for p in c["points"])
+        dep = sum(p["converged"] and bool((p.get("regularisation") or {}).get("depends"))
+                  for c in data["cuts"] for p in c["points"])
         L += [f"**The paper's conjecture** (an asymptotic regime everywhere in the open "
               f"square): reached at {conv} of {total} cut points in this mode"
-              + ("." if conv == total else "; at the others N_w is only bounded from "
+              + ("" if conv == total else "; at the others N_w is only bounded from "
                  "below within this mode's N_max, so the conjecture is neither confirmed "
-                 "nor refuted there."), ""]
+                 "nor refuted there")
+              + (f". At {dep} of the {conv} the asymptotic N_w and flow rate depend on the "
+                 "regularisation of collapse (t_c, the TC rule): an asymptotic regime of the "
+                 "regularised model, not yet one of the model itself." if dep else "."),
+              ""]
     if "transition" in data:
         L += ["## The transition at mu = nu", "",
               "Order parameter: the Fano factor F of grain counts in windows of 200 grains "
@@ -430,9 +446,15 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
                      f"{_f(b['grains_per_wave'], b['grains_per_wave_err'])} | "
                      f"{'yes' if same else 'no'} | {_f(a['t_therm'])} / {_f(b['t_therm'])} |")
         L.append("")
+    measured = any(r.get("drag", "0") != "0" or r.get("mu_law", "constant") != "constant"
+                   for r in data.get("regularisation", []))
     L += ["## Still open", "",
           "* The response of the slow corner to a small continuous friction (linear air "
-          "drag) waits for the drag law (the physics issue).",
+          "drag) and to a velocity law instead of the TC model: "
+          + ("the rows with a drag or a mu law in the regularisation table above; "
+             if measured else "measured by the full mode's regularisation part; ")
+          + "validation/slow_corner.py measures it at (0.2, 0.4) over seeds "
+          "(docs/atlas.md).",
           "* Where a point is a lower bound, larger N (the full mode, or a cluster) decides.",
           "", "Wall time per part (s): " + ", ".join(f"{k} {v:.0f}"
                                                     for k, v in timings.items()), ""]

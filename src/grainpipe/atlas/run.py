@@ -241,18 +241,11 @@ def compute_cuts(mode: AtlasMode, store: Path, **run) -> dict:
                for c, mu, nu in sites if c == cut]
         x = [(1.0 - p["nu"]) if cut == "nu_to_1" else p["mu"] for p in pts]
         law = "(1 - nu)^-a" if cut == "nu_to_1" else "mu^-a"
-        conv = [p["converged"] for p in pts]
-        fit = A.fit_power_law([xi for xi, c in zip(x, conv, strict=True) if c],
-                              [p["grains_per_wave"] for p, c in zip(pts, conv, strict=True)
-                               if c],
-                              [p["grains_per_wave_err"] for p, c in
-                               zip(pts, conv, strict=True) if c], law=f"N_w ~ {law}")
+        fit = A.cut_fit(x, pts, law=f"N_w ~ {law}")
         fit_t = A.fit_power_law(x, [p["t_therm"] for p in pts], None,
                                 law=f"t_therm ~ {law}")
         cuts.append({"name": cut, fixed_name: fixed, "points": pts,
-                     "fit": fit or {"law": f"N_w ~ {law}", "exponent": math.nan,
-                                    "exponent_err": math.nan, "range": [],
-                                    "reason": "fewer than 3 converged points"},
+                     "fit": fit,
                      "fit_t_therm": fit_t})
     return {"cuts": cuts}
 
