@@ -60,7 +60,8 @@ def lockstep_closed(p, n, **options):
                                   floor_law, p.d, t=pipe.time, t_c=p.t_c_abs,
                                   rest=pipe.n_rest, tlast=pipe.tlast + epoch,
                                   tc_rule=p.tc_rule, masses=masses,
-                                  h_rest=pipe.rest_height / p.rho, **laws)
+                                  h_rest=pipe.rest_height / p.rho, gamma=p.gamma_abs,
+                                  u=p.u_abs, **laws)
         resting = ref.rest
         expected = ref.next_event()
         got = pipe.record_events(1)

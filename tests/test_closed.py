@@ -46,6 +46,7 @@ def test_bouncing_ball_is_the_geometric_series():
     {"masses": "uniform:0.5,2", "mu_law": "mcnamara:0.5,0.05", "mu": None,
      "floor": "mcnamara:0.8,0.05", "d": 0.005, "tc_rule": "mu"},
     {"t_c": 0.0},
+    {"drag": "1.0,0.5"},  # linear drag, air pushed up (terminal velocity still downwards)
 ])
 def test_closed_pipe_agrees_with_the_reference(case):
     kw = {"N": 12, "mu": 0.5, "nu": 0.9, "rho": 100.0, "floor": 0.8, "positions": "random",
@@ -72,6 +73,42 @@ def test_a_column_comes_to_rest(physics):
     # energy never grows (the TC model's elastic collisions keep it)
     assert np.all(np.diff(energy) <= 1e-12 * energy[0])
     assert np.all(np.diff(s.samples["n_rest"]) >= 0)
+
+
+def test_bounces_under_drag_agree_with_a_root_finder():
+    from decimal import Decimal, getcontext
+
+    p = _ball(0.8, drag="0.02")  # gamma 0.02 sqrt(rho g): 4.5e-4 per time unit here
+    pipe = ClosedPipe(p, rest_height=1e-12)
+    log = pipe.record_events(12)
+    assert np.all(log.pair == -1)
+    # the same series by Newton's method in 50-digit arithmetic on the closed form
+    # x(s) = x0 + c s + (v0 - c)(1 - exp(-k s)) / k, c = -g / k
+    getcontext().prec = 50
+    k, g = Decimal(p.gamma_abs), Decimal(p.g)
+    c = -g / k
+    x0, v0, t, times = Decimal(1), Decimal(0), Decimal(0), []
+    for _ in range(12):
+        s = Decimal(2) * max(v0, Decimal(0)) / g + Decimal("1e-3")
+        for _ in range(100):
+            decay = (-k * s).exp()
+            s -= (x0 + c * s + (v0 - c) * (1 - decay) / k) / (c + (v0 - c) * decay)
+        t += s
+        times.append(float(t))
+        x0, v0 = Decimal(0), Decimal("-0.8") * (c + (v0 - c) * (-k * s).exp())
+    np.testing.assert_allclose(log.time, times, rtol=1e-13)
+    # drag delays the first impact and makes every impact slower than in free fall
+    free = ClosedPipe(_ball(0.8), rest_height=1e-12).record_events(12)
+    assert log.time[0] > free.time[0] and np.all(-log.v_upper < -free.v_upper)
+
+
+def test_air_faster_than_the_terminal_velocity_lifts_every_grain():
+    # terminal velocity u - g / gamma > 0: nothing ever reaches the floor
+    p = Params(N=20, mu=0.5, nu=0.9, rho=100.0, floor=0.8, drag="2.0,3.0")
+    pipe = ClosedPipe(p).run(200.0)
+    assert pipe.bounces == 0 and pipe.n_rest == 0
+    terminal = p.u_abs - p.g / p.gamma_abs
+    np.testing.assert_allclose(pipe.velocities, terminal, rtol=1e-6)
 
 
 def test_the_exact_model_collapses_in_the_air_not_on_the_floor():
@@ -106,8 +143,6 @@ def test_params_round_trip_and_refusals():
         Simulation(Params(N=10, mu=0.5, nu=0.9, floor=0.5))
     with pytest.raises(ParameterError, match="floor"):
         ClosedPipe(Params(N=10, mu=0.5, nu=0.9))
-    with pytest.raises(ParameterError, match="drag"):
-        Params(N=10, mu=0.5, nu=0.9, floor=0.5, drag=0.1)
     with pytest.raises(ParameterError, match="no rule"):
         ClosedPipe(Params(N=10, mu=0.5, nu=0.9, floor=0.5, t_c=0), rest_height=0.0)
 
@@ -115,7 +150,6 @@ def test_params_round_trip_and_refusals():
 @pytest.mark.parametrize("argv, message", [
     (["--floor", "1.5"], "floor's restitution E must be in [0, 1], got 1.5"),
     (["--floor", "mcnamara:0.8,0"], "must be > 0"),
-    (["--floor", "0.8", "--drag", "0.1"], "not supported yet"),
     (["--floor", "0.8", "--t-therm", "10"], "no meaning for the closed pipe"),
     (["--floor", "0.8", "--record", "x.nc"], "no meaning for the closed pipe"),
     (["--rest-height", "1e-3"], "closed pipe only"),

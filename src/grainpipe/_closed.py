@@ -4,7 +4,8 @@ periodic wrap, and a column of grains at rest on it.
 The geometry differs from the periodic pipe's in three places, so it has a loop of its
 own (the paper's loop, :func:`grainpipe._kernel._loop`, is untouched); the physics is the
 same seam (:mod:`grainpipe._physics`: the collision rule, the restitution laws, the
-masses), compiled per variant from the same functions.
+masses, the drag's flight), compiled per variant from the same functions. Under drag a
+grain's impact on the surface has no closed form (:func:`drop_time_drag`).
 
 State
 -----
@@ -55,12 +56,14 @@ from ._layout import (
     NO_MORE_EVENTS,
     P_D,
     P_G,
+    P_GAMMA,
     P_MU,
     P_MU_C,
     P_NU,
     P_NU_C,
     P_RATIO,
     P_TC,
+    P_U,
     Q_BLOCK,
     Q_REBASE,
     Q_TC_RULE,
@@ -72,10 +75,14 @@ from ._layout import (
 from ._physics import (
     collide,
     collide_masses,
-    flight_v,
-    flight_x,
+    fly_v,
+    fly_x,
+    has_drag,
     has_masses,
     law_codes,
+    meet,
+    phi1,
+    phi2,
     regularised,
     restitution,
 )
@@ -112,58 +119,118 @@ def drop_time(t, gap, w, g):
 
 
 @njit(cache=True, inline="always")
-def _meet(t, gap, w):
-    if w >= 0.0:
-        return np.inf
-    if gap <= 0.0:
+def _fall(s, gap, w, k, gam):
+    """Height above the surface after a flight of ``s`` under gravity and drag."""
+    z = gam * s
+    return gap + s * (w * phi1(z) + k * s * phi2(z))
+
+
+@njit(cache=True)
+def drop_time_drag(t, gap, w, g, gam, u):
+    """:func:`drop_time` under linear drag ``gam`` towards the air velocity ``u``: the
+    root of ``gap + s (w phi1(gam s) + (gam u - g) s phi2(gam s))`` (the displacement of
+    :func:`grainpipe._physics.drag_x`), bracketed between the apex (or now) and a time
+    below the surface, then found by Newton's method safeguarded by bisection, to
+    rounding. ``inf`` if the grain never arrives (its terminal velocity ``u - g / gam`` is
+    not downwards and it does not fall far enough before slowing to it)."""
+    if gap <= 0.0 and w <= 0.0:
         return t
-    return t + gap / (-w)
+    k = gam * u - g
+    c = u - g / gam  # the terminal velocity
+    lo = 0.0
+    if w > 0.0:  # rising: from the apex (velocity 0) on it only falls
+        if c >= 0.0:
+            return np.inf
+        lo = math.log1p(w / -c) / gam
+    if c >= 0.0:  # falling towards c >= 0: its lowest point is where the velocity is 0
+        if c > 0.0:
+            hi = math.log1p(-w / c) / gam
+            if _fall(hi, gap, w, k, gam) > 0.0:
+                return np.inf
+        else:
+            if gap + w / gam > 0.0:
+                return np.inf
+            hi = 1.0 / gam
+            while _fall(hi, gap, w, k, gam) > 0.0:
+                hi *= 2.0
+    else:
+        hi = lo + max(gap / -c, 1.0 / gam)
+        while _fall(hi, gap, w, k, gam) > 0.0:
+            hi = lo + 2.0 * (hi - lo)
+    s = 0.5 * (lo + hi)
+    for _ in range(200):
+        z = gam * s
+        f = _fall(s, gap, w, k, gam)
+        if f > 0.0:
+            lo = s
+        else:
+            hi = s
+        vel = w * (1.0 + math.expm1(-z)) + k * s * phi1(z)
+        new = s - f / vel if vel < 0.0 else 0.5 * (lo + hi)
+        if not lo < new < hi:
+            new = 0.5 * (lo + hi)
+        if new == s or hi - lo <= 4e-16 * hi:
+            s = new
+            break
+        s = new
+    return t + s
 
 
 @njit(cache=True, inline="always")
-def _predict(j, t, x, v, tc, N, c, g, d):
+def _drop(variant, t, gap, w, g, gam, u):
+    if has_drag(variant):
+        return drop_time_drag(t, gap, w, g, gam, u)
+    return drop_time(t, gap, w, g)
+
+
+@njit(cache=True, inline="always")
+def _predict(j, t, x, v, tc, N, c, g, d, variant, gam, u):
     """Local time of the next event of slot ``j`` seen from local time ``t``."""
     if j == N - 1:
         if c > 0:
             return np.inf
         dt = t - tc[0]
-        return drop_time(t, flight_x(x[0], v[0], dt, g), flight_v(v[0], dt, g), g)
+        return _drop(variant, t, fly_x(variant, x[0], v[0], dt, g, gam, u),
+                     fly_v(variant, v[0], dt, g, gam, u), g, gam, u)
     if j + 1 < c:
         return np.inf
     a = j + 1
     dta = t - tc[a]
-    xa = flight_x(x[a], v[a], dta, g)
-    va = flight_v(v[a], dta, g)
+    xa = fly_x(variant, x[a], v[a], dta, g, gam, u)
+    va = fly_v(variant, v[a], dta, g, gam, u)
     if j + 1 == c:
-        return drop_time(t, xa - c * d, va, g)
+        return _drop(variant, t, xa - c * d, va, g, gam, u)
     dtb = t - tc[j]
-    return _meet(t, xa - flight_x(x[j], v[j], dtb, g) - d, va - flight_v(v[j], dtb, g))
+    w = va - fly_v(variant, v[j], dtb, g, gam, u)
+    if w >= 0.0:
+        return np.inf
+    return meet(variant, t, xa - fly_x(variant, x[j], v[j], dtb, g, gam, u) - d, w, gam)
 
 
 @njit(cache=True)
-def build_queue(x, v, tc, qt, qk, qo, cl, g, d, t):
+def build_queue(x, v, tc, qt, qk, qo, cl, g, d, t, variant, gam, u):
     """Predict every slot from local time ``t`` and build the queue."""
     N = x.shape[0]
     for j in range(N):
-        qt[j] = _predict(j, t, x, v, tc, N, cl[C_REST], g, d)
+        qt[j] = _predict(j, t, x, v, tc, N, cl[C_REST], g, d, variant, gam, u)
     build_from_leaves(qt, qk, qo, N)
 
 
 @njit(cache=True)
-def _set(j, t, x, v, tc, qt, qk, qo, N, c, g, d):
-    qt[j] = _predict(j, t, x, v, tc, N, c, g, d)
+def _set(j, t, x, v, tc, qt, qk, qo, N, c, g, d, variant, gam, u):
+    qt[j] = _predict(j, t, x, v, tc, N, c, g, d, variant, gam, u)
     _fix_to_root(j, j, qt, qk, qo)
 
 
 @njit(cache=True)
-def _rebase(te, x, v, tc, tlast, qt, fs, ic, c, g):
+def _rebase(te, x, v, tc, tlast, qt, fs, ic, c, g, variant, gam, u):
     """Move the local time origin to ``te`` (positions stay: there is no wrap)."""
     N = x.shape[0]
     for i in range(N):
         if i >= c:
             dt = te - tc[i]
-            x[i] = flight_x(x[i], v[i], dt, g)
-            v[i] = flight_v(v[i], dt, g)
+            x[i] = fly_x(variant, x[i], v[i], dt, g, gam, u)
+            v[i] = fly_v(variant, v[i], dt, g, gam, u)
         tc[i] = 0.0
         tlast[i] -= te
     for i in range(qt.shape[0]):
@@ -183,7 +250,7 @@ def closed_loop(x, v, tc, tlast, qt, qk, qo, fs, ic, cl, recent, pf, pi, ff,
     """Process the events of the closed pipe in time order up to absolute time
     ``t_until`` or ``max_events`` of them.
 
-    ``variant`` (:func:`grainpipe._kernel.variant`, without drag) and ``floor_law`` (a
+    ``variant`` (:func:`grainpipe._kernel.variant`) and ``floor_law`` (a
     ``LAW_*`` code) are compile-time literals. A bounce of grain ``i`` is logged as pair
     ``-(i + 1)`` with its velocity before (``log_va``) and after (``log_vb``).
 
@@ -197,6 +264,11 @@ def closed_loop(x, v, tc, tlast, qt, qk, qo, fs, ic, cl, recent, pf, pi, ff,
     nu_c = pf[P_NU_C]
     t_c = pf[P_TC]
     collapse_ratio = pf[P_RATIO]
+    gam = 0.0
+    u = 0.0
+    if has_drag(variant):
+        gam = pf[P_GAMMA]
+        u = pf[P_U]
     fe = ff[FF_E]
     fc = ff[FF_C]
     vrest2 = ff[FF_VREST2]
@@ -229,7 +301,7 @@ def closed_loop(x, v, tc, tlast, qt, qk, qo, fs, ic, cl, recent, pf, pi, ff,
         if k == N - 1 or k + 1 == c:  # a bounce of the lowest flying grain
             i = c
             dt = te - tc[i]
-            vi = flight_v(v[i], dt, g)
+            vi = fly_v(variant, v[i], dt, g, gam, u)
             s = math.fabs(vi)
             if c == 0:
                 e = restitution(floor_law, fe, s, fc)
@@ -251,21 +323,21 @@ def closed_loop(x, v, tc, tlast, qt, qk, qo, fs, ic, cl, recent, pf, pi, ff,
                 cl[C_REST] = c + 1
                 if c + 1 == N:
                     fs[F_SETTLED] = fs[F_EPOCH_HI] + (fs[F_EPOCH_LO] + te)
-                _set(k, te, x, v, tc, qt, qk, qo, N, c + 1, g, d)
+                _set(k, te, x, v, tc, qt, qk, qo, N, c + 1, g, d, variant, gam, u)
                 if i < N - 1:
-                    _set(i, te, x, v, tc, qt, qk, qo, N, c + 1, g, d)
+                    _set(i, te, x, v, tc, qt, qk, qo, N, c + 1, g, d, variant, gam, u)
             else:
                 v[i] = out
-                _set(k, te, x, v, tc, qt, qk, qo, N, c, g, d)
+                _set(k, te, x, v, tc, qt, qk, qo, N, c, g, d, variant, gam, u)
                 if i < N - 1:
-                    _set(i, te, x, v, tc, qt, qk, qo, N, c, g, d)
+                    _set(i, te, x, v, tc, qt, qk, qo, N, c, g, d, variant, gam, u)
             recent[ic[I_RECENT]] = N + i  # (pairs are 0 .. N - 2)
         else:  # a collision of two flying grains: b = k below, a = k + 1 above
             a = k + 1
             dtb = te - tc[k]
-            xb = flight_x(x[k], v[k], dtb, g)
-            vb = flight_v(v[k], dtb, g)
-            va = flight_v(v[a], te - tc[a], g)
+            xb = fly_x(variant, x[k], v[k], dtb, g, gam, u)
+            vb = fly_v(variant, v[k], dtb, g, gam, u)
+            va = fly_v(variant, v[a], te - tc[a], g, gam, u)
             fast = False
             if tcm:
                 fast = te - tlast[a] < t_c or te - tlast[k] < t_c
@@ -293,10 +365,10 @@ def closed_loop(x, v, tc, tlast, qt, qk, qo, fs, ic, cl, recent, pf, pi, ff,
                 log_k[n] = k
                 log_va[n] = va
                 log_vb[n] = vb
-            _set(k, te, x, v, tc, qt, qk, qo, N, c, g, d)
-            _set(k - 1 if k > 0 else N - 1, te, x, v, tc, qt, qk, qo, N, c, g, d)
+            _set(k, te, x, v, tc, qt, qk, qo, N, c, g, d, variant, gam, u)
+            _set(k - 1 if k > 0 else N - 1, te, x, v, tc, qt, qk, qo, N, c, g, d, variant, gam, u)
             if a < N - 1:
-                _set(a, te, x, v, tc, qt, qk, qo, N, c, g, d)
+                _set(a, te, x, v, tc, qt, qk, qo, N, c, g, d, variant, gam, u)
             recent[ic[I_RECENT]] = k
         ic[I_RECENT] = (ic[I_RECENT] + 1) % RECENT
         fs[F_TNOW] = te
@@ -318,13 +390,13 @@ def closed_loop(x, v, tc, tlast, qt, qk, qo, fs, ic, cl, recent, pf, pi, ff,
 
         ic[I_SINCE_REBASE] += 1
         if ic[I_SINCE_REBASE] >= rebase_every:
-            _rebase(te, x, v, tc, tlast, qt, fs, ic, cl[C_REST], g)
+            _rebase(te, x, v, tc, tlast, qt, fs, ic, cl[C_REST], g, variant, gam, u)
             t_loc = (t_until - fs[F_EPOCH_HI]) - fs[F_EPOCH_LO]
     return status, n
 
 
 @njit(cache=True)
-def closed_state_at(x, v, tc, c, g, t, out_x, out_v):
+def closed_state_at(x, v, tc, c, g, t, out_x, out_v, variant, gam, u):
     """Positions and velocities of all grains at local time ``t`` (the lowest ``c`` at
     rest)."""
     for i in range(x.shape[0]):
@@ -333,5 +405,5 @@ def closed_state_at(x, v, tc, c, g, t, out_x, out_v):
             out_v[i] = 0.0
         else:
             dt = t - tc[i]
-            out_x[i] = flight_x(x[i], v[i], dt, g)
-            out_v[i] = flight_v(v[i], dt, g)
+            out_x[i] = fly_x(variant, x[i], v[i], dt, g, gam, u)
+            out_v[i] = fly_v(variant, v[i], dt, g, gam, u)

@@ -64,7 +64,7 @@ class ClosedPipe:
     params : Params
         Model parameters with a floor (``Params(floor=E)`` or a law); the initial
         condition is that of the periodic pipe (positions in ``[0, L)``, all above the
-        floor). No air drag (not supported with a floor yet).
+        floor). Air drag, laws and masses as in the periodic pipe.
     rest_height : float
         A grain bouncing on the floor or the column comes to rest when it would rise less
         than this, in natural length units ``1 / rho`` (the mean spacing); default 1e-6.
@@ -117,7 +117,8 @@ class ClosedPipe:
     def _set_engine_arrays(self) -> None:
         p = self._params
         self.pf = _layout.engine_floats(L=p.L, g=p.g, d=p.d, mu=p.mu, nu=p.nu, t_c=p.t_c_abs,
-                                        collapse_ratio=self._ratio, gamma=0.0, u_air=0.0,
+                                        collapse_ratio=self._ratio, gamma=p.gamma_abs,
+                                        u_air=p.u_abs,
                                         mu_c=p.mu_law.kernel_parameter,
                                         nu_c=p.nu_law.kernel_parameter)
         self.pi = _layout.engine_ints(
@@ -128,14 +129,16 @@ class ClosedPipe:
                             2.0 * p.g * self._rest_height / p.rho])
         m = p.masses.sample(p.seed, p.N)
         self.m = np.zeros(0) if m is None else np.ascontiguousarray(m, dtype=float)
-        self._physics = K.variant(p.mu_law.code, p.nu_law.code, False, m is not None)
+        self._physics = K.variant(p.mu_law.code, p.nu_law.code, p.drag.gamma > 0,
+                                  m is not None)
         self._floor_law = floor.law.code
+        self._flight = (self._physics, p.gamma_abs, p.u_abs)
 
     def _rebuild_queue(self) -> None:
         p = self._params
         self.qt, self.qk, self.qo = K.empty_queue(p.N)
         C.build_queue(self.x, self.v, self.tc, self.qt, self.qk, self.qo, self.cl, p.g, p.d,
-                      self.fs[K.F_TNOW])
+                      self.fs[K.F_TNOW], *self._flight)
 
     # ------------------------------------------------------------------ properties
     @property
@@ -199,7 +202,7 @@ class ClosedPipe:
         xs = np.empty(self.N)
         vs = np.empty(self.N)
         C.closed_state_at(self.x, self.v, self.tc, self.n_rest, self._params.g,
-                          self.fs[K.F_TNOW], xs, vs)
+                          self.fs[K.F_TNOW], xs, vs, *self._flight)
         return xs, vs
 
     @property
@@ -231,7 +234,7 @@ class ClosedPipe:
     @property
     def energy(self) -> float:
         """Kinetic plus potential energy now (it only decreases, except through the TC
-        model's elastic collisions, which keep it)."""
+        model's elastic collisions, which keep it, and air pushed up the pipe, u > 0)."""
         xs, vs = self._state_now()
         m = self.masses
         return float(np.sum(m * (0.5 * vs * vs + self._params.g * xs)))

@@ -322,10 +322,6 @@ class Params:
         set_(self, "drag", parse_drag(self.drag))
         set_(self, "masses", parse_masses(self.masses))
         set_(self, "floor", parse_floor(self.floor))
-        if self.floor.closed and self.drag.gamma > 0:
-            raise ParameterError(f"floor={self.floor.spec()!r} with drag="
-                                 f"{self.drag.spec()!r}: air drag in the closed pipe is not "
-                                 "supported yet; give one of them")
         for name in ("mu", "nu"):
             law = parse_law(getattr(self, name + "_law"), name + "_law")
             set_(self, name + "_law", law)

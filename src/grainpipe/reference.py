@@ -151,32 +151,91 @@ class ReferenceClosedPipe:
     The lowest ``rest`` grains are at rest at heights ``0, d, 2 d, ...``; the lowest flying
     grain bounces on the floor (restitution ``floor_law(speed)``) or on the column
     (``mu``, or ``mu_law(speed)``) and comes to rest when it would rise less than
-    ``h_rest`` (a length) or when its previous event was less than ``t_c`` before.
-    Collisions of flying grains follow eq. (1) with the TC model.
+    ``h_rest`` (a length; measured as the free flight's ``s**2 / 2 g``, as the kernel
+    does, with drag too) or when its previous event was less than ``t_c`` before.
+    Collisions of flying grains follow eq. (1) with the TC model. Under linear drag
+    (``gamma``, ``u``) flights are exponential and every event time is found by
+    ``brentq``.
     """
 
     def __init__(self, x, v, g, mu, nu, floor_law, d=0.0, t=0.0, t_c=0.0, rest=0,
                  tlast=None, tc_rule="elastic", mu_law=None, nu_law=None, masses=None,
-                 h_rest=0.0):
+                 h_rest=0.0, gamma=0.0, u=0.0):
         self.x = [float(a) for a in x]
         self.v = [float(a) for a in v]
         self.N = len(self.x)
         self.g, self.mu, self.nu, self.d = float(g), float(mu), float(nu), float(d)
         self.floor_law = floor_law
         self.h_rest = float(h_rest)
+        self.gamma, self.u = float(gamma), float(u)
         self.t, self.t_c, self.rest, self.tc_rule = float(t), float(t_c), int(rest), tc_rule
         self.mu_law, self.nu_law = mu_law, nu_law
         self.m = None if masses is None else [float(a) for a in masses]
         self.tlast = [-math.inf] * self.N if tlast is None else [float(a) for a in tlast]
 
+    def _flight(self, x, v, s):
+        """Position and velocity after a flight of ``s`` (free fall, or the exponential
+        approach to the terminal velocity ``u - g / gamma`` under drag)."""
+        if self.gamma == 0.0:
+            return x + v * s - 0.5 * self.g * s * s, v - self.g * s
+        k = self.gamma
+        c = self.u - self.g / k
+        return (x + c * s + (v - c) * -math.expm1(-k * s) / k,
+                c + (v - c) * math.exp(-k * s))
+
+    def _root(self, f, lo, hi_guess):
+        """The first time after ``lo`` at which ``f`` (positive at ``lo``, concave after
+        it) reaches 0, by brentq on a bracket found by doubling (inf if none within
+        1e12 of the guess)."""
+        hi = max(hi_guess, lo + 1e-300)
+        while f(hi) > 0.0:
+            hi = lo + 2.0 * (hi - lo)
+            if hi - lo > 1e12 * max(hi_guess - lo, 1.0):
+                return math.inf
+        if f(lo) <= 0.0:
+            return lo
+        return brentq(f, lo, hi, xtol=1e-300, rtol=8.9e-16, maxiter=500)
+
     def _bounce_dt(self):
         i = self.rest
         h = self.x[i] - i * self.d  # height above the floor or the column's top
         w = self.v[i]
-        if self.g == 0.0:
-            return h / -w if w < 0 else math.inf
-        # h + w s - g s^2 / 2 = 0, the positive root
-        return max((w + math.sqrt(max(w * w + 2.0 * self.g * h, 0.0))) / self.g, 0.0)
+        if self.gamma == 0.0:
+            if self.g == 0.0:
+                return h / -w if w < 0 else math.inf
+            # h + w s - g s^2 / 2 = 0, the positive root
+            return max((w + math.sqrt(max(w * w + 2.0 * self.g * h, 0.0))) / self.g, 0.0)
+        if h <= 0.0 and w <= 0.0:
+            return 0.0
+        c = self.u - self.g / self.gamma
+        if c >= 0.0 and w >= 0.0:
+            return math.inf
+        lo = math.log((w - c) / -c) / self.gamma if w > 0.0 else 0.0  # the apex
+        if c >= 0.0:  # its lowest point: where the velocity is 0 (c > 0) or never
+            low = (math.log((c - w) / c) / self.gamma if c > 0.0 else math.inf)
+            if self._flight(h, w, low)[0] > 0.0:
+                return math.inf
+            return brentq(lambda s: self._flight(h, w, s)[0], lo, low, xtol=1e-300,
+                          rtol=8.9e-16, maxiter=500)
+        return self._root(lambda s: self._flight(h, w, s)[0], lo, lo + h / -c + 1.0)
+
+    def _pair_dt(self, j):
+        w = self.v[j + 1] - self.v[j]  # upper minus lower: negative when approaching
+        if w >= 0:
+            return math.inf
+        gap = max(self.x[j + 1] - self.x[j] - self.d, 0.0)
+        if self.gamma == 0.0:
+            return gap / -w
+        k = self.gamma  # the gap closes as gap + w (1 - exp(-k s)) / k
+
+        def f(s):
+            return gap + w * (-math.expm1(-k * s)) / k
+
+        if gap == 0.0:
+            return 0.0
+        if f(math.inf) >= 0.0:
+            return math.inf
+        return self._root(f, 0.0, gap / -w)
 
     def next_event(self):
         """Process the next event; return ``(time, pair, before, after)``: a collision of
@@ -186,16 +245,13 @@ class ReferenceClosedPipe:
             return None
         best, which = self._bounce_dt(), -1
         for j in range(self.rest, self.N - 1):
-            w = self.v[j + 1] - self.v[j]
-            if w < 0:
-                dt = max(self.x[j + 1] - self.x[j] - self.d, 0.0) / -w
-                if dt < best:
-                    best, which = dt, j
+            dt = self._pair_dt(j)
+            if dt < best:
+                best, which = dt, j
         if best == math.inf:
             return None
         for i in range(self.rest, self.N):
-            self.x[i] += self.v[i] * best - 0.5 * self.g * best * best
-            self.v[i] -= self.g * best
+            self.x[i], self.v[i] = self._flight(self.x[i], self.v[i], best)
         self.t += best
         t = self.t
         if which < 0:
