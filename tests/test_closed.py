@@ -166,7 +166,7 @@ def test_cli_run_floor_json(capsys):
     assert main(["run", "--mu", "0.5", "--nu", "0.9", "--grains", "50", "--density", "100",
                  "--floor", "mcnamara:0.8,0.01", "--t-run", "2000", "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
-    assert d["closed"] and d["settled"] and d["n_rest"] == 50
+    assert d["closed"] and d["settled"] and d["n_rest"] == 50 and d["drag"] == "0"
     assert d["laws"]["floor"] == {"law": "mcnamara", "E0": 0.8, "V0": 0.01}
     assert d["events"] == d["collisions"] + d["bounces"]
     assert len(d["series"]["time"]) == len(d["series"]["n_rest"]) >= 1

@@ -108,9 +108,9 @@ class Sedimentation:
             "grains": p.N, "length": p.L, "density": p.rho, "gravity": p.g,
             "diameter": p.d, "mu": p.mu, "nu": p.nu, "seed": p.seed, "t_c": p.t_c,
             "tc_rule": p.tc_rule, "mu_law": p.mu_law.spec(), "nu_law": p.nu_law.spec(),
-            "masses": p.masses.label, "floor": p.floor.spec(),
+            "masses": p.masses.label, "drag": p.drag.spec(), "floor": p.floor.spec(),
             "laws": {"floor": p.floor.describe(), "mu": p.mu_law.describe(),
-                     "nu": p.nu_law.describe()},
+                     "nu": p.nu_law.describe(), "drag": p.drag.describe()},
             "rest_height": pipe.rest_height, "t_max": self.t_max,
             "sample_dt": self.sample_dt, "time_unit": p.time_unit,
             "settled": pipe.settled, "settle_time": self.settle_time,
@@ -151,6 +151,8 @@ def sedimentation_summary(d: dict[str, Any]) -> str:
     extra = [f"{k} {d[k]}" for k in ("mu_law", "nu_law") if d[k] != "constant"]
     if d["masses"] != "equal":
         extra.append(f"masses {d['masses']}")
+    if d["drag"] != "0":
+        extra.append(f"drag {d['drag']} (gamma[,u] in natural units)")
     if extra:
         lines.append(f"  {'physics':<16} {'; '.join(extra)}")
     if d["settled"]:
