@@ -14,6 +14,7 @@ nav:
       - Density waves: tutorials/02_density_waves.py
       - A sweep over the plane: tutorials/03_sweep.py
       - Recordings: tutorials/04_recordings.py
+      - "A closed pipe: sedimentation": tutorials/05_closed_pipe.py
   - Guides:
       - The engine: engine.md
       - Physics beyond the paper: physics.md

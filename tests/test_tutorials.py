@@ -26,7 +26,7 @@ def test_tutorial_runs_as_a_notebook(path, tmp_path, monkeypatch):
                for o in outputs)
 
 
-def test_there_are_the_four_tutorials():
+def test_there_are_the_five_tutorials():
     assert [p.stem for p in TUTORIALS] == ["01_first_simulation", "02_density_waves",
-                                           "03_sweep", "04_recordings"]
+                                           "03_sweep", "04_recordings", "05_closed_pipe"]
     assert os.path.exists(TUTORIALS[0])
