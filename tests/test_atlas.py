@@ -17,8 +17,7 @@ TINY = AtlasMode(
     transition_half=0.1, transition_step=0.05, transition_N=(100,), transition_refine=1,
     transition_t_run=60.0, transition_t_therm_max=500.0,
     regularisation_points=((0.3, 0.85),), regularisation_N=100,
-    regularisation_t_c=(1e-10, 1e-6), regularisation_t_run=60.0, regularisation_v0=(0.1,),
-    map_grid=(0.3, 0.5, 0.7),
+    regularisation_t_c=(1e-10, 1e-6), regularisation_t_run=60.0, map_grid=(0.3, 0.7),
     map_N=100, map_t_c=(1e-10, 1e-6), warm_check=(("nu_to_1", 0.9),),
     plane_grid=(0.3, 0.6), plane_N0=100)
 
@@ -144,17 +143,15 @@ def test_atlas_json_has_the_fixed_schema(atlas):
         assert {"mu", "nu_c", "nu_c_err", "kind", "order_parameter", "N"} <= set(t)
         assert t["kind"] in ("sudden", "continuous", "undecided")
         assert t["order_parameter"] == "fano"
-    assert len(d["regularisation"]) == 4
+    assert len(d["regularisation"]) == 3
     for r in d["regularisation"]:
         assert {"mu", "nu", "N", "t_c", "tc_rule", "flow_rate", "flow_rate_err",
                 "collision_rate", "mu_law", "drag"} <= set(r)
         assert r["error"] is None and math.isfinite(r["flow_rate"])
     assert {r["tc_rule"] for r in d["regularisation"]} == {"elastic", "mu"}
-    law = d["regularisation"][3]  # McNamara's law instead of the TC model
-    assert law["t_c"] == 0 and law["mu_law"] == f"mcnamara:0.3,{0.1 * 0.01!r}"
-    assert law["drag"] == "0"
+    assert {r["mu_law"] for r in d["regularisation"]} == {"constant"}
     assert d["physics"] == {}
-    assert len(d["regularisation_map"]) == 9
+    assert len(d["regularisation_map"]) == 4
     (w,) = d["warm_starts"]
     assert w["warm"]["start"].startswith("warm") and w["cold"]["start"] == "cold"
     assert {(p["mu"], p["nu"]) for p in d["plane"]} == {(0.3, 0.3), (0.3, 0.6), (0.6, 0.3),
@@ -212,16 +209,26 @@ def test_atlas_physics_reaches_every_point_under_its_own_key(tmp_path):
     from grainpipe.atlas import check_physics
     from grainpipe.store import point_key
 
-    mode = replace(TINY, map_grid=(), regularisation_v0=(), regularisation_drag=(1e-3,))
-    run_atlas(tmp_path, mode, parts=("regularisation",), workers=1, log=lambda m: None,
-              physics={"drag": "0.01", "nu_law": "constant"})
-    d = json.loads((tmp_path / "atlas.json").read_text())
+    mode = replace(TINY, map_grid=(), regularisation_t_c=(1e-10,), regularisation_v0=(0.1,),
+                   regularisation_drag=(1e-3,))
+    run_atlas(tmp_path / "a", mode, parts=("regularisation",), workers=1,
+              log=lambda m: None)
+    rows = json.loads((tmp_path / "a" / "atlas.json").read_text())["regularisation"]
+    law, drag = rows[2:]  # McNamara's law instead of the TC model; a small drag with it
+    assert law["t_c"] == 0 and law["mu_law"] == f"mcnamara:0.3,{0.1 * 0.01!r}"
+    assert law["drag"] == "0" and math.isfinite(law["flow_rate"]) and law["error"] is None
+    assert drag["drag"] == "0.001" and drag["t_c"] == 1e-9 and drag["mu_law"] == "constant"
+    assert math.isfinite(drag["flow_rate"])
+    mode = replace(mode, regularisation_v0=())
+    run_atlas(tmp_path / "b", mode, parts=("regularisation",), workers=1,
+              log=lambda m: None, physics={"drag": "0.01", "nu_law": "constant"})
+    d = json.loads((tmp_path / "b" / "atlas.json").read_text())
     assert d["physics"] == {"drag": "0.01"}  # (the paper's default law left out)
     *tc_rows, drag_row = d["regularisation"]  # the study's own drag replaces the atlas'
-    assert len(tc_rows) == 3 and drag_row["drag"] == "0.001" and drag_row["t_c"] == 1e-9
+    assert len(tc_rows) == 2 and drag_row["drag"] == "0.001"
     for r in tc_rows:
         assert r["drag"] == "0.01" and r["mu_law"] == "constant"
-    assert "drag 0.01" in (tmp_path / "ATLAS.md").read_text()
+    assert "drag 0.01" in (tmp_path / "b" / "ATLAS.md").read_text()
     # a law's template takes each point's mu as its E
     with_law = replace(mode, physics=check_physics({"mu_law": "mcnamara:mu,0.001"}))
     assert with_law.point_physics(0.3, 0.85) == {"mu_law": "mcnamara:0.3,0.001"}
