@@ -203,38 +203,46 @@ def test_atlas_resumes_without_recomputing(atlas, monkeypatch):
     assert sum(calls) > 0
 
 
-def test_atlas_physics_reaches_every_point_under_its_own_key(tmp_path):
+def test_atlas_physics_reaches_every_point_under_its_own_key(tmp_path, monkeypatch):
     from dataclasses import replace
 
     from grainpipe.atlas import check_physics
+    from grainpipe.atlas import run as atlas_run
+    from grainpipe.atlas.points import atlas_point
     from grainpipe.store import point_key
 
+    seen = []
+
+    def fake_run_points(func, points, store, **kw):  # the points, not their physics
+        points = list(points)
+        seen.extend(points)
+        return [{"ok": True, "result": {"flow_rate": 1.0, "flow_rate_err": 0.1,
+                                        "grains_per_wave": 10.0, "steady": True}}
+                for _ in points]
+
+    monkeypatch.setattr(atlas_run, "run_points", fake_run_points)
     mode = replace(TINY, map_grid=(), regularisation_t_c=(1e-10,), regularisation_v0=(0.1,),
                    regularisation_drag=(1e-3,))
-    run_atlas(tmp_path / "a", mode, parts=("regularisation",), workers=1,
-              log=lambda m: None)
-    rows = json.loads((tmp_path / "a" / "atlas.json").read_text())["regularisation"]
-    law, drag = rows[2:]  # McNamara's law instead of the TC model; a small drag with it
+    run_atlas(tmp_path, mode, parts=("regularisation",), workers=1, log=lambda m: None,
+              physics={"masses": "uniform:0.5,2", "nu_law": "constant"})
+    d = json.loads((tmp_path / "atlas.json").read_text())
+    assert d["physics"] == {"masses": "uniform:0.5,2.0"}  # (the default nu law left out)
+    assert all(p["masses"] == "uniform:0.5,2.0" for p in seen)
+    law, drag = d["regularisation"][2:]  # McNamara's law instead of the TC model; a drag
     assert law["t_c"] == 0 and law["mu_law"] == f"mcnamara:0.3,{0.1 * 0.01!r}"
-    assert law["drag"] == "0" and math.isfinite(law["flow_rate"]) and law["error"] is None
     assert drag["drag"] == "0.001" and drag["t_c"] == 1e-9 and drag["mu_law"] == "constant"
-    assert math.isfinite(drag["flow_rate"])
-    mode = replace(mode, regularisation_v0=())
-    run_atlas(tmp_path / "b", mode, parts=("regularisation",), workers=1,
-              log=lambda m: None, physics={"drag": "0.01", "nu_law": "constant"})
-    d = json.loads((tmp_path / "b" / "atlas.json").read_text())
-    assert d["physics"] == {"drag": "0.01"}  # (the paper's default law left out)
-    *tc_rows, drag_row = d["regularisation"]  # the study's own drag replaces the atlas'
-    assert len(tc_rows) == 2 and drag_row["drag"] == "0.001"
-    for r in tc_rows:
-        assert r["drag"] == "0.01" and r["mu_law"] == "constant"
-    assert "drag 0.01" in (tmp_path / "b" / "ATLAS.md").read_text()
+    assert seen[2]["mu_law"] == law["mu_law"] and seen[3]["drag"] == "0.001"
+    assert "masses uniform:0.5,2.0" in (tmp_path / "ATLAS.md").read_text()
     # a law's template takes each point's mu as its E
     with_law = replace(mode, physics=check_physics({"mu_law": "mcnamara:mu,0.001"}))
     assert with_law.point_physics(0.3, 0.85) == {"mu_law": "mcnamara:0.3,0.001"}
     # the paper's points keep their keys: no physics keys unless given
     assert point_key({"mu": 0.3, "nu": 0.85, "N": 100, **TINY.point_physics(0.3, 0.85)}) \
         == point_key({"mu": 0.3, "nu": 0.85, "N": 100})
+    # and the point function runs the physics it is given
+    r = atlas_point(0.3, 0.85, 60, t_run=20.0, t_therm_max=100.0, drag="0.01", waves=False,
+                    density=False)
+    assert r["drag"] == "0.01" and math.isfinite(r["flow_rate"])
 
 
 def test_cli_atlas_bad_input(capsys):

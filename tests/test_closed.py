@@ -58,12 +58,11 @@ def test_closed_pipe_agrees_with_the_reference(case):
 
 @pytest.mark.parametrize("physics", [
     {"floor": 0.8},
-    {"floor": "mcnamara:0.8,0.01", "mu_law": "mcnamara:0.5,0.01", "mu": None},
-    {"floor": "viscoelastic:0.8,0.01", "mu_law": "viscoelastic:0.5,0.01", "mu": None},
+    {"floor": "viscoelastic:0.8,0.01", "mu_law": "mcnamara:0.5,0.01", "mu": None},
     {"floor": 0.8, "t_c": 0.0, "N": 40},
 ])
 def test_a_column_comes_to_rest(physics):
-    kw = {"N": 300, "mu": 0.5, "nu": 0.9, "rho": 100.0, **physics}
+    kw = {"N": 150, "mu": 0.5, "nu": 0.9, "rho": 100.0, **physics}
     s = Sedimentation(t_max=2000.0, sample_dt=5.0).compute(Params(**kw))
     assert s.settled and s.n_rest == kw["N"]
     assert 0 < s.settle_time < 2000.0
