@@ -239,10 +239,11 @@ def test_atlas_physics_reaches_every_point_under_its_own_key(tmp_path, monkeypat
     # the paper's points keep their keys: no physics keys unless given
     assert point_key({"mu": 0.3, "nu": 0.85, "N": 100, **TINY.point_physics(0.3, 0.85)}) \
         == point_key({"mu": 0.3, "nu": 0.85, "N": 100})
-    # and the point function runs the physics it is given
-    r = atlas_point(0.3, 0.85, 60, t_run=20.0, t_therm_max=100.0, drag="0.01", waves=False,
-                    density=False)
-    assert r["drag"] == "0.01" and math.isfinite(r["flow_rate"])
+    # and the point function hands the physics to the model (masses of one value: the
+    # paper's kernel, already compiled, under the label given)
+    r = atlas_point(0.3, 0.85, 60, t_run=20.0, t_therm_max=100.0, masses="uniform:2,2",
+                    waves=False, density=False)
+    assert r["masses"] == "uniform:2.0,2.0" and math.isfinite(r["flow_rate"])
 
 
 def test_cli_atlas_bad_input(capsys):
