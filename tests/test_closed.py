@@ -119,8 +119,8 @@ def test_the_exact_model_collapses_in_the_air_not_on_the_floor():
 
 
 def test_checkpoint_continues_bitwise(tmp_path):
-    p = Params(N=60, mu=0.5, nu=0.9, rho=100.0, floor="mcnamara:0.8,0.01",
-               masses="uniform:0.5,2")
+    p = Params(N=60, mu=None, nu=0.9, rho=100.0, floor="mcnamara:0.8,0.01", masses="uniform:0.5,2",
+               mu_law="mcnamara:0.5,0.05")  # (the compiled variant of a lock-step case)
     a = ClosedPipe(p, rest_height=1e-5)
     a.run(40.0)
     a.save(tmp_path / "c.npz")
@@ -162,10 +162,12 @@ def test_cli_bad_floor_input_is_one_line(capsys, argv, message):
 
 
 def test_cli_run_floor_json(capsys):
-    assert main(["run", "--mu", "0.5", "--nu", "0.9", "--grains", "50", "--density", "100",
-                 "--floor", "mcnamara:0.8,0.01", "--t-run", "2000", "--json"]) == 0
+    assert main(["run", "--mu-law", "mcnamara:0.5,0.01", "--nu", "0.9", "--grains", "50",
+                 "--density", "100", "--floor", "viscoelastic:0.8,0.01", "--t-run", "2000",
+                 "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
     assert d["closed"] and d["settled"] and d["n_rest"] == 50 and d["drag"] == "0"
-    assert d["laws"]["floor"] == {"law": "mcnamara", "E0": 0.8, "V0": 0.01}
+    assert d["laws"]["floor"]["law"] == "viscoelastic" and d["laws"]["floor"]["E1"] == 0.8
+    assert d["laws"]["mu"] == {"law": "mcnamara", "E0": 0.5, "V0": 0.01}
     assert d["events"] == d["collisions"] + d["bounces"]
     assert len(d["series"]["time"]) == len(d["series"]["n_rest"]) >= 1

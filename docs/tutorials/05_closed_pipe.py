@@ -52,13 +52,15 @@ plt.show()
 # %% [markdown]
 # ## In air
 # Linear air drag (`drag = "GAMMA"`, in `sqrt(rho g)`) slows the falls; the impacts then
-# have no closed form and are found by a safeguarded Newton iteration, to rounding. A
-# floor whose restitution follows McNamara's law of the impact speed works the same way.
+# have no closed form and are found by a safeguarded Newton iteration, to rounding.
+# Restitution laws of the impact speed work the same way: here a viscoelastic floor and
+# McNamara's law for `mu`.
 
 # %%
 for label, extra in (("no air", {}), ("drag 0.1", {"drag": "0.1"}),
-                     ("McNamara floor", {"floor": "mcnamara:0.8,0.01"})):
-    q = p.replace(**({"floor": 0.8} | extra))
+                     ("laws", {"floor": "viscoelastic:0.8,0.01", "mu": None,
+                               "mu_law": "mcnamara:0.5,0.01"})):
+    q = p.replace(**extra)
     r = Sedimentation(t_max=2000.0, sample_dt=2.0).compute(q)
     print(f"{label:>15}: half at rest by t = {r.rest_fraction_time(0.5):6.1f}, "
           f"all by {r.settle_time:6.1f}, {r.pipe.events} events")
