@@ -68,3 +68,11 @@ def run_all(one, jobs: list, workers: int) -> list:
 
     with ProcessPoolExecutor(workers) as pool:
         return list(tqdm(pool.map(one, jobs), total=len(jobs), unit="run", smoothing=0.1))
+
+
+def replot_or_run(args, run, plot) -> None:
+    """``--replot``: redraw ``OUT.png`` from ``OUT.json``; else ``write(run(args), ...)``."""
+    if args.replot:
+        plot(load(args.out), args.out)
+    else:
+        write(run(args), args.out, plot)

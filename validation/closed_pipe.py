@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from _study import load, parser, pyplot, run_all, seed_mean, write
+from _study import parser, pyplot, replot_or_run, run_all, seed_mean
 
 MU, NU, RHO, G = 0.5, 0.9, 100.0, 0.01
 CASES = {
@@ -164,10 +164,7 @@ def plot(data: dict, out: str) -> None:
 def main() -> None:
     ap = parser(__doc__, "docs/figures/closed_pipe", seeds=10, t_run=4000.0, grains=1000)
     args = ap.parse_args()
-    if args.replot:
-        plot(load(args.out), args.out)
-        return
-    write(run(args), args.out, plot)
+    replot_or_run(args, run, plot)
 
 
 if __name__ == "__main__":

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 
-from _study import load, parser, pyplot, run_all, seed_mean, write
+from _study import parser, pyplot, replot_or_run, run_all, seed_mean
 
 MU, NU, RHO, G = 0.2, 0.4, 100.0, 0.01
 VS = math.sqrt(G / RHO)  # the natural velocity unit
@@ -95,10 +95,7 @@ def main() -> None:
     ap = parser(__doc__, "docs/figures/slow_corner", seeds=4, t_run=5000.0, grains=4000)
     ap.add_argument("--t-therm-max", type=float, default=60000.0)
     args = ap.parse_args()
-    if args.replot:
-        plot(load(args.out), args.out)
-        return
-    write(run(args), args.out, plot)
+    replot_or_run(args, run, plot)
 
 
 if __name__ == "__main__":

@@ -38,6 +38,7 @@ import math
 import numpy as np
 from numba import njit
 
+from ._kernel import _two_sum
 from ._layout import (
     COLLAPSE,
     F_BLOCK_T0,
@@ -235,10 +236,9 @@ def _rebase(te, x, v, tc, tlast, qt, fs, ic, c, g, variant, gam, u):
         tlast[i] -= te
     for i in range(qt.shape[0]):
         qt[i] -= te
-    hi = fs[F_EPOCH_HI] + te
-    bb = hi - fs[F_EPOCH_HI]
-    fs[F_EPOCH_LO] += (fs[F_EPOCH_HI] - (hi - bb)) + (te - bb)
+    hi, err = _two_sum(fs[F_EPOCH_HI], te)
     fs[F_EPOCH_HI] = hi
+    fs[F_EPOCH_LO] += err
     fs[F_TNOW] = 0.0
     ic[I_SINCE_REBASE] = 0
     ic[I_REBASES] += 1
@@ -320,17 +320,15 @@ def closed_loop(x, v, tc, tlast, qt, qk, qo, fs, ic, cl, recent, pf, pi, ff,
                 log_vb[n] = out
             if out * out <= vrest2 or contact:
                 v[i] = 0.0
-                cl[C_REST] = c + 1
-                if c + 1 == N:
+                c += 1
+                cl[C_REST] = c
+                if c == N:
                     fs[F_SETTLED] = fs[F_EPOCH_HI] + (fs[F_EPOCH_LO] + te)
-                _set(k, te, x, v, tc, qt, qk, qo, N, c + 1, g, d, variant, gam, u)
-                if i < N - 1:
-                    _set(i, te, x, v, tc, qt, qk, qo, N, c + 1, g, d, variant, gam, u)
             else:
                 v[i] = out
-                _set(k, te, x, v, tc, qt, qk, qo, N, c, g, d, variant, gam, u)
-                if i < N - 1:
-                    _set(i, te, x, v, tc, qt, qk, qo, N, c, g, d, variant, gam, u)
+            _set(k, te, x, v, tc, qt, qk, qo, N, c, g, d, variant, gam, u)
+            if i < N - 1:
+                _set(i, te, x, v, tc, qt, qk, qo, N, c, g, d, variant, gam, u)
             recent[ic[I_RECENT]] = N + i  # (pairs are 0 .. N - 2)
         else:  # a collision of two flying grains: b = k below, a = k + 1 above
             a = k + 1

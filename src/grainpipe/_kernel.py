@@ -507,17 +507,23 @@ def variant(mu_law: int = LAW_CONSTANT, nu_law: int = LAW_CONSTANT,
     return mu_law * NLAWS + nu_law + (DRAG if drag else 0) + (MASSES if masses else 0)
 
 
-def _run_loop(args: tuple, code: int):
-    """Call the event loop compiled for the types of ``args`` and the physics ``code``
-    (:func:`variant`) as a literal, through its machine code's entry point (numba's
+def call_literal(fn, args: tuple, *literals: int):
+    """Call the jitted ``fn`` compiled for the types of ``args`` followed by the integer
+    ``literals`` as numba literals, through its machine code's entry point (numba's
     dispatch would retype a literal argument at every call: 22 ms a call, measured)."""
-    key = (code, *map(_type_key, args))
+    key = (fn, literals, *map(_type_key, args))
     entry = _COMPILED.get(key)
     if entry is None:
-        sig = (*map(numba.typeof, args), types.literal(code))
-        _loop.compile(sig)
-        entry = _COMPILED[key] = _loop.overloads[sig].entry_point
-    return entry(*args, code)
+        sig = (*map(numba.typeof, args), *map(types.literal, literals))
+        fn.compile(sig)
+        entry = _COMPILED[key] = fn.overloads[sig].entry_point
+    return entry(*args, *literals)
+
+
+def _run_loop(args: tuple, code: int):
+    """Call the event loop for the physics ``code`` (:func:`variant`) as a literal
+    (:func:`call_literal`)."""
+    return call_literal(_loop, args, code)
 
 
 def advance(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,

@@ -20,9 +20,7 @@ import math
 import os
 from pathlib import Path
 
-import numba
 import numpy as np
-from numba import types
 
 from . import _closed as C
 from . import _kernel as K
@@ -32,7 +30,15 @@ from .errors import CollapseError, ParameterError, SimulationError
 from .interrupt import check as _check_interrupt
 from .params import Params, initial_state
 from .schema import check_real
-from .simulation import BASE_BYTES, BYTES_PER_GRAIN, EventLog, _positive_int, _time, check_memory
+from .simulation import (
+    BASE_BYTES,
+    BYTES_PER_GRAIN,
+    EngineState,
+    EventLog,
+    _positive_int,
+    _time,
+    check_memory,
+)
 
 __all__ = ["DEFAULT_REST_HEIGHT", "ClosedPipe"]
 
@@ -41,22 +47,7 @@ _CHUNK = 1 << 22
 DEFAULT_REST_HEIGHT = 1e-6
 _EMPTY_F = np.zeros(0)
 _EMPTY_I = np.zeros(0, dtype=np.int64)
-_COMPILED: dict = {}
-
-
-def _run(args: tuple, variant: int, floor_law: int):
-    """Call the closed pipe's event loop compiled for ``variant`` and ``floor_law`` as
-    literals (through its entry point, as :func:`grainpipe._kernel._run_loop`)."""
-    key = (variant, floor_law, *map(K._type_key, args))
-    entry = _COMPILED.get(key)
-    if entry is None:
-        sig = (*map(numba.typeof, args), types.literal(variant), types.literal(floor_law))
-        C.closed_loop.compile(sig)
-        entry = _COMPILED[key] = C.closed_loop.overloads[sig].entry_point
-    return entry(*args, variant, floor_law)
-
-
-class ClosedPipe:
+class ClosedPipe(EngineState):
     """Exact event-driven simulation of grains above a floor (a closed pipe).
 
     Parameters
@@ -142,26 +133,6 @@ class ClosedPipe:
 
     # ------------------------------------------------------------------ properties
     @property
-    def params(self) -> Params:
-        """The parameters this simulation was started with."""
-        return self._params
-
-    @property
-    def N(self) -> int:
-        return self._params.N
-
-    @property
-    def time(self) -> float:
-        """Current simulated time."""
-        fs = self.fs
-        return float(fs[K.F_EPOCH_HI] + (fs[K.F_EPOCH_LO] + fs[K.F_TNOW]))
-
-    @property
-    def events(self) -> int:
-        """Events processed so far: collisions of two grains and bounces."""
-        return int(self.ic[K.I_EVENTS])
-
-    @property
     def bounces(self) -> int:
         """Bounces on the floor or on the resting column so far."""
         return int(self.cl[C.C_BOUNCES])
@@ -170,11 +141,6 @@ class ClosedPipe:
     def collisions(self) -> int:
         """Collisions of two flying grains so far."""
         return self.events - self.bounces
-
-    @property
-    def elastic_events(self) -> int:
-        """Collisions made elastic by the TC model so far."""
-        return int(self.ic[K.I_ELASTIC])
 
     @property
     def rest_height(self) -> float:
@@ -216,11 +182,6 @@ class ClosedPipe:
         return self._state_now()[1]
 
     @property
-    def masses(self) -> np.ndarray:
-        """The grains' masses, shape (N,) (ones for equal masses)."""
-        return np.ones(self.N) if self.m.size == 0 else self.m.copy()
-
-    @property
     def kinetic_energy(self) -> float:
         """``sum_i m_i v_i**2 / 2`` now."""
         v = self._state_now()[1]
@@ -243,10 +204,10 @@ class ClosedPipe:
     def _advance(self, t_until: float, max_events: int, log: tuple | None = None):
         if log is None:
             log = (_EMPTY_F, _EMPTY_I, _EMPTY_F, _EMPTY_F)
-        status, n = _run((self.x, self.v, self.tc, self.tlast, self.qt, self.qk, self.qo,
-                          self.fs, self.ic, self.cl, self.recent, self.pf, self.pi, self.ff,
-                          float(t_until), np.int64(max_events), *log, self.m),
-                         self._physics, self._floor_law)
+        args = (self.x, self.v, self.tc, self.tlast, self.qt, self.qk, self.qo, self.fs,
+                self.ic, self.cl, self.recent, self.pf, self.pi, self.ff, float(t_until),
+                np.int64(max_events), *log, self.m)
+        status, n = K.call_literal(C.closed_loop, args, self._physics, self._floor_law)
         if status == K.COLLAPSE:
             self._raise_collapse()
         if n > 0 and not (math.isfinite(self.time) and np.all(np.isfinite(self.v))):

@@ -23,7 +23,7 @@ from .errors import CollapseError, ParameterError, SimulationError
 from .interrupt import check as _check_interrupt
 from .params import Params, initial_state
 
-__all__ = ["BYTES_PER_GRAIN", "EventLog", "Samples", "Simulation", "check_memory"]
+__all__ = ["BYTES_PER_GRAIN", "EngineState", "EventLog", "Samples", "Simulation", "check_memory"]
 
 #: memory of a simulation per grain (measured: 581 MB peak at 1e7 grains, 58 bytes a grain,
 #: with the arrays of the initial condition), and a base for the interpreter and the kernel
@@ -128,7 +128,44 @@ class Samples:
         return cls(*(cat(f) for f in cls.__dataclass_fields__))
 
 
-class Simulation:
+class EngineState:
+    """What every simulation of the kernel's state arrays reports the same way (the
+    periodic :class:`Simulation` and the closed pipe's
+    :class:`~grainpipe.closed.ClosedPipe`): its parameters, clock, event counts and
+    masses, read from ``_params``, ``fs``, ``ic`` and ``m``."""
+
+    @property
+    def params(self) -> Params:
+        """The parameters this simulation was started with."""
+        return self._params
+
+    @property
+    def N(self) -> int:
+        return self._params.N
+
+    @property
+    def time(self) -> float:
+        """Current simulated time."""
+        fs = self.fs
+        return float(fs[K.F_EPOCH_HI] + (fs[K.F_EPOCH_LO] + fs[K.F_TNOW]))
+
+    @property
+    def events(self) -> int:
+        """Events processed so far: collisions (in the closed pipe also its bounces)."""
+        return int(self.ic[K.I_EVENTS])
+
+    @property
+    def elastic_events(self) -> int:
+        """Collisions made elastic by the TC model so far."""
+        return int(self.ic[K.I_ELASTIC])
+
+    @property
+    def masses(self) -> np.ndarray:
+        """The grains' masses, shape (N,) (ones for the paper's equal masses)."""
+        return np.ones(self.N) if self.m.size == 0 else self.m.copy()
+
+
+class Simulation(EngineState):
     """Exact event-driven simulation of the paper's model.
 
     Parameters
@@ -265,37 +302,12 @@ class Simulation:
 
     # ------------------------------------------------------------------ properties
     @property
-    def params(self) -> Params:
-        """The parameters this simulation was started with."""
-        return self._params
-
-    @property
-    def N(self) -> int:
-        return self._params.N
-
-    @property
-    def time(self) -> float:
-        """Current simulated time."""
-        fs = self.fs
-        return float(fs[K.F_EPOCH_HI] + (fs[K.F_EPOCH_LO] + fs[K.F_TNOW]))
-
-    @property
-    def events(self) -> int:
-        """Number of collisions processed so far."""
-        return int(self.ic[K.I_EVENTS])
-
-    @property
     def next_collision_time(self) -> float:
         """Absolute time of the next collision; ``inf`` if no pair approaches (then none
         ever will: gravity is common to all grains)."""
         fs = self.fs
         t = float(self.qt[-1])
         return float(fs[K.F_EPOCH_HI] + (fs[K.F_EPOCH_LO] + t)) if math.isfinite(t) else t
-
-    @property
-    def elastic_events(self) -> int:
-        """Collisions made elastic by the TC model so far."""
-        return int(self.ic[K.I_ELASTIC])
 
     def _state_now(self) -> tuple[np.ndarray, np.ndarray]:
         xs = np.empty(self.N)
@@ -336,11 +348,6 @@ class Simulation:
         v_i``)."""
         v = self._state_now()[1]
         return float(np.sum(v if self.m.size == 0 else self.m * v))
-
-    @property
-    def masses(self) -> np.ndarray:
-        """The grains' masses, shape (N,) (ones for the paper's equal masses)."""
-        return np.ones(self.N) if self.m.size == 0 else self.m.copy()
 
     def window_count(self, lo: float, length: float) -> int:
         """Grains with wrapped position in ``[lo, lo + length)`` (mod L) now; O(log N)."""
