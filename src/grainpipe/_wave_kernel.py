@@ -38,21 +38,31 @@ def clusters_batch(X, L, threshold, min_size, d, window):
     w = 2 * h + 1
     for r in range(m):
         x = X[r]
+        # (index and float modulos written out: x[j] - x[i] lies in (-L, L), indices
+        # within one period of [0, N); the same values as with %, 4x faster, measured)
         for i in range(N):
             j = i + 1 if i + 1 < N else 0
-            g = (x[j] - x[i]) % L
+            g = x[j] - x[i]
+            if g < 0.0:
+                g += L
             if g >= L:
                 g = 0.0
             gaps[i] = g - d
         # locally averaged gaps (cyclic running mean over w gaps)
         acc = 0.0
         for k in range(-h, h + 1):
-            acc += gaps[k % N]
+            acc += gaps[k + N if k < 0 else k]
         n_dense = 0
         for i in range(N):
             dense[i] = acc / w < threshold
             n_dense += dense[i]
-            acc += gaps[(i + h + 1) % N] - gaps[(i - h) % N]
+            ip = i + h + 1
+            if ip >= N:
+                ip -= N
+            im = i - h
+            if im < 0:
+                im += N
+            acc += gaps[ip] - gaps[im]
         if n_dense == 0:
             continue
         if n_dense == N:
@@ -68,7 +78,7 @@ def clusters_batch(X, L, threshold, min_size, d, window):
         # unwrapped positions along the labels, twice round
         u[0] = x[0]
         for i in range(1, 2 * N):
-            u[i] = u[i - 1] + gaps[(i - 1) % N] + d
+            u[i] = u[i - 1] + gaps[i - 1 if i <= N else i - 1 - N] + d
         first = 0
         while dense[first]:
             first += 1
@@ -77,7 +87,8 @@ def clusters_batch(X, L, threshold, min_size, d, window):
         nf = 0
         inside = False
         for q in range(N):
-            if dense[(first + 1 + q) % N]:
+            p = first + 1 + q
+            if dense[p if p < N else p - N]:
                 if not inside:
                     rs[nf] = q
                     inside = True

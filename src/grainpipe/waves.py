@@ -219,9 +219,19 @@ class WaveTracker:
                    self._ist, self._fst)
         self.times.extend(float(t) for t in times)
 
+    def is_wave(self) -> np.ndarray:
+        """Whether each track so far is a wave (the test of :meth:`tracks`), by id; shape
+        (tracks,)."""
+        n = int(self._ist[1])
+        life = self._t_last[:n] - self._t_birth[:n]
+        mean_size = self._t_size_sum[:n] / self._t_samples[:n]
+        return (life >= self.min_lifetime) & (self._t_turn[:n] >= self.min_turnover
+                                              * mean_size)
+
     def tracks(self):
         """All tracks so far (ended and alive) as a list of dicts, by id (birth order)."""
         out = []
+        waves = self.is_wave()
         for i in range(int(self._ist[1])):
             birth, last = float(self._t_birth[i]), float(self._t_last[i])
             life = last - birth
@@ -233,8 +243,7 @@ class WaveTracker:
                 "death_index": int(self._t_last_index[i]),
                 "mean_size": mean_size, "turnover": turnover,
                 "velocity": float(self._t_disp[i]) / life if life > 0 else math.nan,
-                "is_wave": bool(life >= self.min_lifetime
-                                and turnover >= self.min_turnover * mean_size),
+                "is_wave": bool(waves[i]),
             })
         return out
 
@@ -355,10 +364,10 @@ class WaveAnalysis:
         tr = self._need()
         n = len(tr.times)
         diff = np.zeros(n + 1, dtype=np.int64)
-        for r in tr.tracks():
-            if r["is_wave"]:
-                diff[r["birth_index"]] += 1
-                diff[r["death_index"] + 1] -= 1
+        waves = tr.is_wave()
+        m = waves.size
+        np.add.at(diff, tr._t_birth_index[:m][waves], 1)
+        np.add.at(diff, tr._t_last_index[:m][waves] + 1, -1)
         return np.cumsum(diff[:-1])
 
     @property
