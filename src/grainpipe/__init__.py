@@ -6,6 +6,7 @@ Gjerden, Grøva & Hansen (density waves in granular pipe flow).
 
 from ._version import __version__
 from .closed import ClosedPipe
+from .ensemble import Ensemble
 from .errors import (
     CheckpointError,
     CollapseError,
@@ -24,6 +25,7 @@ __all__ = [
     "CollapseError",
     "ConfigError",
     "Constant",
+    "Ensemble",
     "EventLog",
     "Given",
     "GrainpipeError",

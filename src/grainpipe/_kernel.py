@@ -527,7 +527,8 @@ def _run_loop(args: tuple, code: int):
 
 
 def advance(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
-            t_until, max_events, log_t, log_k, log_va, log_vb, physics=0, masses=None):
+            t_until, max_events, log_t, log_k, log_va, log_vb, physics=0, masses=None,
+            runner=None):
     """Process collisions in time order up to absolute time ``t_until``.
 
     Parameters
@@ -561,6 +562,9 @@ def advance(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
     log_t, log_k, log_va, log_vb : arrays
         If non-empty, the first collisions of this call are logged there: absolute time,
         pair index, pre-collision velocities of the upper (a) and lower (b) grain.
+    runner : callable, optional
+        ``runner(args, physics)`` runs the event loop instead of a call on its own (the
+        interleaved loop of :mod:`grainpipe._interleave`; same results).
 
     Returns
     -------
@@ -571,11 +575,12 @@ def advance(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
     n : int
         Collisions processed in this call.
     """
-    status, n, _ = _run_loop((x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
-                              float(t_until), np.int64(max_events), log_t, log_k, log_va,
-                              log_vb, 0.0, 0.0, np.int64(0), np.int64(0), 0.0, 1.0, 0.0,
-                              *_NO_SAMPLES, _EMPTY_F if masses is None else masses),
-                             physics)
+    run = runner or _run_loop
+    status, n, _ = run((x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
+                       float(t_until), np.int64(max_events), log_t, log_k, log_va,
+                       log_vb, 0.0, 0.0, np.int64(0), np.int64(0), 0.0, 1.0, 0.0,
+                       *_NO_SAMPLES, _EMPTY_F if masses is None else masses),
+              physics)
     return status, n
 
 
@@ -686,7 +691,8 @@ def crossing_count(t, x, v, tc, g, L, x0, shifts, variant, gam, u):
 def sample(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
            t_start, dt, k0, n, win_lo, win_len, x_cross,
            out_t, out_p, out_s2, out_ev, out_cnt, out_cross,
-           snap_x, snap_v, snap_side, hist, hist_lo, hist_hi, physics=0, masses=None):
+           snap_x, snap_v, snap_side, hist, hist_lo, hist_hi, physics=0, masses=None,
+           runner=None):
     """Run to the sample times ``t_start + (k0 + k) dt`` (absolute, ``0 <= k < n``),
     observing at each.
 
@@ -710,14 +716,15 @@ def sample(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
     k : int
         Samples taken.
     """
-    status, _, k = _run_loop((x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
-                              np.inf, np.int64(2**62), _EMPTY_F, _EMPTY_I, _EMPTY_F,
-                              _EMPTY_F, float(t_start), float(dt), np.int64(k0), np.int64(n),
-                              float(win_lo), float(win_len), float(x_cross),
-                              out_t, out_p, out_s2, out_ev, out_cnt, out_cross,
-                              snap_x, snap_v, snap_side, hist, float(hist_lo),
-                              float(hist_hi), _EMPTY_F if masses is None else masses),
-                             physics)
+    run = runner or _run_loop
+    status, _, k = run((x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
+                       np.inf, np.int64(2**62), _EMPTY_F, _EMPTY_I, _EMPTY_F,
+                       _EMPTY_F, float(t_start), float(dt), np.int64(k0), np.int64(n),
+                       float(win_lo), float(win_len), float(x_cross),
+                       out_t, out_p, out_s2, out_ev, out_cnt, out_cross,
+                       snap_x, snap_v, snap_side, hist, float(hist_lo),
+                       float(hist_hi), _EMPTY_F if masses is None else masses),
+              physics)
     return status, k
 
 

@@ -125,6 +125,11 @@ def _add_bench(sub) -> None:
                       help="number of collisions to run (default 5000000 if no --t-end)")
     p.add_argument("--repeat", type=int, default=3, help="runs; the median is reported "
                    "(default 3)")
+    p.add_argument("--replicas", type=int, default=1,
+                   help="run R systems together (seeds SEED ... SEED+R-1, their events "
+                        "interleaved: grainpipe.Ensemble) and report their events/s "
+                        "together and the speed-up over one system timed in the same run "
+                        "(default 1)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -418,15 +423,19 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         _fail(f"--events must be >= 1, got {events}")
     if args.t_end is not None and not args.t_end > 0:
         _fail(f"--t-end must be > 0, got {args.t_end}")
+    if args.replicas < 1:
+        _fail(f"--replicas must be >= 1, got {args.replicas}")
     r = bench_kernel(v["grains"], t_end=args.t_end, events=events, mu=v["mu"], nu=v["nu"],
                      seed=v["seed"], L=v["length"], g=v["gravity"], t_c=v["t_c"],
                      repeat=args.repeat, mu_law=v["mu_law"], nu_law=v["nu_law"],
-                     drag=v["drag"], masses=v["masses"])
+                     drag=v["drag"], masses=v["masses"], replicas=args.replicas)
     if args.json:
         print(json.dumps(r))
     else:
+        together = (f"  {r['replicas']} systems together: {r['speedup']:.2f}x one system "
+                    f"({r['single_events_per_s']:.3e})" if r["replicas"] > 1 else "")
         print(f"N={r['grains']}  events={r['events']}  wall={r['wall_s']:.3f} s  "
-              f"events/s={r['events_per_s']:.3e}  (median of {r['repeat']}; "
+              f"events/s={r['events_per_s']:.3e}{together}  (median of {r['repeat']}; "
               f"compile/cache load {r['compile_s']:.2f} s)")
     return 0
 

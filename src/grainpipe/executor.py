@@ -24,7 +24,7 @@ from .interrupt import check as check_interrupt
 from .interrupt import requested as interrupt_requested
 from .store import Claims, load_result, make_dir, save_result
 
-__all__ = ["dask_client", "run_points"]
+__all__ = ["batch_size", "dask_client", "run_points"]
 
 
 def _die_with_parent() -> None:
@@ -55,6 +55,49 @@ def _call(func: Callable, point: dict) -> dict:
                 "traceback": traceback.format_exc()}
 
 
+def _call_batch(func: Callable, points: list[dict]) -> list[dict]:
+    """:func:`_call` of every point, their simulations' events interleaved
+    (:func:`grainpipe.ensemble.interleaved`)."""
+    from .ensemble import interleaved
+
+    return interleaved([lambda p=p: _call(func, p) for p in points])
+
+
+def batch_size(point: dict) -> int:
+    """How many points like ``point`` a worker runs together, their events interleaved
+    (:mod:`grainpipe.ensemble`): the environment variable ``GRAINPIPE_REPLICAS`` (default
+    1, every point alone) for points of at most
+    :data:`grainpipe.ensemble.MAX_GRAINS` grains, 1 above.
+
+    Not by default: a sweep's measurements at N = 400 spend 70 % of their time in the
+    analysis of the samples (wave tracking, statistics), and interleaving them made the
+    quick Fig. 3 sweep 1.11x slower (medians of 3, docs/performance.md).
+    """
+    from .ensemble import MAX_GRAINS
+
+    env = os.environ.get("GRAINPIPE_REPLICAS", "1")
+    try:
+        size = int(env)
+    except ValueError:
+        size = 0
+    if size < 1:
+        raise ParameterError(f"GRAINPIPE_REPLICAS must be an integer >= 1, got {env!r}")
+    N = point.get("N", point.get("N_max", point.get("grains")))
+    return size if isinstance(N, int | float) and N <= MAX_GRAINS else 1
+
+
+def _batches(todo: list[int], points: list[dict]) -> list[list[int]]:
+    """Consecutive points (in the order given) grouped into runs of their batch size."""
+    out: list[list[int]] = []
+    for i in todo:
+        size = batch_size(points[i])
+        if out and len(out[-1]) < size and batch_size(points[out[-1][0]]) == size:
+            out[-1].append(i)
+        else:
+            out.append([i])
+    return out
+
+
 def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | os.PathLike,
                *, workers: int | None = None, cost: Callable[[dict], float] | None = None,
                progress: bool = True, desc: str = "points", client=None,
@@ -81,6 +124,13 @@ def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | o
     accept_old : bool
         Use stored points of other grainpipe versions as they are (default: recompute
         them, with a warning; never a silent mix of versions).
+
+    Notes
+    -----
+    With ``GRAINPIPE_REPLICAS`` set, small systems run in batches (:func:`batch_size`):
+    the points of a batch run in one worker together, their events interleaved in one
+    compiled loop, each point's result exactly that of a run on its own
+    (:mod:`grainpipe.ensemble`).
 
     Returns
     -------
@@ -160,9 +210,11 @@ def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | o
         if client is not None:
             _run_dask(client, func, points, todo, finish, claimed)
         elif workers == 1 or len(todo) <= 1:
-            for i in todo:
-                if claimed(i):
-                    finish(i, _call(func, points[i]))
+            for batch in _batches(todo, points):
+                mine = [i for i in batch if claimed(i)]
+                outcomes = _call_batch(func, [points[i] for i in mine])
+                for i, outcome in zip(mine, outcomes, strict=True):
+                    finish(i, outcome)
                 check_interrupt()
         else:
             _run_pool(workers, func, points, todo, finish, claimed)
@@ -199,18 +251,19 @@ def _wait_for_others(func, points, theirs, store, claims, entries, finish, bar,
 
 
 def _run_pool(workers, func, points, todo, finish, claimed) -> None:
-    """Local processes, at most two points per worker in flight (each claimed when it is
-    submitted); on an interrupt the running points are abandoned (they were not finished,
-    so nothing is lost) and the workers stopped."""
+    """Local processes, at most two batches per worker in flight (their points claimed
+    when they are submitted); on an interrupt the running points are abandoned (they were
+    not finished, so nothing is lost) and the workers stopped."""
     pool = ProcessPoolExecutor(max_workers=workers, initializer=_die_with_parent)
-    queue = list(todo)
+    queue = _batches(list(todo), points)
     pending: dict = {}
     try:
         while queue or pending:
             while queue and len(pending) < 2 * workers:
-                i = queue.pop(0)
-                if claimed(i):
-                    pending[pool.submit(_call, func, points[i])] = i
+                mine = [i for i in queue.pop(0) if claimed(i)]
+                if mine:
+                    fut = pool.submit(_call_batch, func, [points[i] for i in mine])
+                    pending[fut] = mine
             if not pending:
                 break
             done, _ = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
@@ -223,7 +276,8 @@ def _run_pool(workers, func, points, todo, finish, claimed) -> None:
                     raise GrainpipeError(
                         "a worker process died (killed, or out of memory?); the finished "
                         "points are kept, rerun the same command to resume") from None
-                finish(pending.pop(fut), result)
+                for i, outcome in zip(pending.pop(fut), result, strict=True):
+                    finish(i, outcome)
             check_interrupt()
     except BaseException:
         for proc in list(getattr(pool, "_processes", {}).values()):
@@ -234,21 +288,23 @@ def _run_pool(workers, func, points, todo, finish, claimed) -> None:
 
 
 def _run_dask(client, func, points, todo, finish, claimed) -> None:
-    """A Dask cluster; points are submitted expensive first (priority), at most two per
-    worker thread in flight (each claimed when it is submitted), and collected as they
-    finish."""
+    """A Dask cluster; batches of points are submitted expensive first (priority), at
+    most two per worker thread in flight (their points claimed when they are submitted),
+    and collected as they finish."""
     from distributed import wait as dask_wait
 
     limit = max(4, 2 * sum(client.nthreads().values()))
-    queue = list(enumerate(todo))
+    queue = list(enumerate(_batches(list(todo), points)))
     pending: dict = {}
     try:
         while queue or pending:
             while queue and len(pending) < limit:
-                rank, i = queue.pop(0)
-                if claimed(i):
-                    fut = client.submit(_call, func, points[i], pure=False, priority=-rank)
-                    pending[fut] = i
+                rank, batch = queue.pop(0)
+                mine = [i for i in batch if claimed(i)]
+                if mine:
+                    fut = client.submit(_call_batch, func, [points[i] for i in mine],
+                                        pure=False, priority=-rank)
+                    pending[fut] = mine
             if not pending:
                 break
             try:
@@ -257,7 +313,8 @@ def _run_dask(client, func, points, todo, finish, claimed) -> None:
             except TimeoutError:
                 done = []
             for fut in done:
-                finish(pending.pop(fut), fut.result())
+                for i, outcome in zip(pending.pop(fut), fut.result(), strict=True):
+                    finish(i, outcome)
             check_interrupt()
     except BaseException:
         client.cancel(list(pending))

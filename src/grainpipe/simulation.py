@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import _interleave, _layout, _physics, _queue
 from . import _kernel as K
-from . import _layout, _physics, _queue
 from ._numba_cache import refresh as _refresh_kernel_cache
 from .checkpoint import STATE_ARRAYS, read_checkpoint, write_checkpoint
 from .errors import CollapseError, ParameterError, SimulationError
@@ -391,7 +391,8 @@ class Simulation(EngineState):
         if log is None:
             log = (_EMPTY_F, _EMPTY_I, _EMPTY_F, _EMPTY_F)
         status, n = K.advance(*self._state, float(t_until), np.int64(max_events), *log,
-                              physics=self._physics, masses=self.m)
+                              physics=self._physics, masses=self.m,
+                              runner=_interleave.current())
         self._check(status, n)
         return status, n
 
@@ -544,7 +545,8 @@ class Simulation(EngineState):
             snap = (np.empty((rows, N)), np.empty((rows, N)),
                     np.empty((rows, N), dtype=np.int8))
             status, k = K.sample(*self._state, t0, dt, done + 1, m, lo, length, x0, *out, *snap,
-                                 hist, h_lo, h_hi, physics=self._physics, masses=self.m)
+                                 hist, h_lo, h_hi, physics=self._physics, masses=self.m,
+                                 runner=_interleave.current())
             self._check(status, k)  # with a finite target only a collapse stops early
             done += k
             parts = [a[:k] for a in out] + ([a[:k] for a in snap] if snapshots else [None] * 3)
