@@ -7,12 +7,13 @@ each other, so a loop that takes one event of each of two systems in turn lets t
 processor overlap their chains (``experiments/proto_replicas.py``, docs/performance.md).
 
 The two-lane loop is generated from the source of the kernel's own event loop
-(:func:`grainpipe._kernel._loop`): its body is written out once per lane with the lane's
-variables renamed, and a lane that stops (its time reached, its samples taken, a collapse)
-ends the call. So each lane performs exactly the floating-point operations of a run on its
-own and its collisions are bitwise those of that run; there is no second copy of the event
-step to keep in step with the first. The generated module is written to a cache directory
-(named by a hash of the kernel's sources) so that numba caches its machine code.
+(:func:`grainpipe._kernel._loop`): its set-up, body and final stores are written out once
+per lane with the lane's variables renamed, and a lane that stops (its time reached, its
+samples taken, a collapse) ends the call. So each lane performs exactly the floating-point
+operations of a run on its own and its collisions are bitwise those of that run; there is
+no second copy of the event step to keep in step with the first. The generated module is
+written to a cache directory (named by a hash of the kernel's sources) so that numba
+caches its machine code.
 
 :class:`Interleaver` pairs the kernel calls of simulations that run in different Python
 threads: a thread's call waits until another thread's call can go with it (or no other
@@ -91,7 +92,7 @@ def _generate() -> str:
             if not (isinstance(s, ast.Expr) and isinstance(s.value, ast.Constant))]
     loops = [i for i, s in enumerate(body) if isinstance(s, ast.While)]
     if len(loops) != 1 or not isinstance(body[-1], ast.Return):
-        raise RuntimeError("the kernel's event loop is not 'set-up, while, return'")
+        raise RuntimeError("the kernel's event loop is not 'set-up, while, store, return'")
     w = loops[0]
     stores = {n.id for n in ast.walk(fn) if isinstance(n, ast.Name)
               and isinstance(n.ctx, ast.Store)}
@@ -106,17 +107,18 @@ def _generate() -> str:
         copy = ast.parse(ast.unparse(ast.Module(body=stmts, type_ignores=[]))).body
         return [_Rename(local, i).visit(s) for s in copy]
 
-    setup, turn, ret = [], [], []
+    setup, turn, store, ret = [], [], [], []
     for i in range(2):
         setup += [*lane(body[:w], i), ast.parse(f"act_{i} = True").body[0]]
         once = ast.parse(f"for once_{i} in range(1):\n    pass").body[0]
         once.body = _lane_control(lane(body[w].body, i), i)
         turn += [once, ast.parse(f"if not act_{i}:\n    break").body[0]]
+        store += lane(body[w + 1:-1], i)
         ret += [*lane([body[-1]], i)[0].value.elts, ast.Name(f"act_{i}", ast.Load())]
     loop = ast.While(test=ast.Constant(True), body=turn, orelse=[])
     args = [f"{p}_{i}" for i in range(2) for p in _PARAMS if p not in _SHARED]
     head = ast.parse(f"def pair_loop({', '.join(args + list(_SHARED))}):\n    pass").body[0]
-    head.body = [*setup, loop, ast.Return(ast.Tuple(ret, ast.Load()))]
+    head.body = [*setup, loop, *store, ast.Return(ast.Tuple(ret, ast.Load()))]
     head.decorator_list = [ast.parse("njit(cache=True)").body[0].value]
     module = ast.Module(body=[head], type_ignores=[])
     ast.fix_missing_locations(module)
