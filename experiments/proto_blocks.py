@@ -36,9 +36,7 @@ Answer (seventh session, K = 2, the benchmark's start at (0.5, 0.9), TC 1e-9, 1e
 collisions after 2e6 of warm-up): at N = 1e6, 78 windows (median 20000 collisions), 26 %
 of them broken, 3.8e6 of the 1e7 collisions past a broken window's horizon; at 1e5, 29 %
 broken; at 1e7 (6e7 collisions), 24 % of 45 windows. The protocol as planned is not
-exact, an exact one has no safe horizon in hard-core dynamics, and an optimistic one
-(undo and redo the other block's early work, about a fifth of all collisions at 1e6) is
-capped near 1.7x on two cores before its undo logs and synchronisation: no-go for now
+exact. ``proto_parallel.py`` is an exact (optimistic) version of it, and its answer
 (docs/performance.md, "One large system on several cores").
 """
 
