@@ -131,6 +131,16 @@ def test_pairing_waits_for_a_partner_of_the_same_physics():
     il._pending = [b]
     il._live = 1
     assert il._batch() == [b]  # nobody else can come: alone
+    # a call taking snapshots runs alone, and is nobody's partner
+    snap = [None] * len(I._PARAMS)
+    snap[I._IX["snap_x"]] = np.zeros((4, 10))
+    snap[I._IX["hist"]] = np.zeros((3, 0), dtype=np.int64)
+    heavy = I._Call(tuple(snap), 0)
+    il._live = 3
+    il._pending = [heavy, a]
+    assert il._batch() == [heavy]
+    il._pending = [a, heavy]
+    assert il._batch() is None
 
 
 def test_continued_calls_take_up_where_they_stopped():

@@ -241,11 +241,16 @@ STATS = {"paired": 0, "alone": 0}  # collisions run by interleavers, paired / al
 
 
 class _Call:
-    __slots__ = ("args", "code", "done", "error", "ks", "n", "result")
+    __slots__ = ("alone", "args", "code", "done", "error", "ks", "n", "result")
 
     def __init__(self, args, code):
         self.args = args
         self.code = code
+        # snapshots and histograms cost O(N) per sample, which does not overlap: paired,
+        # such calls took 1.24x the time of the same calls alone (measured), so they run
+        # alone
+        self.alone = bool(args) and (args[_IX["snap_x"]].shape[0] > 0
+                                     or args[_IX["hist"]].shape[1] > 0)
         self.n = 0
         self.ks = 0
         self.result = None
@@ -279,12 +284,15 @@ class Interleaver:
             self._cv.notify_all()
 
     def _batch(self):
-        """Two calls of the same physics, or one when no partner can come."""
+        """Two calls of the same physics, or one when no partner can come (or it runs
+        alone anyway)."""
         if not self._pending:
             return None
         first = self._pending[0]
+        if first.alone:
+            return [first]
         for c in self._pending[1:]:
-            if c.code == first.code:
+            if c.code == first.code and not c.alone:
                 return [first, c]
         if len(self._pending) >= self._live:  # everyone is waiting: nobody else will come
             return [first]
