@@ -29,6 +29,8 @@ EXPERIMENTS = ROOT / "experiments"
     ("proto_replicas.py", ["--grains", "300", "--replicas", "1,2", "--events", "20000",
                            "--repeat", "1"],
      ["first 1199 collisions as the package's: True", "R=2", "\n      300 "]),
+    ("proto_parallel.py", ["--grains", "1000", "--time", "2", "--warm", "20000",
+                           "--repeat", "1"], ["bitwise the serial state: True", "rounds="]),
 ])
 def test_benchmark_script_prints_its_table(script, args, expect):
     folder = EXPERIMENTS if script.startswith("proto_") else BENCH
