@@ -43,6 +43,7 @@ plugins:
             show_source: false
             members_order: source
             show_root_heading: true
+            inherited_members: true
             heading_level: 2
 markdown_extensions:
   - tables
