@@ -226,28 +226,9 @@ class ClosedPipe(EngineState):
                             float(self.fs[K.F_SPAN_SUM]) / nb, self._block, p.t_c,
                             p.time_unit)
 
-    def run(self, until: float) -> ClosedPipe:
-        """Process every event up to time ``until`` and stop there (a settled column
-        just waits)."""
-        until = _time("until", until)
-        if until < self.time:
-            raise ParameterError(f"until={until!r} is before the current time "
-                                 f"{self.time!r}; a simulation cannot run backwards")
-        while True:
-            status, _ = self._advance(until, _CHUNK)
-            if status == K.NO_MORE_EVENTS:
-                self.fs[K.F_TNOW] = (until - self.fs[K.F_EPOCH_HI]) - self.fs[K.F_EPOCH_LO]
-                return self
-            if status != K.REACHED_MAX_EVENTS:
-                return self
-            _check_interrupt()
-
-    def advance(self, dt: float) -> ClosedPipe:
-        """Run for a further time ``dt >= 0``."""
-        dt = _time("dt", dt)
-        if dt < 0:
-            raise ParameterError(f"dt must be >= 0, got {dt!r}")
-        return self.run(self.time + dt)
+    def _stopped(self, status: int, until: float) -> None:
+        if status == K.NO_MORE_EVENTS:  # a settled column just waits until ``until``
+            self.fs[K.F_TNOW] = (until - self.fs[K.F_EPOCH_HI]) - self.fs[K.F_EPOCH_LO]
 
     def settle(self, t_max: float, *, chunk: int | None = None) -> float | None:
         """Run until every grain is at rest, or until time ``t_max``.

@@ -12,6 +12,7 @@ import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Self
 
 import numpy as np
 
@@ -132,7 +133,8 @@ class EngineState:
     """What every simulation of the kernel's state arrays reports the same way (the
     periodic :class:`Simulation` and the closed pipe's
     :class:`~grainpipe.closed.ClosedPipe`): its parameters, clock, event counts and
-    masses, read from ``_params``, ``fs``, ``ic`` and ``m``."""
+    masses, read from ``_params``, ``fs``, ``ic`` and ``m``, and running to a time
+    through the subclass's ``_advance`` (``_stopped`` says what a stop means)."""
 
     @property
     def params(self) -> Params:
@@ -163,6 +165,37 @@ class EngineState:
     def masses(self) -> np.ndarray:
         """The grains' masses, shape (N,) (ones for the paper's equal masses)."""
         return np.ones(self.N) if self.m.size == 0 else self.m.copy()
+
+    def run(self, until: float) -> Self:
+        """Process every event up to time ``until`` and stop there.
+
+        Raises
+        ------
+        CollapseError
+            If inelastic collapse is detected (state stays consistent, at the last collision).
+        """
+        until = _time("until", until)
+        if until < self.time:
+            raise ParameterError(
+                f"until={until!r} is before the current time {self.time!r}; "
+                "a simulation cannot run backwards")
+        while True:
+            status, _ = self._advance(until, _CHUNK)
+            if status != K.REACHED_MAX_EVENTS:
+                self._stopped(status, until)
+                return self
+            _check_interrupt()
+
+    def _stopped(self, status: int, until: float) -> None:
+        """What :meth:`run` does when the event loop stopped short of its event budget with
+        ``status`` (nothing here: the time is ``until``, or that of the last event)."""
+
+    def advance(self, dt: float) -> Self:
+        """Run for a further time ``dt >= 0``."""
+        dt = _time("dt", dt)
+        if dt < 0:
+            raise ParameterError(f"dt must be >= 0, got {dt!r}")
+        return self.run(self.time + dt)
 
 
 class Simulation(EngineState):
@@ -418,32 +451,6 @@ class Simulation(EngineState):
         p = self._params
         raise CollapseError(self.time, self.events, tuple(grains), span,
                             float(self.fs[K.F_SPAN_SUM]) / nb, self._block, p.t_c, p.time_unit)
-
-    def run(self, until: float) -> Simulation:
-        """Process every collision up to time ``until`` and stop there.
-
-        Raises
-        ------
-        CollapseError
-            If inelastic collapse is detected (state stays consistent, at the last collision).
-        """
-        until = _time("until", until)
-        if until < self.time:
-            raise ParameterError(
-                f"until={until!r} is before the current time {self.time!r}; "
-                "a simulation cannot run backwards")
-        while True:
-            status, _ = self._advance(until, _CHUNK)
-            if status != K.REACHED_MAX_EVENTS:
-                return self
-            _check_interrupt()
-
-    def advance(self, dt: float) -> Simulation:
-        """Run for a further time ``dt >= 0``."""
-        dt = _time("dt", dt)
-        if dt < 0:
-            raise ParameterError(f"dt must be >= 0, got {dt!r}")
-        return self.run(self.time + dt)
 
     def step(self, n: int = 1) -> Simulation:
         """Process the next ``n`` collisions; the time becomes that of the last one.
