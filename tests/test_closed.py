@@ -72,6 +72,10 @@ def test_a_column_comes_to_rest(physics):
     # energy never grows (the TC model's elastic collisions keep it)
     assert np.all(np.diff(energy) <= 1e-12 * energy[0])
     assert np.all(np.diff(s.samples["n_rest"]) >= 0)
+    # a settled column has no events left and waits: run and advance reach their time
+    events, later = pipe.events, pipe.time + 50.0
+    assert pipe.run(later).time == later and pipe.advance(25.0).time == later + 25.0
+    assert pipe.events == events
 
 
 def test_bounces_under_drag_agree_with_a_root_finder():
