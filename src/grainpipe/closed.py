@@ -226,10 +226,6 @@ class ClosedPipe(EngineState):
                             float(self.fs[K.F_SPAN_SUM]) / nb, self._block, p.t_c,
                             p.time_unit)
 
-    def _stopped(self, status: int, until: float) -> None:
-        if status == K.NO_MORE_EVENTS:  # a settled column just waits until ``until``
-            self.fs[K.F_TNOW] = (until - self.fs[K.F_EPOCH_HI]) - self.fs[K.F_EPOCH_LO]
-
     def settle(self, t_max: float, *, chunk: int | None = None) -> float | None:
         """Run until every grain is at rest, or until time ``t_max``.
 

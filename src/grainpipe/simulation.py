@@ -134,7 +134,7 @@ class EngineState:
     periodic :class:`Simulation` and the closed pipe's
     :class:`~grainpipe.closed.ClosedPipe`): its parameters, clock, event counts and
     masses, read from ``_params``, ``fs``, ``ic`` and ``m``, and running to a time
-    through the subclass's ``_advance`` (``_stopped`` says what a stop means)."""
+    through the subclass's ``_advance``."""
 
     @property
     def params(self) -> Params:
@@ -182,13 +182,8 @@ class EngineState:
         while True:
             status, _ = self._advance(until, _CHUNK)
             if status != K.REACHED_MAX_EVENTS:
-                self._stopped(status, until)
                 return self
             _check_interrupt()
-
-    def _stopped(self, status: int, until: float) -> None:
-        """What :meth:`run` does when the event loop stopped short of its event budget with
-        ``status`` (nothing here: the time is ``until``, or that of the last event)."""
 
     def advance(self, dt: float) -> Self:
         """Run for a further time ``dt >= 0``."""
