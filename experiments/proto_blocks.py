@@ -47,16 +47,17 @@ import time
 
 import numpy as np
 from numba import njit
+from proto_parallel import _collide_pair  # the kernel's collision step (a sibling script)
 
 from grainpipe import Params, Simulation
 from grainpipe import _kernel as K
-from grainpipe._physics import collide, regularised
 
 
 @njit(cache=True)
 def _run(x, v, tc, tl, qt, qk, qo, L, g, d, mu, nu, t_c, n_events, is_b, bpairs,
          log_t, log_k, win_h):
-    """The kernel's event step (no rebase, no prefetching) for ``n_events`` collisions,
+    """The kernel's event step (no rebase, no prefetching; the collision is
+    ``proto_parallel._collide_pair``) for ``n_events`` collisions,
     logging time and pair; ``win_h[n]`` is the horizon of the window opened by event
     ``n`` (NaN where event ``n`` is not boundary-touching)."""
     N = x.shape[0]
@@ -68,34 +69,14 @@ def _run(x, v, tc, tl, qt, qk, qo, L, g, d, mu, nu, t_c, n_events, is_b, bpairs,
         a = k + 1
         if a == N:
             a = 0
-        ua = np.uint64(a)
-        ub = np.uint64(k)
-        qt[ub] = np.inf
-        dtb = te - tc[ub]
-        xb = x[ub] + dtb * (v[ub] - 0.5 * g * dtb)
-        vb = v[ub] - g * dtb
-        dta = te - tc[ua]
-        va = v[ua] - g * dta
-        xa = xb + d
-        if a == 0:
-            xa -= L
-        fast = te - tl[ua] < t_c or te - tl[ub] < t_c
-        tl[ua] = te
-        tl[ub] = te
-        mu_e, nu_e = regularised(fast, mu, nu, False)
-        va_new, vb_new = collide(va, vb, mu_e, nu_e)
-        x[ua] = xa
-        v[ua] = va_new
-        tc[ua] = te
-        x[ub] = xb
-        v[ub] = vb_new
-        tc[ub] = te
+        qt[np.uint64(k)] = np.inf
+        _collide_pair(k, te, x, v, tc, tl, N, L, g, d, mu, nu, t_c)
         log_t[n] = te
         log_k[n] = k
         km = k - 1 if k > 0 else N - 1
         qt[np.uint64(km)] = K._predict(km, te, x, v, tc, N, L, g, d, 0, 0.0, 0.0)
         if a != km:
-            qt[ua] = K._predict(a, te, x, v, tc, N, L, g, d, 0, 0.0, 0.0)
+            qt[np.uint64(a)] = K._predict(a, te, x, v, tc, N, L, g, d, 0, 0.0, 0.0)
         if 0 < k < N - 1:
             K._fix_to_root(km, a, qt, qk, qo)
         else:
