@@ -179,21 +179,13 @@ def pair_loop():
     return _PAIR
 
 
-_READY: set = set()
-
-
 def run_pair(args0: tuple, args1: tuple, code: int):
     """Run two event-loop calls (argument tuples of :func:`grainpipe._kernel._loop`
     without the physics) together until one of them stops; returns ``(status0, n0, ks0,
-    go0, status1, n1, ks1, go1)``, ``go`` true for a call that has not finished."""
-    fn = pair_loop()
-    args = (*args0, *args1)
-    key = (code, *map(K._type_key, args))
-    if key not in _READY:  # compiled by one process at a time (the others then load it)
-        with _compile_lock(_PAIR_PATH):
-            fn.compile((*map(numba.typeof, args), numba.types.literal(code)))
-        _READY.add(key)
-    return K.call_literal(fn, args, code)
+    go0, status1, n1, ks1, go1)``, ``go`` true for a call that has not finished. The
+    first call compiles in one process at a time (the others then load the cache)."""
+    return K.call_literal(pair_loop(), (*args0, *args1), code,
+                          compiling=lambda: _compile_lock(_PAIR_PATH))
 
 
 class _compile_lock:
@@ -335,7 +327,7 @@ class Interleaver:
         try:
             if len(batch) == 1:
                 c = batch[0]
-                status, n, ks = K.call_literal(K._loop, c.args, c.code)
+                status, n, ks = K._run_loop(c.args, c.code)
                 c.n += n
                 c.ks += ks
                 STATS["alone"] += n

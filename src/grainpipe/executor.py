@@ -89,12 +89,14 @@ def batch_size(point: dict) -> int:
 def _batches(todo: list[int], points: list[dict]) -> list[list[int]]:
     """Consecutive points (in the order given) grouped into runs of their batch size."""
     out: list[list[int]] = []
+    last = 0  # the batch size of out[-1]
     for i in todo:
         size = batch_size(points[i])
-        if out and len(out[-1]) < size and batch_size(points[out[-1][0]]) == size:
+        if out and size == last and len(out[-1]) < size:
             out[-1].append(i)
         else:
             out.append([i])
+            last = size
     return out
 
 
