@@ -42,7 +42,6 @@ any length. The absolute time is ``epoch_hi + epoch_lo + t_local``
 
 from __future__ import annotations
 
-import contextlib
 import math
 
 import numba
@@ -508,18 +507,21 @@ def variant(mu_law: int = LAW_CONSTANT, nu_law: int = LAW_CONSTANT,
     return mu_law * NLAWS + nu_law + (DRAG if drag else 0) + (MASSES if masses else 0)
 
 
-def call_literal(fn, args: tuple, *literals: int, compiling=contextlib.nullcontext):
+def call_literal(fn, args: tuple, *literals: int, compiling=None):
     """Call the jitted ``fn`` compiled for the types of ``args`` followed by the integer
     ``literals`` as numba literals, through its machine code's entry point (numba's
     dispatch would retype a literal argument at every call: 22 ms a call, measured).
-    The first call for a signature compiles (or loads from numba's cache) inside the
-    context ``compiling()``."""
+    The first call for a signature compiles (or loads from numba's cache), inside the
+    context ``compiling()`` if one is given."""
     key = (fn, literals, *map(_type_key, args))
     entry = _COMPILED.get(key)
     if entry is None:
         sig = (*map(numba.typeof, args), *map(types.literal, literals))
-        with compiling():
+        if compiling is None:
             fn.compile(sig)
+        else:
+            with compiling():
+                fn.compile(sig)
         entry = _COMPILED[key] = fn.overloads[sig].entry_point
     return entry(*args, *literals)
 
