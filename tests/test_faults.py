@@ -201,6 +201,34 @@ def test_a_claim_left_by_a_killed_run_does_not_block(tmp_path):
     assert Claims(store).take(fresh)
 
 
+def test_a_result_half_written_by_a_killed_run_is_cleared(tmp_path):
+    from grainpipe.executor import run_points
+    from grainpipe.store import Claims, point_key
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True).stdout.strip()
+    store = tmp_path / "store"
+    store.mkdir()
+    done, killed, held = {"x": 2.0}, {"x": 3.0}, {"x": 6.0}
+    run_points(_square, [done], store, workers=1, progress=False)
+    debris = {k: store / f".{point_key(p)}.json.ab12cd.tmp" for k, p in
+              (("done", done), ("killed", killed), ("held", held))}
+    for path in debris.values():
+        path.write_text('{"point": ')
+    (store / f"{point_key(killed)}.lock").write_text(json.dumps(
+        {"host": Claims(store).host, "pid": int(dead), "time": 0}))
+    live = Claims(store)  # a live writer's file is left alone
+    assert live.take(held)
+    debris["held"].write_text('{"point": ')
+    out = run_points(_square, [done, killed], store, workers=1, progress=False)
+    assert [e["result"]["y"] for e in out] == [4.0, 9.0]
+    assert not debris["done"].exists() and not debris["killed"].exists()
+    assert debris["held"].exists()
+    live.release(held)
+    assert run_points(_square, [held], store, workers=1, progress=False)[0]["ok"]
+    assert not list(store.glob(".*.tmp"))
+
+
 def _square(x):
     return {"y": x * x}
 

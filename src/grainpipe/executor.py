@@ -174,6 +174,7 @@ def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | o
     bar = tqdm(total=len(points), initial=len(entries), desc=desc, unit="pt",
                disable=None if progress else True, dynamic_ncols=True)
     claims = Claims(store)
+    claims.clear_debris()
     theirs: list[int] = []  # claimed by another live process: wait for their results
 
     def finish(i: int, outcome: dict) -> None:

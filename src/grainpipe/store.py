@@ -156,14 +156,35 @@ class Claims:
             with os.fdopen(fd, "w") as fh:
                 json.dump({"host": self.host, "pid": self.pid, "time": time.time()}, fh)
             self.held[point_key(point)] = path
+            self._clear_debris(point_key(point))
             return True
         return False
 
+    def _clear_debris(self, key: str) -> None:
+        """Remove half-written result files of ``key``: a result is written only under
+        its claim, so once we hold the claim they are a dead holder's."""
+        for tmp in self.store.glob(f".{key}.json.*.tmp"):
+            tmp.unlink(missing_ok=True)
+
+    def clear_debris(self) -> int:
+        """Remove every half-written result file whose point nobody alive has claimed
+        (left by a run killed while writing); returns how many were removed."""
+        removed = 0
+        for tmp in self.store.glob(".*.json.*.tmp"):
+            key = tmp.name[1:].split(".json.", 1)[0]
+            if self._stale_key(key):
+                tmp.unlink(missing_ok=True)
+                removed += 1
+        return removed
+
     def stale(self, point: dict) -> bool:
         """Whether the claim on ``point`` (if any) belongs to nobody alive."""
+        return self._stale_key(point_key(point))
+
+    def _stale_key(self, key: str) -> bool:
         import time
 
-        path = self._path(point)
+        path = self.store / f"{key}.lock"
         try:
             age = time.time() - path.stat().st_mtime
             holder = json.loads(path.read_text() or "{}")
