@@ -147,8 +147,13 @@ def test_a_sweep_takes_drag_and_masses_and_a_default_sweep_keeps_its_points(tmp_
                      masses="uniform:0.5,2")
     assert spec.points()[0]["drag"] == "0.05" and spec.points()[0]["masses"] == \
         "uniform:0.5,2.0"
-    ds = run_sweep(spec, tmp_path / "s.nc", workers=1, progress=False)
-    assert ds.attrs["drag"] == "0.05" and ds.attrs["masses"] == "uniform:0.5,2.0"
-    assert int(ds["ok"].sum()) == 1
+    # each option run on its own (the kernel variant with both is compiled, bounds-checked
+    # and run in tests/test_bounds.py; here it would cost 15 s of compiling for plumbing)
+    for opts, other in (({"drag": "0.05"}, "masses"), ({"masses": "uniform:0.5,2"}, "drag")):
+        one = SweepSpec(mu=(0.5,), nu=(0.9,), N=40, t_run=30.0, **opts)
+        ds = run_sweep(one, tmp_path / f"{other}.nc", workers=1, progress=False)
+        assert all(ds.attrs[k] == one.points()[0][k] for k in opts)
+        assert ds.attrs[other] == getattr(SweepSpec(mu=(0.5,), nu=(0.9,)), other)
+        assert int(ds["ok"].sum()) == 1
     with pytest.raises(ParameterError, match="sweep takes masses"):
         SweepSpec(mu=(0.5,), nu=(0.9,), masses=[1.0, 2.0])

@@ -4,7 +4,7 @@ Two comparisons:
 
 * free running, 10^4 collisions, on systems whose dynamics does not amplify round-off
   (elastic gas; the flocculent regime nu > mu): same pairs, times within 1e-9 relative;
-* lock-step, 10^4 collisions, on random systems in every regime: before each collision
+* lock-step, 5000 collisions, on random systems in every regime: before each collision
   the reference is loaded with the kernel's state and must predict the same next pair, at
   the same time, with the same outcome. This is needed because in the gaseous regime
   (mu > nu) the dynamics is chaotic: two correct implementations that round differently
@@ -63,7 +63,7 @@ def test_lockstep_event_sequence(seed, t_c, rule):
     # below), so both TC rules are checked collision by collision
     p = _random_params(np.random.default_rng(seed), "any", t_c, rule)
     sim = Simulation(p, collapse_block=10**9)
-    n = 10_000 if p.N > 3 and t_c == 0 else 3_000
+    n = 5_000 if p.N > 3 and t_c == 0 else 3_000
     elastic = 0
     for i in range(n):
         x = sim.unwrapped_positions

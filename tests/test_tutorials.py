@@ -1,7 +1,16 @@
-"""The documentation's tutorials run as notebooks (jupytext text files executed by
-nbclient, at the small sizes of ``GRAINPIPE_TUTORIAL_QUICK=1``); the site build (``mkdocs
-build --strict``, in CI) executes them at full size."""
+"""The documentation's tutorials run: their code cells (jupytext text files, split into
+cells as a notebook would be) are executed in order, in this process, at the small sizes
+of ``GRAINPIPE_TUTORIAL_QUICK=1``, each cell's last expression shown as a notebook would
+show it (``repr``, and ``_repr_html_`` where it has one). The site build (``mkdocs build
+--strict``, in CI) executes them as Jupyter notebooks at full size.
 
+In-process rather than in a Jupyter kernel: a kernel costs each tutorial about 4 s of
+start-up and imports (five tutorials: a tenth of the suite's budget).
+"""
+
+import ast
+import contextlib
+import io
 import os
 from pathlib import Path
 
@@ -10,20 +19,40 @@ import pytest
 TUTORIALS = sorted((Path(__file__).resolve().parents[1] / "docs" / "tutorials").glob("*.py"))
 
 
+def _run_cell(source: str, namespace: dict, name: str) -> None:
+    tree = ast.parse(source, filename=name)
+    last = tree.body.pop() if tree.body and isinstance(tree.body[-1], ast.Expr) else None
+    exec(compile(tree, name, "exec"), namespace)
+    if last is not None:
+        value = eval(compile(ast.Expression(last.value), name, "eval"), namespace)
+        if value is not None:
+            repr(value)
+            if hasattr(value, "_repr_html_"):
+                value._repr_html_()
+
+
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize("path", TUTORIALS, ids=lambda p: p.stem)
-def test_tutorial_runs_as_a_notebook(path, tmp_path, monkeypatch):
+def test_tutorial_runs(path, tmp_path, monkeypatch):
     jupytext = pytest.importorskip("jupytext")
-    nbclient = pytest.importorskip("nbclient")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     monkeypatch.setenv("GRAINPIPE_TUTORIAL_QUICK", "1")
-    monkeypatch.setenv("MPLBACKEND", "Agg")
-    nb = jupytext.read(path)
-    nbclient.NotebookClient(nb, timeout=240, kernel_name="python3",
-                            resources={"metadata": {"path": str(tmp_path)}}).execute()
-    outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
-    assert not [o for o in outputs if o.get("output_type") == "error"]
-    assert any(o.get("output_type") in ("stream", "execute_result", "display_data")
-               for o in outputs)
+    monkeypatch.chdir(tmp_path)
+    cells = [c.source for c in jupytext.read(path).cells if c.cell_type == "code"]
+    assert cells
+    namespace = {"__name__": "__main__"}
+    out = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(out):
+            for i, source in enumerate(cells):
+                _run_cell(source, namespace, f"{path.name}, cell {i + 1}")
+    finally:
+        plt.close("all")
+    assert out.getvalue().strip(), "the tutorial printed nothing"
 
 
 def test_there_are_the_five_tutorials():
