@@ -94,13 +94,34 @@ def test_a_sudden_transition_and_a_continuous_one():
     assert t["kind"] == "sudden" and t["bracket"] == [0.5, 0.525]
     assert 0.5 < t["nu_c"] < 0.525 and t["nu_c_err"] == pytest.approx(0.0125)
     assert 0.5 < t["nu_c_F10"] < 0.525 and t["jump_decades"] > 2
+    assert t["level_F"] == pytest.approx((60 * 0.3) ** 0.5)
     ramp = 0.3 * 10 ** ((nu - 0.35) / 0.3 * 2.5)  # the same rise, spread over the cut
     t = A.transition(nu, ramp)
     assert t["kind"] == "continuous" and t["jump_decades"] < 1
-    assert t["nu_c_F2"] > t["nu_c"]  # the location moves with the threshold here
+    assert t["nu_c"] == pytest.approx(0.5)  # half-way up the ramp, in log F
+    assert abs(t["nu_c_F2"] - t["nu_c"]) > 0.04  # the location moves with a threshold here
     flat = A.transition(nu, np.full(nu.size, 0.3))
     assert flat["kind"] == "undecided" and math.isnan(flat["nu_c"])
+    noisy = A.transition(nu, 0.3 + 0.2 * (np.arange(nu.size) % 2))  # a gas's scatter
+    assert noisy["kind"] == "undecided"
     assert A.refine_between(nu, step) == pytest.approx(0.5125)
+
+
+def test_the_transition_needs_no_fixed_level_of_f():
+    # the two cuts measured at N = 1e5 (docs/atlas.md): the gas has F above 1 at mu =
+    # 0.15 and crosses 1 well below the diagonal at mu = 0.3; the jump is at nu = mu
+    nu = np.round(np.arange(0.0, 0.301, 0.025), 3)
+    f15 = [1.97, 2.05, 2.14, 2.25, 2.39, 2.57, 0.95, 580, 1148, 600, 254, 700, 900]
+    t = A.transition(nu, f15)
+    assert t["kind"] == "sudden" and t["bracket"] == [0.15, 0.175]
+    assert math.isnan(t["nu_c_F1"])  # a threshold at F = 1 would find no crossing
+    assert A.refine_between(nu, f15) == pytest.approx(0.1625)
+    nu = np.round(np.arange(0.15, 0.351, 0.025), 3)
+    f30 = [0.678, 0.711, 0.784, 1.01, 1.06, 1.47, 0.645, 737, 322]
+    t = A.transition(nu, f30)
+    assert t["kind"] == "sudden" and t["bracket"] == [0.3, 0.325]
+    assert t["nu_c_F1"] < 0.225  # ... and F = 1 would put it far below the jump
+    assert 0.3 < t["nu_c_F10"] < 0.325
 
 
 def test_dependence_on_the_regularisation():
@@ -257,3 +278,17 @@ def test_cli_atlas_bad_input(capsys):
             main(argv)
         assert info.value.code == 2
     assert "Traceback" not in capsys.readouterr().err
+
+
+def test_the_estimate_covers_the_parts_asked_for():
+    from grainpipe.atlas import MODES, estimate_cost
+
+    whole = estimate_cost(MODES["quick"], 2)
+    one = estimate_cost(MODES["quick"], 2, ("transition",))
+    assert "(transition)" in one and "(transition)" not in whole
+
+    def minutes(line):
+        return float(line.split("expected ")[1].split()[0 if "about" not in line else 1])
+    assert minutes(one) < minutes(whole)
+    assert "plane (not in this estimate" in estimate_cost(MODES["full"], 2)
+    assert "plane" not in estimate_cost(MODES["full"], 2, ("cuts",))

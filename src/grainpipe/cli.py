@@ -382,7 +382,8 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
     workers = args.workers or args.dask_local or os.cpu_count() or 1
     physics = {k: getattr(args, k) for k in ("mu_law", "nu_law", "drag", "masses")}
     check_physics(physics)  # (bad input before the estimate)
-    sys.stderr.write(estimate_cost(MODES[args.mode], workers) + "\n")
+    sys.stderr.write(estimate_cost(MODES[args.mode], workers, tuple(args.parts or PARTS))
+                     + "\n")
     try:
         with dask_client(args.scheduler, args.dask_local) as client:
             written = run_atlas(args.out, args.mode, parts=tuple(args.parts or PARTS),

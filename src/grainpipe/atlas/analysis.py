@@ -136,39 +136,50 @@ def fit_power_law(x: Sequence[float], y: Sequence[float], yerr: Sequence[float] 
 
 def transition(nu: Sequence[float], fano: Sequence[float],
                thresholds: Sequence[float] = (1.0, 2.0, 10.0)) -> dict:
-    """Where the flocculent regime begins on a cut of fixed ``mu``, from the Fano factor.
+    """Where the flocculent regime begins on a cut of fixed ``mu``, from the Fano factor,
+    with no threshold on it.
 
-    The order parameter's natural reference is 1, the value of independent uniformly
-    placed grains: the gas of this model is more regular than that (``F`` ~ 0.1-1), the
-    flocculent regime far less (clusters: ``F`` of the order of the grains per cluster).
-    ``nu_c`` is where ``log F`` crosses 0, interpolated linearly in ``nu`` across the
-    bracketing pair of neighbouring points (the first point above 1 scanning ``nu``
-    upwards, the one below it); ``nu_c_err`` is half that bracket. The crossings of the
-    other ``thresholds`` show how much the location moves with the choice of 1. The change
-    is ``"sudden"`` when ``log10 F`` rises by at least one decade across the bracket, the
-    finest step of the scan, else ``"continuous"``; ``jump_decades`` is that rise, and
-    ``rise_decades`` the whole rise along the cut, for comparison.
+    ``nu_c`` is where ``log F`` crosses half-way between its lowest and its highest value
+    on the cut (interpolated linearly in ``nu`` across the bracketing pair of neighbouring
+    points: the first point at or above that level scanning ``nu`` upwards, and the one
+    below it); ``nu_c_err`` is half that bracket. The level is set by the cut itself
+    because no fixed value of ``F`` separates the regimes at every ``N``: the gas of this
+    model is more regular than independent grains at N = 1e3-1e4 (``F`` ~ 0.2-0.7) but
+    has ``F`` = 1.4-2.4 at N = 1e5, mu = 0.15, while the flocculent regime has ``F`` of
+    the order of the grains per cluster (10-1000). The crossings of the fixed
+    ``thresholds`` (``nu_c_F1``, ...) show how far a fixed threshold would move the
+    location. The change is ``"sudden"`` when ``log10 F`` rises by at least one decade
+    across the bracket, the finest step of the scan, else ``"continuous"``;
+    ``jump_decades`` is that rise and ``rise_decades`` the whole rise along the cut. A cut
+    along which ``F`` varies by less than a decade is ``"undecided"`` (no flocculent
+    regime on it, or not resolved).
     """
     order = np.argsort(nu)
     x = np.asarray(nu, float)[order]
     f = np.asarray(fano, float)[order]
     lf = np.log10(np.maximum(f, 1e-12))
     out = {"order_parameter": "fano", "points": int(x.size)}
-    above = np.flatnonzero(f >= thresholds[0])
-    if above.size == 0 or above[0] == 0:
+    rise = float(lf.max() - lf.min()) if x.size else 0.0
+    out["rise_decades"] = rise
+    if x.size < 2 or rise < 1.0:
         out.update(nu_c=math.nan, nu_c_err=math.nan, kind="undecided",
-                   reason="no crossing of F = 1 on the cut")
+                   reason="F varies by less than a decade along the cut")
         return out
-    i = int(above[0])
+    level = 0.5 * (lf.max() + lf.min())
+    out["level_F"] = float(10 ** level)
+    i = int(np.flatnonzero(lf >= level)[0])
+    if i == 0:
+        out.update(nu_c=math.nan, nu_c_err=math.nan, kind="undecided",
+                   reason="F is highest at the cut's lower end")
+        return out
     lo, hi = x[i - 1], x[i]
-    out["nu_c"] = float(lo + (hi - lo) * (0.0 - lf[i - 1]) / (lf[i] - lf[i - 1]))
+    out["nu_c"] = float(lo + (hi - lo) * (level - lf[i - 1]) / (lf[i] - lf[i - 1]))
     out["nu_c_err"] = float(0.5 * (hi - lo))
     out["bracket"] = [float(lo), float(hi)]
     jump = float(lf[i] - lf[i - 1])
     out["jump_decades"] = jump
-    out["rise_decades"] = float(lf.max() - lf.min())
     out["kind"] = "sudden" if jump >= 1.0 else "continuous"
-    for t in thresholds[1:]:
+    for t in thresholds:
         j = np.flatnonzero(f >= t)
         if j.size and j[0] > 0:
             a, b = int(j[0]) - 1, int(j[0])

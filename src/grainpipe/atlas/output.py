@@ -376,14 +376,18 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
         L += ["## The transition at mu = nu", "",
               "Order parameter: the Fano factor F of grain counts in windows of 200 grains "
               "tiling the pipe (1 for independent uniform grains; no wave detector). nu_c: "
-              "where F crosses 1 (interpolated in log F between the bracketing points, "
-              "error half the bracket); sudden: log10 F rises by at least one decade "
-              "across the final bracket.", "",
-              "| mu | N | nu_c | kind | jump (decades) | nu_c for F = 2, 10 | steady points |",
-              "| --- | --- | --- | --- | --- | --- | --- |"]
+              "where log F crosses half-way between its lowest and highest value on the cut "
+              "(the level F in the table; interpolated between the bracketing points, "
+              "error half the bracket), so no fixed level of F is assumed; sudden: log10 F "
+              "rises by at least one decade across the final bracket. The crossings of "
+              "F = 1, 2, 10 show how far a fixed threshold would move it.", "",
+              "| mu | N | nu_c | kind | jump (decades) | level F | nu_c for F = 1, 2, 10 | "
+              "steady points |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
         for t in data["transition"]:
             L.append(f"| {t['mu']} | {t['N']} | {_f(t.get('nu_c'), t.get('nu_c_err'), 4)} | "
                      f"{t['kind']} | {_f(t.get('jump_decades'))} | "
+                     f"{_f(t.get('level_F'))} | {_f(t.get('nu_c_F1'), None, 4)}, "
                      f"{_f(t.get('nu_c_F2'), None, 4)}, {_f(t.get('nu_c_F10'), None, 4)} | "
                      f"{t['steady_fraction']:.0%} |")
         L.append("")

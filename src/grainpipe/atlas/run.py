@@ -313,9 +313,9 @@ def compute_plane(mode: AtlasMode, store: Path, **run) -> dict:
 
 # ---------------------------------------------------------------------------- transition
 def compute_transition(mode: AtlasMode, store: Path, **run) -> dict:
-    """Fano factor along cuts across the diagonal, refined around the crossing of F = 1
-    by bisection, at every N of the mode; the decision of
-    :func:`grainpipe.atlas.analysis.transition` per cut and N."""
+    """Fano factor along cuts across the diagonal, refined by bisection of the bracket
+    where log F crosses half-way between its extremes on the cut, at every N of the mode;
+    the decision of :func:`grainpipe.atlas.analysis.transition` per cut and N."""
     store = make_dir(store, "the atlas point store")
     data: dict[tuple[float, int], dict[float, dict]] = {}
     common = {"t_run": mode.transition_t_run, "t_therm_max": mode.transition_t_therm_max}
@@ -481,35 +481,53 @@ def compute_warm_check(mode: AtlasMode, store: Path, cuts_store: Path, **run) ->
 
 
 # ---------------------------------------------------------------------------- cost
-def estimate_cost(mode: AtlasMode, workers: int) -> str:
-    """One line with a rough estimate of the wall time, printed before the atlas starts.
+def estimate_cost(mode: AtlasMode, workers: int,
+                  parts: tuple[str, ...] = ("cuts", "transition", "regularisation", "warm",
+                                            "plane")) -> str:
+    """One line with a rough estimate of the wall time of ``parts``, printed before the
+    atlas starts.
 
     The model: a measurement window with waves and the density field costs about
     2e-6 s per grain per time unit, windows drift and are redone about twice on
     average near the slow corner and the diagonal, and a thermalization costs about 2e-8
     s per grain per time unit of its budget where it is spent (calibrated on this
-    project's 2-core machine: the quick atlas, estimated 9-10 minutes, took 9.7).
+    project's 2-core machine: the quick atlas, estimated 9-10 minutes, took 9.7). The
+    asymptotic plane (full mode) is not modelled: the line says so when it is asked for.
     """
     per = 2e-6
     sites = _sites(mode)
     levels = int(math.log2(mode.N_max / mode.N0)) + 1
-    cuts = sum(mode.N0 * 2 ** k * mode.t_run * 2 * per for k in range(levels)) * len(sites)
     n_trans = len(mode.transition_mus) * (2 * mode.transition_half / mode.transition_step
                                           + 1 + mode.transition_refine)
-    trans = sum(N * mode.transition_t_run * per for N in mode.transition_N) * n_trans
-    reg = (len(mode.regularisation_points) * (len(mode.regularisation_t_c) + 1)
-           * mode.regularisation_N + len(mode.map_grid) ** 2 * len(mode.map_t_c)
-           * mode.map_N) * mode.regularisation_t_run * per
-    therm = 2e-8 * (mode.t_therm_max * len(sites) * mode.N_max / 4
-                    + mode.transition_t_therm_max * n_trans * max(mode.transition_N) / 2)
-    low = (cuts + trans + reg) / workers
-    high = (cuts + trans + reg + therm) / workers
+    low = high = 0.0
+    if "cuts" in parts or "warm" in parts:
+        cuts = sum(mode.N0 * 2 ** k * mode.t_run * 2 * per for k in range(levels)) * len(sites)
+        low += cuts
+        high += cuts + 2e-8 * mode.t_therm_max * len(sites) * mode.N_max / 4
+    if "transition" in parts:
+        trans = sum(N * mode.transition_t_run * per for N in mode.transition_N) * n_trans
+        low += trans
+        high += trans + 2e-8 * mode.transition_t_therm_max * n_trans * max(
+            mode.transition_N) / 2
+    if "regularisation" in parts:
+        reg = (len(mode.regularisation_points) * (len(mode.regularisation_t_c) + 1)
+               * mode.regularisation_N + len(mode.map_grid) ** 2 * len(mode.map_t_c)
+               * mode.map_N) * mode.regularisation_t_run * per
+        low += reg
+        high += reg
+    low, high = low / workers, high / workers
 
     def fmt(s):
         return f"{s / 60:.0f} minutes" if s < 3600 else f"{s / 3600:.1f} hours"
-    return (f"grainpipe: {mode.name} atlas: expected {fmt(low)} to {fmt(high)} on {workers} "
-            "worker(s) (a rough estimate; slow points may need their whole thermalization "
-            "budget). Interrupt at any time: rerunning the same command resumes.")
+    plane = (" plus the asymptotic plane (not in this estimate: many hours)"
+             if "plane" in parts and mode.plane_grid else "")
+    which = "" if set(parts) >= {"cuts", "transition", "regularisation", "warm", "plane"} \
+        else f" ({', '.join(parts)})"
+    span = f"about {fmt(high)}" if fmt(low) == fmt(high) else f"{fmt(low)} to {fmt(high)}"
+    return (f"grainpipe: {mode.name} atlas{which}: expected {span}{plane} "
+            f"on {workers} worker(s) (a rough estimate; slow points may need their whole "
+            "thermalization budget). Interrupt at any time: rerunning the same command "
+            "resumes.")
 
 
 def timed(fn, *args, **kw):
