@@ -104,6 +104,9 @@ def test_a_sudden_transition_and_a_continuous_one():
     assert flat["kind"] == "undecided" and math.isnan(flat["nu_c"])
     noisy = A.transition(nu, 0.3 + 0.2 * (np.arange(nu.size) % 2))  # a gas's scatter
     assert noisy["kind"] == "undecided"
+    gap = A.transition(nu[[0, -1]], step[[0, -1]], step=0.025)  # the scan's middle missing
+    assert gap["kind"] == "undecided" and "wider than the scan's step" in gap["reason"]
+    assert A.transition(nu, step, step=0.025)["kind"] == "sudden"
     assert A.refine_between(nu, step) == pytest.approx(0.5125)
 
 
@@ -222,6 +225,37 @@ def test_atlas_resumes_without_recomputing(atlas, monkeypatch):
     monkeypatch.setattr(R, "atlas_point", fail)
     run_atlas(out, TINY, workers=1, log=lambda m: None)
     assert sum(calls) > 0
+
+
+def test_a_partial_report_computes_nothing_and_says_what_is_missing(atlas, tmp_path,
+                                                                     monkeypatch):
+    import grainpipe.atlas.run as R
+
+    def fail(**kw):
+        raise AssertionError("--stored-only computed a point")
+
+    monkeypatch.setattr(R, "atlas_point", fail)
+    empty = tmp_path / "empty"
+    run_atlas(empty, TINY, workers=1, log=lambda m: None, compute=False)
+    data = json.loads((empty / "atlas.json").read_text())
+    assert data["partial"]["stored"] == 0 and data["partial"]["missing"] > 0
+    assert "**Partial report**: written from the 0 points" in (empty / "ATLAS.md").read_text()
+    assert not list((empty / "points").rglob("*.json"))  # nothing computed, nothing stored
+    assert not (empty / "atlas_parts.json").exists()
+    assert {p["converged"] for c in data["cuts"] for p in c["points"]} == {False}
+    assert {t["kind"] for t in data["transition"]} <= {"undecided"}
+    out, _ = atlas  # a finished run: the same report, nothing missing
+    done = json.loads((out / "atlas.json").read_text())
+    run_atlas(tmp_path / "again", TINY, workers=1, log=lambda m: None, compute=False)
+    import shutil
+
+    shutil.copytree(out / "points", tmp_path / "copy" / "points")
+    run_atlas(tmp_path / "copy", TINY, workers=1, log=lambda m: None, compute=False)
+    again = json.loads((tmp_path / "copy" / "atlas.json").read_text())
+    assert again["partial"] == {"stored": again["partial"]["stored"], "missing": 0}
+    assert again["transition"] == done["transition"]
+    assert [c["points"] for c in again["cuts"]] == [c["points"] for c in done["cuts"]]
+    assert "Partial report" not in (tmp_path / "copy" / "ATLAS.md").read_text()
 
 
 def test_atlas_physics_reaches_every_point_under_its_own_key(tmp_path, monkeypatch):

@@ -217,6 +217,10 @@ def _add_atlas(sub) -> None:
     ex.add_argument("--scheduler", default=None, metavar="ADDR",
                     help="address of a running Dask scheduler, e.g. tcp://host:8786")
     p.add_argument("--accept-old-points", action="store_true", help=_OLD_POINTS)
+    p.add_argument("--stored-only", action="store_true",
+                   help="compute nothing: write the figures, atlas.json and ATLAS.md from "
+                        "the points stored so far (a partial report of a long run, safe "
+                        "beside it; ATLAS.md says how many points are missing)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     phys = p.add_argument_group("physics beyond the paper's model, at every point "
                                 "(docs/physics.md; default: the paper's)")
@@ -382,8 +386,12 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
     workers = args.workers or args.dask_local or os.cpu_count() or 1
     physics = {k: getattr(args, k) for k in ("mu_law", "nu_law", "drag", "masses")}
     check_physics(physics)  # (bad input before the estimate)
-    sys.stderr.write(estimate_cost(MODES[args.mode], workers, tuple(args.parts or PARTS))
-                     + "\n")
+    if args.stored_only:
+        sys.stderr.write("grainpipe: atlas: the report from the points stored so far "
+                         "(computing nothing)\n")
+    else:
+        sys.stderr.write(estimate_cost(MODES[args.mode], workers,
+                                       tuple(args.parts or PARTS)) + "\n")
     try:
         with dask_client(args.scheduler, args.dask_local) as client:
             written = run_atlas(args.out, args.mode, parts=tuple(args.parts or PARTS),
@@ -391,7 +399,7 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
                                 progress=not args.quiet,
                                 log=lambda m: sys.stderr.write(f"grainpipe: {m}\n"),
                                 accept_old=args.accept_old_points,
-                                physics=physics)
+                                physics=physics, compute=not args.stored_only)
     except KeyboardInterrupt:
         sys.stderr.write(f"grainpipe: interrupted; finished points are kept in "
                          f"{args.out}/points/, rerun the same command to resume\n")

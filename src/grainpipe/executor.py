@@ -103,7 +103,8 @@ def _batches(todo: list[int], points: list[dict]) -> list[list[int]]:
 def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | os.PathLike,
                *, workers: int | None = None, cost: Callable[[dict], float] | None = None,
                progress: bool = True, desc: str = "points", client=None,
-               accept_old: bool = False) -> list[dict]:
+               accept_old: bool = False, compute: bool = True,
+               tally: dict | None = None) -> list[dict]:
     """Evaluate ``func(**point)`` for every point, in parallel, persisting each result.
 
     Parameters
@@ -126,6 +127,13 @@ def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | o
     accept_old : bool
         Use stored points of other grainpipe versions as they are (default: recompute
         them, with a warning; never a silent mix of versions).
+    compute : bool
+        False: compute nothing, only read the store; a point not stored yet gets the
+        entry ``{"point", "ok": False, "missing": True, "error": "not computed yet"}``
+        (not saved). Safe beside another process working on the same store.
+    tally : dict, optional
+        Incremented in place: ``"stored"`` (points read from the store), ``"computed"``
+        and ``"missing"`` (points left uncomputed because ``compute`` is False).
 
     Notes
     -----
@@ -168,6 +176,15 @@ def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | o
             + ("used as they are (--accept-old-points)" if accept_old else
                "recomputing them (--accept-old-points would use them as they are)"),
             GrainpipeWarning, stacklevel=2)
+    if tally is not None:
+        tally["stored"] = tally.get("stored", 0) + len(entries)
+        key = "computed" if compute else "missing"
+        tally[key] = tally.get(key, 0) + len(todo)
+    if not compute:
+        for i in todo:
+            entries[i] = {"point": points[i], "ok": False, "missing": True,
+                          "error": "not computed yet"}
+        return [entries[i] for i in range(len(points))]
     if cost is not None:
         todo.sort(key=lambda i: -cost(points[i]))
     failed = sum(1 for e in entries.values() if not e.get("ok"))

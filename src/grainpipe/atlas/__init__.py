@@ -74,8 +74,12 @@ def check_physics(physics: dict | None) -> tuple[tuple[str, str], ...]:
 def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
               parts: tuple[str, ...] = PARTS, workers: int | None = None, client=None,
               progress: bool = False, log=print, accept_old: bool = False,
-              physics: dict | None = None) -> dict:
+              physics: dict | None = None, compute: bool = True) -> dict:
     """Compute (or resume) the atlas into ``out``; returns the paths written by part.
+
+    ``compute=False`` computes nothing: the figures, data, ``atlas.json`` and
+    ``ATLAS.md`` are written from the points stored so far (a partial report of a long
+    run, safe beside the run itself), and say how many points are still missing.
 
     ``physics`` runs every point with physics beyond the paper's model: ``mu_law`` /
     ``nu_law`` as sweep templates (``"mcnamara:mu,V0"``: the law's ``E`` is each point's
@@ -98,8 +102,9 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
     out = make_dir(out, "the output directory")
     check_writable(out, "the atlas")  # before anything is computed
     store = out / "points" / m.name
-    run = {"workers": workers, "client": client, "progress": progress,
-           "accept_old": accept_old}
+    tally: dict[str, int] = {}
+    run = {"workers": workers, "client": client, "progress": progress and compute,
+           "accept_old": accept_old, "compute": compute, "tally": tally}
     builders = {
         "cuts": lambda: compute_cuts(m, store / "cuts", **run),
         "transition": lambda: compute_transition(m, store / "transition", **run),
@@ -115,6 +120,9 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
         log(f"atlas: {part} ({m.name})")
         data |= builders[part]()
         timings[part] = time.perf_counter() - t0
+    if not compute:
+        data["partial"] = {"stored": tally.get("stored", 0),
+                           "missing": tally.get("missing", 0)}
     written = {"figures": output.figures(data, out)}
     import xarray as xr  # noqa: F401  (datasets below)
 
@@ -145,5 +153,6 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
                                      out / "atlas_regularisation.png",
                                  "The asymptotic plane": out / "atlas_plane.png"})
     written["report"] = [str(md), str(html)]
-    write_text_atomic(out / "atlas_parts.json", json.dumps(sorted(parts)))
+    if compute:
+        write_text_atomic(out / "atlas_parts.json", json.dumps(sorted(parts)))
     return written

@@ -135,7 +135,8 @@ def fit_power_law(x: Sequence[float], y: Sequence[float], yerr: Sequence[float] 
 
 
 def transition(nu: Sequence[float], fano: Sequence[float],
-               thresholds: Sequence[float] = (1.0, 2.0, 10.0)) -> dict:
+               thresholds: Sequence[float] = (1.0, 2.0, 10.0),
+               step: float | None = None) -> dict:
     """Where the flocculent regime begins on a cut of fixed ``mu``, from the Fano factor,
     with no threshold on it.
 
@@ -152,7 +153,8 @@ def transition(nu: Sequence[float], fano: Sequence[float],
     across the bracket, the finest step of the scan, else ``"continuous"``;
     ``jump_decades`` is that rise and ``rise_decades`` the whole rise along the cut. A cut
     along which ``F`` varies by less than a decade is ``"undecided"`` (no flocculent
-    regime on it, or not resolved).
+    regime on it, or not resolved), and so is one whose bracket is wider than the scan's
+    ``step`` (if given: points of the scan are missing, so the rise may be spread).
     """
     order = np.argsort(nu)
     x = np.asarray(nu, float)[order]
@@ -179,6 +181,9 @@ def transition(nu: Sequence[float], fano: Sequence[float],
     jump = float(lf[i] - lf[i - 1])
     out["jump_decades"] = jump
     out["kind"] = "sudden" if jump >= 1.0 else "continuous"
+    if step is not None and hi - lo > step * (1 + 1e-9):
+        out["kind"] = "undecided"
+        out["reason"] = f"the bracket {hi - lo:.4g} is wider than the scan's step {step:g}"
     for t in thresholds:
         j = np.flatnonzero(f >= t)
         if j.size and j[0] > 0:

@@ -91,10 +91,10 @@ def figures(data: dict, out: Path) -> list[str]:
         if "cuts" in data:
             fig = _figure_cuts(data["cuts"], plt)
             written += save(fig, out / "atlas_cuts")
-        if "transition_curves" in data:
+        if data.get("transition_curves"):
             fig = _figure_transition(data, plt)
             written += save(fig, out / "atlas_transition")
-        if "regularisation" in data:
+        if data.get("regularisation"):
             fig = _figure_regularisation(data, plt)
             written += save(fig, out / "atlas_regularisation")
         if data.get("plane"):
@@ -130,9 +130,10 @@ def _figure_cuts(cuts, plt):
             xs = np.geomspace(*f["range"], 20)
             ax.plot(xs, f["prefactor"] * xs ** (-f["exponent"]), "k--", lw=0.8,
                     label=f"$a = {f['exponent']:.2f} \\pm {f['exponent_err']:.2f}$")
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        _plain_log_ticks(ax)
+        if _loggable(ax, x, nw):
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            _plain_log_ticks(ax)
         var = "1 - \\nu" if c["name"] == "nu_to_1" else "\\mu"
         fixed = f"$\\mu = {c['mu']}$" if "mu" in c else f"$\\nu = {c['nu']}$"
         ax.set_title(f"{c['name']}: {fixed}")
@@ -140,12 +141,27 @@ def _figure_cuts(cuts, plt):
         ax.legend(fontsize=6)
         ax = axes[1, j]
         ax.errorbar(x, q, yerr=np.where(np.isfinite(eq), eq, 0), fmt="o", ms=4, color="C1")
-        ax.set_xscale("log")
-        _plain_log_ticks(ax, y=False)
+        if _loggable(ax, x, q, log_values=False):
+            ax.set_xscale("log")
+            _plain_log_ticks(ax, y=False)
         ax.set_xlabel(f"${var}$")
         ax.set_ylabel("flow rate")
     fig.tight_layout()
     return fig
+
+
+def _loggable(ax, x, values, *, log_values: bool = True) -> bool:
+    """Whether the points (x, values) can go on log axes (``values`` on a linear one if
+    not ``log_values``); if none can (a partial report before any point is computed), the
+    panel says so instead."""
+    x, v = np.asarray(x, float), np.asarray(values, float)
+    ok = np.isfinite(x) & np.isfinite(v) & (x > 0)
+    if log_values:
+        ok &= v > 0
+    if not ok.any():
+        ax.text(0.5, 0.5, "not computed yet", transform=ax.transAxes, ha="center",
+                va="center", color="0.4")
+    return bool(ok.any())
 
 
 def _plain_log_ticks(ax, y: bool = True) -> None:
@@ -309,6 +325,13 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
          "[0, 1] start (or a warm start from it), TC model t_c = 1e-9 natural time units "
          "unless stated, thermalization detected and every window tested for drift "
          "(docs/measurement.md). Definitions and the convergence rule: docs/atlas.md.", ""]
+    partial = data.get("partial")
+    if partial and partial.get("missing"):
+        L += [f"**Partial report**: written from the {partial['stored']} points stored so "
+              f"far, computing nothing (`--stored-only`); {partial['missing']} points the "
+              "run needs next are not computed yet (a refinement or a larger N may ask "
+              "for more once they are). Where a point is missing the tables say "
+              "\"not computed yet\" or leave it out; nothing below is final.", ""]
     if data.get("physics"):
         L += ["**Physics beyond the paper's model at every point**: "
               + "; ".join(f"{k} {v}" for k, v in sorted(data["physics"].items()))

@@ -132,7 +132,8 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                    t_run: float, t_therm_max: float | None, target_rel_err: float | None,
                    seed: int = 1, workers=None, client=None, progress=False, desc="levels",
                    accept_old=False, extra: dict | None = None,
-                   warm: bool | set = True, physics=None) -> dict:
+                   warm: bool | set = True, physics=None, compute: bool = True,
+                   tally: dict | None = None) -> dict:
     """The asymptotic limit at each ``(mu, nu)`` site: N doubles from ``N0`` at fixed
     density, each doubling warm-started from two copies of the previous steady state
     (sites in ``warm``, or all if it is True; the others start from the paper's start),
@@ -171,9 +172,13 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
             points.append(pt)
         entries = run_points(atlas_point, points, store, workers=workers, client=client,
                              progress=progress, desc=f"{desc} N={N}", accept_old=accept_old,
-                             cost=lambda p: p["nu"] / max(p["mu"], 0.05))
+                             cost=lambda p: p["nu"] / max(p["mu"], 0.05), compute=compute,
+                             tally=tally)
         still = []
         for (mu, nu), e in zip(active, entries, strict=True):
+            if e.get("missing"):
+                verdict[(mu, nu)] = (False, f"not computed yet at N = {N}")
+                continue
             if not e.get("ok"):
                 verdict[(mu, nu)] = (False, f"failed at N = {N}: {e.get('error')}")
                 continue
@@ -350,7 +355,7 @@ def compute_transition(mode: AtlasMode, store: Path, **run) -> dict:
     entries, curves = [], []
     for (mu, N), pts in sorted(data.items()):
         nus = sorted(pts)
-        t = A.transition(nus, [pts[v]["fano"] for v in nus])
+        t = A.transition(nus, [pts[v]["fano"] for v in nus], step=mode.transition_step)
         entries.append({"mu": mu, "N": N, **t,
                         "steady_fraction": float(np.mean([bool(pts[v].get("steady"))
                                                           for v in nus]))})
