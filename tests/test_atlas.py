@@ -3,6 +3,7 @@ not the pixels)."""
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -135,10 +136,28 @@ def test_dependence_on_the_regularisation():
 
 # ---------------------------------------------------------------------------- the parts
 @pytest.fixture(scope="module")
-def atlas(tmp_path_factory):
+def atlas(tmp_path_factory, worker_id):
+    """The tiny atlas, computed once per test session (the xdist workers share it under a
+    lock) and copied for each module that uses it, since tests rewrite its outputs."""
+    import fcntl
+    import shutil
+
+    base = tmp_path_factory.getbasetemp()
+    shared = (base.parent if worker_id != "master" else base) / "atlas_tiny"
+    with open(shared.with_name("atlas_tiny.lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (shared / "written.json").exists():
+            work = shared.with_name("atlas_tiny.work")
+            shutil.rmtree(work, ignore_errors=True)
+            written = run_atlas(work, TINY, workers=1, log=lambda m: None)
+            rel = {k: [str(Path(p).relative_to(work)) for p in v] for k, v in written.items()}
+            (work / "written.json").write_text(json.dumps(rel))
+            work.rename(shared)
     out = tmp_path_factory.mktemp("atlas")
-    written = run_atlas(out, TINY, workers=1, log=lambda m: None)
-    return out, written
+    shutil.copytree(shared, out, dirs_exist_ok=True)
+    rel = json.loads((out / "written.json").read_text())
+    (out / "written.json").unlink()
+    return out, {k: [str(out / p) for p in v] for k, v in rel.items()}
 
 
 def test_atlas_json_has_the_fixed_schema(atlas):
@@ -246,11 +265,11 @@ def test_a_partial_report_computes_nothing_and_says_what_is_missing(atlas, tmp_p
     assert {t["kind"] for t in data["transition"]} <= {"undecided"}
     out, _ = atlas  # a finished run: the same report, nothing missing
     done = json.loads((out / "atlas.json").read_text())
-    run_atlas(tmp_path / "again", TINY, workers=1, log=lambda m: None, compute=False)
     import shutil
 
     shutil.copytree(out / "points", tmp_path / "copy" / "points")
-    run_atlas(tmp_path / "copy", TINY, workers=1, log=lambda m: None, compute=False)
+    run_atlas(tmp_path / "copy", TINY, parts=("cuts", "transition"), workers=1,
+              log=lambda m: None, compute=False)
     again = json.loads((tmp_path / "copy" / "atlas.json").read_text())
     assert again["partial"] == {"stored": again["partial"]["stored"], "missing": 0}
     assert again["transition"] == done["transition"]
