@@ -128,6 +128,26 @@ def test_the_transition_needs_no_fixed_level_of_f():
     assert 0.3 < t["nu_c_F10"] < 0.325
 
 
+def test_where_the_flow_turns_cold():
+    from grainpipe.density import COLD_FLOCCULENT, cold_regime
+
+    nu = np.round(np.arange(0.35, 0.651, 0.025), 3)
+    cold = np.where(nu > 0.5, 0.001, 0.6)  # hot gas below, a cold flow above
+    c = A.cold_crossing(nu, cold)
+    assert 0.5 < c["nu_c_cold"] < 0.525 and c["nu_c_cold_err"] == pytest.approx(0.0125)
+    assert c["level_cold"] == pytest.approx((0.6 * 0.001) ** 0.5)
+    assert c["cold_jump_decades"] == pytest.approx(np.log10(600))
+    geo = A.cold_crossing([0.0, 1.0], [COLD_FLOCCULENT * 4, COLD_FLOCCULENT / 4],
+                          level=COLD_FLOCCULENT)
+    assert geo["nu_c_cold"] == pytest.approx(0.5)  # a fixed level, interpolated in log
+    assert math.isnan(A.cold_crossing(nu, np.full(nu.size, 0.6))["nu_c_cold"])  # never
+    assert math.isnan(A.cold_crossing(nu, 0.6 - 0.3 * (nu > 0.5))["nu_c_cold"])  # < decade
+    starts_cold = A.cold_crossing(nu, np.where(nu > 0.5, 0.6, 0.001))
+    assert math.isnan(starts_cold["nu_c_cold"])
+    assert cold_regime(0.151) == "flocculent" and cold_regime(0.241) == "gaseous"
+    assert cold_regime(math.nan) == "unknown"
+
+
 def test_dependence_on_the_regularisation():
     assert A.depends_on_regularisation([(50.0, 0.5), (40.0, 0.5)])
     assert not A.depends_on_regularisation([(50.0, 0.5), (50.5, 0.5)])

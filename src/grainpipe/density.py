@@ -22,7 +22,8 @@ from .errors import ParameterError
 from .simulation import Simulation
 from .stats import mean_with_error
 
-__all__ = ["ColdFlow", "DensityField", "fano_factor", "structure_factor"]
+__all__ = ["COLD_FLOCCULENT", "ColdFlow", "DensityField", "cold_regime", "fano_factor",
+           "structure_factor"]
 
 
 def fano_factor(positions: np.ndarray, L: float, windows: int) -> np.ndarray:
@@ -205,6 +206,23 @@ class DensityField:
                 "structure_low_k": self.structure_low_k, "windows_fano": self.windows}
 
 
+#: ``cold_ratio`` below which a steady state is flocculent. Over the 9 x 9 plane mu, nu =
+#: 0.1 ... 0.9 at N = 1000 (validation/cold_regime.py) every point with nu > mu has a
+#: ratio of at most 0.151 and every point with nu <= mu at least 0.241; on the atlas's
+#: transition cuts (mu = 0.15 ... 0.7, N = 1e3 ... 1e5) the gas has 0.207-0.81 and the
+#: flocculent side 1e-4-0.11. The gas's ratio falls slowly as mu -> 0 (0.21-0.26 at
+#: mu = 0.15), so below mu ~ 0.1 this fixed level is untested.
+COLD_FLOCCULENT = 0.19
+
+
+def cold_regime(cold_ratio: float, level: float = COLD_FLOCCULENT) -> str:
+    """``"flocculent"`` where the flow is cold (``cold_ratio < level``), ``"gaseous"``
+    where it is not, ``"unknown"`` for a ratio that is not a number."""
+    if not (isinstance(cold_ratio, int | float) and math.isfinite(cold_ratio)):
+        return "unknown"
+    return "flocculent" if cold_ratio < level else "gaseous"
+
+
 class ColdFlow:
     """How cold the flow is locally: the speed of neighbours relative to each other
     against the spread of all velocities.
@@ -279,6 +297,12 @@ class ColdFlow:
         """``neighbour_speed / velocity_spread``."""
         spread = self.velocity_spread
         return self.neighbour_speed / spread if spread > 0 else math.nan
+
+    @property
+    def regime(self) -> str:
+        """:func:`cold_regime` of :attr:`cold_ratio`: a classification of the state by
+        its velocities, independent of the wave detector."""
+        return cold_regime(self.cold_ratio)
 
     def results(self) -> dict[str, float]:
         return {"neighbour_speed": self.neighbour_speed,

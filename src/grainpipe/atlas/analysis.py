@@ -195,6 +195,40 @@ def transition(nu: Sequence[float], fano: Sequence[float],
     return out
 
 
+def cold_crossing(nu: Sequence[float], cold: Sequence[float],
+                  level: float | None = None) -> dict:
+    """Where the flow turns cold on a cut: a second order parameter beside the Fano
+    factor, from the velocities instead of the positions.
+
+    The first ``nu`` (scanning upwards) whose ``cold_ratio`` is at or below ``level``,
+    ``log cold_ratio`` interpolated across the bracketing pair (``nu_c_cold``;
+    ``nu_c_cold_err`` half that bracket). By default the level is set by the cut itself,
+    as for :func:`transition`: half-way in ``log cold_ratio`` between its highest and
+    lowest value on the cut (``level_cold``); ``cold_jump_decades`` is the fall across
+    the bracket. NaN where the ratio varies by less than a decade along the cut, or the
+    cut starts cold.
+    """
+    order = np.argsort(nu)
+    x = np.asarray(nu, float)[order]
+    c = np.asarray(cold, float)[order]
+    ok = np.isfinite(c) & (c > 0)
+    x, lc = x[ok], np.log10(c[ok]) if ok.any() else np.zeros(0)
+    out = {"nu_c_cold": math.nan, "nu_c_cold_err": math.nan, "cold_jump_decades": math.nan}
+    if x.size < 2 or (level is None and lc.max() - lc.min() < 1.0):
+        return out
+    ll = 0.5 * (lc.max() + lc.min()) if level is None else math.log10(level)
+    out["level_cold"] = float(10 ** ll)
+    below = np.flatnonzero(lc <= ll)
+    if below.size == 0 or below[0] == 0:
+        return out
+    i = int(below[0])
+    out["nu_c_cold"] = float(x[i - 1] + (x[i] - x[i - 1]) * (lc[i - 1] - ll)
+                             / (lc[i - 1] - lc[i]))
+    out["nu_c_cold_err"] = float(0.5 * (x[i] - x[i - 1]))
+    out["cold_jump_decades"] = float(lc[i - 1] - lc[i])
+    return out
+
+
 def refine_between(nu: Sequence[float], fano: Sequence[float]) -> float | None:
     """The next ``nu`` to measure to narrow the bracket of :func:`transition`: the
     midpoint of the bracketing pair (None if there is none)."""

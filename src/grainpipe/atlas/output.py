@@ -403,16 +403,20 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
               "(the level F in the table; interpolated between the bracketing points, "
               "error half the bracket), so no fixed level of F is assumed; sudden: log10 F "
               "rises by at least one decade across the final bracket. The crossings of "
-              "F = 1, 2, 10 show how far a fixed threshold would move it.", "",
+              "F = 1, 2, 10 show how far a fixed threshold would move it. The last column "
+              "is a second order parameter, from the velocities: where the cold ratio "
+              "(neighbours' relative speed over the spread of all velocities) falls "
+              "half-way, in log, between its extremes on the cut (docs/atlas.md).", "",
               "| mu | N | nu_c | kind | jump (decades) | level F | nu_c for F = 1, 2, 10 | "
-              "steady points |",
-              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+              "steady points | nu where the flow turns cold |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
         for t in data["transition"]:
             L.append(f"| {t['mu']} | {t['N']} | {_f(t.get('nu_c'), t.get('nu_c_err'), 4)} | "
                      f"{t['kind']} | {_f(t.get('jump_decades'))} | "
                      f"{_f(t.get('level_F'))} | {_f(t.get('nu_c_F1'), None, 4)}, "
                      f"{_f(t.get('nu_c_F2'), None, 4)}, {_f(t.get('nu_c_F10'), None, 4)} | "
-                     f"{t['steady_fraction']:.0%} |")
+                     f"{t['steady_fraction']:.0%} | "
+                     f"{_f(t.get('nu_c_cold'), t.get('nu_c_cold_err'), 4)} |")
         L.append("")
     if "regularisation" in data:
         L += ["## Dependence on the regularisation of collapse", "",

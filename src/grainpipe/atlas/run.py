@@ -356,6 +356,7 @@ def compute_transition(mode: AtlasMode, store: Path, **run) -> dict:
     for (mu, N), pts in sorted(data.items()):
         nus = sorted(pts)
         t = A.transition(nus, [pts[v]["fano"] for v in nus], step=mode.transition_step)
+        t |= A.cold_crossing(nus, [pts[v].get("cold_ratio", math.nan) for v in nus])
         entries.append({"mu": mu, "N": N, **t,
                         "steady_fraction": float(np.mean([bool(pts[v].get("steady"))
                                                           for v in nus]))})

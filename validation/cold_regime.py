@@ -1,0 +1,54 @@
+"""Which order parameter separates the flocculent regime from the gas at every point of
+the plane? (docs/atlas.md, "A second order parameter")
+
+Measures, over the 9 x 9 plane mu, nu = 0.1 ... 0.9 at N = 1000 (rho = 100, the paper's
+start, detected thermalization, a 500-unit window, the atlas's point function), the cold
+ratio of the flow (median neighbour relative speed over the spread of all velocities,
+:class:`grainpipe.density.ColdFlow`), the Fano factor of 200-grain windows and the wave
+detector's number of waves, and prints each as a table (rows nu, columns mu) with the
+largest value above the diagonal and the smallest on or below it. The points are kept in
+``--store`` (resumable).
+
+Usage::
+
+    python validation/cold_regime.py [--grains 1000] [--t-run 500] [--workers 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from grainpipe.atlas.points import atlas_point
+from grainpipe.executor import run_points
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--grains", type=int, default=1000)
+    ap.add_argument("--t-run", type=float, default=500.0)
+    ap.add_argument("--seed", type=int, default=11)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--store", default="cold_regime_points")
+    a = ap.parse_args()
+    grid = [round(0.1 * i, 6) for i in range(1, 10)]
+    pts = [{"mu": mu, "nu": nu, "N": a.grains, "seed": a.seed, "t_run": a.t_run,
+            "t_therm_max": 2e4, "waves": True} for mu in grid for nu in grid]
+    out = run_points(atlas_point, pts, Path(a.store), workers=a.workers,
+                     cost=lambda p: p["nu"] / p["mu"])
+    res = {(p["mu"], p["nu"]): e.get("result") or {} for p, e in zip(pts, out, strict=True)}
+    for key, fmt in (("cold_ratio", "{:6.3f}"), ("fano", "{:6.2f}"), ("n_waves", "{:6.1f}")):
+        print(f"\n{key} at N = {a.grains} (rows nu, columns mu = {grid[0]} ... {grid[-1]})")
+        for nu in reversed(grid):
+            print(f"{nu:.1f} " + " ".join(fmt.format(res[(mu, nu)].get(key, float("nan")))
+                                          for mu in grid))
+        above = [res[(mu, nu)].get(key, float("nan")) for mu in grid for nu in grid
+                 if nu > mu]
+        below = [res[(mu, nu)].get(key, float("nan")) for mu in grid for nu in grid
+                 if nu <= mu]
+        print(f"nu > mu: {min(above):.3g} ... {max(above):.3g};   "
+              f"nu <= mu: {min(below):.3g} ... {max(below):.3g}")
+
+
+if __name__ == "__main__":
+    main()
