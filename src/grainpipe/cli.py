@@ -405,7 +405,7 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
                          f"{args.out}/points/, rerun the same command to resume\n")
         raise
     for name, paths in written.items():
-        print(f"{name}: {', '.join(paths)}")
+        print(f"{name}: {', '.join(paths) or '(none: no point to show yet)'}")
     return 0
 
 

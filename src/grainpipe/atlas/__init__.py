@@ -123,6 +123,9 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
     if not compute:
         data["partial"] = {"stored": tally.get("stored", 0),
                            "missing": tally.get("missing", 0)}
+        if not tally.get("stored"):
+            log(f"warning: no point of the {m.name} mode is stored under {store}/ (is this "
+                "the run's --out, and its mode --quick or --full?)")
     written = {"figures": output.figures(data, out)}
     import xarray as xr  # noqa: F401  (datasets below)
 
