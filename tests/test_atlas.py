@@ -275,7 +275,9 @@ def test_a_partial_report_computes_nothing_and_says_what_is_missing(atlas, tmp_p
 
     monkeypatch.setattr(R, "atlas_point", fail)
     empty = tmp_path / "empty"
-    run_atlas(empty, TINY, workers=1, log=lambda m: None, compute=False)
+    said = []
+    run_atlas(empty, TINY, workers=1, log=said.append, compute=False)
+    assert any("no point of the tiny mode is stored" in m for m in said)
     data = json.loads((empty / "atlas.json").read_text())
     assert data["partial"]["stored"] == 0 and data["partial"]["missing"] > 0
     assert "**Partial report**: written from the 0 points" in (empty / "ATLAS.md").read_text()
