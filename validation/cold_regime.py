@@ -11,7 +11,7 @@ largest value above the diagonal and the smallest on or below it. The points are
 
 Usage::
 
-    python validation/cold_regime.py [--grains 1000] [--t-run 500] [--workers 2]
+    python validation/cold_regime.py [--grains 1000] [--step 0.1] [--t-run 500] [--workers 2]
 """
 
 from __future__ import annotations
@@ -26,12 +26,14 @@ from grainpipe.executor import run_points
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--grains", type=int, default=1000)
+    ap.add_argument("--step", type=float, default=0.1, help="grid step in mu and nu")
     ap.add_argument("--t-run", type=float, default=500.0)
     ap.add_argument("--seed", type=int, default=11)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--store", default="cold_regime_points")
     a = ap.parse_args()
-    grid = [round(0.1 * i, 6) for i in range(1, 10)]
+    n = round(1.0 / a.step)
+    grid = [round(a.step * i, 6) for i in range(1, n)]
     pts = [{"mu": mu, "nu": nu, "N": a.grains, "seed": a.seed, "t_run": a.t_run,
             "t_therm_max": 2e4, "waves": True} for mu in grid for nu in grid]
     out = run_points(atlas_point, pts, Path(a.store), workers=a.workers,
@@ -48,6 +50,14 @@ def main() -> None:
                  if nu <= mu]
         print(f"nu > mu: {min(above):.3g} ... {max(above):.3g};   "
               f"nu <= mu: {min(below):.3g} ... {max(below):.3g}")
+    from grainpipe.density import COLD_FLOCCULENT, cold_regime
+
+    wrong = [(mu, nu, round(r.get("cold_ratio", float("nan")), 3))
+             for (mu, nu), r in res.items()
+             if cold_regime(r.get("cold_ratio", float("nan")))
+             != ("flocculent" if nu > mu else "gaseous")]
+    print(f"\npoints the level {COLD_FLOCCULENT} classifies otherwise than nu > mu: "
+          f"{len(wrong)} of {len(res)} {wrong}")
 
 
 if __name__ == "__main__":

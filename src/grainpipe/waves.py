@@ -12,10 +12,17 @@ undetected for ``memory`` before it ends. A *density wave* is a track that
 
 * lives at least ``min_lifetime`` (default 10 natural time units ``1/sqrt(rho g)``), and
 * is traversed: at least ``min_turnover`` times its mean size in grains left it at the
-  bottom while it lived (grains enter from above, cross, and leave below).
+  bottom while it lived (grains enter from above, cross, and leave below), and
+* lives in a cold flow: the cold ratio of the state (the neighbours' relative speed over
+  the spread of all velocities, :class:`grainpipe.density.ColdFlow`, measured on the same
+  snapshots) is below ``cold_level`` (default
+  :data:`grainpipe.density.COLD_FLOCCULENT`).
 
 Chance clusters of a gas dissolve within a few collision times and are not traversed; a
-rigid block falling as one is not traversed either. The number of waves at a time is the
+rigid block falling as one is not traversed either. Some clusters of a gas do live long
+and are traversed (below the diagonal nu < mu, where the order parameters of the density
+and of the velocities say gas: docs/atlas.md): the last condition excludes them, and the
+regime is that of the cold ratio. The number of waves at a time is the
 number of wave tracks alive then, and ``N_w = N / <number of waves>`` (the paper's
 definition; infinite when no wave exists).
 """
@@ -26,6 +33,7 @@ import math
 
 import numpy as np
 
+from .density import COLD_FLOCCULENT, ColdFlow
 from .errors import ParameterError
 from .simulation import Simulation
 from .stats import mean_with_error
@@ -143,7 +151,15 @@ class WaveTracker:
         Gaps averaged for the local density (odd, default 5).
     memory : float
         How long a track may go undetected and still be continued (time units).
+
+    Attributes
+    ----------
+    in_cold_flow : bool
+        Whether the flow is cold (set by :class:`WaveAnalysis` from the velocities;
+        True by default): no track of a hot flow is a wave.
     """
+
+    in_cold_flow: bool = True
 
     def __init__(self, N: int, L: float, d: float, *, min_lifetime: float,
                  gap_factor: float = 0.5, min_size: int = 5, min_turnover: float = 1.0,
@@ -226,7 +242,7 @@ class WaveTracker:
         life = self._t_last[:n] - self._t_birth[:n]
         mean_size = self._t_size_sum[:n] / self._t_samples[:n]
         return (life >= self.min_lifetime) & (self._t_turn[:n] >= self.min_turnover
-                                              * mean_size)
+                                              * mean_size) & bool(self.in_cold_flow)
 
     def tracks(self):
         """All tracks so far (ended and alive) as a list of dicts, by id (birth order)."""
@@ -262,6 +278,13 @@ class WaveAnalysis:
         Default 10 natural time units.
     memory : float, optional
         Default 0.5 natural time units.
+    cold_level : float or None
+        A track is a wave only if the cold ratio of the flow (:attr:`cold_ratio`, from the
+        same snapshots, about once per natural time unit) is below this level; default
+        :data:`grainpipe.density.COLD_FLOCCULENT`, which separates nu > mu from nu <= mu
+        at 359 of 360 points of the 19 x 19 plane at N = 400 and all 81 of a 9 x 9 one at
+        N = 1000 (validation/cold_regime.py). None: no such condition (the definition
+        before grainpipe 0.5; the regime then from the waves' presence).
 
     Examples
     --------
@@ -274,7 +297,14 @@ class WaveAnalysis:
 
     def __init__(self, sample_dt: float | None = None, *, gap_factor: float = 0.5,
                  min_size: int = 5, min_lifetime: float | None = None,
-                 min_turnover: float = 1.0, window: int = 5, memory: float | None = None):
+                 min_turnover: float = 1.0, window: int = 5, memory: float | None = None,
+                 cold_level: float | None = COLD_FLOCCULENT):
+        if cold_level is not None and not (isinstance(cold_level, int | float)
+                                           and math.isfinite(cold_level) and cold_level > 0):
+            raise ParameterError(f"cold_level must be a number > 0 or None, got "
+                                 f"{cold_level!r}")
+        self.cold_level = cold_level
+        self._cold = None
         self.sample_dt = sample_dt
         self.window = window
         self.memory = memory
@@ -308,6 +338,8 @@ class WaveAnalysis:
             min_lifetime=10.0 * ts if self.min_lifetime is None else self.min_lifetime,
             min_turnover=self.min_turnover, window=self.window,
             memory=0.5 * ts if self.memory is None else self.memory)
+        self._cold = ColdFlow()
+        self._cold.start(sim, self._dt, stride * max(1, round(ts / self._dt)))
         return self._tracker
 
     def feed(self, chunk) -> None:
@@ -316,6 +348,8 @@ class WaveAnalysis:
         self._fed += len(chunk)
         self._tracker.update_many(chunk.time[first::self._stride],
                                   chunk.positions[first::self._stride])
+        if self.cold_level is not None:
+            self._cold.feed(chunk)
 
     def compute(self, sim: Simulation, duration: float, *, progress=None) -> WaveAnalysis:
         """Run ``sim`` for ``duration``, tracking waves; returns ``self``."""
@@ -336,7 +370,19 @@ class WaveAnalysis:
     def _need(self) -> WaveTracker:
         if self._tracker is None or not self._tracker.times:
             raise ParameterError("call compute(sim, duration) first")
+        self._tracker.in_cold_flow = self.cold_level is None or self.cold_ratio < \
+            self.cold_level
         return self._tracker
+
+    @property
+    def cold_ratio(self) -> float:
+        """Cold ratio of the flow over the snapshots fed (:class:`ColdFlow`); nan if it
+        was not measured (``cold_level=None``)."""
+        if self._tracker is None or not self._tracker.times:
+            raise ParameterError("call compute(sim, duration) first")
+        if self.cold_level is None or not self._cold._rel:
+            return math.nan
+        return self._cold.cold_ratio
 
     @property
     def table(self):
@@ -418,8 +464,11 @@ class WaveAnalysis:
 
     @property
     def regime(self) -> str:
-        """``"flocculent"`` if waves are present at least half of the time, else
-        ``"gaseous"``."""
+        """``"flocculent"`` if the flow is cold (:attr:`cold_ratio` below
+        ``cold_level``), else ``"gaseous"``; with ``cold_level=None``, flocculent if waves
+        are present at least half of the time."""
+        if self.cold_level is not None and math.isfinite(self.cold_ratio):
+            return "flocculent" if self.cold_ratio < self.cold_level else "gaseous"
         return "flocculent" if self.wave_fraction >= 0.5 else "gaseous"
 
     def plot(self, ax=None):
