@@ -117,12 +117,16 @@ def test_a_checkpoint_keeps_the_laws_and_continues_bitwise(tmp_path):
     assert back.time == whole.time
 
 
-def test_cli_names_the_laws_and_rejects_bad_ones():
-    base = [sys.executable, "-m", "grainpipe", "run", "--grains", "50", "--density", "100",
-            "--nu", "0.9", "--t-therm", "5", "--t-run", "20", "--no-waves", "--json"]
-    out = subprocess.run([*base, "--mu-law", "mcnamara:0.5,0.01"], capture_output=True,
-                         text=True, check=True)
-    d = json.loads(out.stdout)
+def test_cli_names_the_laws_and_rejects_bad_ones(capsys):
+    from grainpipe.cli import main
+
+    args = ["run", "--grains", "50", "--density", "100", "--nu", "0.9", "--t-therm", "5",
+            "--t-run", "20", "--no-waves", "--json"]
+    base = [sys.executable, "-m", "grainpipe", *args]
+    # in this process (the law's kernel variant is compiled here already, not again in a
+    # subprocess); the bad input below goes through the console as a user's would
+    assert main([*args, "--mu-law", "mcnamara:0.5,0.01"]) == 0
+    d = json.loads(capsys.readouterr().out)
     assert d["mu"] == 0.5 and d["mu_law"] == "mcnamara:0.5,0.01"
     assert d["laws"]["mu"] == {"law": "mcnamara", "E0": 0.5, "V0": 0.01}
     assert d["laws"]["nu"] == {"law": "constant"}
