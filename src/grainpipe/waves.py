@@ -370,8 +370,8 @@ class WaveAnalysis:
     def _need(self) -> WaveTracker:
         if self._tracker is None or not self._tracker.times:
             raise ParameterError("call compute(sim, duration) first")
-        self._tracker.in_cold_flow = self.cold_level is None or self.cold_ratio < \
-            self.cold_level
+        cold = self.cold_ratio  # nan (not measured, or no spread of velocities): no gate
+        self._tracker.in_cold_flow = not (self.cold_level is not None and cold >= self.cold_level)
         return self._tracker
 
     @property
