@@ -208,7 +208,9 @@ class DensityField:
 
 #: ``cold_ratio`` below which a steady state is flocculent. Over the 9 x 9 plane mu, nu =
 #: 0.1 ... 0.9 at N = 1000 (validation/cold_regime.py) every point with nu > mu has a
-#: ratio of at most 0.151 and every point with nu <= mu at least 0.241; on the atlas's
+#: ratio of at most 0.151 and every point with nu <= mu at least 0.241 (at N = 4000: 0.148
+#: and 0.209; at N = 400 on the 19 x 19 plane: 0.166 and 0.209 but for (0.05, 0.05),
+#: 0.115); on the atlas's
 #: transition cuts (mu = 0.15 ... 0.7, N = 1e3 ... 1e5) the gas has 0.207-0.81 and the
 #: flocculent side 1e-4-0.11. The gas's ratio falls slowly as mu -> 0 (0.21-0.26 at
 #: mu = 0.15), so below mu ~ 0.1 this fixed level is untested.
