@@ -206,14 +206,13 @@ class DensityField:
                 "structure_low_k": self.structure_low_k, "windows_fano": self.windows}
 
 
-#: ``cold_ratio`` below which a steady state is flocculent. Over the 9 x 9 plane mu, nu =
-#: 0.1 ... 0.9 at N = 1000 (validation/cold_regime.py) every point with nu > mu has a
-#: ratio of at most 0.151 and every point with nu <= mu at least 0.241 (at N = 4000: 0.148
-#: and 0.209; at N = 400 on the 19 x 19 plane: 0.166 and 0.209 but for (0.05, 0.05),
-#: 0.115); on the atlas's
-#: transition cuts (mu = 0.15 ... 0.7, N = 1e3 ... 1e5) the gas has 0.207-0.81 and the
-#: flocculent side 1e-4-0.11. The gas's ratio falls slowly as mu -> 0 (0.21-0.26 at
-#: mu = 0.15), so below mu ~ 0.1 this fixed level is untested.
+#: ``cold_ratio`` below which a steady state is flocculent (validation/cold_regime.py).
+#: Every point with nu > mu of the 9 x 9 plane mu, nu = 0.1 ... 0.9 has a ratio of at
+#: most 0.151 at N = 1000 (0.148 at N = 4000), every point with nu <= mu at least 0.241
+#: (0.209); on the 19 x 19 plane at N = 400 it is 0.166 against 0.209, but for (0.05,
+#: 0.05) at 0.115. On the atlas's transition cuts (mu = 0.15 ... 0.7, N = 1e3 ... 1e5)
+#: the gas has 0.207-0.81 and the flocculent side 1e-4-0.11. The gas's ratio falls
+#: slowly as mu -> 0, so below mu ~ 0.1 this fixed level is not established.
 COLD_FLOCCULENT = 0.19
 
 
