@@ -123,7 +123,8 @@ def test_the_cold_flow_condition_keeps_the_waves_of_the_flocculent_regime():
     for chunk in sim.iter_samples(old._dt, 1200, snapshots=True):
         old.feed(chunk)
         new.feed(chunk)
-    assert new.cold_ratio < 0.15 and new.results() == old.results()
+    a, b = old.results(), new.results()
+    assert b.pop("cold_ratio") < 0.15 and math.isnan(a.pop("cold_ratio")) and a == b
     with pytest.raises(ParameterError, match="cold_level"):
         WaveAnalysis(cold_level=0)
 

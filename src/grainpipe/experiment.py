@@ -91,7 +91,8 @@ class RunResult:
     neighbour_speed, velocity_spread, cold_ratio : float
         With ``density``: the median speed of neighbours relative to each other, the
         spread of all velocities, and their ratio (:class:`grainpipe.density.ColdFlow`;
-        small in a cold, nearly collisionless flow).
+        small in a cold, nearly collisionless flow); ``cold_ratio`` also with waves (it
+        decides the regime, :mod:`grainpipe.waves`).
     start : str
         How the initial state was made (``"params"``, or a warm start's description).
     events, events_total : int

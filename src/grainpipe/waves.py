@@ -339,7 +339,7 @@ class WaveAnalysis:
             min_turnover=self.min_turnover, window=self.window,
             memory=0.5 * ts if self.memory is None else self.memory)
         self._cold = ColdFlow()
-        self._cold.start(sim, self._dt, stride * max(1, round(ts / self._dt)))
+        self._cold.start(sim, self._dt, max(1, round(ts / self._dt)))  # of all samples fed
         return self._tracker
 
     def feed(self, chunk) -> None:
@@ -490,4 +490,4 @@ class WaveAnalysis:
                 "grains_per_wave_err": self.grains_per_wave_err,
                 "wave_velocity": self.wave_velocity, "wave_size": self.wave_size,
                 "wave_fraction": self.wave_fraction, "regime": self.regime,
-                "wave_tracks": int(self.waves.shape[0])}
+                "wave_tracks": int(self.waves.shape[0]), "cold_ratio": self.cold_ratio}
