@@ -12,6 +12,7 @@ largest value above the diagonal and the smallest on or below it. The points are
 Usage::
 
     python validation/cold_regime.py [--grains 1000] [--step 0.1] [--t-run 500] [--workers 2]
+    python validation/cold_regime.py --small-mu   # mu = 0.01 ... 0.05, nu = mu/2, mu, 2 mu, 0.3
 """
 
 from __future__ import annotations
@@ -31,7 +32,12 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=11)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--store", default="cold_regime_points")
+    ap.add_argument("--small-mu", action="store_true",
+                    help="the corner mu <= 0.05 instead of the plane")
     a = ap.parse_args()
+    if a.small_mu:
+        small(a)
+        return
     n = round(1.0 / a.step)
     grid = [round(a.step * i, 6) for i in range(1, n)]
     pts = [{"mu": mu, "nu": nu, "N": a.grains, "seed": a.seed, "t_run": a.t_run,
@@ -58,6 +64,23 @@ def main() -> None:
              != ("flocculent" if nu > mu else "gaseous")]
     print(f"\npoints the level {COLD_FLOCCULENT} classifies otherwise than nu > mu: "
           f"{len(wrong)} of {len(res)} {wrong}")
+
+
+def small(a) -> None:
+    """The corner of small mu, where the gas's cold ratio falls below the plane's level."""
+    from grainpipe.density import cold_regime
+
+    pts = [{"mu": mu, "nu": nu, "N": a.grains, "seed": a.seed, "t_run": a.t_run,
+            "t_therm_max": 2e4, "waves": True}
+           for mu in (0.01, 0.02, 0.03, 0.05) for nu in (round(mu / 2, 4), mu, 2 * mu, 0.3)]
+    out = run_points(atlas_point, pts, Path(a.store), workers=a.workers)
+    print(f"{'mu':>5} {'nu':>6} {'cold':>7} {'F':>6} {'waves':>6}  regime (nu > mu?)")
+    for p, e in zip(pts, out, strict=True):
+        r = e.get("result") or {}
+        c = r.get("cold_ratio", float("nan"))
+        print(f"{p['mu']:5.2f} {p['nu']:6.3f} {c:7.3g} {r.get('fano', float('nan')):6.3g} "
+              f"{r.get('n_waves', float('nan')):6.2f}  {cold_regime(c)} "
+              f"({p['nu'] > p['mu']})")
 
 
 if __name__ == "__main__":

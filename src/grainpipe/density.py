@@ -211,8 +211,11 @@ class DensityField:
 #: most 0.151 at N = 1000 (0.148 at N = 4000), every point with nu <= mu at least 0.241
 #: (0.209); on the 19 x 19 plane at N = 400 it is 0.166 against 0.209, but for (0.05,
 #: 0.05) at 0.115. On the atlas's transition cuts (mu = 0.15 ... 0.7, N = 1e3 ... 1e5)
-#: the gas has 0.207-0.81 and the flocculent side 1e-4-0.11. The gas's ratio falls
-#: slowly as mu -> 0, so below mu ~ 0.1 this fixed level is not established.
+#: the gas has 0.207-0.81 and the flocculent side 1e-4-0.11. **Not below mu ~ 0.05**: the
+#: gas's ratio falls with mu (at N = 1000, nu = mu/2: 0.145, 0.10, 0.075, 0.041 at mu =
+#: 0.05, 0.03, 0.02, 0.01; `validation/cold_regime.py --small-mu`), so there the gas
+#: below the diagonal is classified flocculent; the ratio still falls 6-17 times from nu
+#: = mu to 2 mu, so the diagonal stays visible, but not to this fixed level.
 COLD_FLOCCULENT = 0.19
 
 
