@@ -283,7 +283,8 @@ class WaveAnalysis:
         same snapshots, about once per natural time unit) is below this level; default
         :data:`grainpipe.density.COLD_FLOCCULENT`, which separates nu > mu from nu <= mu
         at 359 of 360 points of the 19 x 19 plane at N = 400 and all 81 of a 9 x 9 one at
-        N = 1000 (validation/cold_regime.py). None: no such condition (the definition
+        N = 1000 (validation/cold_regime.py), but not in the corner mu <= 0.05, where the
+        gas is itself cold (docs/waves.md). None: no such condition (the definition
         before grainpipe 0.5; the regime then from the waves' presence).
 
     Examples
