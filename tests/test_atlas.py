@@ -111,6 +111,20 @@ def test_a_sudden_transition_and_a_continuous_one():
     assert A.refine_between(nu, step) == pytest.approx(0.5125)
 
 
+def test_the_transition_in_plain_words():
+    from grainpipe.atlas.output import _transition_words
+
+    at = {"mu": 0.3, "N": 1000, "kind": "sudden", "bracket": [0.3, 0.3016], "nu_c": 0.301,
+          "nu_c_err": 0.0008}
+    off = {"mu": 0.5, "N": 1000, "kind": "sudden", "bracket": [0.55, 0.575], "nu_c": 0.56,
+           "nu_c_err": 0.0125}
+    ramp = {"mu": 0.7, "N": 1000, "kind": "continuous", "bracket": [0.7, 0.75]}
+    text = _transition_words([at, off, ramp, {"mu": 0.15, "N": 1000, "kind": "undecided"}])
+    assert "of the 4 cuts and sizes (mu, N), 2 change suddenly, 1 of them with nu = mu" in text
+    assert "(at most 0.0016 wide); 1 change continuously; 1 are undecided" in text
+    assert "Sudden away from nu = mu: mu = 0.5, N = 1000" in text
+
+
 def test_the_transition_needs_no_fixed_level_of_f():
     # the two cuts measured at N = 1e5 (docs/atlas.md): the gas has F above 1 at mu =
     # 0.15 and crosses 1 well below the diagonal at mu = 0.3; the jump is at nu = mu

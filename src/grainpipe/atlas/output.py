@@ -417,7 +417,7 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
                      f"{_f(t.get('nu_c_F2'), None, 4)}, {_f(t.get('nu_c_F10'), None, 4)} | "
                      f"{t['steady_fraction']:.0%} | "
                      f"{_f(t.get('nu_c_cold'), t.get('nu_c_cold_err'), 4)} |")
-        L.append("")
+        L += ["", _transition_words(data["transition"]), ""]
     if "regularisation" in data:
         L += ["## Dependence on the regularisation of collapse", "",
               "| mu | nu | N | t_c | rule | other physics | flow rate | N_w | "
@@ -487,9 +487,34 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
           + "validation/slow_corner.py measures it at (0.2, 0.4) over seeds "
           "(docs/atlas.md).",
           "* Where a point is a lower bound, larger N (the full mode, or a cluster) decides.",
+          "* The wave count's cold-flow condition (cold ratio < 0.19) does not hold in the "
+          "corner mu <= 0.05, where the gas below the diagonal is itself cold; there its "
+          "clusters still count as waves (docs/waves.md).",
           "", "Wall time per part (s): " + ", ".join(f"{k} {v:.0f}"
                                                     for k, v in timings.items()), ""]
     return write_text_atomic(path, "\n".join(L), what="report")
+
+
+def _transition_words(decisions: list[dict]) -> str:
+    """The transition table in one plain sentence: how many cuts change suddenly, and
+    whether nu = mu lies in their final brackets."""
+    n = len(decisions)
+    sudden = [t for t in decisions if t.get("kind") == "sudden"]
+    cont = [t for t in decisions if t.get("kind") == "continuous"]
+    at_mu = [t for t in sudden if t.get("bracket")
+             and t["bracket"][0] - 1e-9 <= t["mu"] <= t["bracket"][1] + 1e-9]
+    widest = max((t["bracket"][1] - t["bracket"][0] for t in at_mu), default=math.nan)
+    words = (f"In plain words: of the {n} cuts and sizes (mu, N), {len(sudden)} change "
+             f"suddenly, {len(at_mu)} of them with nu = mu in the final bracket"
+             + (f" (at most {widest:.2g} wide)" if at_mu else "")
+             + f"; {len(cont)} change continuously; {n - len(sudden) - len(cont)} are "
+             "undecided (points missing, or F varying by less than a decade).")
+    away = [t for t in sudden if t not in at_mu]
+    if away:
+        words += " Sudden away from nu = mu: " + ", ".join(
+            f"mu = {t['mu']}, N = {t['N']}: nu_c = {_f(t.get('nu_c'), t.get('nu_c_err'), 4)}"
+            for t in away) + "."
+    return words
 
 
 def _regularisation_cell(reg) -> str:
