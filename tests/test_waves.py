@@ -115,6 +115,21 @@ def test_the_traversed_clusters_of_a_gas_below_the_diagonal_are_not_waves(mu, nu
     assert len(new.table) == len(old.table)  # the same tracks, judged otherwise
 
 
+def test_the_cold_flow_condition_warns_where_it_is_not_established():
+    from grainpipe.errors import GrainpipeWarning
+
+    sim = Simulation(Params(N=100, mu=0.05, nu=0.025, rho=100.0, seed=1))
+    with pytest.warns(GrainpipeWarning, match="established for mu >= 0.1 only"):
+        WaveAnalysis().start(sim)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        WaveAnalysis(cold_level=None).start(sim)  # the old definition: nothing to say
+        WaveAnalysis().start(Simulation(Params(N=100, mu=0.3, nu=0.85, rho=100.0)))
+        WaveAnalysis().start(Simulation(Params(N=100, mu=0.05, nu=0.5, rho=100.0)))
+
+
 def test_the_cold_flow_condition_keeps_the_waves_of_the_flocculent_regime():
     sim = Simulation(Params(N=400, mu=0.3, nu=0.85, rho=100.0, seed=2)).run(1000.0)
     old, new = WaveAnalysis(cold_level=None), WaveAnalysis()

@@ -38,7 +38,11 @@ from .errors import ParameterError
 from .simulation import Simulation
 from .stats import mean_with_error
 
-__all__ = ["WaveAnalysis", "WaveTracker", "find_clusters"]
+__all__ = ["COLD_MU_MIN", "WaveAnalysis", "WaveTracker", "find_clusters"]
+
+#: smallest mu at which the cold-flow condition was found to separate the regimes
+#: (validation/cold_regime.py: it fails at mu <= 0.05)
+COLD_MU_MIN = 0.1
 
 
 def find_clusters(x: np.ndarray, L: float, threshold: float, min_size: int, d: float = 0.0,
@@ -341,6 +345,18 @@ class WaveAnalysis:
             memory=0.5 * ts if self.memory is None else self.memory)
         self._cold = ColdFlow()
         self._cold.start(sim, self._dt, max(1, round(ts / self._dt)))  # of all samples fed
+        if (self.cold_level is not None and p.mu is not None and p.nu is not None
+                and p.mu < COLD_MU_MIN and p.nu <= p.mu):  # above it the flow is cold
+            import warnings
+
+            from .errors import GrainpipeWarning
+
+            warnings.warn(
+                f"(mu, nu) = ({p.mu:g}, {p.nu:g}): the waves' cold-flow condition (cold "
+                f"ratio < {self.cold_level:g}) is established for mu >= {COLD_MU_MIN:g} "
+                "only; on and below the diagonal the gas of small mu is itself cold, and its "
+                "clusters may count as waves (docs/waves.md)", GrainpipeWarning,
+                stacklevel=2)
         return self._tracker
 
     def feed(self, chunk) -> None:
