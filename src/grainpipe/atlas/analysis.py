@@ -134,6 +134,12 @@ def fit_power_law(x: Sequence[float], y: Sequence[float], yerr: Sequence[float] 
             "chi2_dof": chi2, "holds": holds}
 
 
+def _crossing(x: np.ndarray, y: np.ndarray, i: int, level: float) -> float:
+    """Where ``y`` crosses ``level`` between the points ``i - 1`` and ``i``, interpolated
+    linearly in ``x``."""
+    return float(x[i - 1] + (x[i] - x[i - 1]) * (level - y[i - 1]) / (y[i] - y[i - 1]))
+
+
 def transition(nu: Sequence[float], fano: Sequence[float],
                thresholds: Sequence[float] = (1.0, 2.0, 10.0),
                step: float | None = None) -> dict:
@@ -175,7 +181,7 @@ def transition(nu: Sequence[float], fano: Sequence[float],
                    reason="F is highest at the cut's lower end")
         return out
     lo, hi = x[i - 1], x[i]
-    out["nu_c"] = float(lo + (hi - lo) * (level - lf[i - 1]) / (lf[i] - lf[i - 1]))
+    out["nu_c"] = _crossing(x, lf, i, level)
     out["nu_c_err"] = float(0.5 * (hi - lo))
     out["bracket"] = [float(lo), float(hi)]
     jump = float(lf[i] - lf[i - 1])
@@ -187,9 +193,7 @@ def transition(nu: Sequence[float], fano: Sequence[float],
     for t in thresholds:
         j = np.flatnonzero(f >= t)
         if j.size and j[0] > 0:
-            a, b = int(j[0]) - 1, int(j[0])
-            lt = math.log10(t)
-            out[f"nu_c_F{t:g}"] = float(x[a] + (x[b] - x[a]) * (lt - lf[a]) / (lf[b] - lf[a]))
+            out[f"nu_c_F{t:g}"] = _crossing(x, lf, int(j[0]), math.log10(t))
         else:
             out[f"nu_c_F{t:g}"] = math.nan
     return out
@@ -222,8 +226,7 @@ def cold_crossing(nu: Sequence[float], cold: Sequence[float],
     if below.size == 0 or below[0] == 0:
         return out
     i = int(below[0])
-    out["nu_c_cold"] = float(x[i - 1] + (x[i] - x[i - 1]) * (lc[i - 1] - ll)
-                             / (lc[i - 1] - lc[i]))
+    out["nu_c_cold"] = _crossing(x, -lc, i, -ll)  # a fall of lc: a rise of -lc
     out["nu_c_cold_err"] = float(0.5 * (x[i] - x[i - 1]))
     out["cold_jump_decades"] = float(lc[i - 1] - lc[i])
     return out
