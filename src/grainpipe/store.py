@@ -138,7 +138,10 @@ class Claims:
         self.held: dict[str, Path] = {}
 
     def _path(self, point: dict) -> Path:
-        return self.store / f"{point_key(point)}.lock"
+        return self._lock(point_key(point))
+
+    def _lock(self, key: str) -> Path:
+        return self.store / f"{key}.lock"
 
     def take(self, point: dict) -> bool:
         """Claim ``point``; False if another live process holds it."""
@@ -184,7 +187,7 @@ class Claims:
     def _stale_key(self, key: str) -> bool:
         import time
 
-        path = self.store / f"{key}.lock"
+        path = self._lock(key)
         try:
             age = time.time() - path.stat().st_mtime
             holder = json.loads(path.read_text() or "{}")

@@ -29,6 +29,7 @@ from ..files import check_writable, write_netcdf_atomic, write_text_atomic
 from ..store import make_dir
 from .run import (
     MODES,
+    PARTS,
     AtlasMode,
     compute_cuts,
     compute_plane,
@@ -39,8 +40,6 @@ from .run import (
 )
 
 __all__ = ["MODES", "PARTS", "AtlasMode", "check_physics", "estimate_cost", "run_atlas"]
-
-PARTS = ("cuts", "transition", "regularisation", "warm", "plane")
 
 
 def check_physics(physics: dict | None) -> tuple[tuple[str, str], ...]:

@@ -22,7 +22,7 @@ from ..store import make_dir, point_key, point_seed
 from . import analysis as A
 from .points import atlas_point, state_path
 
-__all__ = ["MODES", "AtlasMode", "compute_cuts", "compute_plane", "compute_regularisation",
+__all__ = ["MODES", "PARTS", "AtlasMode", "compute_cuts", "compute_plane", "compute_regularisation",
            "compute_transition", "compute_warm_check", "estimate_cost", "run_asymptotic"]
 
 #: the natural velocity unit sqrt(g / rho) of the atlas' points (the sweep's g and rho)
@@ -91,6 +91,9 @@ class AtlasMode:
             out[key] = spec
         return out
 
+
+#: the atlas's parts, in the order they run
+PARTS = ("cuts", "transition", "regularisation", "warm", "plane")
 
 MODES = {
     "quick": AtlasMode(
@@ -487,9 +490,7 @@ def compute_warm_check(mode: AtlasMode, store: Path, cuts_store: Path, **run) ->
 
 
 # ---------------------------------------------------------------------------- cost
-def estimate_cost(mode: AtlasMode, workers: int,
-                  parts: tuple[str, ...] = ("cuts", "transition", "regularisation", "warm",
-                                            "plane")) -> str:
+def estimate_cost(mode: AtlasMode, workers: int, parts: tuple[str, ...] = PARTS) -> str:
     """One line with a rough estimate of the wall time of ``parts``, printed before the
     atlas starts.
 
@@ -527,8 +528,7 @@ def estimate_cost(mode: AtlasMode, workers: int,
         return f"{s / 60:.0f} minutes" if s < 3600 else f"{s / 3600:.1f} hours"
     plane = (" plus the asymptotic plane (not in this estimate: many hours)"
              if "plane" in parts and mode.plane_grid else "")
-    which = "" if set(parts) >= {"cuts", "transition", "regularisation", "warm", "plane"} \
-        else f" ({', '.join(parts)})"
+    which = "" if set(parts) >= set(PARTS) else f" ({', '.join(parts)})"
     span = f"about {fmt(high)}" if fmt(low) == fmt(high) else f"{fmt(low)} to {fmt(high)}"
     return (f"grainpipe: {mode.name} atlas{which}: expected {span}{plane} "
             f"on {workers} worker(s) (a rough estimate; slow points may need their whole "
