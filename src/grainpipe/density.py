@@ -22,8 +22,8 @@ from .errors import ParameterError
 from .simulation import Simulation
 from .stats import mean_with_error
 
-__all__ = ["COLD_FLOCCULENT", "ColdFlow", "DensityField", "cold_regime", "fano_factor",
-           "structure_factor"]
+__all__ = ["COLD_FLOCCULENT", "COLD_MU_MIN", "ColdFlow", "DensityField", "cold_regime",
+           "fano_factor", "structure_factor"]
 
 
 def fano_factor(positions: np.ndarray, L: float, windows: int) -> np.ndarray:
@@ -217,6 +217,10 @@ class DensityField:
 #: below the diagonal is classified flocculent; the ratio still falls 6-17 times from nu
 #: = mu to 2 mu, so the diagonal stays visible, but not to this fixed level.
 COLD_FLOCCULENT = 0.19
+
+#: smallest mu at which :data:`COLD_FLOCCULENT` was found to separate the regimes (it
+#: fails at mu <= 0.05, above)
+COLD_MU_MIN = 0.1
 
 
 def cold_regime(cold_ratio: float, level: float = COLD_FLOCCULENT) -> str:

@@ -450,14 +450,6 @@ def _measure_window(sim: Simulation, duration: float, sample_dt, waves: bool, re
     sinks = []
     if recorder is not None:
         sinks.append(recorder.append)
-    extras = []
-    if density:
-        from .density import ColdFlow, DensityField
-
-        extras = [DensityField(), ColdFlow()]
-        for analysis in extras:  # about once per natural time unit
-            analysis.start(sim, dt, stride=max(1, round(sim.params.time_unit / dt)))
-            sinks.append(analysis.feed)
     wave_analysis = None
     if waves:
         from .waves import WaveAnalysis
@@ -466,6 +458,20 @@ def _measure_window(sim: Simulation, duration: float, sample_dt, waves: bool, re
         # waves are tracked on every k-th sample, about every 0.25 natural time units
         wave_analysis.start(sim, dt, stride=max(1, round(0.25 * sim.params.time_unit / dt)))
         sinks.append(wave_analysis.feed)
+    extras = []
+    if density:
+        from .density import ColdFlow, DensityField
+
+        extras = [DensityField()]
+        cold = wave_analysis.cold_flow if wave_analysis is not None else None
+        if cold is None:
+            cold = ColdFlow()
+            extras.append(cold)
+        for analysis in extras:  # about once per natural time unit
+            analysis.start(sim, dt, stride=max(1, round(sim.params.time_unit / dt)))
+            sinks.append(analysis.feed)
+        if cold not in extras:  # fed by the wave analysis, with the same stride
+            extras.append(cold)
 
     def on_chunk(chunk):
         for sink in sinks:

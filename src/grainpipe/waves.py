@@ -33,16 +33,12 @@ import math
 
 import numpy as np
 
-from .density import COLD_FLOCCULENT, ColdFlow
+from .density import COLD_FLOCCULENT, COLD_MU_MIN, ColdFlow
 from .errors import ParameterError
 from .simulation import Simulation
 from .stats import mean_with_error
 
-__all__ = ["COLD_MU_MIN", "WaveAnalysis", "WaveTracker", "find_clusters"]
-
-#: smallest mu at which the cold-flow condition was found to separate the regimes
-#: (validation/cold_regime.py: it fails at mu <= 0.05)
-COLD_MU_MIN = 0.1
+__all__ = ["WaveAnalysis", "WaveTracker", "find_clusters"]
 
 
 def find_clusters(x: np.ndarray, L: float, threshold: float, min_size: int, d: float = 0.0,
@@ -343,8 +339,10 @@ class WaveAnalysis:
             min_lifetime=10.0 * ts if self.min_lifetime is None else self.min_lifetime,
             min_turnover=self.min_turnover, window=self.window,
             memory=0.5 * ts if self.memory is None else self.memory)
-        self._cold = ColdFlow()
-        self._cold.start(sim, self._dt, max(1, round(ts / self._dt)))  # of all samples fed
+        self._cold = None
+        if self.cold_level is not None:
+            self._cold = ColdFlow()
+            self._cold.start(sim, self._dt, max(1, round(ts / self._dt)))  # of all fed
         if (self.cold_level is not None and p.mu is not None and p.nu is not None
                 and p.mu < COLD_MU_MIN and p.nu <= p.mu):  # above it the flow is cold
             import warnings
@@ -365,7 +363,7 @@ class WaveAnalysis:
         self._fed += len(chunk)
         self._tracker.update_many(chunk.time[first::self._stride],
                                   chunk.positions[first::self._stride])
-        if self.cold_level is not None:
+        if self._cold is not None:
             self._cold.feed(chunk)
 
     def compute(self, sim: Simulation, duration: float, *, progress=None) -> WaveAnalysis:
@@ -397,9 +395,16 @@ class WaveAnalysis:
         was not measured (``cold_level=None``)."""
         if self._tracker is None or not self._tracker.times:
             raise ParameterError("call compute(sim, duration) first")
-        if self.cold_level is None or not self._cold._rel:
+        if self._cold is None or not self._cold._rel:
             return math.nan
         return self._cold.cold_ratio
+
+    @property
+    def cold_flow(self) -> ColdFlow | None:
+        """The :class:`ColdFlow` fed with every sample given to :meth:`feed` (about once
+        per natural time unit), or None with ``cold_level=None``; a caller that wants the
+        coldness too reads it here instead of feeding a second one."""
+        return self._cold
 
     @property
     def table(self):
