@@ -95,13 +95,9 @@ def test_no_persistent_waves_in_the_gaseous_regime():
     assert len(w.table) > 50  # chance clusters were seen, and rejected
 
 
-@pytest.mark.parametrize("mu,nu,old_waves", [(0.2, 0.15, 1.0), (0.3, 0.2, 0.5)])
-def test_the_traversed_clusters_of_a_gas_below_the_diagonal_are_not_waves(mu, nu,
-                                                                          old_waves):
-    # the same snapshots through both definitions: without the cold-flow condition the
-    # detector counts such clusters as waves, present most of the time ("flocculent")
-    from grainpipe.density import COLD_FLOCCULENT
-
+def _both_definitions(mu, nu):
+    """The wave analysis with and without the cold-flow condition, fed the same snapshots
+    (N = 400, after 1000 time units)."""
     sim = Simulation(Params(N=400, mu=mu, nu=nu, rho=100.0, seed=2)).run(1000.0)
     old, new = WaveAnalysis(cold_level=None), WaveAnalysis()
     old.start(sim)
@@ -109,6 +105,17 @@ def test_the_traversed_clusters_of_a_gas_below_the_diagonal_are_not_waves(mu, nu
     for chunk in sim.iter_samples(old._dt, 1200, snapshots=True):
         old.feed(chunk)
         new.feed(chunk)
+    return old, new
+
+
+@pytest.mark.parametrize("mu,nu,old_waves", [(0.2, 0.15, 1.0), (0.3, 0.2, 0.5)])
+def test_the_traversed_clusters_of_a_gas_below_the_diagonal_are_not_waves(mu, nu,
+                                                                          old_waves):
+    # the same snapshots through both definitions: without the cold-flow condition the
+    # detector counts such clusters as waves, present most of the time ("flocculent")
+    from grainpipe.density import COLD_FLOCCULENT
+
+    old, new = _both_definitions(mu, nu)
     assert old.n_waves > old_waves and old.regime == "flocculent" and old.table.is_wave.any()
     assert new.n_waves == 0 and new.regime == "gaseous" and not new.table.is_wave.any()
     assert new.cold_ratio > COLD_FLOCCULENT and math.isnan(old.cold_ratio)
@@ -131,13 +138,7 @@ def test_the_cold_flow_condition_warns_where_it_is_not_established():
 
 
 def test_the_cold_flow_condition_keeps_the_waves_of_the_flocculent_regime():
-    sim = Simulation(Params(N=400, mu=0.3, nu=0.85, rho=100.0, seed=2)).run(1000.0)
-    old, new = WaveAnalysis(cold_level=None), WaveAnalysis()
-    old.start(sim)
-    new.start(sim)
-    for chunk in sim.iter_samples(old._dt, 1200, snapshots=True):
-        old.feed(chunk)
-        new.feed(chunk)
+    old, new = _both_definitions(0.3, 0.85)
     a, b = old.results(), new.results()
     assert b.pop("cold_ratio") < 0.15 and math.isnan(a.pop("cold_ratio")) and a == b
     with pytest.raises(ParameterError, match="cold_level"):
