@@ -134,11 +134,11 @@ def _figure_cuts(cuts, plt):
             ax.set_xscale("log")
             ax.set_yscale("log")
             _plain_log_ticks(ax)
+            ax.legend(fontsize=6)
         var = "1 - \\nu" if c["name"] == "nu_to_1" else "\\mu"
         fixed = f"$\\mu = {c['mu']}$" if "mu" in c else f"$\\nu = {c['nu']}$"
         ax.set_title(f"{c['name']}: {fixed}")
         ax.set_ylabel("$N_w$")
-        ax.legend(fontsize=6)
         ax = axes[1, j]
         ax.errorbar(x, q, yerr=np.where(np.isfinite(eq), eq, 0), fmt="o", ms=4, color="C1")
         if _loggable(ax, x, q, log_values=False):
@@ -161,6 +161,8 @@ def _loggable(ax, x, values, *, log_values: bool = True) -> bool:
     if not ok.any():
         ax.text(0.5, 0.5, "not computed yet", transform=ax.transAxes, ha="center",
                 va="center", color="0.4")
+        ax.set_xticks([])
+        ax.set_yticks([])
     return bool(ok.any())
 
 
