@@ -299,6 +299,22 @@ def test_a_partial_report_computes_nothing_and_says_what_is_missing(atlas, tmp_p
     assert not (empty / "atlas_parts.json").exists()
     assert {p["converged"] for c in data["cuts"] for p in c["points"]} == {False}
     assert {t["kind"] for t in data["transition"]} <= {"undecided"}
+    # a point not computed is said to be so, not reported as a result (no "0 of 4 depend",
+    # no "steady: no", no lower bound, no "same: no")
+    assert data["regularisation"] and all(r["missing"] for r in data["regularisation"])
+    assert all(r["missing"] and not r["depends"] for r in data["regularisation_map"])
+    assert all(w["missing"] for w in data["warm_starts"])
+    md = (empty / "ATLAS.md").read_text()
+    reg = md.split("## Dependence on the regularisation")[1].split("\n## ")[0]
+    rows = [r for r in reg.splitlines() if r.startswith("| 0.")]
+    assert rows and all("not computed yet" in r for r in rows)
+    assert "Map (N = " in reg and "not computed yet." in reg and "points computed" not in reg
+    assert " at 0 of " not in reg
+    warm = md.split("## Warm starts")[1].split("\n## ")[0]
+    assert "| no |" not in warm and "not computed yet" in warm
+    if "## The asymptotic plane" in md:
+        plane = md.split("## The asymptotic plane")[1].split("\n## ")[0]
+        assert "lower bound" not in plane and "not computed to the end yet" in plane
     out, _ = atlas  # a finished run: the same report, nothing missing
     done = json.loads((out / "atlas.json").read_text())
     import shutil

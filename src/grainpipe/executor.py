@@ -24,7 +24,7 @@ from .interrupt import check as check_interrupt
 from .interrupt import requested as interrupt_requested
 from .store import Claims, load_result, make_dir, save_result
 
-__all__ = ["batch_size", "dask_client", "run_points"]
+__all__ = ["batch_size", "dask_client", "run_points", "warn_old_versions"]
 
 
 def _die_with_parent() -> None:
@@ -100,6 +100,20 @@ def _batches(todo: list[int], points: list[dict]) -> list[list[int]]:
     return out
 
 
+def warn_old_versions(old: dict[str, dict[str, int]], accept_old: bool,
+                      stacklevel: int = 2) -> None:
+    """One warning per store: how many of its stored points another grainpipe version
+    computed (``old``: ``{store: {version: count}}``), and whether they are used."""
+    for store, counts in old.items():
+        versions = ", ".join(f"{n} by grainpipe {v}" for v, n in sorted(counts.items()))
+        warnings.warn(
+            f"{sum(counts.values())} stored point(s) in {store!r} were computed by another "
+            f"version ({versions}; this is {__version__}): "
+            + ("used as they are (--accept-old-points)" if accept_old else
+               "recomputing them (--accept-old-points would use them as they are)"),
+            GrainpipeWarning, stacklevel=stacklevel)
+
+
 def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | os.PathLike,
                *, workers: int | None = None, cost: Callable[[dict], float] | None = None,
                progress: bool = True, desc: str = "points", client=None,
@@ -133,7 +147,10 @@ def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | o
         (not saved). Safe beside another process working on the same store.
     tally : dict, optional
         Incremented in place: ``"stored"`` (points read from the store), ``"computed"``
-        and ``"missing"`` (points left uncomputed because ``compute`` is False).
+        and ``"missing"`` (points left uncomputed because ``compute`` is False), and
+        ``"old"`` (``{store: {version: count}}``, points stored by another version): with
+        a tally the caller says that once (:func:`warn_old_versions`), without one each
+        call warns.
 
     Notes
     -----
@@ -168,14 +185,12 @@ def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | o
             entries[i] = stored
         else:
             todo.append(i)
-    if old:
-        versions = ", ".join(f"{n} by grainpipe {v}" for v, n in sorted(old.items()))
-        warnings.warn(
-            f"{sum(old.values())} stored point(s) in {str(store)!r} were computed by another "
-            f"version ({versions}; this is {__version__}): "
-            + ("used as they are (--accept-old-points)" if accept_old else
-               "recomputing them (--accept-old-points would use them as they are)"),
-            GrainpipeWarning, stacklevel=2)
+    if old and tally is not None:
+        seen = tally.setdefault("old", {}).setdefault(str(store), {})
+        for v, n in old.items():
+            seen[v] = seen.get(v, 0) + n
+    elif old:
+        warn_old_versions({str(store): old}, accept_old, stacklevel=3)
     if tally is not None:
         tally["stored"] = tally.get("stored", 0) + len(entries)
         key = "computed" if compute else "missing"

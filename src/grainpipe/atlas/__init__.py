@@ -25,6 +25,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from ..errors import ParameterError
+from ..executor import warn_old_versions
 from ..files import check_writable, write_netcdf_atomic, write_text_atomic
 from ..store import make_dir
 from .run import (
@@ -101,7 +102,7 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
     out = make_dir(out, "the output directory")
     check_writable(out, "the atlas")  # before anything is computed
     store = out / "points" / m.name
-    tally: dict[str, int] = {}
+    tally: dict = {}
     run = {"workers": workers, "client": client, "progress": progress and compute,
            "accept_old": accept_old, "compute": compute, "tally": tally}
     builders = {
@@ -119,6 +120,7 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
         log(f"atlas: {part} ({m.name})")
         data |= builders[part]()
         timings[part] = time.perf_counter() - t0
+        warn_old_versions(tally.pop("old", {}), accept_old)
     if not compute:
         data["partial"] = {"stored": tally.get("stored", 0),
                            "missing": tally.get("missing", 0)}

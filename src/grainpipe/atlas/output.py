@@ -62,13 +62,15 @@ def datasets(data: dict) -> dict:
         ds["mu_law"] = ("run", [r.get("mu_law", "constant") for r in rows])
         ds["drag"] = ("run", [r.get("drag", "0") for r in rows])
         ds["steady"] = ("run", [int(r["steady"]) for r in rows])
+        ds["computed"] = ("run", [int(not r.get("missing")) for r in rows])
         ds.attrs["description"] = "the regularisation study: results against t_c and rule"
         out["regularisation"] = ds
     if data.get("regularisation_map"):
         rows = data["regularisation_map"]
         ds = xr.Dataset({"mu": ("point", [r["mu"] for r in rows]),
                          "nu": ("point", [r["nu"] for r in rows]),
-                         "depends": ("point", [int(r["depends"]) for r in rows])})
+                         "depends": ("point", [int(r["depends"]) for r in rows]),
+                         "computed": ("point", [int(not r.get("missing")) for r in rows])})
         for j, t in enumerate(rows[0]["t_c"]):
             for k in ("flow_rate", "grains_per_wave", "collision_rate", "cold_ratio"):
                 ds[f"{k}_tc{j}"] = ("point", [_nan(r[k][j]) for r in rows])
@@ -270,6 +272,11 @@ def _figure_regularisation(data, plt):
     return fig
 
 
+def _pending(p: dict) -> bool:
+    """A cut or plane point whose next level is not computed yet (a partial report)."""
+    return (p.get("reason") or "").startswith("not computed yet")
+
+
 def _figure_plane(points, plt):
     mus = sorted({p["mu"] for p in points})
     nus = sorted({p["nu"] for p in points})
@@ -280,7 +287,7 @@ def _figure_plane(points, plt):
             if math.isfinite(_nan(p["grains_per_wave"])) else np.nan
         grids["q"][i, j] = _nan(p["flow_rate"])
         grids["N"][i, j] = np.log2(p["N"]) if p["N"] else np.nan
-        grids["conv"][i, j] = float(p["converged"])
+        grids["conv"][i, j] = np.nan if _pending(p) else float(p["converged"])
     fig, axes = plt.subplots(1, 3, figsize=(10.5, 3.2))
     dm = (mus[-1] - mus[0]) / max(len(mus) - 1, 1)
     dn = (nus[-1] - nus[0]) / max(len(nus) - 1, 1)
@@ -350,9 +357,12 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
                   "with other regularisations (flow rate, N_w) | why not |",
                   "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
             for p in c["points"]:
+                if _pending(p) and not math.isfinite(_nan(p["grains_per_wave"])):
+                    L.append(f"| {p['mu']} | {p['nu']} | - | not computed yet | | | | | |")
+                    continue
                 nw = _f(p["grains_per_wave"], p["grains_per_wave_err"])
                 L.append(f"| {p['mu']} | {p['nu']} | {p['N']} | "
-                         f"{'yes' if p['converged'] else 'no'} | "
+                         f"{'yes' if p['converged'] else 'not yet' if _pending(p) else 'no'} | "
                          f"{nw if p['converged'] else '>= ' + _f(p['grains_per_wave'])} | "
                          f"{_f(p['flow_rate'], p['flow_rate_err'])} | {_f(p['t_therm'])} | "
                          f"{_regularisation_cell(p.get('regularisation'))} | "
@@ -385,12 +395,14 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
                          f"{ft['chi2_dof']:.2g}).")]
             L.append("")
         total = sum(len(c["points"]) for c in data["cuts"])
+        pend = sum(_pending(p) for c in data["cuts"] for p in c["points"])
         conv = sum(p["converged"] for c in data["cuts"] for p in c["points"])
         dep = sum(p["converged"] and bool((p.get("regularisation") or {}).get("depends"))
                   for c in data["cuts"] for p in c["points"])
         L += [f"**The paper's conjecture** (an asymptotic regime everywhere in the open "
               f"square): reached at {conv} of {total} cut points in this mode"
-              + ("" if conv == total else "; at the others N_w is only bounded from "
+              + (f" ({pend} not computed to the end yet)" if pend else "")
+              + ("" if conv + pend == total else "; at the others N_w is only bounded from "
                  "below within this mode's N_max, so the conjecture is neither confirmed "
                  "nor refuted there")
               + (f". At {dep} of the {conv} the asymptotic N_w and flow rate depend on the "
@@ -426,35 +438,45 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
               "collisions / grain / time | cold ratio | regularised share | steady |",
               "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
         for r in data["regularisation"]:
+            if r.get("missing"):
+                L.append(f"| {r['mu']} | {r['nu']} | {r['N']} | {r['t_c']:g} | "
+                         f"{r['tc_rule']} | {_physics_cell(r)} | not computed yet | | | | "
+                         "| |")
+                continue
             share = r["elastic_events"] / r["events_total"] if r["events_total"] else 0.0
-            phys = "; ".join(
-                ([f"mu law {r['mu_law']}"] if r.get("mu_law", "constant") != "constant"
-                 else []) + ([f"drag {r['drag']}"] if r.get("drag", "0") != "0" else [])) \
-                or "-"
             L.append(f"| {r['mu']} | {r['nu']} | {r['N']} | {r['t_c']:g} | {r['tc_rule']} | "
-                     f"{phys} | "
+                     f"{_physics_cell(r)} | "
                      f"{_f(r['flow_rate'], r['flow_rate_err'])} | "
                      f"{_f(r['grains_per_wave'])} | {_f(r['collision_rate'])} | "
                      f"{_f(r['cold_ratio'])} | {share:.1e} | "
                      f"{'yes' if r['steady'] else 'no'} |")
-        maps = data.get("regularisation_map") or []
-        if maps:
+        every = data.get("regularisation_map") or []
+        maps = [r for r in every if not r.get("missing")]
+        if every and not maps:
+            L += ["", f"Map (N = {every[0]['N']}): not computed yet."]
+        elif maps:
             dep = [(r["mu"], r["nu"]) for r in maps if r["depends"]]
             ts = maps[0]["t_c"]
+            n_miss = len(every) - len(maps)
             L += ["", f"Map (N = {maps[0]['N']}, t_c = {ts[0]:g} against {ts[-1]:g}): the "
                   f"flow rate or N_w depends on the regularisation (by more than 10 % and 3 "
                   f"combined errors, inflated 1.5 times) at {len(dep)} of {len(maps)} points"
+                  + (f" computed so far ({n_miss} not computed yet)" if n_miss else "")
                   + (": " + ", ".join(f"({m}, {n})" for m, n in dep) if dep else "") + "."]
             L += _claims_without_regularisation(maps)
         L.append("")
     if data.get("plane"):
         pl = data["plane"]
         conv = [p for p in pl if p["converged"]]
+        pend = [p for p in pl if _pending(p)]
         floc = [p for p in conv if p["nu"] > p["mu"]
                 and math.isfinite(_nan(p["grains_per_wave"]))]
+        rest = len(pl) - len(conv) - len(pend)
         L += ["## The asymptotic plane", "",
-              f"{len(conv)} of {len(pl)} grid points asymptotic (the others: N_w a lower "
-              "bound at the mode's N_max, marked in the figure)."]
+              f"{len(conv)} of {len(pl)} grid points asymptotic"
+              + (f", {len(pend)} not computed to the end yet" if pend else "")
+              + (f"; {rest} with N_w only a lower bound at the mode's N_max (or failed), "
+                 "marked in the figure" if rest else "") + "."]
         if floc:
             lo = min(floc, key=lambda p: p["grains_per_wave"])
             hi = max(floc, key=lambda p: p["grains_per_wave"])
@@ -470,6 +492,10 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
               "| cut | mu | nu | N | flow rate warm / cold | N_w warm / cold | same | "
               "t_therm warm / cold |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
         for w in data["warm_starts"]:
+            if w.get("missing"):
+                L.append(f"| {w['cut']} | {w['mu']} | {w['nu']} | {w['N']} | "
+                         "not computed yet | | | |")
+                continue
             a, b = w["warm"], w["cold"]
             same = w["same_flow_rate"] and w["same_grains_per_wave"]
             L.append(f"| {w['cut']} | {w['mu']} | {w['nu']} | {w['N']} | "
@@ -519,14 +545,24 @@ def _transition_words(decisions: list[dict]) -> str:
     return words
 
 
+def _physics_cell(r: dict) -> str:
+    """The physics of a regularisation row beyond the TC model: its mu law, its drag."""
+    return "; ".join(
+        ([f"mu law {r['mu_law']}"] if r.get("mu_law", "constant") != "constant" else [])
+        + ([f"drag {r['drag']}"] if r.get("drag", "0") != "0" else [])) or "-"
+
+
 def _regularisation_cell(reg) -> str:
     """``t_c rule: flow rate, N_w`` for each other regularisation of a cut point, and
     whether the point depends on it."""
     if not reg:
         return ""
-    parts = [f"{t:g} {rule}: {_f(q)}, {_f(nw)}" for t, rule, q, nw in
-             zip(reg["t_c"], reg["tc_rule"], reg["flow_rate"], reg["grains_per_wave"],
-                 strict=True)]
+    errors = reg.get("error") or [None] * len(reg["t_c"])
+    parts = [f"{t:g} {rule}: " + (f"{_f(q)}, {_f(nw)}" if not err else
+                                  "not computed yet" if err == "not computed yet" else
+                                  "failed (" + err.split(":")[0] + ")")
+             for t, rule, q, nw, err in zip(reg["t_c"], reg["tc_rule"], reg["flow_rate"],
+                                            reg["grains_per_wave"], errors, strict=True)]
     return (("**depends** (N = " if reg["depends"] else "independent (N = ")
             + f"{reg['N']}): " + "; ".join(parts))
 

@@ -206,6 +206,7 @@ def _json_point(mu: float, nu: float, site: dict) -> dict:
     lv = site["levels"]
     if not lv:
         return {"mu": mu, "nu": nu, "N": None, "converged": False,
+                "missing": site["reason"].startswith("not computed yet"),
                 "grains_per_wave": math.nan, "grains_per_wave_err": math.nan,
                 "flow_rate": math.nan, "flow_rate_err": math.nan, "t_therm": math.nan,
                 "reason": site["reason"]}
@@ -418,13 +419,21 @@ def compute_regularisation(mode: AtlasMode, store: Path, **run) -> dict:
                "elastic_events": r.get("elastic_events", 0),
                "events_total": r.get("events_total", 0),
                "steady": bool(r.get("steady")), "t_therm": r.get("t_therm", math.nan),
-               "error": None if e.get("ok") else e.get("error")}
+               "error": None if e.get("ok") else e.get("error"),
+               "missing": bool(e.get("missing"))}
         if part == "map":
             grid.setdefault((mu, nu), []).append(row)
         else:
             out.append(row)
     dep = []
     for (mu, nu), rows in sorted(grid.items()):
+        if any(r["missing"] for r in rows):
+            nan = [math.nan] * len(rows)
+            dep.append({"mu": mu, "nu": nu, "N": mode.map_N, "t_c": [r["t_c"] for r in rows],
+                        "flow_rate": nan, "grains_per_wave": nan, "collision_rate": nan,
+                        "cold_ratio": nan, "steady": [False] * len(rows), "missing": True,
+                        "depends": False})
+            continue
         q = [(r["flow_rate"], r["flow_rate_err"]) for r in rows]
         nw = [(r["grains_per_wave"], r["grains_per_wave_err"]) for r in rows]
         dep.append({"mu": mu, "nu": nu, "N": mode.map_N, "t_c": [r["t_c"] for r in rows],
@@ -432,7 +441,7 @@ def compute_regularisation(mode: AtlasMode, store: Path, **run) -> dict:
                     "grains_per_wave": [r["grains_per_wave"] for r in rows],
                     "collision_rate": [r["collision_rate"] for r in rows],
                     "cold_ratio": [r["cold_ratio"] for r in rows],
-                    "steady": [r["steady"] for r in rows],
+                    "steady": [r["steady"] for r in rows], "missing": False,
                     "depends": A.depends_on_regularisation(q)
                     or A.depends_on_regularisation(nw)})
     return {"regularisation": out, "regularisation_map": dep}
@@ -467,6 +476,7 @@ def compute_warm_check(mode: AtlasMode, store: Path, cuts_store: Path, **run) ->
     ce = run_points(atlas_point, cold, store, desc="warm check (cold)", **run)
     out = []
     for (cut, mu, nu), w, c in zip(specs, we, ce, strict=True):
+        missing = bool(w.get("missing") or c.get("missing"))
         w, c = w.get("result", {}), c.get("result", {})
         same_q = A.same_within_errors(w.get("flow_rate", math.nan),
                                       w.get("flow_rate_err", math.nan),
@@ -484,6 +494,7 @@ def compute_warm_check(mode: AtlasMode, store: Path, cuts_store: Path, **run) ->
                                                    "grains_per_wave", "grains_per_wave_err",
                                                    "t_therm", "steady", "start", "wall_s")},
                     "same_flow_rate": same_q, "same_grains_per_wave": same_nw,
+                    "missing": missing,
                     "thermalization_saved": (c.get("t_therm", math.nan)
                                              - w.get("t_therm", math.nan))})
     return {"warm_starts": out}
