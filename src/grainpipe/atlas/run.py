@@ -528,15 +528,19 @@ def estimate_cost(mode: AtlasMode, workers: int, parts: tuple[str, ...] = PARTS)
         high += trans + 2e-8 * mode.transition_t_therm_max * n_trans * max(
             mode.transition_N) / 2
     if "regularisation" in parts:
-        reg = (len(mode.regularisation_points) * (len(mode.regularisation_t_c) + 1)
-               * mode.regularisation_N + len(mode.map_grid) ** 2 * len(mode.map_t_c)
+        per_site = (len(mode.regularisation_t_c) + 1 + len(mode.regularisation_v0)
+                    + len(mode.regularisation_drag))
+        reg = (len(mode.regularisation_points) * per_site * mode.regularisation_N + len(mode.map_grid) ** 2 * len(mode.map_t_c)
                * mode.map_N) * mode.regularisation_t_run * per
         low += reg
         high += reg
     low, high = low / workers, high / workers
 
     def fmt(s):
-        return f"{s / 60:.0f} minutes" if s < 3600 else f"{s / 3600:.1f} hours"
+        if s >= 3600:
+            return f"{s / 3600:.1f} hours"
+        m = round(s / 60)
+        return "under a minute" if m < 1 else "1 minute" if m == 1 else f"{m} minutes"
     plane = (" plus the asymptotic plane (not in this estimate: many hours)"
              if "plane" in parts and mode.plane_grid else "")
     which = "" if set(parts) >= set(PARTS) else f" ({', '.join(parts)})"
