@@ -125,8 +125,9 @@ def test_the_traversed_clusters_of_a_gas_below_the_diagonal_are_not_waves(mu, nu
 def test_the_cold_flow_condition_warns_where_it_is_not_established():
     from grainpipe.errors import GrainpipeWarning
 
-    sim = Simulation(Params(N=100, mu=0.05, nu=0.025, rho=100.0, seed=1))
-    with pytest.warns(GrainpipeWarning, match="established for mu >= 0.1 only"):
+    sim = Simulation(Params(N=100, mu=0.01, nu=0.005, rho=100.0, seed=1))
+    with pytest.warns(GrainpipeWarning, match=r"ratio < 0.038\) is established for mu >= "
+                                              r"0.02 only"):
         WaveAnalysis().start(sim)
     import warnings
 
@@ -135,12 +136,39 @@ def test_the_cold_flow_condition_warns_where_it_is_not_established():
         WaveAnalysis(cold_level=None).start(sim)  # the old definition: nothing to say
         WaveAnalysis().start(Simulation(Params(N=100, mu=0.3, nu=0.85, rho=100.0)))
         WaveAnalysis().start(Simulation(Params(N=100, mu=0.05, nu=0.5, rho=100.0)))
+        WaveAnalysis().start(Simulation(Params(N=100, mu=0.05, nu=0.025, rho=100.0)))
+
+
+def test_the_cold_level_follows_mu_where_the_gas_is_itself_cold():
+    # at (0.05, 0.025) the gas's cold ratio (~0.14) is below the plane's 0.19: a fixed
+    # level calls it flocculent and counts its traversed clusters as waves; the level of
+    # its mu (1.3 mu = 0.065) does not
+    from grainpipe.density import COLD_FLOCCULENT, cold_level, cold_regime
+
+    assert [cold_level(m) for m in (0.9, 0.147, 0.1, 0.05, 0.02, 0.001)] == \
+        [0.19, 0.19, 0.13, 0.065, 0.038, 0.038]
+    assert cold_level(None) == cold_level(math.nan) == COLD_FLOCCULENT
+    assert cold_regime(0.1, mu=0.05) == "gaseous" and cold_regime(0.1) == "flocculent"
+    sim = Simulation(Params(N=400, mu=0.05, nu=0.025, rho=100.0, seed=2)).run(1000.0)
+    fixed, auto = WaveAnalysis(cold_level=COLD_FLOCCULENT), WaveAnalysis()
+    fixed.start(sim)
+    auto.start(sim)
+    for chunk in sim.iter_samples(fixed._dt, 1200, snapshots=True):
+        fixed.feed(chunk)
+        auto.feed(chunk)
+    assert auto.level == 0.065 and fixed.level == COLD_FLOCCULENT
+    assert auto.cold_ratio == fixed.cold_ratio
+    assert auto.level < auto.cold_ratio < fixed.level
+    assert fixed.regime == "flocculent" and fixed.n_waves > 0.5
+    assert auto.regime == "gaseous" and auto.n_waves == 0
+    assert auto.results()["cold_level"] == 0.065
 
 
 def test_the_cold_flow_condition_keeps_the_waves_of_the_flocculent_regime():
     old, new = _both_definitions(0.3, 0.85)
     a, b = old.results(), new.results()
-    assert b.pop("cold_ratio") < 0.15 and math.isnan(a.pop("cold_ratio")) and a == b
+    assert b.pop("cold_ratio") < 0.15 and math.isnan(a.pop("cold_ratio"))
+    assert b.pop("cold_level") == 0.19 and a.pop("cold_level") is None and a == b
     with pytest.raises(ParameterError, match="cold_level"):
         WaveAnalysis(cold_level=0)
 

@@ -12,7 +12,8 @@ largest value above the diagonal and the smallest on or below it. The points are
 Usage::
 
     python validation/cold_regime.py [--grains 1000] [--step 0.1] [--t-run 500] [--workers 2]
-    python validation/cold_regime.py --small-mu   # mu = 0.01 ... 0.05, nu = mu/2, mu, 2 mu, 0.3
+    python validation/cold_regime.py --small-mu [--grains 4000 --seed 12]
+        # the corner mu = 0.01 ... 0.1, nu = mu/2 ... 0.99
 """
 
 from __future__ import annotations
@@ -56,31 +57,41 @@ def main() -> None:
                  if nu <= mu]
         print(f"nu > mu: {min(above):.3g} ... {max(above):.3g};   "
               f"nu <= mu: {min(below):.3g} ... {max(below):.3g}")
-    from grainpipe.density import COLD_FLOCCULENT, cold_regime
+    from grainpipe.density import cold_regime
 
     wrong = [(mu, nu, round(r.get("cold_ratio", float("nan")), 3))
              for (mu, nu), r in res.items()
-             if cold_regime(r.get("cold_ratio", float("nan")))
+             if cold_regime(r.get("cold_ratio", float("nan")), mu=mu)
              != ("flocculent" if nu > mu else "gaseous")]
-    print(f"\npoints the level {COLD_FLOCCULENT} classifies otherwise than nu > mu: "
+    print("\npoints cold_level(mu) classifies otherwise than nu > mu: "
           f"{len(wrong)} of {len(res)} {wrong}")
 
 
 def small(a) -> None:
-    """The corner of small mu, where the gas's cold ratio falls below the plane's level."""
-    from grainpipe.density import cold_regime
+    """The corner of small mu, where the gas's cold ratio falls below the plane's level
+    and :func:`grainpipe.density.cold_level` follows mu."""
+    from grainpipe.density import cold_level, cold_regime
 
     pts = [{"mu": mu, "nu": nu, "N": a.grains, "seed": a.seed, "t_run": a.t_run,
             "t_therm_max": 2e4, "waves": True}
-           for mu in (0.01, 0.02, 0.03, 0.05) for nu in (round(mu / 2, 4), mu, 2 * mu, 0.3)]
+           for mu in (0.01, 0.02, 0.03, 0.05, 0.07, 0.08, 0.09, 0.1)
+           for nu in sorted({round(mu / 2, 4), mu, round(1.25 * mu, 4), round(1.5 * mu, 4),
+                             round(2 * mu, 4), 0.1, 0.3, 0.6, 0.8, 0.9, 0.95, 0.99})]
     out = run_points(atlas_point, pts, Path(a.store), workers=a.workers)
-    print(f"{'mu':>5} {'nu':>6} {'cold':>7} {'F':>6} {'waves':>6}  regime (nu > mu?)")
+    print(f"{'mu':>5} {'nu':>6} {'cold':>7} {'level':>6} {'F':>6} {'waves':>6}  regime "
+          "(nu > mu?)")
+    wrong = []
     for p, e in zip(pts, out, strict=True):
         r = e.get("result") or {}
         c = r.get("cold_ratio", float("nan"))
-        print(f"{p['mu']:5.2f} {p['nu']:6.3f} {c:7.3g} {r.get('fano', float('nan')):6.3g} "
-              f"{r.get('n_waves', float('nan')):6.2f}  {cold_regime(c)} "
-              f"({p['nu'] > p['mu']})")
+        regime = cold_regime(c, mu=p["mu"])
+        if regime != ("flocculent" if p["nu"] > p["mu"] else "gaseous"):
+            wrong.append((p["mu"], p["nu"], round(c, 4)))
+        print(f"{p['mu']:5.2f} {p['nu']:6.4g} {c:7.3g} {cold_level(p['mu']):6.3f} "
+              f"{r.get('fano', float('nan')):6.3g} {r.get('n_waves', float('nan')):6.2f}  "
+              f"{regime} ({p['nu'] > p['mu']})")
+    print(f"\npoints cold_level(mu) classifies otherwise than nu > mu: {len(wrong)} of "
+          f"{len(pts)} {wrong}")
 
 
 if __name__ == "__main__":

@@ -22,7 +22,8 @@ from .errors import ParameterError
 from .simulation import Simulation
 from .stats import mean_with_error
 
-__all__ = ["COLD_FLOCCULENT", "COLD_MU_MIN", "ColdFlow", "DensityField", "cold_regime",
+__all__ = ["COLD_FLOCCULENT", "COLD_FLOOR", "COLD_MU_MIN", "COLD_SLOPE", "ColdFlow",
+           "DensityField", "cold_level", "cold_regime",
            "fano_factor", "structure_factor"]
 
 
@@ -206,28 +207,59 @@ class DensityField:
                 "structure_low_k": self.structure_low_k, "windows_fano": self.windows}
 
 
-#: ``cold_ratio`` below which a steady state is flocculent (validation/cold_regime.py).
-#: Every point with nu > mu of the 9 x 9 plane mu, nu = 0.1 ... 0.9 has a ratio of at
-#: most 0.151 at N = 1000 (0.148 at N = 4000), every point with nu <= mu at least 0.241
-#: (0.209); on the 19 x 19 plane at N = 400 it is 0.166 against 0.209, but for (0.05,
-#: 0.05) at 0.115. On the atlas's transition cuts (mu = 0.15 ... 0.7, N = 1e3 ... 1e5)
-#: the gas has 0.207-0.81 and the flocculent side 1e-4-0.11. **Not below mu ~ 0.05**: the
-#: gas's ratio falls with mu (at N = 1000, nu = mu/2: 0.145, 0.10, 0.075, 0.041 at mu =
-#: 0.05, 0.03, 0.02, 0.01; `validation/cold_regime.py --small-mu`), so there the gas
-#: below the diagonal is classified flocculent; the ratio still falls 6-17 times from nu
-#: = mu to 2 mu, so the diagonal stays visible, but not to this fixed level.
+#: ``cold_ratio`` below which a steady state is flocculent, for mu >= 0.147 (below,
+#: :func:`cold_level`; validation/cold_regime.py). Every point with nu > mu of the 9 x 9
+#: plane mu, nu = 0.1 ... 0.9 has a ratio of at most 0.151 at N = 1000 (0.148 at N =
+#: 4000), every point with nu <= mu at least 0.241 (0.209); on the 19 x 19 plane at N =
+#: 400 it is 0.166 against 0.209. On the atlas's transition cuts (mu = 0.15 ... 0.7, N =
+#: 1e3 ... 1e5) the gas has 0.207-0.81 and the flocculent side 1e-4-0.11.
 COLD_FLOCCULENT = 0.19
 
-#: smallest mu at which :data:`COLD_FLOCCULENT` was found to separate the regimes (it
-#: fails at mu <= 0.05, above)
-COLD_MU_MIN = 0.1
+#: below mu = COLD_FLOCCULENT / COLD_SLOPE the gas's own ratio falls with mu (a collision
+#: leaves the pair's relative velocity times -mu), so the level does: ``COLD_SLOPE * mu``,
+#: never below :data:`COLD_FLOOR`
+COLD_SLOPE = 1.3
+
+#: the level at mu <= COLD_FLOOR / COLD_SLOPE (0.029)
+COLD_FLOOR = 0.038
+
+#: smallest mu at which :func:`cold_level` was found to separate the regimes: at mu =
+#: 0.01 the gas (0.041 at nu = mu / 2) and the cold flow (up to 0.036 at nu = 0.8 ... 0.95,
+#: and 0.12 for one seed of three at nu = 1.25 mu) overlap
+COLD_MU_MIN = 0.02
 
 
-def cold_regime(cold_ratio: float, level: float = COLD_FLOCCULENT) -> str:
+def cold_level(mu: float | None) -> float:
+    """The cold ratio below which a steady state at this ``mu`` is flocculent:
+    ``min(0.19, max(0.038, 1.3 mu))`` (:data:`COLD_FLOCCULENT`, :data:`COLD_SLOPE`,
+    :data:`COLD_FLOOR`); 0.19 if ``mu`` is not a number.
+
+    Measured (validation/cold_regime.py, 855 runs: the 19 x 19 plane at N = 400, the 9 x 9
+    one at N = 1000 and 4000, and the corner mu = 0.01 ... 0.1 at N = 1000 and 4000, three
+    seeds) it puts every point with nu > mu below the level and every point with nu <= mu
+    above it, for mu >= :data:`COLD_MU_MIN`, with margins of at least 1.35 in the
+    flocculent ratio and 1.1 in the gas's (at (0.9, 0.9), N = 4000); a fixed 0.19 misplaced
+    54 of them, all below mu = 0.1, where the gas is itself cold.
+
+    Examples
+    --------
+    >>> cold_level(0.5), cold_level(0.05), cold_level(0.01)
+    (0.19, 0.065, 0.038)
+    """
+    if not (isinstance(mu, int | float) and math.isfinite(mu)):
+        return COLD_FLOCCULENT
+    return float(min(COLD_FLOCCULENT, max(COLD_FLOOR, round(COLD_SLOPE * mu, 12))))
+
+
+def cold_regime(cold_ratio: float, level: float | None = None, *,
+                mu: float | None = None) -> str:
     """``"flocculent"`` where the flow is cold (``cold_ratio < level``), ``"gaseous"``
-    where it is not, ``"unknown"`` for a ratio that is not a number."""
+    where it is not, ``"unknown"`` for a ratio that is not a number; ``level`` defaults
+    to :func:`cold_level` of ``mu``."""
     if not (isinstance(cold_ratio, int | float) and math.isfinite(cold_ratio)):
         return "unknown"
+    if level is None:
+        level = cold_level(mu)
     return "flocculent" if cold_ratio < level else "gaseous"
 
 
@@ -257,11 +289,13 @@ class ColdFlow:
     def __init__(self, sample_dt: float | None = None):
         self.sample_dt = sample_dt
         self._rel = None
+        self._mu = None
 
     def start(self, sim: Simulation, sample_dt: float, stride: int = 1) -> None:
         """Set up for feeding snapshot chunks yourself (see :class:`DensityField`)."""
         self._stride, self._fed = stride, 0
         self._rel, self._spread = [], []
+        self._mu = sim.params.mu
 
     def feed(self, chunk) -> None:
         first = (-self._fed) % self._stride
@@ -308,9 +342,10 @@ class ColdFlow:
 
     @property
     def regime(self) -> str:
-        """:func:`cold_regime` of :attr:`cold_ratio`: a classification of the state by
-        its velocities, independent of the wave detector."""
-        return cold_regime(self.cold_ratio)
+        """:func:`cold_regime` of :attr:`cold_ratio` at the system's mu
+        (:func:`cold_level`): a classification of the state by its velocities, independent
+        of the wave detector."""
+        return cold_regime(self.cold_ratio, mu=self._mu)
 
     def results(self) -> dict[str, float]:
         return {"neighbour_speed": self.neighbour_speed,

@@ -93,6 +93,9 @@ class RunResult:
         spread of all velocities, and their ratio (:class:`grainpipe.density.ColdFlow`;
         small in a cold, nearly collisionless flow); ``cold_ratio`` also with waves (it
         decides the regime, :mod:`grainpipe.waves`).
+    cold_level : float
+        With waves: the level of ``cold_ratio`` below which the state is flocculent at this
+        mu (:func:`grainpipe.density.cold_level`).
     start : str
         How the initial state was made (``"params"``, or a warm start's description).
     events, events_total : int
@@ -202,6 +205,7 @@ class RunResult:
     neighbour_speed: float | None = None
     velocity_spread: float | None = None
     cold_ratio: float | None = None
+    cold_level: float | None = None
     start: str = "params"
     record: str | None = None
     positions: str = "equidistant"

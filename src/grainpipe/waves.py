@@ -15,8 +15,8 @@ undetected for ``memory`` before it ends. A *density wave* is a track that
   bottom while it lived (grains enter from above, cross, and leave below), and
 * lives in a cold flow: the cold ratio of the state (the neighbours' relative speed over
   the spread of all velocities, :class:`grainpipe.density.ColdFlow`, measured on the same
-  snapshots) is below ``cold_level`` (default
-  :data:`grainpipe.density.COLD_FLOCCULENT`).
+  snapshots) is below ``cold_level`` (default :func:`grainpipe.density.cold_level` of
+  mu: 0.19, and ``1.3 mu`` but at least 0.038 where mu < 0.147).
 
 Chance clusters of a gas dissolve within a few collision times and are not traversed; a
 rigid block falling as one is not traversed either. Some clusters of a gas do live long
@@ -33,7 +33,7 @@ import math
 
 import numpy as np
 
-from .density import COLD_FLOCCULENT, COLD_MU_MIN, ColdFlow
+from .density import COLD_MU_MIN, ColdFlow, cold_level
 from .errors import ParameterError
 from .simulation import Simulation
 from .stats import mean_with_error
@@ -278,14 +278,16 @@ class WaveAnalysis:
         Default 10 natural time units.
     memory : float, optional
         Default 0.5 natural time units.
-    cold_level : float or None
+    cold_level : float, "auto" or None
         A track is a wave only if the cold ratio of the flow (:attr:`cold_ratio`, from the
         same snapshots, about once per natural time unit) is below this level; default
-        :data:`grainpipe.density.COLD_FLOCCULENT`, which separates nu > mu from nu <= mu
-        at 359 of 360 points of the 19 x 19 plane at N = 400 and all 81 of a 9 x 9 one at
-        N = 1000 (validation/cold_regime.py), but not in the corner mu <= 0.05, where the
-        gas is itself cold (docs/waves.md). None: no such condition (the definition
-        before grainpipe 0.5; the regime then from the waves' presence).
+        ``"auto"``: :func:`grainpipe.density.cold_level` of the system's mu (0.19 for mu >=
+        0.147, ``1.3 mu`` below, at least 0.038), which separates nu > mu from nu <= mu at
+        854 of 855 runs over the plane and the corner mu >= 0.01 (validation/
+        cold_regime.py), the exception at mu = 0.01, below :data:`grainpipe.density.
+        COLD_MU_MIN` (docs/waves.md). A number: that level at every mu. None: no such
+        condition (the definition before grainpipe 0.5; the regime then from the waves'
+        presence).
 
     Examples
     --------
@@ -299,12 +301,14 @@ class WaveAnalysis:
     def __init__(self, sample_dt: float | None = None, *, gap_factor: float = 0.5,
                  min_size: int = 5, min_lifetime: float | None = None,
                  min_turnover: float = 1.0, window: int = 5, memory: float | None = None,
-                 cold_level: float | None = COLD_FLOCCULENT):
-        if cold_level is not None and not (isinstance(cold_level, int | float)
-                                           and math.isfinite(cold_level) and cold_level > 0):
-            raise ParameterError(f"cold_level must be a number > 0 or None, got "
+                 cold_level: float | str | None = "auto"):
+        if not (cold_level is None or cold_level == "auto"
+                or (isinstance(cold_level, int | float) and not isinstance(cold_level, bool)
+                    and math.isfinite(cold_level) and cold_level > 0)):
+            raise ParameterError(f"cold_level must be a number > 0, 'auto' or None, got "
                                  f"{cold_level!r}")
         self.cold_level = cold_level
+        self._level = None if cold_level in (None, "auto") else float(cold_level)
         self._cold = None
         self.sample_dt = sample_dt
         self.window = window
@@ -341,20 +345,22 @@ class WaveAnalysis:
             memory=0.5 * ts if self.memory is None else self.memory)
         self._cold = None
         if self.cold_level is not None:
+            if self.cold_level == "auto":
+                self._level = cold_level(p.mu)
             self._cold = ColdFlow()
             self._cold.start(sim, self._dt, max(1, round(ts / self._dt)))  # of all fed
         if (self.cold_level is not None and p.mu is not None and p.nu is not None
-                and p.mu < COLD_MU_MIN and p.nu <= p.mu):  # above it the flow is cold
+                and p.mu < COLD_MU_MIN and p.nu <= 1.5 * p.mu):
             import warnings
 
             from .errors import GrainpipeWarning
 
             warnings.warn(
                 f"(mu, nu) = ({p.mu:g}, {p.nu:g}): the waves' cold-flow condition (cold "
-                f"ratio < {self.cold_level:g}) is established for mu >= {COLD_MU_MIN:g} "
-                "only; on and below the diagonal the gas of small mu is itself cold, and its "
-                "clusters may count as waves (docs/waves.md)", GrainpipeWarning,
-                stacklevel=2)
+                f"ratio < {self._level:g}) is established for mu >= {COLD_MU_MIN:g} only; "
+                "near and below the diagonal the gas of so small a mu is itself about as "
+                "cold as the flocculent flow, so its regime and waves are uncertain "
+                "(docs/waves.md)", GrainpipeWarning, stacklevel=2)
         return self._tracker
 
     def feed(self, chunk) -> None:
@@ -386,7 +392,7 @@ class WaveAnalysis:
         if self._tracker is None or not self._tracker.times:
             raise ParameterError("call compute(sim, duration) first")
         cold = self.cold_ratio  # nan (not measured, or no spread of velocities): no gate
-        self._tracker.in_cold_flow = not (self.cold_level is not None and cold >= self.cold_level)
+        self._tracker.in_cold_flow = not (self._level is not None and cold >= self._level)
         return self._tracker
 
     @property
@@ -485,12 +491,20 @@ class WaveAnalysis:
         return float(np.mean(self.wave_count > 0))
 
     @property
+    def level(self) -> float | None:
+        """The cold-ratio level in use (``cold_level``, or :func:`grainpipe.density.
+        cold_level` of the system's mu for ``"auto"``); None with ``cold_level=None``."""
+        if self.cold_level is not None and self._level is None:
+            raise ParameterError("call compute(sim, duration) or start(sim) first")
+        return self._level
+
+    @property
     def regime(self) -> str:
         """``"flocculent"`` if the flow is cold (:attr:`cold_ratio` below
         ``cold_level``), else ``"gaseous"``; with ``cold_level=None``, flocculent if waves
         are present at least half of the time."""
         if self.cold_level is not None and math.isfinite(self.cold_ratio):
-            return "flocculent" if self.cold_ratio < self.cold_level else "gaseous"
+            return "flocculent" if self.cold_ratio < self.level else "gaseous"
         return "flocculent" if self.wave_fraction >= 0.5 else "gaseous"
 
     def plot(self, ax=None):
@@ -512,4 +526,5 @@ class WaveAnalysis:
                 "grains_per_wave_err": self.grains_per_wave_err,
                 "wave_velocity": self.wave_velocity, "wave_size": self.wave_size,
                 "wave_fraction": self.wave_fraction, "regime": self.regime,
-                "wave_tracks": int(self.waves.shape[0]), "cold_ratio": self.cold_ratio}
+                "wave_tracks": int(self.waves.shape[0]), "cold_ratio": self.cold_ratio,
+                "cold_level": self.level}

@@ -515,9 +515,10 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
           + "validation/slow_corner.py measures it at (0.2, 0.4) over seeds "
           "(docs/atlas.md).",
           "* Where a point is a lower bound, larger N (the full mode, or a cluster) decides.",
-          "* The wave count's cold-flow condition (cold ratio < 0.19) does not hold in the "
-          "corner mu <= 0.05, where the gas below the diagonal is itself cold; there its "
-          "clusters still count as waves (docs/waves.md).",
+          "* The wave count's cold-flow condition (cold ratio below min(0.19, max(0.038, "
+          "1.3 mu))) was fitted on runs of the corner mu = 0.01 ... 0.1 at N <= 4000; at "
+          "mu = 0.01 the gas and the flocculent flow are only 1.15 apart in that ratio, so "
+          "there the regime is uncertain (docs/waves.md).",
           "", "Wall time per part (s): " + ", ".join(f"{k} {v:.0f}"
                                                     for k, v in timings.items()), ""]
     return write_text_atomic(path, "\n".join(L), what="report")

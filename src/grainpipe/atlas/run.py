@@ -530,8 +530,9 @@ def estimate_cost(mode: AtlasMode, workers: int, parts: tuple[str, ...] = PARTS)
     if "regularisation" in parts:
         per_site = (len(mode.regularisation_t_c) + 1 + len(mode.regularisation_v0)
                     + len(mode.regularisation_drag))
-        reg = (len(mode.regularisation_points) * per_site * mode.regularisation_N + len(mode.map_grid) ** 2 * len(mode.map_t_c)
-               * mode.map_N) * mode.regularisation_t_run * per
+        reg = (len(mode.regularisation_points) * per_site * mode.regularisation_N
+               + len(mode.map_grid) ** 2 * len(mode.map_t_c) * mode.map_N) \
+            * mode.regularisation_t_run * per
         low += reg
         high += reg
     low, high = low / workers, high / workers
