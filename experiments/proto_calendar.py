@@ -354,7 +354,9 @@ def main() -> None:
         if rep == 0:  # the first calendar run includes compilation
             same = n == args.events and np.array_equal(lk, ref.pair) and \
                 np.array_equal(lt, ref.time)
-            print(f"same event sequence as the package over {n} collisions: {same}")
+            print(f"same event sequence as the package over {n} collisions: {same}"
+                  + (f" (not expected: the package rebases after 4 N = {4 * p.N} "
+                     "collisions, this prototype never)" if n > 4 * p.N else ""))
             continue
         tree.append(args.events / wt)
         cal.append(n / wc)
