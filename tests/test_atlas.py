@@ -125,6 +125,19 @@ def test_the_transition_in_plain_words():
     assert "Sudden away from nu = mu: mu = 0.5, N = 1000" in text
 
 
+def test_a_cut_point_says_which_regularisation_failed_or_is_missing():
+    from grainpipe.atlas.output import _regularisation_cell
+
+    reg = {"N": 2000, "depends": True, "t_c": [1e-10, 1e-6, 1e-6],
+           "tc_rule": ["elastic", "elastic", "mu"], "flow_rate": [math.nan, 8.7, math.nan],
+           "grains_per_wave": [math.nan, 86.0, math.nan],
+           "error": ["CollapseError: inelastic collapse at t=22914.9", None,
+                     "not computed yet"]}
+    assert _regularisation_cell(reg) == (
+        "**depends** (N = 2000): 1e-10 elastic: failed (CollapseError); 1e-06 elastic: "
+        "8.7, 86; 1e-06 mu: not computed yet")
+
+
 def test_the_transition_needs_no_fixed_level_of_f():
     # the two cuts measured at N = 1e5 (docs/atlas.md): the gas has F above 1 at mu =
     # 0.15 and crosses 1 well below the diagonal at mu = 0.3; the jump is at nu = mu
