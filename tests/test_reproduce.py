@@ -144,6 +144,19 @@ def test_fig3_claims_leave_out_points_that_are_not_steady(data):
     assert "not steady" in measured and "left out" in measured
 
 
+def test_fig3_claims_name_failed_points_instead_of_counting_them_as_without_waves(data):
+    # the full reproduction's five CollapseErrors above the diagonal had read "97 % above
+    # it" (failed points counted as points without waves)
+    f3 = _fig3(0.0)
+    for m, n in ((0.1, 0.7), (0.25, 0.4)):
+        f3["flow_rate"].loc[{"mu": m, "nu": n}] = np.nan
+        f3["grains_per_wave"].loc[{"mu": m, "nu": n}] = np.nan
+        f3["regime"].loc[{"mu": m, "nu": n}] = ""
+    rows = claims(data["fig1"], data["fig2"], f3, data["fig4"], data["conclusion"], "full")
+    _, _, measured, holds = _row(rows, "Regimes split at mu = nu")
+    assert "100% of the 13 above it" in measured and holds == "yes"
+    assert "2 points failed and are left out: (0.1, 0.7), (0.25, 0.4)" in measured
+    assert "2 failed" in _row(rows, "Flow rate highest")[2]
 def test_reproduce_resumes(tmp_path, monkeypatch):
     import grainpipe.reproduce as R
 

@@ -120,20 +120,26 @@ def claims(fig1, fig2, fig3, fig4, concl, mode: str = "quick") -> list[tuple[str
     mu, nu = np.meshgrid(fig3["mu"].values, fig3["nu"].values, indexing="ij")
     nw3 = fig3["grains_per_wave"].values
     steady = (fig3["steady"].values == 1) if "steady" in fig3 else np.ones(nw3.shape, bool)
-    unsteady = int((~steady).sum())
-    caveat = (f"; {unsteady} of {steady.size} points not steady (still drifting within the "
-              "budget) are left out" if unsteady else "; every point passed the drift test")
-    gas = nu < mu - 1e-9
-    floc = nu > mu + 1e-9
     reg = fig3["regime"].values
+    # a point that failed (e.g. a CollapseError at some N) has no regime and no flow rate
+    ok = (reg != "") & np.isfinite(fig3["flow_rate"].values)
+    unsteady = int((~steady & ok).sum())
+    failed = [f"({a:g}, {b:g})" for a, b in zip(mu[~ok], nu[~ok], strict=True)]
+    caveat = ((f"; {unsteady} of {int(ok.sum())} points not steady (still drifting within the "
+               "budget) are left out" if unsteady else "; every point passed the drift test")
+              + (f"; {len(failed)} failed" if failed else ""))
+    gas = (nu < mu - 1e-9) & ok
+    floc = (nu > mu + 1e-9) & ok
     gas_waves = int(np.sum(reg[gas] == "flocculent"))
-    floc_waves = float(np.mean(reg[floc] == "flocculent"))
+    floc_waves = float(np.mean(reg[floc] == "flocculent")) if floc.any() else math.nan
     rare = int(np.sum(np.isfinite(nw3[gas]) & (reg[gas] != "flocculent")))
     rows.append(("Regimes split at mu = nu (Fig. 3)",
                  "waves whenever nu > mu, none for nu < mu; sudden transition",
                  f"points with waves most of the time: {gas_waves} of {gas.sum()} below the "
-                 f"diagonal, {floc_waves:.0%} above it ({rare} points below it show a wave "
-                 "less than half of the time)",
+                 f"diagonal, {floc_waves:.0%} of the {floc.sum()} above it ({rare} points "
+                 "below it show a wave less than half of the time)"
+                 + (f"; {len(failed)} points failed and are left out: {', '.join(failed)}"
+                    if failed else ""),
                  "yes" if gas_waves == 0 and floc_waves > 0.8 else "partly"))
     finite = np.isfinite(nw3) & floc & (reg == "flocculent") & steady
     if finite.sum() >= 3:
