@@ -167,7 +167,8 @@ def plot_spectrum(ds, ax=None):
     if sel.any():
         ref = p[sel][0] * (f[sel] / f[sel][0]) ** -2.0
         ax.loglog(f[sel], ref * 3, "C0--", lw=1.0, label=r"$\propto f^{-2}$")
-        ax.text(0.97, 0.95, rf"fit: $P \propto f^{{{a:.2f} \pm {da:.2f}}}$",
+        nd = max(2, -math.floor(math.log10(da))) if da > 0 and math.isfinite(da) else 2
+        ax.text(0.97, 0.95, rf"fit: $P \propto f^{{{a:.{nd}f} \pm {da:.{nd}f}}}$",
                 transform=ax.transAxes, ha="right", va="top", fontsize=8)
     ax.set_xlabel(r"frequency $f$")
     ax.set_ylabel(r"power $P(f)$")
