@@ -164,6 +164,10 @@ def test_reproduce_resumes(tmp_path, monkeypatch):
     out = tmp_path / "out"
     first = reproduce(out, "quick", only=("fig4",), workers=1, log=lambda m: None)
     assert (out / "fig4.png").exists() and (out / "fig4.nc").exists()
+    import xarray as xr
+
+    with xr.open_dataset(out / "fig4.nc") as ds:  # the report of a resumed run quotes it
+        assert ds.attrs["wall_s"] > 0
     mtime = (out / "fig4.nc").stat().st_mtime
     messages = []
     reproduce(out, "quick", only=("fig4",), workers=1, log=messages.append)

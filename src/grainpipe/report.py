@@ -219,8 +219,9 @@ def write_report(out: Path, rows, mode: str, timings: dict, t_c: float) -> list[
         "| --- | --- | --- | --- |",
     ]
     lines += [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rows]
-    lines += ["", "Wall time per part (s): " + ", ".join(f"{k} {v:.0f}"
-                                                       for k, v in timings.items()), ""]
+    lines += ["", "Wall time per part (s, when it was computed): " + ", ".join(
+        f"{k} {v:.0f}" if math.isfinite(v) else f"{k} not recorded"
+        for k, v in timings.items()), ""]
     from .files import write_text_atomic
 
     path = write_text_atomic(out / "REPORT.md", "\n".join(lines), what="report")

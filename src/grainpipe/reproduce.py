@@ -10,6 +10,7 @@ otherwise collapse in its transient; see docs/engine.md).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -348,11 +349,14 @@ def reproduce(out: str | Path, mode: str = "quick", *, only: tuple[str, ...] = F
         if cached is not None:
             data[name] = cached
             log(f"{name}: reusing {path}")
+            timings[name] = float(cached.attrs.get("wall_s", math.nan))
         else:
             log(f"{name}: computing ({mode})")
             ds = builders[name]()
+            timings[name] = time.perf_counter() - t0
             ds.attrs.update({k: v for k, v in meta.items() if k in
                              ("grainpipe_version", "command", "created", "mode")})
+            ds.attrs["wall_s"] = timings[name]  # the time it took, kept for resumed reports
             write_netcdf_atomic(ds, path, what="figure data",
                                 safe=f"the finished points are kept in {store}/; free "
                                      "space and rerun the same command")
@@ -363,7 +367,6 @@ def reproduce(out: str | Path, mode: str = "quick", *, only: tuple[str, ...] = F
             written[name] = [*F.save(fig, out / name), str(path)]
         else:
             written[name] = [str(path)]
-        timings[name] = time.perf_counter() - t0
     if set(FIGURES) <= set(data):
         rows = claims(data["fig1"], data["fig2"], data["fig3"], data["fig4"],
                       data["conclusion"], mode)
