@@ -307,7 +307,8 @@ def test_a_partial_report_computes_nothing_and_says_what_is_missing(atlas, tmp_p
     assert any("no point of the tiny mode is stored" in m for m in said)
     data = json.loads((empty / "atlas.json").read_text())
     assert data["partial"]["stored"] == 0 and data["partial"]["missing"] > 0
-    assert "**Partial report**: written from the 0 points" in (empty / "ATLAS.md").read_text()
+    assert ("**Partial report**: computing nothing (`--stored-only`), it is written from "
+            "the points stored so far (0 in all)") in (empty / "ATLAS.md").read_text()
     assert not list((empty / "points").rglob("*.json"))  # nothing computed, nothing stored
     assert not (empty / "atlas_parts.json").exists()
     assert {p["converged"] for c in data["cuts"] for p in c["points"]} == {False}
@@ -336,10 +337,27 @@ def test_a_partial_report_computes_nothing_and_says_what_is_missing(atlas, tmp_p
     run_atlas(tmp_path / "copy", TINY, parts=("cuts", "transition"), workers=1,
               log=lambda m: None, compute=False)
     again = json.loads((tmp_path / "copy" / "atlas.json").read_text())
-    assert again["partial"] == {"stored": again["partial"]["stored"], "missing": 0}
+    assert again["partial"] == {"stored": again["partial"]["stored"], "missing": 0,
+                                "computed_parts": []}
     assert again["transition"] == done["transition"]
     assert [c["points"] for c in again["cuts"]] == [c["points"] for c in done["cuts"]]
     assert "Partial report" not in (tmp_path / "copy" / "ATLAS.md").read_text()
+    # a run of one part keeps the others in the report (from their stored points)
+    said = []
+    run_atlas(tmp_path / "copy", TINY, parts=("warm",), workers=1, log=said.append)
+    one = json.loads((tmp_path / "copy" / "atlas.json").read_text())
+    for key in ("cuts", "transition", "regularisation", "regularisation_map", "warm_starts",
+                "plane"):
+        assert one[key] == done[key], key
+    assert "partial" not in one and list(one["timings_s"]) == ["warm"]
+    assert "atlas: cuts (tiny, from the points stored so far)" in said
+    # and a part not computed yet makes it a partial report that says which part ran
+    import shutil as sh
+
+    sh.rmtree(tmp_path / "copy" / "points" / "tiny" / "regularisation")
+    run_atlas(tmp_path / "copy", TINY, parts=("warm",), workers=1, log=lambda m: None)
+    md = (tmp_path / "copy" / "ATLAS.md").read_text()
+    assert "**Partial report**: this run computed the part warm (`--part`)" in md
 
 
 def test_atlas_physics_reaches_every_point_under_its_own_key(tmp_path, monkeypatch):
@@ -354,6 +372,9 @@ def test_atlas_physics_reaches_every_point_under_its_own_key(tmp_path, monkeypat
 
     def fake_run_points(func, points, store, **kw):  # the points, not their physics
         points = list(points)
+        if kw.get("compute") is False:  # the parts not asked for: read from the store
+            return [{"point": p, "ok": False, "missing": True, "error": "not computed yet"}
+                    for p in points]
         seen.extend(points)
         return [{"ok": True, "result": {"flow_rate": 1.0, "flow_rate_err": 0.1,
                                         "grains_per_wave": 10.0, "steady": True}}

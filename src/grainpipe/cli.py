@@ -208,7 +208,9 @@ def _add_atlas(sub) -> None:
               "resumable)")
     p.add_argument("--part", action="append", dest="parts", metavar="PART",
                    choices=["cuts", "transition", "regularisation", "warm", "plane"],
-                   help="only these parts (repeatable; default all)")
+                   help="compute only these parts (repeatable; default all): "
+                        "cuts, transition, regularisation, warm, plane; the report "
+                        "covers every part, the others from their stored points")
     ex = p.add_mutually_exclusive_group()
     ex.add_argument("--workers", type=int, default=None,
                     help="local processes (default: all cores)")

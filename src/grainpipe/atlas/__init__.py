@@ -103,30 +103,41 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
     check_writable(out, "the atlas")  # before anything is computed
     store = out / "points" / m.name
     tally: dict = {}
-    run = {"workers": workers, "client": client, "progress": progress and compute,
-           "accept_old": accept_old, "compute": compute, "tally": tally}
+
+    def run(here: bool) -> dict:
+        return {"workers": workers, "client": client, "progress": progress and here,
+                "accept_old": accept_old, "compute": here, "tally": tally}
+
     builders = {
-        "cuts": lambda: compute_cuts(m, store / "cuts", **run),
-        "transition": lambda: compute_transition(m, store / "transition", **run),
-        "regularisation": lambda: compute_regularisation(m, store / "regularisation",
-                                                         **run),
-        "warm": lambda: compute_warm_check(m, store / "warm", store / "cuts", **run),
-        "plane": lambda: compute_plane(m, store / "plane", **run),
+        "cuts": lambda r: compute_cuts(m, store / "cuts", **r),
+        "transition": lambda r: compute_transition(m, store / "transition", **r),
+        "regularisation": lambda r: compute_regularisation(m, store / "regularisation", **r),
+        "warm": lambda r: compute_warm_check(m, store / "warm", store / "cuts", **r),
+        "plane": lambda r: compute_plane(m, store / "plane", **r),
     }
     data: dict = {}
     timings: dict[str, float] = {}
-    for part in parts:
+    # the parts asked for are computed; the others are reported from their stored points
+    # (a run of one part never drops the others from atlas.json and ATLAS.md)
+    for part in PARTS:
+        here = compute and part in parts
         t0 = time.perf_counter()
-        log(f"atlas: {part} ({m.name})")
-        data |= builders[part]()
-        timings[part] = time.perf_counter() - t0
+        log(f"atlas: {part} ({m.name})" if here else
+            f"atlas: {part} ({m.name}, from the points stored so far)")
+        data |= builders[part](run(here))
+        if here:
+            timings[part] = time.perf_counter() - t0
         warn_old_versions(tally.pop("old", {}), accept_old)
-    if not compute:
+    if tally.get("missing"):
         data["partial"] = {"stored": tally.get("stored", 0),
-                           "missing": tally.get("missing", 0)}
-        if not tally.get("stored"):
-            log(f"warning: no point of the {m.name} mode is stored under {store}/ (is this "
-                "the run's --out, and its mode --quick or --full?)")
+                           "missing": tally.get("missing", 0),
+                           "computed_parts": [p for p in PARTS if compute and p in parts]}
+    elif not compute:
+        data["partial"] = {"stored": tally.get("stored", 0), "missing": 0,
+                           "computed_parts": []}
+    if not compute and not tally.get("stored"):
+        log(f"warning: no point of the {m.name} mode is stored under {store}/ (is this "
+            "the run's --out, and its mode --quick or --full?)")
     written = {"figures": output.figures(data, out)}
     import xarray as xr  # noqa: F401  (datasets below)
 

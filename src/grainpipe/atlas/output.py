@@ -336,11 +336,15 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
          "(docs/measurement.md). Definitions and the convergence rule: docs/atlas.md.", ""]
     partial = data.get("partial")
     if partial and partial.get("missing"):
-        L += [f"**Partial report**: written from the {partial['stored']} points stored so "
-              f"far, computing nothing (`--stored-only`); {partial['missing']} points the "
-              "run needs next are not computed yet (a refinement or a larger N may ask "
-              "for more once they are). Where a point is missing the tables say "
-              "\"not computed yet\" or leave it out; nothing below is final.", ""]
+        done = partial.get("computed_parts") or []
+        how = (f"this run computed the part{'s' if len(done) > 1 else ''} "
+               f"{', '.join(done)} (`--part`), the others are" if done else
+               "computing nothing (`--stored-only`), it is")
+        L += [f"**Partial report**: {how} written from the points stored so far "
+              f"({partial['stored']} in all); {partial['missing']} points the run needs "
+              "next are not computed yet (a refinement or a larger N may ask for more "
+              "once they are). Where a point is missing the tables say \"not computed "
+              "yet\" or leave it out; nothing below is final.", ""]
     if data.get("physics"):
         L += ["**Physics beyond the paper's model at every point**: "
               + "; ".join(f"{k} {v}" for k, v in sorted(data["physics"].items()))
@@ -519,8 +523,8 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
           "1.3 mu))) was fitted on runs of the corner mu = 0.01 ... 0.1 at N <= 4000; at "
           "mu = 0.01 the gas and the flocculent flow are only 1.15 apart in that ratio, so "
           "there the regime is uncertain (docs/waves.md).",
-          "", "Wall time per part (s): " + ", ".join(f"{k} {v:.0f}"
-                                                    for k, v in timings.items()), ""]
+          "", "Wall time per part computed in this run (s): " + (", ".join(
+              f"{k} {v:.0f}" for k, v in timings.items()) or "none"), ""]
     return write_text_atomic(path, "\n".join(L), what="report")
 
 
