@@ -592,10 +592,12 @@ def _claims_without_regularisation(maps) -> list[str]:
     if (0.3, 0.5) in by and (0.3, 0.7) in by:
         a, b = by[(0.3, 0.5)], by[(0.3, 0.7)]
         ratios = [qa / qb for qa, qb in zip(a["flow_rate"], b["flow_rate"], strict=True)]
-        flag = "depend" if a["depends"] or b["depends"] else "do not depend"
+        dep = [f"({r['mu']}, {r['nu']})" for r in (a, b) if r["depends"]]
+        flag = ("neither point depends" if not dep else
+                "both points depend" if len(dep) == 2 else f"{dep[0]} depends")
         lines.append(f"The conclusion's ratio (flow at (0.3, 0.5) over (0.3, 0.7)) at "
                      f"N = {a['N']}: " + ", ".join(
                          f"{r:.2f} (t_c {t:g})" for r, t in zip(ratios, a["t_c"],
                                                                   strict=True))
-                     + f"; both points {flag} on the regularisation.")
+                     + f"; {flag} on the regularisation.")
     return lines
