@@ -95,8 +95,8 @@ def test_figures_and_report_are_written(data, tmp_path):
     assert len(rows) >= 10
     for claim, paper, measured, holds in rows:
         assert claim and paper and measured and "|" not in measured
-        assert holds in ("yes", "no", "partly", "see Fig. 2b") or holds.startswith(
-            "undecided")
+        assert holds in ("yes", "no", "partly", "see Fig. 2b", "yes (where asymptotic)") \
+            or holds.startswith("undecided")
 
 
 def _fig3(flow_noise, steady_all=True):
@@ -157,6 +157,25 @@ def test_fig3_claims_name_failed_points_instead_of_counting_them_as_without_wave
     assert "100% of the 13 above it" in measured and holds == "yes"
     assert "2 points failed and are left out: (0.1, 0.7), (0.25, 0.4)" in measured
     assert "2 failed" in _row(rows, "Flow rate highest")[2]
+def test_waves_faster_than_the_grains_only_at_unconverged_points_is_said(data):
+    f3 = _fig3(0.0)
+    floc = f3["grains_per_wave"].values < np.inf
+    f3["converged"] = (("mu", "nu"), np.where(floc, 1.0, 0.0))
+    m, n = 0.1, 0.85  # one flocculent point left at the N cap, its waves faster
+    f3["converged"].loc[{"mu": m, "nu": n}] = 0.0
+    f3["wave_velocity"].loc[{"mu": m, "nu": n}] = -0.06
+    rows = claims(data["fig1"], data["fig2"], f3, data["fig4"], data["conclusion"], "full")
+    _, _, measured, holds = _row(rows, "Waves slower than the grains")
+    assert "at 93% of the 15 points with waves" in measured
+    assert "none of the 14 asymptotic ones is an exception" in measured
+    assert holds == "yes (where asymptotic)"
+    f3["converged"].loc[{"mu": m, "nu": n}] = 1.0  # an asymptotic exception: partly
+    rows = claims(data["fig1"], data["fig2"], f3, data["fig4"], data["conclusion"], "full")
+    _, _, measured, holds = _row(rows, "Waves slower than the grains")
+    assert "1 of the 1 exceptions are among the 15 asymptotic points" in measured
+    assert holds == "partly"
+
+
 def test_reproduce_resumes(tmp_path, monkeypatch):
     import grainpipe.reproduce as R
 

@@ -172,12 +172,24 @@ def claims(fig1, fig2, fig3, fig4, concl, mode: str = "quick") -> list[tuple[str
     mv = fig3["mean_velocity"].values
     both = np.isfinite(wv) & np.isfinite(mv)
     if both.any():
-        slower = float(np.mean(np.abs(wv[both]) < np.abs(mv[both])))
+        faster = both & (np.abs(wv) >= np.abs(mv))
+        slower = 1.0 - float(faster.sum() / both.sum())
+        text = (f"abs(wave velocity) < abs(mean grain velocity) at {slower:.0%} of the "
+                f"{int(both.sum())} points with waves")
+        holds = "yes" if slower == 1 else "partly"
+        conv = (both & (fig3["converged"].values == 1) if "converged" in fig3
+                else np.zeros(both.shape, bool))
+        if faster.any() and conv.any():
+            n_fast = int((faster & conv).sum())
+            text += (f"; none of the {int(conv.sum())} asymptotic ones is an exception (the "
+                     f"{int(faster.sum())} exceptions are all points left at the N cap)"
+                     if n_fast == 0
+                     else f"; {n_fast} of the {int(faster.sum())} exceptions are among the "
+                     f"{int(conv.sum())} asymptotic points")
+            if n_fast == 0 and conv.sum() >= 10:
+                holds = "yes (where asymptotic)"
         rows.append(("Waves slower than the grains", "wave velocity always lower than the "
-                     "flow (grains cross the waves from above)",
-                     f"abs(wave velocity) < abs(mean grain velocity) at {slower:.0%} of the "
-                     "points with waves",
-                     "yes" if slower == 1 else "partly"))
+                     "flow (grains cross the waves from above)", text, holds))
     # Fig. 4
     rows.append(("Spectrum peaked at a few frequencies (Fig. 4)",
                  "a number of preferred wave-front velocities",
@@ -242,8 +254,10 @@ def figure_of(claim: str) -> str:
 
 
 def _verdict_class(holds: str) -> str:
-    return {"yes": "yes", "no": "no"}.get(holds, "undecided" if holds.startswith(
-        "undecided") else "partly")
+    if holds.startswith("yes"):
+        return "yes"
+    return "no" if holds == "no" else "undecided" if holds.startswith("undecided") \
+        else "partly"
 
 
 def write_report_html(out: Path, rows, mode: str, t_c: float, title: str = "reproduction "
