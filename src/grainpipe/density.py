@@ -237,9 +237,11 @@ def cold_level(mu: float | None) -> float:
     Measured (validation/cold_regime.py, 855 runs: the 19 x 19 plane at N = 400, the 9 x 9
     one at N = 1000 and 4000, and the corner mu = 0.01 ... 0.1 at N = 1000 and 4000, three
     seeds) it puts every point with nu > mu below the level and every point with nu <= mu
-    above it, for mu >= :data:`COLD_MU_MIN`, with margins of at least 1.35 in the
-    flocculent ratio and 1.1 in the gas's (at (0.9, 0.9), N = 4000); a fixed 0.19 misplaced
-    54 of them, all below mu = 0.1, where the gas is itself cold.
+    above it, for mu >= :data:`COLD_MU_MIN`, with margins of at least 1.14 in the
+    flocculent ratio (at (0.8, 0.85), N = 400) and 1.10 in the gas's (at (0.9, 0.9), N =
+    4000), both where the plane's 0.19 applies, and of 1.61 and 1.37 in the corner 0.02 <=
+    mu < 0.147; a fixed 0.19 misplaced 54 of them, all below mu = 0.1, where the gas is
+    itself cold.
 
     Examples
     --------
