@@ -111,6 +111,20 @@ def test_a_sudden_transition_and_a_continuous_one():
     assert A.refine_between(nu, step) == pytest.approx(0.5125)
 
 
+def test_a_jump_below_the_cut_s_half_way_level_is_still_the_transition():
+    # mu = 0.15, N = 1e5 (the full atlas): the flocculent side still coarsens and its F
+    # grows with nu, so the half-way level of the whole cut (F ~ 33) lies above the jump
+    # from the gas (0.95 -> 25 across a step of 0.003); the jump is the transition
+    nu = [0.125, 0.15, 0.153125, 0.154688, 0.15625, 0.1625, 0.175, 0.2]
+    f = [2.36, 0.948, 25.2, 43.6, 58.4, 152.0, 258.0, 1148.0]
+    t = A.transition(nu, f)
+    assert t["kind"] == "sudden" and t["bracket"] == [0.15, 0.153125]
+    assert t["jump_decades"] == pytest.approx(math.log10(25.2 / 0.948))
+    assert t["level_F"] == pytest.approx((25.2 * 0.948) ** 0.5)
+    assert 0.15 < t["nu_c"] < 0.153125
+    assert A.refine_between(nu, f) == pytest.approx(0.151562)
+
+
 def test_the_transition_in_plain_words():
     from grainpipe.atlas.output import _transition_words
 

@@ -146,18 +146,22 @@ def transition(nu: Sequence[float], fano: Sequence[float],
     """Where the flocculent regime begins on a cut of fixed ``mu``, from the Fano factor,
     with no threshold on it.
 
-    ``nu_c`` is where ``log F`` crosses half-way between its lowest and its highest value
-    on the cut (interpolated linearly in ``nu`` across the bracketing pair of neighbouring
-    points: the first point at or above that level scanning ``nu`` upwards, and the one
-    below it); ``nu_c_err`` is half that bracket. The level is set by the cut itself
-    because no fixed value of ``F`` separates the regimes at every ``N``: the gas of this
-    model is more regular than independent grains at N = 1e3-1e4 (``F`` ~ 0.2-0.7) but
-    has ``F`` = 1.4-2.4 at N = 1e5, mu = 0.15, while the flocculent regime has ``F`` of
-    the order of the grains per cluster (10-1000). The crossings of the fixed
-    ``thresholds`` (``nu_c_F1``, ...) show how far a fixed threshold would move the
-    location. The change is ``"sudden"`` when ``log10 F`` rises by at least one decade
-    across the bracket, the finest step of the scan, else ``"continuous"``;
-    ``jump_decades`` is that rise and ``rise_decades`` the whole rise along the cut. A cut
+    A jump first: if ``log10 F`` rises by at least one decade between two neighbouring
+    points of the scan, the change is ``"sudden"`` and its bracket is the neighbouring
+    pair with the largest such rise; ``nu_c`` is where ``log F`` crosses half-way between
+    the pair's two values (interpolated linearly in ``nu``). Otherwise the change is
+    ``"continuous"`` and ``nu_c`` is where ``log F`` crosses half-way between its lowest
+    and highest value on the cut, the bracket the neighbouring pair across that level
+    (``level_F`` is the level used in either case). ``nu_c_err`` is half the bracket,
+    ``jump_decades`` the rise across it, ``rise_decades`` the whole rise along the cut.
+    The levels are set by the cut itself because no fixed value of ``F`` separates the
+    regimes at every ``N``: the gas of this model is more regular than independent grains
+    at N = 1e3-1e4 (``F`` ~ 0.2-0.7) but has ``F`` = 1.4-2.4 at N = 1e5, mu = 0.15, while
+    the flocculent regime has ``F`` of the order of the grains per cluster (10-1000), and
+    there ``F`` still grows with nu and with time (coarsening), so that the half-way level
+    of the whole cut can lie above the jump (at mu = 0.15, N = 1e5: F = 0.95 at nu = mu,
+    25 at mu + 0.003, 258 at mu + 0.025). The crossings of the fixed ``thresholds``
+    (``nu_c_F1``, ...) show how far a fixed threshold would move the location. A cut
     along which ``F`` varies by less than a decade is ``"undecided"`` (no flocculent
     regime on it, or not resolved), and so is one whose bracket is wider than the scan's
     ``step`` (if given: points of the scan are missing, so the rise may be spread).
@@ -173,9 +177,17 @@ def transition(nu: Sequence[float], fano: Sequence[float],
         out.update(nu_c=math.nan, nu_c_err=math.nan, kind="undecided",
                    reason="F varies by less than a decade along the cut")
         return out
-    level = 0.5 * (lf.max() + lf.min())
+    rises = np.diff(lf)
+    k = int(np.argmax(rises))
+    if rises[k] >= 1.0:  # a jump: the largest rise between neighbours
+        i = k + 1
+        level = 0.5 * (lf[k] + lf[i])
+        kind = "sudden"
+    else:
+        level = 0.5 * (lf.max() + lf.min())
+        i = int(np.flatnonzero(lf >= level)[0])
+        kind = "continuous"
     out["level_F"] = float(10 ** level)
-    i = int(np.flatnonzero(lf >= level)[0])
     if i == 0:
         out.update(nu_c=math.nan, nu_c_err=math.nan, kind="undecided",
                    reason="F is highest at the cut's lower end")
@@ -184,9 +196,8 @@ def transition(nu: Sequence[float], fano: Sequence[float],
     out["nu_c"] = _crossing(x, lf, i, level)
     out["nu_c_err"] = float(0.5 * (hi - lo))
     out["bracket"] = [float(lo), float(hi)]
-    jump = float(lf[i] - lf[i - 1])
-    out["jump_decades"] = jump
-    out["kind"] = "sudden" if jump >= 1.0 else "continuous"
+    out["jump_decades"] = float(lf[i] - lf[i - 1])
+    out["kind"] = kind
     if step is not None and hi - lo > step * (1 + 1e-9):
         out["kind"] = "undecided"
         out["reason"] = f"the bracket {hi - lo:.4g} is wider than the scan's step {step:g}"

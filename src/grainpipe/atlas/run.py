@@ -545,7 +545,10 @@ def estimate_cost(mode: AtlasMode, workers: int, parts: tuple[str, ...] = PARTS)
     plane = (" plus the asymptotic plane (not in this estimate: many hours)"
              if "plane" in parts and mode.plane_grid else "")
     which = "" if set(parts) >= set(PARTS) else f" ({', '.join(parts)})"
-    span = f"about {fmt(high)}" if fmt(low) == fmt(high) else f"{fmt(low)} to {fmt(high)}"
+    span = (f"{fmt(low)} to {fmt(high)}" if fmt(low) != fmt(high) else fmt(high)
+            if high < 30 else f"about {fmt(high)}")
+    if plane and high == 0:
+        span, plane = "many hours (the asymptotic plane is not in this estimate)", ""
     return (f"grainpipe: {mode.name} atlas{which}: expected {span}{plane} "
             f"on {workers} worker(s) (a rough estimate; slow points may need their whole "
             "thermalization budget). Interrupt at any time: rerunning the same command "
