@@ -416,11 +416,13 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
     if "transition" in data:
         L += ["## The transition at mu = nu", "",
               "Order parameter: the Fano factor F of grain counts in windows of 200 grains "
-              "tiling the pipe (1 for independent uniform grains; no wave detector). nu_c: "
-              "where log F crosses half-way between its lowest and highest value on the cut "
-              "(the level F in the table; interpolated between the bracketing points, "
-              "error half the bracket), so no fixed level of F is assumed; sudden: log10 F "
-              "rises by at least one decade across the final bracket. The crossings of "
+              "tiling the pipe (1 for independent uniform grains; no wave detector), with "
+              "no fixed level of F assumed. Sudden: log10 F rises by at least one decade "
+              "between two neighbouring points of the scan; the bracket is the pair with "
+              "the largest such rise, nu_c where log F crosses half-way across it (the "
+              "level F in the table; error half the bracket), and the refinement bisects "
+              "it. Continuous otherwise: nu_c where log F crosses half-way between its "
+              "lowest and highest value on the cut. The crossings of "
               "F = 1, 2, 10 show how far a fixed threshold would move it. The last column "
               "is a second order parameter, from the velocities: where the cold ratio "
               "(neighbours' relative speed over the spread of all velocities) falls "
