@@ -95,17 +95,21 @@ def test_no_persistent_waves_in_the_gaseous_regime():
     assert len(w.table) > 50  # chance clusters were seen, and rejected
 
 
-def _both_definitions(mu, nu):
-    """The wave analysis with and without the cold-flow condition, fed the same snapshots
-    (N = 400, after 1000 time units)."""
+def _fed_alike(mu, nu, *analyses):
+    """The wave analyses given, fed the same 1200 snapshots (N = 400, after 1000 time
+    units); returns them."""
     sim = Simulation(Params(N=400, mu=mu, nu=nu, rho=100.0, seed=2)).run(1000.0)
-    old, new = WaveAnalysis(cold_level=None), WaveAnalysis()
-    old.start(sim)
-    new.start(sim)
-    for chunk in sim.iter_samples(old._dt, 1200, snapshots=True):
-        old.feed(chunk)
-        new.feed(chunk)
-    return old, new
+    for w in analyses:
+        w.start(sim)
+    for chunk in sim.iter_samples(analyses[0]._dt, 1200, snapshots=True):
+        for w in analyses:
+            w.feed(chunk)
+    return analyses
+
+
+def _both_definitions(mu, nu):
+    """The wave analysis with and without the cold-flow condition, fed the same snapshots."""
+    return _fed_alike(mu, nu, WaveAnalysis(cold_level=None), WaveAnalysis())
 
 
 @pytest.mark.parametrize("mu,nu,old_waves", [(0.2, 0.15, 1.0), (0.3, 0.2, 0.5)])
@@ -149,13 +153,8 @@ def test_the_cold_level_follows_mu_where_the_gas_is_itself_cold():
         [0.19, 0.19, 0.13, 0.065, 0.038, 0.038]
     assert cold_level(None) == cold_level(math.nan) == COLD_FLOCCULENT
     assert cold_regime(0.1, mu=0.05) == "gaseous" and cold_regime(0.1) == "flocculent"
-    sim = Simulation(Params(N=400, mu=0.05, nu=0.025, rho=100.0, seed=2)).run(1000.0)
-    fixed, auto = WaveAnalysis(cold_level=COLD_FLOCCULENT), WaveAnalysis()
-    fixed.start(sim)
-    auto.start(sim)
-    for chunk in sim.iter_samples(fixed._dt, 1200, snapshots=True):
-        fixed.feed(chunk)
-        auto.feed(chunk)
+    fixed, auto = _fed_alike(0.05, 0.025, WaveAnalysis(cold_level=COLD_FLOCCULENT),
+                             WaveAnalysis())
     assert auto.level == 0.065 and fixed.level == COLD_FLOCCULENT
     assert auto.cold_ratio == fixed.cold_ratio
     assert auto.level < auto.cold_ratio < fixed.level
