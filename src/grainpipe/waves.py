@@ -33,7 +33,7 @@ import math
 
 import numpy as np
 
-from .density import COLD_MU_MIN, ColdFlow, cold_level
+from .density import COLD_MU_MIN, ColdFlow, cold_level, cold_regime
 from .errors import ParameterError
 from .simulation import Simulation
 from .stats import mean_with_error
@@ -504,7 +504,7 @@ class WaveAnalysis:
         ``cold_level``), else ``"gaseous"``; with ``cold_level=None``, flocculent if waves
         are present at least half of the time."""
         if self.cold_level is not None and math.isfinite(self.cold_ratio):
-            return "flocculent" if self.cold_ratio < self.level else "gaseous"
+            return cold_regime(self.cold_ratio, self.level)
         return "flocculent" if self.wave_fraction >= 0.5 else "gaseous"
 
     def plot(self, ax=None):

@@ -128,13 +128,10 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
         if here:
             timings[part] = time.perf_counter() - t0
         warn_old_versions(tally.pop("old", {}), accept_old)
-    if tally.get("missing"):
+    if tally.get("missing") or not compute:
         data["partial"] = {"stored": tally.get("stored", 0),
                            "missing": tally.get("missing", 0),
                            "computed_parts": [p for p in PARTS if compute and p in parts]}
-    elif not compute:
-        data["partial"] = {"stored": tally.get("stored", 0), "missing": 0,
-                           "computed_parts": []}
     if not compute and not tally.get("stored"):
         log(f"warning: no point of the {m.name} mode is stored under {store}/ (is this "
             "the run's --out, and its mode --quick or --full?)")

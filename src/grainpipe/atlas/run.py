@@ -206,7 +206,6 @@ def _json_point(mu: float, nu: float, site: dict) -> dict:
     lv = site["levels"]
     if not lv:
         return {"mu": mu, "nu": nu, "N": None, "converged": False,
-                "missing": site["reason"].startswith("not computed yet"),
                 "grains_per_wave": math.nan, "grains_per_wave_err": math.nan,
                 "flow_rate": math.nan, "flow_rate_err": math.nan, "t_therm": math.nan,
                 "reason": site["reason"]}
@@ -322,9 +321,10 @@ def compute_plane(mode: AtlasMode, store: Path, **run) -> dict:
 
 # ---------------------------------------------------------------------------- transition
 def compute_transition(mode: AtlasMode, store: Path, **run) -> dict:
-    """Fano factor along cuts across the diagonal, refined by bisection of the bracket
-    where log F crosses half-way between its extremes on the cut, at every N of the mode;
-    the decision of :func:`grainpipe.atlas.analysis.transition` per cut and N."""
+    """Fano factor along cuts across the diagonal, refined by bisection of the bracket of
+    :func:`grainpipe.atlas.analysis.transition` (the largest jump of log F, or where it
+    crosses half-way between its extremes if there is none), at every N of the mode; its
+    decision per cut and N."""
     store = make_dir(store, "the atlas point store")
     data: dict[tuple[float, int], dict[float, dict]] = {}
     common = {"t_run": mode.transition_t_run, "t_therm_max": mode.transition_t_therm_max}
