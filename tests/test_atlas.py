@@ -443,5 +443,7 @@ def test_the_estimate_covers_the_parts_asked_for():
     def minutes(line):
         return float(line.split("expected ")[1].split()[0 if "about" not in line else 1])
     assert minutes(one) < minutes(whole)
-    assert "plane (not in this estimate" in estimate_cost(MODES["full"], 2)
+    assert "plane (many hours; its cost is not estimated" in estimate_cost(MODES["full"], 2)
+    only = estimate_cost(MODES["full"], 2, ("plane",))
+    assert "expected many hours (the asymptotic plane's cost is not estimated" in only
     assert "plane" not in estimate_cost(MODES["full"], 2, ("cuts",))

@@ -542,13 +542,14 @@ def estimate_cost(mode: AtlasMode, workers: int, parts: tuple[str, ...] = PARTS)
             return f"{s / 3600:.1f} hours"
         m = round(s / 60)
         return "under a minute" if m < 1 else "1 minute" if m == 1 else f"{m} minutes"
-    plane = (" plus the asymptotic plane (not in this estimate: many hours)"
-             if "plane" in parts and mode.plane_grid else "")
+    plane = (" plus the asymptotic plane (many hours; its cost is not estimated in "
+             "advance)" if "plane" in parts and mode.plane_grid else "")
     which = "" if set(parts) >= set(PARTS) else f" ({', '.join(parts)})"
     span = (f"{fmt(low)} to {fmt(high)}" if fmt(low) != fmt(high) else fmt(high)
             if high < 30 else f"about {fmt(high)}")
     if plane and high == 0:
-        span, plane = "many hours (the asymptotic plane is not in this estimate)", ""
+        span, plane = ("many hours (the asymptotic plane's cost is not estimated in "
+                       "advance: it depends on how far each point must double N)"), ""
     return (f"grainpipe: {mode.name} atlas{which}: expected {span}{plane} "
             f"on {workers} worker(s) (a rough estimate; slow points may need their whole "
             "thermalization budget). Interrupt at any time: rerunning the same command "
