@@ -447,3 +447,60 @@ def test_the_estimate_covers_the_parts_asked_for():
     only = estimate_cost(MODES["full"], 2, ("plane",))
     assert "expected many hours (the asymptotic plane's cost is not estimated" in only
     assert "plane" not in estimate_cost(MODES["full"], 2, ("cuts",))
+
+
+def test_a_collapsed_point_is_measured_again_with_a_longer_tc(tmp_path, monkeypatch):
+    from grainpipe.atlas import output
+    from grainpipe.atlas import run as atlas_run
+    from grainpipe.store import point_key
+
+    calls = []
+
+    def fake_run_points(func, points, store, **kw):  # (0.2, 0.65) collapses at t_c < 1e-8
+        out = []
+        for p in points:
+            calls.append(p)
+            tc = p.get("t_c", 1e-9)
+            if (p["mu"], p["nu"]) == (0.2, 0.65) and p["N"] >= 200 and tc < 1e-8:
+                out.append({"point": p, "ok": False,
+                            "error": "CollapseError: inelastic collapse at t=12.0"})
+            elif (p["mu"], p["nu"]) == (0.1, 0.6) and p["N"] >= 200:  # at every t_c
+                out.append({"point": p, "ok": False, "error": "CollapseError: collapse"})
+            else:
+                out.append({"point": p, "ok": True, "result": {
+                    "grains": p["N"], "t_c": tc, "steady": True, "grains_per_wave": 10.0,
+                    "grains_per_wave_err": 1.0, "flow_rate": 5.0 + p["N"] / 100,
+                    "flow_rate_err": 0.1}})
+        return out
+
+    monkeypatch.setattr(atlas_run, "run_points", fake_run_points)
+    sites = [(0.2, 0.65), (0.1, 0.6), (0.3, 0.85)]
+    res = atlas_run.run_asymptotic(sites, tmp_path, N0=100, N_max=800, t_run=10.0,
+                                   t_therm_max=None, target_rel_err=None, warm=True,
+                                   collapse_t_c=(1e-8, 1e-7))
+    slow, lost, fast = (res[s] for s in sites)
+    # measured again at N = 200 with 1e-8, which it keeps (and its warm start follows it)
+    assert [(r["grains"], r["t_c"]) for r in slow["levels"]] == [(100, 1e-9), (200, 1e-8),
+                                                                (400, 1e-8), (800, 1e-8)]
+    at400 = next(p for p in calls if p["mu"] == 0.2 and p["N"] == 400)
+    assert at400["warm_from"].endswith(point_key({k: v for k, v in at400.items()
+                                                  if k not in ("warm_from", "save_state")}
+                                                 | {"N": 200}) + ".npz")
+    # the ladder ends: the reason names the last t_c tried
+    assert [p.get("t_c") for p in calls if p["mu"] == 0.1 and p["N"] == 200] \
+        == [None, 1e-8, 1e-7]
+    assert not lost["converged"] and lost["reason"].startswith(
+        "failed at N = 200 (t_c = 1e-07): CollapseError")
+    # a point that never collapses keeps the default t_c out of its keys
+    assert all("t_c" not in p for p in calls if p["mu"] == 0.3)
+    assert [r["t_c"] for r in fast["levels"]] == [1e-9] * 4
+    # and ATLAS.md names the points measured with a longer t_c
+    pts = [atlas_run._json_point(mu, nu, res[(mu, nu)]) for mu, nu in sites]
+    assert pts[0]["t_c"] == 1e-8 and pts[2]["t_c"] == 1e-9
+    line = " ".join(output._longer_tc(pts))
+    assert "(0.2, 0.65) from N = 200 with t_c = 1e-08" in line
+    assert "(0.3, 0.85)" not in line and "(0.1, 0.6)" not in line
+    # without a ladder a CollapseError ends the site at once
+    res = atlas_run.run_asymptotic([(0.1, 0.6)], tmp_path, N0=100, N_max=800, t_run=10.0,
+                                   t_therm_max=None, target_rel_err=None)
+    assert res[(0.1, 0.6)]["reason"] == "failed at N = 200: CollapseError: collapse"

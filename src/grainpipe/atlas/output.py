@@ -12,6 +12,7 @@ import numpy as np
 from ..figures import save, style
 from ..files import write_text_atomic
 from ..report import fmt_value as _f
+from ..schema import by_key
 from ..summary import encode_floats
 from . import analysis as A
 from .run import VELOCITY_UNIT
@@ -272,6 +273,23 @@ def _figure_regularisation(data, plt):
     return fig
 
 
+def _longer_tc(points: list[dict]) -> list[str]:
+    """ATLAS.md lines naming the points measured with a TC duration longer than the
+    default after a CollapseError (:func:`grainpipe.atlas.run.run_asymptotic`)."""
+    default = by_key("t_c").default
+    named = []
+    for p in points:
+        longer = [lv for lv in p.get("levels", []) if (lv.get("t_c") or default) > default]
+        if longer:  # a site's t_c only grows: its last level has the longest
+            named.append(f"({p['mu']}, {p['nu']}) from N = {longer[0]['N']} with t_c = "
+                         f"{p['levels'][-1]['t_c']:g}")
+    if not named:
+        return []
+    return ["", f"Measured with a longer TC duration after a CollapseError at t_c = "
+            f"{default:g} (the regularisation part finds the slow corner's flow the same "
+            "for every t_c up to 1e-7): " + ", ".join(named) + "."]
+
+
 def _pending(p: dict) -> bool:
     """A cut or plane point whose next level is not computed yet (a partial report)."""
     return (p.get("reason") or "").startswith("not computed yet")
@@ -397,6 +415,7 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
                       + ("." if ft.get("holds", True) else
                          f", which does not describe the data (chi2/dof "
                          f"{ft['chi2_dof']:.2g}).")]
+            L += _longer_tc(c["points"])
             L.append("")
         total = sum(len(c["points"]) for c in data["cuts"])
         pend = sum(_pending(p) for c in data["cuts"] for p in c["points"])
@@ -490,6 +509,7 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
                   f"{_f(lo['grains_per_wave'])} at ({lo['mu']}, {lo['nu']}), N = {lo['N']}, "
                   f"to {_f(hi['grains_per_wave'])} at ({hi['mu']}, {hi['nu']}), "
                   f"N = {hi['N']}."]
+        L += _longer_tc(pl)
         L.append("")
     if "warm_starts" in data:
         L += ["## Warm starts", "",

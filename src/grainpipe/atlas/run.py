@@ -71,6 +71,10 @@ class AtlasMode:
     #: the asymptotic plane (Fig. 3 with every point asymptotic): its grid (empty: none)
     plane_grid: tuple[float, ...] = ()
     plane_N0: int = 500
+    #: TC durations a cut or plane point that ends in a CollapseError is measured again
+    #: with, in turn (its site keeps the one that worked for its larger N; empty: none);
+    #: the regularisation part finds the slow corner's flow the same for t_c <= 1e-7
+    collapse_t_c: tuple[float, ...] = ()
     seed: int = 1
     #: the physics beyond the paper's model of every point, as ``(key, spelling)`` pairs
     #: (``mu_law``, ``nu_law``: sweep templates such as ``mcnamara:mu,V0``; ``drag``,
@@ -116,7 +120,8 @@ MODES = {
         regularisation_t_run=2000.0, cut_regularisation_N=16384,
         regularisation_v0=(0.01, 0.1, 1.0), regularisation_drag=(1e-4, 1e-3, 1e-2),
         map_grid=tuple(np.round(np.arange(0.1, 0.91, 0.1), 2)), map_N=1000,
-        plane_grid=tuple(np.round(np.arange(0.05, 0.951, 0.05), 2))),
+        plane_grid=tuple(np.round(np.arange(0.05, 0.951, 0.05), 2)),
+        collapse_t_c=(1e-8, 1e-7)),
 }
 
 
@@ -136,7 +141,7 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                    seed: int = 1, workers=None, client=None, progress=False, desc="levels",
                    accept_old=False, extra: dict | None = None,
                    warm: bool | set = True, physics=None, compute: bool = True,
-                   tally: dict | None = None) -> dict:
+                   tally: dict | None = None, collapse_t_c: tuple[float, ...] = ()) -> dict:
     """The asymptotic limit at each ``(mu, nu)`` site: N doubles from ``N0`` at fixed
     density, each doubling warm-started from two copies of the previous steady state
     (sites in ``warm``, or all if it is True; the others start from the paper's start),
@@ -144,7 +149,12 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
     next N would exceed ``N_max``. ``physics(mu, nu)``, if given, adds a point's physics
     keys (:meth:`AtlasMode.point_physics`).
 
-    All sites of one doubling run as one batch of points (in parallel, resumable).
+    A point that ends in a CollapseError is measured again at the same N with the next
+    TC duration of ``collapse_t_c`` (larger than the default and than the one that
+    failed), which its site then keeps for its larger N; each level's result records
+    its ``t_c``. Empty: a CollapseError ends the site (``reason`` says so).
+
+    Every active site's next point runs in one batch (in parallel, resumable).
 
     Returns
     -------
@@ -155,38 +165,54 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
     sites = list(dict.fromkeys(sites))
     levels: dict[tuple[float, float], list[dict]] = {s: [] for s in sites}
     verdict: dict[tuple[float, float], tuple[bool, str]] = {}
+    # per site: its next N, the TC duration it runs with (None: the default, which
+    # keeps the paper's points' store keys) and the key of its last finished level
+    N_of = dict.fromkeys(sites, N0)
+    tc_of: dict[tuple[float, float], float | None] = dict.fromkeys(sites)
+    last_key: dict[tuple[float, float], str | None] = dict.fromkeys(sites)
+    default_tc = by_key("t_c").default
     active = list(sites)
-    k = 0
     common = {"t_run": t_run, "t_therm_max": t_therm_max, "target_rel_err": target_rel_err,
               **(extra or {})}
     while active:
-        N = N0 * 2 ** k
         points = []
         for mu, nu in active:
-            starts_warm = k > 0 and (warm is True or (warm is not False and (mu, nu) in warm))
+            N = N_of[(mu, nu)]
+            starts_warm = N > N0 and (warm is True or (warm is not False and (mu, nu) in warm))
             phys = physics(mu, nu) if physics else {}
+            tc = {} if tc_of[(mu, nu)] is None else {"t_c": tc_of[(mu, nu)]}
             pt = {"mu": mu, "nu": nu, "N": N, "seed": point_seed(seed, mu, nu), **common,
-                  **phys, **({"warm": True} if starts_warm else {})}
+                  **phys, **tc, **({"warm": True} if starts_warm else {})}
             pt["save_state"] = str(state_path(store, point_key(pt)))
             if starts_warm:
-                prev = {"mu": mu, "nu": nu, "N": N // 2, "seed": pt["seed"], **common,
-                        **phys, **({"warm": True} if k > 1 else {})}
-                pt["warm_from"] = str(state_path(store, point_key(prev)))
+                pt["warm_from"] = str(state_path(store, last_key[(mu, nu)]))
             points.append(pt)
+        Ns = sorted({p["N"] for p in points})
         entries = run_points(atlas_point, points, store, workers=workers, client=client,
-                             progress=progress, desc=f"{desc} N={N}", accept_old=accept_old,
+                             progress=progress,
+                             desc=f"{desc} N={'/'.join(map(str, Ns))}", accept_old=accept_old,
                              cost=lambda p: p["nu"] / max(p["mu"], 0.05), compute=compute,
                              tally=tally)
         still = []
-        for (mu, nu), e in zip(active, entries, strict=True):
+        for (mu, nu), pt, e in zip(active, points, entries, strict=True):
+            N = pt["N"]
             if e.get("missing"):
                 verdict[(mu, nu)] = (False, f"not computed yet at N = {N}")
                 continue
             if not e.get("ok"):
-                verdict[(mu, nu)] = (False, f"failed at N = {N}: {e.get('error')}")
+                tc = pt.get("t_c", default_tc)
+                longer = [t for t in collapse_t_c if t > tc]
+                if str(e.get("error", "")).startswith("CollapseError") and longer:
+                    tc_of[(mu, nu)] = longer[0]
+                    still.append((mu, nu))
+                    continue
+                verdict[(mu, nu)] = (False, f"failed at N = {N}"
+                                     + (f" (t_c = {tc:g})" if "t_c" in pt else "")
+                                     + f": {e.get('error')}")
                 continue
             r = e["result"]
             levels[(mu, nu)].append(r)
+            last_key[(mu, nu)] = point_key(pt)
             prev = levels[(mu, nu)][-2] if len(levels[(mu, nu)]) > 1 else None
             ok, why = A.asymptotic(prev, r)
             if ok:
@@ -194,9 +220,9 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
             elif 2 * N > N_max:
                 verdict[(mu, nu)] = (False, f"N_max = {N_max} reached: {why}")
             else:
+                N_of[(mu, nu)] = 2 * N
                 still.append((mu, nu))
         active = still
-        k += 1
     return {s: {"levels": levels[s], "converged": verdict[s][0], "reason": verdict[s][1]}
             for s in sites}
 
@@ -208,7 +234,7 @@ def _json_point(mu: float, nu: float, site: dict) -> dict:
         return {"mu": mu, "nu": nu, "N": None, "converged": False,
                 "grains_per_wave": math.nan, "grains_per_wave_err": math.nan,
                 "flow_rate": math.nan, "flow_rate_err": math.nan, "t_therm": math.nan,
-                "reason": site["reason"]}
+                "t_c": math.nan, "reason": site["reason"]}
     last = lv[-1]
     return {
         "mu": mu, "nu": nu, "N": last["grains"], "converged": site["converged"],
@@ -224,7 +250,9 @@ def _json_point(mu: float, nu: float, site: dict) -> dict:
         "collision_rate": last.get("collision_rate", math.nan),
         "fano": last.get("fano", math.nan), "cold_ratio": last.get("cold_ratio", math.nan),
         "steady": bool(last.get("steady")), "reason": site["reason"],
-        "levels": [{"N": r["grains"], "grains_per_wave": r.get("grains_per_wave"),
+        "t_c": last.get("t_c", math.nan),
+        "levels": [{"N": r["grains"], "t_c": r.get("t_c"),
+                    "grains_per_wave": r.get("grains_per_wave"),
                     "flow_rate": r.get("flow_rate"), "steady": bool(r.get("steady")),
                     "t_therm": r.get("t_therm"), "start": r.get("start"),
                     "wall_s": r.get("wall_s")} for r in lv],
@@ -240,7 +268,7 @@ def compute_cuts(mode: AtlasMode, store: Path, **run) -> dict:
     res = run_asymptotic(unique, store, warm=warm, N0=mode.N0,
                          N_max=mode.N_max, t_run=mode.t_run, t_therm_max=mode.t_therm_max,
                          target_rel_err=mode.target_rel_err, seed=mode.seed, desc="cuts",
-                         physics=mode.point_physics, **run)
+                         physics=mode.point_physics, collapse_t_c=mode.collapse_t_c, **run)
     reg = _cut_regularisation(mode, store, res, **run)
     cuts = []
     for cut, (fixed, _values) in mode.cuts.items():
@@ -315,7 +343,7 @@ def compute_plane(mode: AtlasMode, store: Path, **run) -> dict:
     res = run_asymptotic(sites, store, warm=False, N0=mode.plane_N0, N_max=mode.N_max,
                          t_run=mode.t_run, t_therm_max=mode.t_therm_max,
                          target_rel_err=mode.target_rel_err, seed=mode.seed, desc="plane",
-                         physics=mode.point_physics, **run)
+                         physics=mode.point_physics, collapse_t_c=mode.collapse_t_c, **run)
     return {"plane": [_json_point(mu, nu, res[(mu, nu)]) for mu, nu in sites]}
 
 
