@@ -324,6 +324,11 @@ def _figure_plane(points, plt):
     bad = np.argwhere(grids["conv"] == 0)
     for i, j in bad:
         axes[0].plot(mus[j], nus[i], "x", color="r", ms=3)
+    pend = [p for p in points if _pending(p)]
+    if pend:  # a partial report: these points' next N is still to come
+        axes[0].plot([p["mu"] for p in pend], [p["nu"] for p in pend], "o", mfc="none",
+                     mec="w", ms=2.5, mew=0.6)
+        axes[0].set_title("o: next N not computed yet", fontsize=8)
     fig.tight_layout()
     return fig
 
