@@ -125,6 +125,35 @@ def test_a_jump_below_the_cut_s_half_way_level_is_still_the_transition():
     assert A.refine_between(nu, f) == pytest.approx(0.151562)
 
 
+def test_the_flocculent_side_s_approach_to_the_diagonal():
+    mu = 0.5
+    nu = np.array([0.45, 0.475, 0.5, 0.5016, 0.5125, 0.55, 0.575, 0.6, 0.625, 0.65])
+    d = nu - mu
+    ad = np.where(d == 0, 1.0, np.abs(d))
+    f = np.where(d > 0, 3.0 * ad ** -1.5, 0.4)  # a divergence of exponent 1.5
+    err = 0.02 * f
+    steady = d < 0.04  # below and at the diagonal steady, ...
+    steady[nu >= 0.55] = True  # ... the two nearest above not (their F a transient)
+    steady[(nu > 0.5) & (nu < 0.55)] = False
+    f_unsteady = f.copy()
+    f_unsteady[~steady] = 1e4  # anything: they are left out
+    tt = 500.0 / ad
+    a = A.above_diagonal(mu, nu, f_unsteady, list(err), list(steady), list(tt))
+    assert a["steady_above"] == 5 and a["unsteady_above"] == 2
+    assert a["nearest_steady"] == pytest.approx(0.05)
+    fit = a["fano_fit"]
+    assert fit["exponent"] == pytest.approx(1.5) and fit["holds"] and fit["points"] == 5
+    assert fit["range"] == pytest.approx([0.05, 0.15])
+    assert a["t_therm_fit"]["exponent"] == pytest.approx(1.0)
+    # a flocculent side that fades out towards the diagonal has a < 0
+    fade = np.where(d > 0, 40.0 * ad ** 0.5, 0.4)
+    a = A.above_diagonal(mu, nu, fade, [0.02 * v for v in fade], [True] * nu.size)
+    assert a["fano_fit"]["exponent"] == pytest.approx(-0.5) and a["t_therm_fit"] is None
+    # unsteady errors (None) and too few steady points: no fit
+    a = A.above_diagonal(mu, nu[:5], f[:5], [None] * 5, [True] * 5)
+    assert a["steady_above"] == 2 and a["fano_fit"] is None
+
+
 def test_the_transition_in_plain_words():
     from grainpipe.atlas.output import _transition_words
 
@@ -247,6 +276,11 @@ def test_atlas_json_has_the_fixed_schema(atlas):
         assert {"mu", "nu_c", "nu_c_err", "kind", "order_parameter", "N"} <= set(t)
         assert t["kind"] in ("sudden", "continuous", "undecided")
         assert t["order_parameter"] == "fano"
+        curve = next(c for c in d["transition_curves"] if (c["mu"], c["N"]) == (t["mu"],
+                                                                               t["N"]))
+        above = [s for v, s in zip(curve["nu"], curve["steady"], strict=True) if v > t["mu"]]
+        assert t["above"]["steady_above"] == sum(above)
+        assert t["above"]["unsteady_above"] == len(above) - sum(above)
     assert len(d["regularisation"]) == 3
     for r in d["regularisation"]:
         assert {"mu", "nu", "N", "t_c", "tc_rule", "flow_rate", "flow_rate_err",

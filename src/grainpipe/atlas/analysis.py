@@ -11,7 +11,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["Z_SAME", "asymptotic", "depends_on_regularisation", "fit_power_law",
+__all__ = ["Z_SAME", "above_diagonal", "asymptotic", "depends_on_regularisation", "fit_power_law",
            "same_within_errors", "transition"]
 
 #: two measurements agree "within their errors" when they differ by at most this many
@@ -240,6 +240,38 @@ def cold_crossing(nu: Sequence[float], cold: Sequence[float],
     out["nu_c_cold"] = _crossing(x, -lc, i, -ll)  # a fall of lc: a rise of -lc
     out["nu_c_cold_err"] = float(0.5 * (x[i] - x[i - 1]))
     out["cold_jump_decades"] = float(lc[i - 1] - lc[i])
+    return out
+
+
+def above_diagonal(mu: float, nu: Sequence[float], fano: Sequence[float],
+                   fano_err: Sequence[float | None], steady: Sequence[bool],
+                   t_therm: Sequence[float] | None = None) -> dict:
+    """How the flocculent side of a transition cut approaches the diagonal: the power law
+    ``F = A (nu - mu)^-a`` of the Fano factor over the cut's steady points above it
+    (:func:`fit_power_law`, weighted by their errors), and that of the thermalization
+    time (unweighted: it is found on a grid of times, not with an error).
+
+    ``a > 0`` means that the order parameter grows, not falls, as ``nu -> mu+``: the
+    flocculent regime does not fade out continuously at the diagonal. Points above it
+    that are not steady within the mode's thermalization budget are left out of both
+    fits (their ``F`` is a transient, still growing) and counted in ``unsteady_above``;
+    ``nearest_steady`` is the smallest ``nu - mu`` of a steady point.
+    Returns ``{"fano_fit": {...} | None, "t_therm_fit": {...} | None, "steady_above",
+    "unsteady_above", "nearest_steady"}`` (a fit is None with fewer than 3 points).
+    """
+    d = np.asarray(nu, float) - mu
+    above = d > 1e-9
+    st = np.asarray(steady, bool)
+    use = above & st
+    f = np.asarray(fano, float)
+    e = np.array([math.nan if v is None else v for v in fano_err], float)
+    out: dict = {"steady_above": int(use.sum()), "unsteady_above": int((above & ~st).sum()),
+                 "nearest_steady": float(d[use].min()) if use.any() else math.nan}
+    out["fano_fit"] = fit_power_law(d[use], f[use], e[use], law="(nu - mu)^-a")
+    out["t_therm_fit"] = None
+    if t_therm is not None:
+        t = np.asarray(t_therm, float)
+        out["t_therm_fit"] = fit_power_law(d[use], t[use], None, law="(nu - mu)^-a")
     return out
 
 

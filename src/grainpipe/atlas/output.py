@@ -48,6 +48,8 @@ def datasets(data: dict) -> dict:
         ds = xr.Dataset({k: ("point", [_nan(cur[(m, n)][k][i]) for m, n, i in rows])
                          for k in ("nu", "fano", "fano_err", "n_waves", "cold_ratio",
                                    "flow_rate")})
+        ds["t_therm"] = ("point", [_nan((cur[(m, n)].get("t_therm") or [None] * (i + 1))[i])
+                                   for m, n, i in rows])
         ds["mu"] = ("point", [m for m, _, _ in rows])
         ds["N"] = ("point", [n for _, n, _ in rows])
         ds["steady"] = ("point", [int(cur[(m, n)]["steady"][i]) for m, n, i in rows])
@@ -184,9 +186,10 @@ def _plain_log_ticks(ax, y: bool = True) -> None:
 def _figure_transition(data, plt):
     curves = data["transition_curves"]
     mus = sorted({c["mu"] for c in curves})
-    fig, axes = plt.subplots(1, len(mus), figsize=(3.2 * len(mus), 2.8), squeeze=False)
+    fig, axes = plt.subplots(2, len(mus), figsize=(3.2 * len(mus), 5.6), squeeze=False)
     decisions = {(t["mu"], t["N"]): t for t in data.get("transition", [])}
     for j, mu in enumerate(mus):
+        _panel_above(axes[1, j], mu, [c for c in curves if c["mu"] == mu], decisions)
         ax = axes[0, j]
         for k, c in enumerate(sorted((c for c in curves if c["mu"] == mu),
                                      key=lambda c: c["N"])):
@@ -207,6 +210,36 @@ def _figure_transition(data, plt):
         ax.legend(fontsize=6)
     fig.tight_layout()
     return fig
+
+
+def _panel_above(ax, mu, curves, decisions):
+    """F against nu - mu above the diagonal, log-log, with the fit of
+    :func:`grainpipe.atlas.analysis.above_diagonal` where there is one."""
+    for k, c in enumerate(sorted(curves, key=lambda c: c["N"])):
+        d = np.array(c["nu"], float) - mu
+        f = np.array(c["fano"], float)
+        e = np.array([_nan(v) for v in c.get("fano_err", [None] * d.size)], float)
+        st = np.array(c["steady"], bool)
+        up = d > 1e-9
+        ax.errorbar(d[up & st], f[up & st], yerr=e[up & st], fmt="o", ms=3, color=f"C{k}",
+                    label=f"N = {c['N']}")
+        ax.plot(d[up & ~st], f[up & ~st], "o", ms=3, mfc="none", color=f"C{k}")
+        fit = (decisions.get((mu, c["N"]), {}).get("above") or {}).get("fano_fit")
+        if fit and math.isfinite(fit["exponent"]):
+            x = np.geomspace(*fit["range"], 20)
+            ax.plot(x, fit["prefactor"] * x ** -fit["exponent"], "-" if fit["holds"] else ":",
+                    lw=0.8, color=f"C{k}",
+                    label=f"$a = {fit['exponent']:.2f} \\pm {fit['exponent_err']:.2f}$"
+                    + ("" if fit["holds"] else " (no power law)"))
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    _plain_log_ticks(ax)
+    ax.set_xlabel(r"$\nu - \mu$")
+    ax.set_ylabel("Fano factor $F$")
+    ax.set_title(f"above the diagonal, $\\mu = {mu}$: $F \\propto (\\nu - \\mu)^{{-a}}$",
+                 fontsize=8)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=6)
 
 
 def _tc_only(r) -> bool:
@@ -462,6 +495,7 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
                      f"{t['steady_fraction']:.0%} | "
                      f"{_f(t.get('nu_c_cold'), t.get('nu_c_cold_err'), 4)} |")
         L += ["", _transition_words(data["transition"]), ""]
+        L += _above_lines(data["transition"])
     if "regularisation" in data:
         L += ["## Dependence on the regularisation of collapse", "",
               "| mu | nu | N | t_c | rule | other physics | flow rate | N_w | "
@@ -553,6 +587,34 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
           "", "Wall time per part computed in this run (s): " + (", ".join(
               f"{k} {v:.0f}" for k, v in timings.items()) or "none"), ""]
     return write_text_atomic(path, "\n".join(L), what="report")
+
+
+def _above_lines(decisions: list[dict]) -> list[str]:
+    """ATLAS.md's table of how F and the thermalization time grow towards the diagonal
+    from above (:func:`grainpipe.atlas.analysis.above_diagonal`)."""
+    rows = [t for t in decisions if t.get("above")]
+    if not rows:
+        return []
+    L = ["Above the diagonal: the power law F = A (nu - mu)^-a over each cut's steady "
+         "points above it (weighted by their errors; the points not steady within the "
+         "thermalization budget are left out, their F still growing), and that of the "
+         "thermalization time. a > 0: the order parameter grows as nu -> mu+ instead of "
+         "fading out, so the flocculent regime does not begin continuously.", "",
+         "| mu | N | steady points above | not steady | nearest steady nu - mu | a (F) | "
+         "range of nu - mu | chi2/dof | a (t_therm) |",
+         "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for t in rows:
+        a = t["above"]
+        ff, tf = a.get("fano_fit"), a.get("t_therm_fit")
+        fcell = (_f(ff["exponent"], ff["exponent_err"]) + ("" if ff["holds"] else
+                                                            " (no power law)")
+                 if ff else "fewer than 3 points")
+        rng = (f"{ff['range'][0]:.4g} - {ff['range'][1]:.4g}" if ff else "")
+        tcell = (_f(tf["exponent"], tf["exponent_err"]) if tf else "")
+        L.append(f"| {t['mu']} | {t['N']} | {a['steady_above']} | {a['unsteady_above']} | "
+                 f"{_f(a['nearest_steady'], None, 4)} | {fcell} | {rng} | "
+                 f"{_f(ff['chi2_dof']) if ff else ''} | {tcell} |")
+    return [*L, ""]
 
 
 def _transition_words(decisions: list[dict]) -> str:

@@ -389,6 +389,10 @@ def compute_transition(mode: AtlasMode, store: Path, **run) -> dict:
         nus = sorted(pts)
         t = A.transition(nus, [pts[v]["fano"] for v in nus], step=mode.transition_step)
         t |= A.cold_crossing(nus, [pts[v].get("cold_ratio", math.nan) for v in nus])
+        t["above"] = A.above_diagonal(mu, nus, [pts[v]["fano"] for v in nus],
+                                      [pts[v].get("fano_err") for v in nus],
+                                      [bool(pts[v].get("steady")) for v in nus],
+                                      [pts[v].get("t_therm", math.nan) for v in nus])
         entries.append({"mu": mu, "N": N, **t,
                         "steady_fraction": float(np.mean([bool(pts[v].get("steady"))
                                                           for v in nus]))})
@@ -396,6 +400,7 @@ def compute_transition(mode: AtlasMode, store: Path, **run) -> dict:
                        "fano": [pts[v]["fano"] for v in nus],
                        "fano_err": [pts[v].get("fano_err", math.nan) for v in nus],
                        "steady": [bool(pts[v].get("steady")) for v in nus],
+                       "t_therm": [pts[v].get("t_therm", math.nan) for v in nus],
                        "n_waves": [pts[v].get("n_waves", math.nan) for v in nus],
                        "cold_ratio": [pts[v].get("cold_ratio", math.nan) for v in nus],
                        "flow_rate": [pts[v].get("flow_rate", math.nan) for v in nus]})
