@@ -184,7 +184,10 @@ def main() -> None:
            if r["delta"] == 0}
     for r in runs:
         r["onsets"] = onsets(r, gas.get((r["mu"], r["N"]), math.nan))
-    fits = onset_fits(runs)
+    gas_f = {(r["mu"], r["N"]): max(max(q["fano"]) for q in runs if q["delta"] == 0
+                                    and (q["mu"], q["N"]) == (r["mu"], r["N"]))
+             for r in runs if r["delta"] == 0}
+    fits = onset_fits(runs, gas_f)
     for N in sorted({r["N"] for r in runs}):
         figure([r for r in runs if r["N"] == N], out / f"transition_time_N{N}.png")
     onset_figure(runs, fits, out / "onset.png")
@@ -212,22 +215,33 @@ def main() -> None:
     for f in fits:
         print(f"  mu = {f['mu']}, N = {f['N']}, {f['level']}: b = {f['exponent']:.2f} ± "
               f"{f['exponent_err']:.2f}, C = {f['prefactor']:.3g} over delta = "
-              f"{f['range'][0]:g} ... {f['range'][1]:g} ({f['points']} runs)")
+              f"{f['range'][0]:g} ... {f['range'][1]:g} ({f['points']} runs)"
+              + (f"; {f['not_reached']} runs never reached it (delta = "
+                 + ", ".join(f"{d:g}" for d in f["not_reached_delta"]) + ")"
+                 if f["not_reached"] else ""))
 
 
-def onset_fits(runs: list[dict]) -> list[dict]:
+def onset_fits(runs: list[dict], gas_fano_max: dict) -> list[dict]:
     """The power law of the onset time in delta per (mu, N, level), over the runs with
     delta > 0 that reached the level (:func:`grainpipe.atlas.analysis.fit_power_law`,
-    unweighted: its error is the runs' scatter)."""
+    unweighted: its error is the runs' scatter); ``not_reached`` counts the others (their
+    onset is later than their run: the fit leaves out the slowest, it does not hide them).
+    A level of F that the gas at delta = 0 reaches itself (``gas_fano_max`` per (mu, N))
+    is no onset and is not fitted."""
     fits = []
     for mu in sorted({r["mu"] for r in runs}):
         for N in sorted({r["N"] for r in runs if r["mu"] == mu}):
             rs = [r for r in runs if r["mu"] == mu and r["N"] == N and r["delta"] > 0]
             for key in rs[0]["onsets"] if rs else ():
+                if key.startswith("F") and float(key[1:]) <= gas_fano_max.get((mu, N), 0.0):
+                    continue  # the gas itself reaches this F: not an onset
                 fit = fit_power_law([r["delta"] for r in rs],
                                     [r["onsets"][key] for r in rs], None, law="delta^-b")
                 if fit is not None:
-                    fits.append({"mu": mu, "N": N, "level": key, **fit})
+                    late = sorted({r["delta"] for r in rs if math.isnan(r["onsets"][key])})
+                    fits.append({"mu": mu, "N": N, "level": key, **fit,
+                                 "not_reached": sum(math.isnan(r["onsets"][key]) for r in rs),
+                                 "not_reached_delta": late})
     return fits
 
 
