@@ -47,9 +47,7 @@ def datasets(data: dict) -> dict:
         cur = {(c["mu"], c["N"]): c for c in data["transition_curves"]}
         ds = xr.Dataset({k: ("point", [_nan(cur[(m, n)][k][i]) for m, n, i in rows])
                          for k in ("nu", "fano", "fano_err", "n_waves", "cold_ratio",
-                                   "flow_rate")})
-        ds["t_therm"] = ("point", [_nan((cur[(m, n)].get("t_therm") or [None] * (i + 1))[i])
-                                   for m, n, i in rows])
+                                   "flow_rate", "t_therm")})
         ds["mu"] = ("point", [m for m, _, _ in rows])
         ds["N"] = ("point", [n for _, n, _ in rows])
         ds["steady"] = ("point", [int(cur[(m, n)]["steady"][i]) for m, n, i in rows])
@@ -218,7 +216,7 @@ def _panel_above(ax, mu, curves, decisions):
     for k, c in enumerate(sorted(curves, key=lambda c: c["N"])):
         d = np.array(c["nu"], float) - mu
         f = np.array(c["fano"], float)
-        e = np.array([_nan(v) for v in c.get("fano_err", [None] * d.size)], float)
+        e = np.array([_nan(v) for v in c["fano_err"]], float)
         st = np.array(c["steady"], bool)
         up = d > 1e-9
         ax.errorbar(d[up & st], f[up & st], yerr=e[up & st], fmt="o", ms=3, color=f"C{k}",

@@ -387,23 +387,18 @@ def compute_transition(mode: AtlasMode, store: Path, **run) -> dict:
     entries, curves = [], []
     for (mu, N), pts in sorted(data.items()):
         nus = sorted(pts)
-        t = A.transition(nus, [pts[v]["fano"] for v in nus], step=mode.transition_step)
-        t |= A.cold_crossing(nus, [pts[v].get("cold_ratio", math.nan) for v in nus])
-        t["above"] = A.above_diagonal(mu, nus, [pts[v]["fano"] for v in nus],
-                                      [pts[v].get("fano_err") for v in nus],
-                                      [bool(pts[v].get("steady")) for v in nus],
-                                      [pts[v].get("t_therm", math.nan) for v in nus])
+        c = {"mu": mu, "N": N, "nu": nus, "fano": [pts[v]["fano"] for v in nus],
+             "fano_err": [pts[v].get("fano_err", math.nan) for v in nus],
+             "steady": [bool(pts[v].get("steady")) for v in nus]}
+        c |= {k: [pts[v].get(k, math.nan) for v in nus]
+              for k in ("t_therm", "n_waves", "cold_ratio", "flow_rate")}
+        t = A.transition(nus, c["fano"], step=mode.transition_step)
+        t |= A.cold_crossing(nus, c["cold_ratio"])
+        t["above"] = A.above_diagonal(mu, nus, c["fano"], c["fano_err"], c["steady"],
+                                      c["t_therm"])
         entries.append({"mu": mu, "N": N, **t,
-                        "steady_fraction": float(np.mean([bool(pts[v].get("steady"))
-                                                          for v in nus]))})
-        curves.append({"mu": mu, "N": N, "nu": nus,
-                       "fano": [pts[v]["fano"] for v in nus],
-                       "fano_err": [pts[v].get("fano_err", math.nan) for v in nus],
-                       "steady": [bool(pts[v].get("steady")) for v in nus],
-                       "t_therm": [pts[v].get("t_therm", math.nan) for v in nus],
-                       "n_waves": [pts[v].get("n_waves", math.nan) for v in nus],
-                       "cold_ratio": [pts[v].get("cold_ratio", math.nan) for v in nus],
-                       "flow_rate": [pts[v].get("flow_rate", math.nan) for v in nus]})
+                        "steady_fraction": float(np.mean(c["steady"]))})
+        curves.append(c)
     return {"transition": entries, "transition_curves": curves}
 
 
