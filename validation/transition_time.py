@@ -72,8 +72,8 @@ def sample_times(t_end: float, every: float, span: float, per_decade: int = 20,
 def onsets(r: dict, cold_gas: float) -> dict:
     """The first measurement time at which F reaches each level of ``ONSET_F``
     (``F2``, ...), and at which the cold ratio has fallen to each fraction of
-    ``ONSET_COLD`` of the gas's (``cold_gas``: the median of the run at delta = 0, same
-    mu and N) (``cold0.5``, ...); nan where it never does."""
+    ``ONSET_COLD`` of the gas's (``cold_gas``: the median over every run at delta = 0 of
+    the same mu and N) (``cold0.5``, ...); nan where it never does."""
     t, f, c = (np.asarray(r[k], float) for k in ("t", "fano", "cold_ratio"))
     out = {}
     for lv in ONSET_F:
@@ -180,13 +180,15 @@ def main() -> None:
                            t0=a.t0)
                 write_text_atomic(path, json.dumps(r, indent=1) + "\n")
     runs = [json.loads(p.read_text()) for p in sorted(out.glob("mu*_delta*_N*.json"))]
-    gas = {(r["mu"], r["N"]): float(np.median(r["cold_ratio"])) for r in runs
-           if r["delta"] == 0}
+    gas: dict[tuple, list[dict]] = {}  # the runs at delta = 0 by (mu, N), every seed
     for r in runs:
-        r["onsets"] = onsets(r, gas.get((r["mu"], r["N"]), math.nan))
-    gas_f = {(r["mu"], r["N"]): max(max(q["fano"]) for q in runs if q["delta"] == 0
-                                    and (q["mu"], q["N"]) == (r["mu"], r["N"]))
-             for r in runs if r["delta"] == 0}
+        if r["delta"] == 0:
+            gas.setdefault((r["mu"], r["N"]), []).append(r)
+    gas_cold = {k: float(np.median(np.concatenate([r["cold_ratio"] for r in rs])))
+                for k, rs in gas.items()}
+    gas_f = {k: max(max(r["fano"]) for r in rs) for k, rs in gas.items()}
+    for r in runs:
+        r["onsets"] = onsets(r, gas_cold.get((r["mu"], r["N"]), math.nan))
     fits = onset_fits(runs, gas_f)
     for N in sorted({r["N"] for r in runs}):
         figure([r for r in runs if r["N"] == N], out / f"transition_time_N{N}.png")
