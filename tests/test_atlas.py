@@ -337,6 +337,9 @@ def test_atlas_resumes_without_recomputing(atlas, monkeypatch):
 
     monkeypatch.setattr(R, "run_points", counting)
     monkeypatch.setattr(R, "atlas_point", fail)
+    import grainpipe.atlas.output as O
+
+    monkeypatch.setattr(O, "figures", lambda data, out: [])  # (the points, not the figures)
     run_atlas(out, TINY, workers=1, log=lambda m: None)
     assert sum(calls) > 0
 
@@ -379,6 +382,11 @@ def test_a_partial_report_computes_nothing_and_says_what_is_missing(atlas, tmp_p
         assert "lower bound" not in plane and "not computed to the end yet" in plane
     out, _ = atlas  # a finished run: the same report, nothing missing
     done = json.loads((out / "atlas.json").read_text())
+    # from here on only the reports are compared: their figures (those of the finished
+    # store, drawn by the fixture and tested on it) are not drawn again (4 s a report)
+    import grainpipe.atlas.output as O
+
+    monkeypatch.setattr(O, "figures", lambda data, out: [])
     import shutil
 
     shutil.copytree(out / "points", tmp_path / "copy" / "points")

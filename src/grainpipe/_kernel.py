@@ -624,7 +624,9 @@ def _pos_ext(i, t, x, v, tc, g, variant, gam, u):
     return np.inf if i >= N else p
 
 
-@njit(cache=True, inline="always")
+# not inlined (unlike its callers): its three call sites in the event loop would each be
+# compiled in full, 10 % of every variant's compile time (measured; no slower to run)
+@njit(cache=True)
 def _below_near(z, t, x, v, tc, g, hints, slot, variant, gam, u):
     """:func:`_below` when the answer is probably within one of ``hints[slot]``.
 
