@@ -215,7 +215,8 @@ def main() -> None:
     print("onset time = C delta^-b over the runs with delta > 0 (each run a point; the "
           "error from their scatter):")
     for f in fits:
-        print(f"  mu = {f['mu']}, N = {f['N']}, {f['level']}: b = {f['exponent']:.2f} ± "
+        print(f"  mu = {f['mu']}, N = {f['N']}, {f['level']} (delta {f['deltas']}): "
+              f"b = {f['exponent']:.2f} ± "
               f"{f['exponent_err']:.2f}, C = {f['prefactor']:.3g} over delta = "
               f"{f['range'][0]:g} ... {f['range'][1]:g} ({f['points']} runs)"
               + (f"; {f['not_reached']} runs never reached it (delta = "
@@ -237,14 +238,31 @@ def onset_fits(runs: list[dict], gas_fano_max: dict) -> list[dict]:
             for key in rs[0]["onsets"] if rs else ():
                 if key.startswith("F") and float(key[1:]) <= gas_fano_max.get((mu, N), 0.0):
                     continue  # the gas itself reaches this F: not an onset
-                fit = fit_power_law([r["delta"] for r in rs],
-                                    [r["onsets"][key] for r in rs], None, law="delta^-b")
-                if fit is not None:
-                    late = sorted({r["delta"] for r in rs if math.isnan(r["onsets"][key])})
-                    fits.append({"mu": mu, "N": N, "level": key, **fit,
-                                 "not_reached": sum(math.isnan(r["onsets"][key]) for r in rs),
+                for part, sel in (("all", rs), *_halves(rs)):
+                    fit = fit_power_law([r["delta"] for r in sel],
+                                        [r["onsets"][key] for r in sel], None,
+                                        law="delta^-b")
+                    if fit is None:
+                        continue
+                    late = sorted({r["delta"] for r in sel if math.isnan(r["onsets"][key])})
+                    fits.append({"mu": mu, "N": N, "level": key, "deltas": part, **fit,
+                                 "not_reached": sum(math.isnan(r["onsets"][key])
+                                                    for r in sel),
                                  "not_reached_delta": late})
     return fits
+
+
+def _halves(rs: list[dict]) -> list[tuple[str, list[dict]]]:
+    """The runs of the smaller and of the larger deltas (split at the middle delta, which
+    both keep), where there are at least five deltas: whether the exponent drifts with
+    delta (b -> 1 as delta -> 0 if the onset is C / delta plus a relaxation of fixed
+    length)."""
+    deltas = sorted({r["delta"] for r in rs})
+    if len(deltas) < 5:
+        return []
+    mid = deltas[len(deltas) // 2]
+    return [(f"<= {mid:g}", [r for r in rs if r["delta"] <= mid]),
+            (f">= {mid:g}", [r for r in rs if r["delta"] >= mid])]
 
 
 def onset_figure(runs: list[dict], fits: list[dict], path: Path) -> None:
@@ -266,8 +284,8 @@ def onset_figure(runs: list[dict], fits: list[dict], path: Path) -> None:
                 y = [r["onsets"][level] for r in rs]
                 ax.plot(x, y, marker, ms=4, mfc="none" if marker == "s" else f"C{k}",
                         color=f"C{k}", label=f"N = {N}, {level}" if rs else None)
-                fit = next((f for f in fits if (f["mu"], f["N"], f["level"]) ==
-                            (mu, N, level)), None)
+                fit = next((f for f in fits if (f["mu"], f["N"], f["level"], f["deltas"])
+                            == (mu, N, level, "all")), None)
                 if fit:
                     xs = np.geomspace(*fit["range"], 20)
                     ax.plot(xs, fit["prefactor"] * xs ** -fit["exponent"],
