@@ -489,6 +489,10 @@ def test_the_estimate_covers_the_parts_asked_for():
     only = estimate_cost(MODES["full"], 2, ("plane",))
     assert "expected many hours (the asymptotic plane's cost is not estimated" in only
     assert "plane" not in estimate_cost(MODES["full"], 2, ("cuts",))
+    # the warm check is three points at N0 and 2 N0, not the cuts up to N_max
+    warm = estimate_cost(MODES["full"], 1, ("warm",))
+    cuts = estimate_cost(MODES["full"], 1, ("cuts",))
+    assert "hours" in cuts and "hours" not in warm, (warm, cuts)
 
 
 def test_a_collapsed_point_is_measured_again_with_a_longer_tc(tmp_path, monkeypatch):

@@ -546,10 +546,15 @@ def estimate_cost(mode: AtlasMode, workers: int, parts: tuple[str, ...] = PARTS)
     n_trans = len(mode.transition_mus) * (2 * mode.transition_half / mode.transition_step
                                           + 1 + mode.transition_refine)
     low = high = 0.0
-    if "cuts" in parts or "warm" in parts:
+    if "cuts" in parts:
         cuts = sum(mode.N0 * 2 ** k * mode.t_run * 2 * per for k in range(levels)) * len(sites)
         low += cuts
         high += cuts + 2e-8 * mode.t_therm_max * len(sites) * mode.N_max / 4
+    if "warm" in parts:  # at each check point N0, then 2 N0 warm and 2 N0 cold
+        n = len(mode.warm_check)
+        warm = n * 5 * mode.N0 * mode.t_run * 2 * per
+        low += warm
+        high += warm + 2e-8 * mode.t_therm_max * n * 3 * mode.N0
     if "transition" in parts:
         trans = sum(N * mode.transition_t_run * per for N in mode.transition_N) * n_trans
         low += trans
