@@ -550,3 +550,23 @@ def test_a_collapsed_point_is_measured_again_with_a_longer_tc(tmp_path, monkeypa
     res = atlas_run.run_asymptotic([(0.1, 0.6)], tmp_path, N0=100, N_max=800, t_run=10.0,
                                    t_therm_max=None, target_rel_err=None)
     assert res[(0.1, 0.6)]["reason"] == "failed at N = 200: CollapseError: collapse"
+
+
+def test_the_plane_says_which_unconverged_points_are_on_the_diagonal(tmp_path):
+    from grainpipe.atlas.output import write_atlas_md
+
+    def point(mu, nu, converged):
+        return {"mu": mu, "nu": nu, "N": 4000, "converged": converged,
+                "grains_per_wave": math.inf if nu <= mu else 100.0,
+                "grains_per_wave_err": 1.0, "flow_rate": 2.6, "flow_rate_err": 1e-3,
+                "t_therm": 500.0, "levels": [], "steady": True,
+                "reason": "" if converged else "not computed yet at N = 8000"}
+
+    def plane(points):
+        md = write_atlas_md({"cuts": [], "transition": [], "plane": points},
+                            tmp_path / "ATLAS.md", "tiny", {}).read_text()
+        return md.split("## The asymptotic plane")[1].split("\n## ")[0]
+
+    text = plane([point(0.3, 0.3, False), point(0.3, 0.6, False), point(0.6, 0.6, True)])
+    assert "1 of the points not asymptotic lie on the diagonal mu = nu" in text
+    assert "lie on the diagonal" not in plane([point(0.3, 0.3, True), point(0.3, 0.6, False)])

@@ -539,6 +539,12 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
               + (f", {len(pend)} not computed to the end yet" if pend else "")
               + (f"; {rest} with N_w only a lower bound at the mode's N_max (or failed), "
                  "marked in the figure" if rest else "") + "."]
+        diag = [p for p in pl if not p["converged"] and math.isclose(p["mu"], p["nu"])]
+        if diag:
+            L += [f"{len(diag)} of the points not asymptotic lie on the diagonal mu = nu, "
+                  "where the rule cannot pass: there a run keeps a flow rate set by its "
+                  "start, different for N and N/2 by more than their errors "
+                  "(docs/atlas.md, \"The diagonal remembers its start\")."]
         if floc:
             lo = min(floc, key=lambda p: p["grains_per_wave"])
             hi = max(floc, key=lambda p: p["grains_per_wave"])
