@@ -1,0 +1,257 @@
+"""Is the diagonal mu = nu a gas like the rest of its side? (docs/atlas.md, "The diagonal
+itself remembers its start")
+
+At mu = nu the collision rule exchanges the two velocities and scales them by nu
+(``v_a' = nu v_b``, ``v_b' = nu v_a``; the TC model's fast collisions, mu = nu = 1, are
+plain exchanges): a velocity passes from grain to grain as if the grains went through
+each other, losing a factor nu at each pass. The full atlas's plane found that none of
+its 19 diagonal points converges (the flow rate moves between N and 2N by 0.2-2 %, with
+errors of 0.01-0.03 %). This script measures why, from the paper's start at rho = 100
+(the atlas's density; TC default), the flow rate -<v> / sqrt(g / rho) of each run
+averaged over windows of ``--window`` time units:
+
+* ``diagonal``: on the diagonal and 0.05 below it, seeds 1 ... S at N = 1000: the spread
+  of the flow rate between seeds against each run's own error (the scatter of its
+  windows);
+* ``sizes``: the same spread at (0.3, 0.3) for N = 500 ... 8000;
+* ``memory``: at nu = 0.3 - delta (the gas side, next to the diagonal), the integrated
+  correlation time of the flow rate (runs of max(1e5, 100 / delta) time units, 4 seeds)
+  and its power law in delta: how long the start is remembered off the diagonal;
+* ``rules``: at (0.3, 0.3) with the TC model off, with t_c = 1e-6, and with the rule that
+  keeps nu in a fast collision (which breaks mu = nu there).
+
+Results go to ``OUT/diagonal_memory.json`` (self-describing) and
+``OUT/diagonal_memory.png``; a rerun recomputes (about 10 minutes on one core;
+``--redraw`` only refits and redraws).
+
+Usage::
+
+    python validation/diagonal_memory.py [--seeds 8] [--out data/diagonal-memory]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from grainpipe import Params, Simulation, __version__
+from grainpipe.atlas.analysis import fit_power_law
+from grainpipe.errors import CollapseError
+from grainpipe.files import write_text_atomic
+from grainpipe.stats import mean_with_error
+
+
+def flow_windows(mu: float, nu: float, N: int, seed: int, t_end: float, window: float,
+                 **params) -> dict:
+    """Flow rate of one run from the paper's start, averaged over consecutive windows of
+    ``window`` time units up to ``t_end`` (sampled every 2.5 time units)."""
+    p = Params(N=N, mu=mu, nu=nu, rho=100.0, seed=seed, **params)
+    sim = Simulation(p)
+    unit = math.sqrt(p.g / p.rho)
+    per = round(window / 2.5)
+    flows = []
+    t0 = time.perf_counter()
+    for _ in range(round(t_end / window)):
+        s = sim.sample(2.5, per)
+        flows.append(float(-s.momentum.mean() / N / unit))
+    return {"mu": mu, "nu": nu, "N": N, "seed": seed, "window": window,
+            "t": [window * (k + 1) for k in range(len(flows))], "flow": flows,
+            "events": int(sim.events), "wall_s": time.perf_counter() - t0,
+            **{k: str(v) for k, v in params.items()}}
+
+
+def steady_value(run: dict, skip: float = 1000.0) -> tuple[float, float]:
+    """Mean of a run's windows after ``skip`` time units and its error (the windows'
+    scatter over the square root of their number: they are long against the flow's
+    correlation time off the diagonal)."""
+    f = np.asarray(run["flow"])[np.asarray(run["t"]) > skip]
+    return float(f.mean()), float(f.std(ddof=1) / math.sqrt(f.size))
+
+
+def spread(runs: list[dict]) -> dict:
+    """Between-seed spread of the steady flow rate against the runs' own errors: their
+    ratio is about 1 for an ergodic steady state, >> 1 where each run keeps its own."""
+    vals = [steady_value(r) for r in runs]
+    m = np.array([v for v, _ in vals])
+    e = np.array([err for _, err in vals])
+    return {"mean": float(m.mean()), "seed_std": float(m.std(ddof=1)),
+            "seed_rel": float(m.std(ddof=1) / m.mean()), "run_err": float(np.median(e)),
+            "ratio": float(m.std(ddof=1) / np.median(e)), "values": m.tolist(),
+            "errors": e.tolist()}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seeds", type=int, default=8)
+    ap.add_argument("--out", default="data/diagonal-memory")
+    ap.add_argument("--redraw", action="store_true",
+                    help="compute nothing: the fits, figure and report from OUT's JSON")
+    a = ap.parse_args()
+    out = Path(a.out)
+    if a.redraw:
+        res = json.loads((out / "diagonal_memory.json").read_text())
+        res["memory_fits"] = memory_fits(res["memory"])
+        write_text_atomic(out / "diagonal_memory.json", json.dumps(res, indent=1) + "\n")
+        figure(res, out / "diagonal_memory.png")
+        report(res)
+        return
+    out.mkdir(parents=True, exist_ok=True)
+    seeds = list(range(1, a.seeds + 1))
+    t_start = time.perf_counter()
+
+    def runs(mu, nu, N, t_end, window, **kw):
+        rs = [flow_windows(mu, nu, N, s, t_end, window, **kw) for s in seeds]
+        print(f"  mu={mu} nu={nu} N={N} {kw or ''}: {spread(rs)['ratio']:.1f} x "
+              f"({time.perf_counter() - t_start:.0f} s)", flush=True)
+        return rs
+
+    res: dict = {"description": __doc__.split("\n\n")[0], "grainpipe_version": __version__,
+                 "rho": 100.0, "start": "the paper's (Params defaults)", "seeds": list(seeds)}
+    res["diagonal"] = []
+    for mu in (0.1, 0.3, 0.5, 0.7, 0.9):
+        for nu in (mu, round(mu - 0.05, 10)):
+            rs = runs(mu, nu, 1000, 6000.0, 500.0)
+            res["diagonal"].append({"mu": mu, "nu": nu, "N": 1000, **spread(rs)})
+    # the same seeds' values after 1e5 time units: frozen, or relaxing slowly?
+    late = []
+    for s in (1, 4):
+        r = flow_windows(0.3, 0.3, 1000, s, 1.0e5, 5000.0)
+        late.append({"seed": s, "t": r["t"], "flow": r["flow"]})
+    res["late"] = late
+    res["sizes"] = []
+    for N in (500, 1000, 2000, 4000, 8000):
+        rs = runs(0.3, 0.3, N, 4000.0, 500.0)
+        res["sizes"].append({"N": N, **spread(rs)})
+    res["memory"] = []
+    for delta in (3e-2, 1e-2, 3e-3, 1e-3, 3e-4, 1e-4):
+        nu = round(0.3 - delta, 10)
+        t_end = max(1.0e5, 100.0 / delta)  # >= 50 correlation times if tau ~ 1 / delta
+        rs = [flow_windows(0.3, nu, 1000, s, t_end, 50.0) for s in seeds[:4]]
+        est = [mean_with_error(np.asarray(r["flow"])[20:]) for r in rs]
+        m = np.array([e.mean for e in est])
+        res["memory"].append({
+            "mu": 0.3, "nu": nu, "delta": delta, "N": 1000, "t_end": t_end,
+            "tau": [e.tau * 50.0 for e in est], "mean": m.tolist(),
+            "err": [e.err for e in est], "seed_std": float(m.std(ddof=1)),
+            "ratio": float(m.std(ddof=1) / np.median([e.err for e in est])),
+            "reliable": [e.reliable for e in est]})
+        print(f"  mu=0.3 nu={nu}: tau {np.median(res['memory'][-1]['tau']):.3g}, ratio "
+              f"{res['memory'][-1]['ratio']:.1f} ({time.perf_counter() - t_start:.0f} s)",
+              flush=True)
+    res["rules"] = []
+    for kw in ({"t_c": 0.0}, {"t_c": 1e-6}, {"t_c": 1e-6, "tc_rule": "mu"}):
+        try:
+            rs = runs(0.3, 0.3, 1000, 6000.0, 500.0, **kw)
+        except CollapseError as exc:  # a collapse without the TC model is a result too
+            res["rules"].append({**{k: str(v) for k, v in kw.items()}, "error": str(exc)})
+            continue
+        res["rules"].append({**{k: str(v) for k, v in kw.items()}, **spread(rs)})
+    res["memory_fits"] = memory_fits(res["memory"])
+    res["wall_s"] = time.perf_counter() - t_start
+    write_text_atomic(out / "diagonal_memory.json", json.dumps(res, indent=1) + "\n")
+    figure(res, out / "diagonal_memory.png")
+    report(res)
+
+
+def memory_fits(memory: list[dict]) -> list[dict]:
+    """The correlation time as ``A delta^-c`` (each run a point, unweighted: the error is
+    their scatter), over every delta and over delta <= 1e-3, with the runs whose time is
+    reliable by the package's rule (a run of at least 50 correlation times) counted."""
+    fits = []
+    for name, sel in (("all", memory), ("delta <= 1e-3", [d for d in memory
+                                                         if d["delta"] <= 1e-3])):
+        x = [d["delta"] for d in sel for _ in d["tau"]]
+        y = [t for d in sel for t in d["tau"]]
+        fit = fit_power_law(x, y, None, law="delta^-c")
+        if fit is not None:
+            fits.append({"deltas": name, **fit,
+                         "reliable_runs": sum(sum(d["reliable"]) for d in sel),
+                         "runs": len(y)})
+    return fits
+
+
+def report(res: dict) -> None:
+    print("between-seed spread of the flow rate / each run's error:")
+    for d in res["diagonal"]:
+        print(f"  ({d['mu']}, {d['nu']}): {d['mean']:.4f}, seeds {d['seed_rel'] * 100:.2f} %"
+              f", run error {d['run_err']:.2g}: ratio {d['ratio']:.1f}")
+    for d in res["sizes"]:
+        print(f"  (0.3, 0.3) N = {d['N']}: seeds {d['seed_rel'] * 100:.2f} %, ratio "
+              f"{d['ratio']:.1f}")
+    for d in res["rules"]:
+        print("  (0.3, 0.3)", {k: v for k, v in d.items() if k in ("t_c", "tc_rule")},
+              d.get("error") or f"seeds {d['seed_rel'] * 100:.2f} %, ratio {d['ratio']:.1f}")
+    for d in res["late"]:
+        print(f"  seed {d['seed']} windows of 5000 to 1e5:",
+              " ".join(f"{v:.4f}" for v in d["flow"]))
+    for d in res["memory"]:
+        print(f"  nu = 0.3 - {d['delta']:g}: correlation time of the flow rate "
+              + ", ".join(f"{t:.3g}" for t in d["tau"])
+              + f" (4 seeds; {sum(d['reliable'])} of them long enough by the 50 tau "
+              f"rule); between-seed spread / error {d['ratio']:.1f}")
+    for f in res.get("memory_fits", []):
+        print(f"  correlation time = A delta^-c over {f['deltas']}: c = {f['exponent']:.2f} "
+              f"± {f['exponent_err']:.2f}, A = {f['prefactor']:.3g} ({f['runs']} runs, "
+              f"{f['reliable_runs']} reliable)")
+
+
+def figure(res: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 3, figsize=(12, 3.6))
+    for d in res["diagonal"]:
+        on = d["mu"] == d["nu"]
+        x = d["mu"] + (0.0 if on else 0.012)
+        ax[0].errorbar([x] * len(d["values"]), d["values"], yerr=d["errors"], fmt="o",
+                       ms=3, color="C3" if on else "C0",
+                       label=None if d["mu"] != 0.1 else ("nu = mu" if on else
+                                                          "nu = mu - 0.05"))
+    ax[0].set_xlabel(r"$\mu$")
+    ax[0].set_ylabel("flow rate of each seed (natural units)")
+    ax[0].set_title("each seed's steady flow rate, N = 1000", fontsize=9)
+    ax[0].legend(fontsize=7)
+    N = np.array([d["N"] for d in res["sizes"]])
+    rel = np.array([d["seed_rel"] for d in res["sizes"]])
+    err = np.array([d["run_err"] / d["mean"] for d in res["sizes"]])
+    ax[1].loglog(N, rel, "o-", color="C3", label="between seeds")
+    ax[1].loglog(N, err, "s--", color="C7", label="each run's error")
+    ax[1].loglog(N, rel[0] * (N / N[0]) ** -0.5, ":", color="k", lw=0.8,
+                 label=r"$\propto N^{-1/2}$")
+    ax[1].set_xticks(N, [str(n) for n in N], minor=False)
+    ax[1].set_xticks([], minor=True)
+    ax[1].set_xlabel("N")
+    ax[1].set_ylabel("relative spread of the flow rate")
+    ax[1].set_title(r"on the diagonal ($\mu = \nu = 0.3$)", fontsize=9)
+    ax[1].legend(fontsize=7)
+    dl = np.array([d["delta"] for d in res["memory"]])
+    for d in res["memory"]:
+        for t, ok in zip(d["tau"], d["reliable"], strict=True):
+            ax[2].loglog([d["delta"]], [t], "o", ms=3, color="C0",
+                         mfc="C0" if ok else "none")
+    fit = next((f for f in res.get("memory_fits", []) if f["deltas"] != "all"), None)
+    if fit:
+        xs = np.geomspace(*fit["range"], 20)
+        ax[2].loglog(xs, fit["prefactor"] * xs ** -fit["exponent"], "-", color="C0", lw=0.8,
+                     label=f"$\\delta^{{-{fit['exponent']:.2f} \\pm "
+                           f"{fit['exponent_err']:.2f}}}$")
+    ax[2].loglog(dl, 1.0 / dl, ":", color="k", lw=0.8, label=r"$1/\delta$")
+    ax[2].set_xlabel(r"$\delta = \mu - \nu$ ($\mu = 0.3$, N = 1000)")
+    ax[2].set_ylabel("correlation time of the flow rate")
+    ax[2].set_title("below the diagonal: how long a run remembers\n(open: run shorter "
+                    "than 50 correlation times)", fontsize=9)
+    ax[2].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=150)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
