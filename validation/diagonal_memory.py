@@ -18,7 +18,9 @@ averaged over windows of ``--window`` time units:
   correlation time of the flow rate (runs of max(1e5, 100 / delta) time units, 4 seeds)
   and its power law in delta: how long the start is remembered off the diagonal;
 * ``rules``: at (0.3, 0.3) with the TC model off, with t_c = 1e-6, and with the rule that
-  keeps nu in a fast collision (which breaks mu = nu there).
+  keeps nu in a fast collision (which breaks mu = nu there);
+* ``periodic``: how nearly periodic the total momentum of a run is (its largest
+  autocorrelation at lags of 10 ... 2000 time units), on the diagonal and 0.01 below.
 
 Results go to ``OUT/diagonal_memory.json`` (self-describing) and
 ``OUT/diagonal_memory.png``; a rerun recomputes (about 10 minutes on one core;
@@ -65,6 +67,28 @@ def flow_windows(mu: float, nu: float, N: int, seed: int, t_end: float, window: 
             **{k: str(v) for k, v in params.items()}}
 
 
+def recurrence(mu: float, nu: float, N: int, seed: int, t_skip: float = 5000.0,
+               dt: float = 0.5, n: int = 20000, max_lag: float = 2000.0) -> dict:
+    """How periodic the total momentum of one run is: the largest autocorrelation at a
+    lag between 10 time units and ``max_lag`` (1 for a periodic orbit, about 0 for a
+    mixing flow), and that lag, over ``n`` samples ``dt`` apart after ``t_skip``."""
+    sim = Simulation(Params(N=N, mu=mu, nu=nu, rho=100.0, seed=seed))
+    sim.run(t_skip)
+    m = sim.sample(dt, n).momentum
+    m = m - m.mean()
+    ac = np.correlate(m, m, "full")[m.size - 1:] / float(m @ m)
+    lo, hi = round(10.0 / dt), round(max_lag / dt)
+    k = lo + int(np.argmax(ac[lo:hi]))
+    return {"mu": mu, "nu": nu, "N": N, "seed": seed, "peak": float(ac[k]),
+            "lag": k * dt}
+
+
+def periodic_part(seeds: list[int]) -> list[dict]:
+    """:func:`recurrence` on the diagonal (0.3, 0.3) and 0.01 below it."""
+    return [recurrence(0.3, nu, N, s) for N in (20, 100, 1000) for nu in (0.3, 0.29)
+            for s in seeds[:3]]
+
+
 def steady_value(run: dict, skip: float = 1000.0) -> tuple[float, float]:
     """Mean of a run's windows after ``skip`` time units and its error (the windows'
     scatter over the square root of their number: they are long against the flow's
@@ -91,10 +115,14 @@ def main() -> None:
     ap.add_argument("--out", default="data/diagonal-memory")
     ap.add_argument("--redraw", action="store_true",
                     help="compute nothing: the fits, figure and report from OUT's JSON")
+    ap.add_argument("--periodic-only", action="store_true",
+                    help="compute only the recurrence part, into OUT's JSON")
     a = ap.parse_args()
     out = Path(a.out)
-    if a.redraw:
+    if a.redraw or a.periodic_only:
         res = json.loads((out / "diagonal_memory.json").read_text())
+        if a.periodic_only:
+            res["periodic"] = periodic_part(list(range(1, a.seeds + 1)))
         res["memory_fits"] = memory_fits(res["memory"])
         write_text_atomic(out / "diagonal_memory.json", json.dumps(res, indent=1) + "\n")
         figure(res, out / "diagonal_memory.png")
@@ -152,6 +180,7 @@ def main() -> None:
             continue
         res["rules"].append({**{k: str(v) for k, v in kw.items()}, **spread(rs)})
     res["memory_fits"] = memory_fits(res["memory"])
+    res["periodic"] = periodic_part(seeds)
     res["wall_s"] = time.perf_counter() - t_start
     write_text_atomic(out / "diagonal_memory.json", json.dumps(res, indent=1) + "\n")
     figure(res, out / "diagonal_memory.png")
@@ -194,6 +223,9 @@ def report(res: dict) -> None:
               + ", ".join(f"{t:.3g}" for t in d["tau"])
               + f" (4 seeds; {sum(d['reliable'])} of them long enough by the 50 tau "
               f"rule); between-seed spread / error {d['ratio']:.1f}")
+    for d in res.get("periodic", []):
+        print(f"  ({d['mu']}, {d['nu']}) N = {d['N']} seed {d['seed']}: momentum "
+              f"autocorrelation {d['peak']:.3f} at a lag of {d['lag']:g}")
     for f in res.get("memory_fits", []):
         print(f"  correlation time = A delta^-c over {f['deltas']}: c = {f['exponent']:.2f} "
               f"± {f['exponent_err']:.2f}, A = {f['prefactor']:.3g} ({f['runs']} runs, "
