@@ -320,6 +320,13 @@ def test_atlas_writes_its_figures_data_and_report(atlas):
         assert head in text
 
 
+def _no_figures(monkeypatch):
+    """Reports without their figures, for tests that look at the reports only."""
+    import grainpipe.atlas.output as O
+
+    monkeypatch.setattr(O, "figures", lambda data, out: [])
+
+
 def test_atlas_resumes_without_recomputing(atlas, monkeypatch):
     import grainpipe.atlas.run as R
 
@@ -337,9 +344,7 @@ def test_atlas_resumes_without_recomputing(atlas, monkeypatch):
 
     monkeypatch.setattr(R, "run_points", counting)
     monkeypatch.setattr(R, "atlas_point", fail)
-    import grainpipe.atlas.output as O
-
-    monkeypatch.setattr(O, "figures", lambda data, out: [])  # (the points, not the figures)
+    _no_figures(monkeypatch)  # (the points, not the figures)
     run_atlas(out, TINY, workers=1, log=lambda m: None)
     assert sum(calls) > 0
 
@@ -384,9 +389,7 @@ def test_a_partial_report_computes_nothing_and_says_what_is_missing(atlas, tmp_p
     done = json.loads((out / "atlas.json").read_text())
     # from here on only the reports are compared: their figures (those of the finished
     # store, drawn by the fixture and tested on it) are not drawn again (4 s a report)
-    import grainpipe.atlas.output as O
-
-    monkeypatch.setattr(O, "figures", lambda data, out: [])
+    _no_figures(monkeypatch)
     import shutil
 
     shutil.copytree(out / "points", tmp_path / "copy" / "points")

@@ -23,7 +23,7 @@ averaged over windows of ``--window`` time units:
   autocorrelation at lags of 10 ... 2000 time units), on the diagonal and 0.01 below.
 
 Results go to ``OUT/diagonal_memory.json`` (self-describing) and
-``OUT/diagonal_memory.png``; a rerun recomputes (about 10 minutes on one core;
+``OUT/diagonal_memory.png``; a rerun recomputes (about 3 minutes on one core;
 ``--redraw`` only refits and redraws).
 
 Usage::
@@ -45,7 +45,7 @@ from grainpipe import Params, Simulation, __version__
 from grainpipe.atlas.analysis import fit_power_law
 from grainpipe.errors import CollapseError
 from grainpipe.files import write_text_atomic
-from grainpipe.stats import mean_with_error
+from grainpipe.stats import autocorrelation, mean_with_error
 
 
 def flow_windows(mu: float, nu: float, N: int, seed: int, t_end: float, window: float,
@@ -74,9 +74,7 @@ def recurrence(mu: float, nu: float, N: int, seed: int, t_skip: float = 5000.0,
     mixing flow), and that lag, over ``n`` samples ``dt`` apart after ``t_skip``."""
     sim = Simulation(Params(N=N, mu=mu, nu=nu, rho=100.0, seed=seed))
     sim.run(t_skip)
-    m = sim.sample(dt, n).momentum
-    m = m - m.mean()
-    ac = np.correlate(m, m, "full")[m.size - 1:] / float(m @ m)
+    ac = autocorrelation(sim.sample(dt, n).momentum)
     lo, hi = round(10.0 / dt), round(max_lag / dt)
     k = lo + int(np.argmax(ac[lo:hi]))
     return {"mu": mu, "nu": nu, "N": N, "seed": seed, "peak": float(ac[k]),
