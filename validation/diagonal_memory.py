@@ -116,7 +116,12 @@ def main() -> None:
     ap.add_argument("--periodic-only", action="store_true",
                     help="compute only the recurrence part, into OUT's JSON")
     a = ap.parse_args()
+    if a.seeds < 4:
+        ap.error(f"--seeds must be at least 4 (the memory part uses 4), got {a.seeds}")
     out = Path(a.out)
+    if (a.redraw or a.periodic_only) and not (out / "diagonal_memory.json").is_file():
+        ap.error(f"--redraw and --periodic-only need {out / 'diagonal_memory.json'}, which "
+                 "does not exist: run without them first")
     if a.redraw or a.periodic_only:
         res = json.loads((out / "diagonal_memory.json").read_text())
         if a.periodic_only:
