@@ -573,3 +573,74 @@ def test_the_plane_says_which_unconverged_points_are_on_the_diagonal(tmp_path):
     text = plane([point(0.3, 0.3, False), point(0.3, 0.6, False), point(0.6, 0.6, True)])
     assert "1 of the points not asymptotic lie on the diagonal mu = nu" in text
     assert "lie on the diagonal" not in plane([point(0.3, 0.3, True), point(0.3, 0.6, False)])
+
+
+def test_an_ensemble_level_is_the_mean_over_starts_with_the_error_of_the_mean():
+    rs = [{"grains": 1000, "seed": s, "flow_rate": q, "flow_rate_err": 1e-4,
+           "grains_per_wave": math.inf, "steady": True, "errors_reliable": True,
+           "t_therm": t, "wall_s": 2.0, "fano": f, "fano_err": 0.01}
+          for s, q, t, f in [(1, 2.6, 500.0, 0.5), (2, 2.7, 1000.0, 0.6),
+                             (3, 2.5, 500.0, 0.7), (4, 2.6, 500.0, 0.6)]]
+    e = A.ensemble(rs)
+    assert e["flow_rate"] == pytest.approx(2.6)
+    assert e["flow_rate_err"] == pytest.approx(np.std([2.6, 2.7, 2.5, 2.6], ddof=1) / 2)
+    assert e["seed_spread"] == pytest.approx(np.std([2.6, 2.7, 2.5, 2.6], ddof=1))
+    assert e["run_err"] == 1e-4 and e["seeds"] == [1, 2, 3, 4]
+    assert e["grains_per_wave"] == math.inf and e["steady"] and e["t_therm"] == 1000.0
+    assert e["fano"] == pytest.approx(0.6) and e["wall_s"] == 8.0
+    assert A.ensemble(rs[:1]) == rs[0]
+    # one run unsteady: the level is not; some runs with waves, some without: no N_w
+    mixed = [dict(rs[0], grains_per_wave=40.0, steady=False), *rs[1:]]
+    e = A.ensemble(mixed)
+    assert not e["steady"] and math.isnan(e["grains_per_wave"])
+    assert not A.asymptotic(dict(e, steady=True), dict(e, steady=True))[0]
+
+
+def test_a_site_whose_runs_remember_their_start_converges_over_starts(tmp_path,
+                                                                        monkeypatch):
+    """A run's value set by its start (seed and N) with a tiny error of its own: from one
+    start the rule never passes; from 8 starts their means agree within the scatter."""
+    from grainpipe.atlas import output
+    from grainpipe.atlas import run as atlas_run
+    from grainpipe.store import point_key, point_seed
+
+    calls = []
+
+    def fake_run_points(func, points, store, **kw):
+        out = []
+        for p in points:
+            calls.append(p)
+            rng = np.random.default_rng([p["seed"], p["N"]])
+            out.append({"point": p, "ok": True, "result": {
+                "grains": p["N"], "seed": p["seed"], "steady": True, "t_therm": 500.0,
+                "grains_per_wave": math.inf, "flow_rate": 2.6 + 0.05 * rng.standard_normal(),
+                "flow_rate_err": 1e-4}})
+        return out
+
+    monkeypatch.setattr(atlas_run, "run_points", fake_run_points)
+    sites = [(0.3, 0.3), (0.4, 0.4)]
+    res = atlas_run.run_asymptotic(sites, tmp_path, N0=100, N_max=1600, t_run=10.0,
+                                   t_therm_max=None, target_rel_err=None, warm=True,
+                                   seeds=lambda mu, nu: 8 if mu == 0.3 else 1)
+    many, one = res[(0.3, 0.3)], res[(0.4, 0.4)]
+    assert not one["converged"] and one["reason"].startswith("N_max = 1600 reached: the flow")
+    assert many["converged"]
+    at100 = [p for p in calls if p["mu"] == 0.3 and p["N"] == 100]
+    assert [p["seed"] for p in at100] == [point_seed(1 + k, 0.3, 0.3) for k in range(8)]
+    assert all("warm" not in p for p in at100 + [p for p in calls if p["mu"] == 0.3])
+    # the first start is the single-start point itself (its stored runs are reused)
+    single = {k: v for k, v in at100[0].items() if k != "save_state"}
+    assert at100[0]["save_state"].endswith(point_key(single) + ".npz")
+    last = many["levels"][-1]
+    assert len(last["seed_flow_rates"]) == 8
+    assert last["flow_rate_err"] == pytest.approx(np.std(last["seed_flow_rates"], ddof=1)
+                                                  / math.sqrt(8))
+    pts = [atlas_run._json_point(mu, nu, res[(mu, nu)]) for mu, nu in sites]
+    assert pts[0]["seeds"] == [point_seed(1 + k, 0.3, 0.3) for k in range(8)]
+    md = output.write_atlas_md({"cuts": [], "transition": [], "plane": pts},
+                               tmp_path / "ATLAS.md", "tiny", {}).read_text()
+    plane = md.split("## The asymptotic plane")[1].split("\n## ")[0]
+    assert "Measured from 8 starts each: 1 points (the diagonal" in plane
+    assert "1 of them asymptotic" in plane
+    assert "1 of the points not asymptotic lie on the diagonal mu = nu and are measured " \
+           "from one start" in plane

@@ -11,8 +11,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["Z_SAME", "above_diagonal", "asymptotic", "depends_on_regularisation", "fit_power_law",
-           "same_within_errors", "transition"]
+__all__ = ["Z_SAME", "above_diagonal", "asymptotic", "depends_on_regularisation", "ensemble",
+           "fit_power_law", "same_within_errors", "transition"]
 
 #: two measurements agree "within their errors" when they differ by at most this many
 #: combined standard errors
@@ -50,6 +50,62 @@ def asymptotic(prev: dict | None, cur: dict) -> tuple[bool, str]:
                               prev["flow_rate"], prev.get("flow_rate_err", math.nan)):
         return False, "the flow rate changed between N / 2 and N"
     return True, ""
+
+
+def ensemble(results: Sequence[dict]) -> dict:
+    """One level of a site measured from several independent starts (seeds): the mean of
+    each quantity over the runs, with the standard error of that mean from their scatter,
+    ``std(ddof=1) / sqrt(S)``.
+
+    Where a run's time average depends on its start (the diagonal mu = nu: docs/atlas.md,
+    "The diagonal itself remembers its start"), a single run's error bar measures how well
+    it knows its own value, not the model's; the spread over starts is the error of the
+    asymptotic value. The rule of :func:`asymptotic` then applies to the means. N_w is
+    infinite when every run has no waves, undefined (nan, never asymptotic) when only
+    some have. Steady only if every run is; ``t_therm`` the longest, ``wall_s`` the sum;
+    ``seeds``, ``seed_flow_rates``, ``seed_spread`` (the flow rate's standard deviation
+    over starts) and ``run_err`` (the median of the runs' own errors) record the ensemble.
+    """
+    rs = list(results)
+    if len(rs) == 1:
+        return dict(rs[0])
+    S = len(rs)
+
+    def values(key):
+        return np.array([float(r.get(key) if r.get(key) is not None else math.nan)
+                         for r in rs])
+
+    def mean_err(key):
+        v = values(key)
+        return float(np.mean(v)), float(np.std(v, ddof=1) / math.sqrt(S))
+
+    out = dict(rs[0])
+    q = values("flow_rate")
+    out["flow_rate"], out["flow_rate_err"] = mean_err("flow_rate")
+    nw = values("grains_per_wave")
+    if np.all(np.isinf(nw)):
+        out["grains_per_wave"], out["grains_per_wave_err"] = math.inf, math.nan
+    elif np.all(np.isfinite(nw)):
+        out["grains_per_wave"], out["grains_per_wave_err"] = mean_err("grains_per_wave")
+    else:
+        out["grains_per_wave"] = out["grains_per_wave_err"] = math.nan
+    for key in ("collision_rate", "n_waves", "fano"):
+        if key in out:
+            out[key], out[f"{key}_err"] = mean_err(key)
+    for key in ("wave_velocity", "wave_size", "wave_fraction", "cold_ratio",
+                "neighbour_speed", "velocity_spread", "structure_low_k", "t_transient"):
+        v = values(key)
+        if np.any(np.isfinite(v)):
+            out[key] = float(np.nanmean(v))
+    out["steady"] = all(bool(r.get("steady")) for r in rs)
+    out["errors_reliable"] = all(bool(r.get("errors_reliable")) for r in rs)
+    out["t_therm"] = float(np.nanmax(values("t_therm")))
+    out["wall_s"] = float(np.nansum(values("wall_s")))
+    out["seeds"] = [r.get("seed") for r in rs]
+    out["seed_flow_rates"] = [float(x) for x in q]
+    out["seed_spread"] = float(np.std(q, ddof=1))
+    out["run_err"] = float(np.median(values("flow_rate_err")))
+    return out
 
 
 def _fit(lx, ly, w, weighted):

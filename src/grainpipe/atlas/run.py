@@ -75,6 +75,10 @@ class AtlasMode:
     #: with, in turn (its site keeps the one that worked for its larger N; empty: none);
     #: the regularisation part finds the slow corner's flow the same for t_c <= 1e-7
     collapse_t_c: tuple[float, ...] = ()
+    #: independent starts each plane point on the diagonal mu = nu is measured from: a
+    #: run there keeps a flow rate set by its start, so the asymptotic value is the mean
+    #: over starts and its error their scatter (:func:`grainpipe.atlas.analysis.ensemble`)
+    diagonal_seeds: int = 1
     seed: int = 1
     #: the physics beyond the paper's model of every point, as ``(key, spelling)`` pairs
     #: (``mu_law``, ``nu_law``: sweep templates such as ``mcnamara:mu,V0``; ``drag``,
@@ -121,7 +125,7 @@ MODES = {
         regularisation_v0=(0.01, 0.1, 1.0), regularisation_drag=(1e-4, 1e-3, 1e-2),
         map_grid=tuple(np.round(np.arange(0.1, 0.91, 0.1), 2)), map_N=1000,
         plane_grid=tuple(np.round(np.arange(0.05, 0.951, 0.05), 2)),
-        collapse_t_c=(1e-8, 1e-7)),
+        collapse_t_c=(1e-8, 1e-7), diagonal_seeds=8),
 }
 
 
@@ -141,7 +145,8 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                    seed: int = 1, workers=None, client=None, progress=False, desc="levels",
                    accept_old=False, extra: dict | None = None,
                    warm: bool | set = True, physics=None, compute: bool = True,
-                   tally: dict | None = None, collapse_t_c: tuple[float, ...] = ()) -> dict:
+                   tally: dict | None = None, collapse_t_c: tuple[float, ...] = (),
+                   seeds=None) -> dict:
     """The asymptotic limit at each ``(mu, nu)`` site: N doubles from ``N0`` at fixed
     density, each doubling warm-started from two copies of the previous steady state
     (sites in ``warm``, or all if it is True; the others start from the paper's start),
@@ -153,6 +158,13 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
     TC duration of ``collapse_t_c`` (larger than the default and than the one that
     failed), which its site then keeps for its larger N; each level's result records
     its ``t_c``. Empty: a CollapseError ends the site (``reason`` says so).
+
+    ``seeds(mu, nu)``, if given, is how many independent starts a site is measured from
+    at each N (the first keeps the single run's seed and store key; replica k the seed
+    of base ``seed + k``): its level is their :func:`grainpipe.atlas.analysis.ensemble`,
+    with the error of the mean from their scatter, for sites whose runs keep a value set
+    by their start. Such sites start cold at every N. A CollapseError of any replica
+    sends the whole site to the next TC duration.
 
     Every active site's next point runs in one batch (in parallel, resumable).
 
@@ -170,47 +182,57 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
     N_of = dict.fromkeys(sites, N0)
     tc_of: dict[tuple[float, float], float | None] = dict.fromkeys(sites)
     last_key: dict[tuple[float, float], str | None] = dict.fromkeys(sites)
+    n_seeds = {s: max(1, int(seeds(*s))) if seeds else 1 for s in sites}
     default_tc = by_key("t_c").default
     active = list(sites)
     common = {"t_run": t_run, "t_therm_max": t_therm_max, "target_rel_err": target_rel_err,
               **(extra or {})}
     while active:
-        points = []
+        points, owner = [], []
         for mu, nu in active:
             N = N_of[(mu, nu)]
-            starts_warm = N > N0 and (warm is True or (warm is not False and (mu, nu) in warm))
+            S = n_seeds[(mu, nu)]
+            starts_warm = (S == 1 and N > N0
+                           and (warm is True or (warm is not False and (mu, nu) in warm)))
             phys = physics(mu, nu) if physics else {}
             tc = {} if tc_of[(mu, nu)] is None else {"t_c": tc_of[(mu, nu)]}
-            pt = {"mu": mu, "nu": nu, "N": N, "seed": point_seed(seed, mu, nu), **common,
-                  **phys, **tc, **({"warm": True} if starts_warm else {})}
-            pt["save_state"] = str(state_path(store, point_key(pt)))
-            if starts_warm:
-                pt["warm_from"] = str(state_path(store, last_key[(mu, nu)]))
-            points.append(pt)
+            for k in range(S):
+                pt = {"mu": mu, "nu": nu, "N": N, "seed": point_seed(seed + k, mu, nu),
+                      **common, **phys, **tc, **({"warm": True} if starts_warm else {})}
+                pt["save_state"] = str(state_path(store, point_key(pt)))
+                if starts_warm:
+                    pt["warm_from"] = str(state_path(store, last_key[(mu, nu)]))
+                points.append(pt)
+                owner.append((mu, nu))
         Ns = sorted({p["N"] for p in points})
         entries = run_points(atlas_point, points, store, workers=workers, client=client,
                              progress=progress,
                              desc=f"{desc} N={'/'.join(map(str, Ns))}", accept_old=accept_old,
                              cost=lambda p: p["nu"] / max(p["mu"], 0.05), compute=compute,
                              tally=tally)
+        of_site: dict[tuple[float, float], list] = {s: [] for s in active}
+        for s_, pt, e in zip(owner, points, entries, strict=True):
+            of_site[s_].append((pt, e))
         still = []
-        for (mu, nu), pt, e in zip(active, points, entries, strict=True):
-            N = pt["N"]
-            if e.get("missing"):
+        for mu, nu in active:
+            pts, es = zip(*of_site[(mu, nu)], strict=True)
+            pt, N = pts[0], pts[0]["N"]
+            if any(e.get("missing") for e in es):
                 verdict[(mu, nu)] = (False, f"not computed yet at N = {N}")
                 continue
-            if not e.get("ok"):
+            bad = next((e for e in es if not e.get("ok")), None)
+            if bad is not None:
                 tc = pt.get("t_c", default_tc)
                 longer = [t for t in collapse_t_c if t > tc]
-                if str(e.get("error", "")).startswith("CollapseError") and longer:
+                if str(bad.get("error", "")).startswith("CollapseError") and longer:
                     tc_of[(mu, nu)] = longer[0]
                     still.append((mu, nu))
                     continue
                 verdict[(mu, nu)] = (False, f"failed at N = {N}"
                                      + (f" (t_c = {tc:g})" if "t_c" in pt else "")
-                                     + f": {e.get('error')}")
+                                     + f": {bad.get('error')}")
                 continue
-            r = e["result"]
+            r = A.ensemble([e["result"] for e in es])
             levels[(mu, nu)].append(r)
             last_key[(mu, nu)] = point_key(pt)
             prev = levels[(mu, nu)][-2] if len(levels[(mu, nu)]) > 1 else None
@@ -251,6 +273,7 @@ def _json_point(mu: float, nu: float, site: dict) -> dict:
         "fano": last.get("fano", math.nan), "cold_ratio": last.get("cold_ratio", math.nan),
         "steady": bool(last.get("steady")), "reason": site["reason"],
         "t_c": last.get("t_c", math.nan),
+        **({k: last[k] for k in ("seeds", "seed_spread", "run_err") if k in last}),
         "levels": [{"N": r["grains"], "t_c": r.get("t_c"),
                     "grains_per_wave": r.get("grains_per_wave"),
                     "flow_rate": r.get("flow_rate"), "steady": bool(r.get("steady")),
@@ -343,7 +366,8 @@ def compute_plane(mode: AtlasMode, store: Path, **run) -> dict:
     res = run_asymptotic(sites, store, warm=False, N0=mode.plane_N0, N_max=mode.N_max,
                          t_run=mode.t_run, t_therm_max=mode.t_therm_max,
                          target_rel_err=mode.target_rel_err, seed=mode.seed, desc="plane",
-                         physics=mode.point_physics, collapse_t_c=mode.collapse_t_c, **run)
+                         physics=mode.point_physics, collapse_t_c=mode.collapse_t_c,
+                         seeds=lambda mu, nu: mode.diagonal_seeds if mu == nu else 1, **run)
     return {"plane": [_json_point(mu, nu, res[(mu, nu)]) for mu, nu in sites]}
 
 
