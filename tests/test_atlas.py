@@ -20,7 +20,7 @@ TINY = AtlasMode(
     regularisation_points=((0.3, 0.85),), regularisation_N=100,
     regularisation_t_c=(1e-10, 1e-6), regularisation_t_run=60.0, map_grid=(0.3, 0.7),
     map_N=100, map_t_c=(1e-10, 1e-6), warm_check=(("nu_to_1", 0.9),),
-    plane_grid=(0.3, 0.6), plane_N0=100)
+    plane_grid=(0.3, 0.6), plane_N0=100, diagonal_seeds=2)
 
 
 # ---------------------------------------------------------------------------- judgements
@@ -297,6 +297,10 @@ def test_atlas_json_has_the_fixed_schema(atlas):
     for p in d["plane"]:  # cold starts at every N of the plane
         assert {"N", "converged", "grains_per_wave"} <= set(p)
         assert all(lv["start"] == "cold" for lv in p["levels"])
+        # the diagonal's points from two starts each, the others from one
+        assert len(p.get("seeds", [0])) == (2 if p["mu"] == p["nu"] else 1)
+    diag = next(p for p in d["plane"] if p["mu"] == p["nu"] == 0.3)
+    assert len(set(diag["seeds"])) == 2 and diag["seed_spread"] >= 0
 
 
 def test_atlas_writes_its_figures_data_and_report(atlas):
