@@ -20,7 +20,10 @@ averaged over windows of ``--window`` time units:
 * ``rules``: at (0.3, 0.3) with the TC model off, with t_c = 1e-6, and with the rule that
   keeps nu in a fast collision (which breaks mu = nu there);
 * ``periodic``: how nearly periodic the total momentum of a run is (its largest
-  autocorrelation at lags of 10 ... 2000 time units), on the diagonal and 0.01 below.
+  autocorrelation at lags of 10 ... 2000 time units), on the diagonal and 0.01 below;
+* ``observables``: the atlas plane's own measurement (``atlas_point``, the plane's seeds)
+  from 8 starts at N = 1000 on the diagonal and 0.05 below it, mu = 0.3, 0.5, 0.7: does
+  the start also set the Fano factor and the cold ratio, or only the flow rate?
 
 Results go to ``OUT/diagonal_memory.json`` (self-describing) and
 ``OUT/diagonal_memory.png``; a rerun recomputes (about 3 minutes on one core;
@@ -87,6 +90,34 @@ def periodic_part(seeds: list[int]) -> list[dict]:
             for s in seeds[:3]]
 
 
+def observables_part(n_seeds: int = 8) -> list[dict]:
+    """The spread over starts of the plane's observables (flow rate, Fano factor, cold
+    ratio) at N = 1000, measured exactly as the full atlas's plane measures a point."""
+    from grainpipe.atlas.points import atlas_point
+    from grainpipe.store import point_seed
+
+    out = []
+    for mu in (0.3, 0.5, 0.7):
+        for nu in (mu, round(mu - 0.05, 10)):
+            rs = [atlas_point(mu, nu, 1000, seed=point_seed(1 + k, mu, nu), t_run=2000.0,
+                              t_therm_max=2e5, target_rel_err=0.03) for k in range(n_seeds)]
+            row = {"mu": mu, "nu": nu, "N": 1000, "seeds": n_seeds}
+            for key, err in (("flow_rate", "flow_rate_err"), ("fano", "fano_err"),
+                             ("cold_ratio", None)):
+                v = np.array([r[key] for r in rs])
+                row[key] = v.tolist()
+                row[f"{key}_mean"] = float(v.mean())
+                row[f"{key}_seed_std"] = float(v.std(ddof=1))
+                if err:
+                    row[f"{key}_run_err"] = float(np.median([r[err] for r in rs]))
+            out.append(row)
+            print(f"  observables ({mu}, {nu}): flow {row['flow_rate_seed_std']:.2g} "
+                  f"(run {row['flow_rate_run_err']:.2g}), F {row['fano_seed_std']:.2g} "
+                  f"(run {row['fano_run_err']:.2g}), cold ratio "
+                  f"{row['cold_ratio_seed_std']:.2g}", flush=True)
+    return out
+
+
 def steady_value(run: dict, skip: float = 1000.0) -> tuple[float, float]:
     """Mean of a run's windows after ``skip`` time units and its error (the windows'
     scatter over the square root of their number: they are long against the flow's
@@ -115,17 +146,22 @@ def main() -> None:
                     help="compute nothing: the fits, figure and report from OUT's JSON")
     ap.add_argument("--periodic-only", action="store_true",
                     help="compute only the recurrence part, into OUT's JSON")
+    ap.add_argument("--observables-only", action="store_true",
+                    help="compute only the observables part, into OUT's JSON")
     a = ap.parse_args()
     if a.seeds < 4:
         ap.error(f"--seeds must be at least 4 (the memory part uses 4), got {a.seeds}")
     out = Path(a.out)
-    if (a.redraw or a.periodic_only) and not (out / "diagonal_memory.json").is_file():
-        ap.error(f"--redraw and --periodic-only need {out / 'diagonal_memory.json'}, which "
+    partial = a.redraw or a.periodic_only or a.observables_only
+    if partial and not (out / "diagonal_memory.json").is_file():
+        ap.error(f"--redraw and --*-only need {out / 'diagonal_memory.json'}, which "
                  "does not exist: run without them first")
-    if a.redraw or a.periodic_only:
+    if partial:
         res = json.loads((out / "diagonal_memory.json").read_text())
         if a.periodic_only:
             res["periodic"] = periodic_part(list(range(1, a.seeds + 1)))
+        if a.observables_only:
+            res["observables"] = observables_part(a.seeds)
         res["memory_fits"] = memory_fits(res["memory"])
         write_text_atomic(out / "diagonal_memory.json", json.dumps(res, indent=1) + "\n")
         figure(res, out / "diagonal_memory.png")
@@ -184,6 +220,7 @@ def main() -> None:
         res["rules"].append({**{k: str(v) for k, v in kw.items()}, **spread(rs)})
     res["memory_fits"] = memory_fits(res["memory"])
     res["periodic"] = periodic_part(seeds)
+    res["observables"] = observables_part(a.seeds)
     res["wall_s"] = time.perf_counter() - t_start
     write_text_atomic(out / "diagonal_memory.json", json.dumps(res, indent=1) + "\n")
     figure(res, out / "diagonal_memory.png")
@@ -229,6 +266,12 @@ def report(res: dict) -> None:
     for d in res.get("periodic", []):
         print(f"  ({d['mu']}, {d['nu']}) N = {d['N']} seed {d['seed']}: momentum "
               f"autocorrelation {d['peak']:.3f} at a lag of {d['lag']:g}")
+    for d in res.get("observables", []):
+        print(f"  ({d['mu']}, {d['nu']}) plane measurement, {d['seeds']} starts: flow rate "
+              f"{d['flow_rate_mean']:.4f} spread {d['flow_rate_seed_std']:.2g} (a run's "
+              f"error {d['flow_rate_run_err']:.2g}); F {d['fano_mean']:.3f} spread "
+              f"{d['fano_seed_std']:.2g} (a run's error {d['fano_run_err']:.2g}); cold "
+              f"ratio {d['cold_ratio_mean']:.3f} spread {d['cold_ratio_seed_std']:.2g}")
     for f in res.get("memory_fits", []):
         print(f"  correlation time = A delta^-c over {f['deltas']}: c = {f['exponent']:.2f} "
               f"± {f['exponent_err']:.2f}, A = {f['prefactor']:.3g} ({f['runs']} runs, "
