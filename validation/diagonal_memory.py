@@ -21,6 +21,13 @@ averaged over windows of ``--window`` time units:
   keeps nu in a fast collision (which breaks mu = nu there);
 * ``periodic``: how nearly periodic the total momentum of a run is (its largest
   autocorrelation at lags of 10 ... 2000 time units), on the diagonal and 0.01 below;
+* ``lanes``: the velocity carriers. At mu = nu a collision hands each grain's velocity
+  (times nu) to the other, so a velocity can be followed as a *token* that swaps grains
+  at every collision; off the diagonal the same token carries the larger share,
+  (nu + mu) / 2, of its velocity. From the event log (after t = 5000, over ``T`` time
+  units, N = 1000) each token's mean speed: on the diagonal the tokens settle into two
+  lanes of fixed speed, and the flow rate is set by how many tokens the slow lane
+  holds; off it the tokens' speeds converge to one (their spread falls as T^-1/2);
 * ``observables``: the atlas plane's own measurement (``atlas_point``, the plane's seeds)
   from 8 starts at N = 1000 on the diagonal and 0.05 below it, mu = 0.3, 0.5, 0.7: does
   the start also set the Fano factor and the cold ratio, or only the flow rate?
@@ -90,6 +97,128 @@ def periodic_part(seeds: list[int]) -> list[dict]:
             for s in seeds[:3]]
 
 
+def _token_tracker():
+    import numba
+
+    @numba.njit(cache=False)
+    def track(times, pairs, v_up, v_lo, g, tok, t_last, disp, marks, out, m):
+        """Advance the tokens through one chunk of collisions: the token on the upper
+        grain and the one on the lower grain swap grains; each token's displacement over
+        its free flight since its last collision is added (v_before dt + g dt^2 / 2, from
+        the velocity just before this collision). ``out[m]`` gets the displacements at
+        each mark time passed; returns the next mark's index."""
+        N = tok.size
+        for e in range(times.size):
+            t = times[e]
+            while m < marks.size and t > marks[m]:
+                out[m] = disp
+                m += 1
+            j = pairs[e]
+            k = (j + 1) % N
+            a = tok[k]
+            b = tok[j]
+            dt = t - t_last[a]
+            disp[a] += v_up[e] * dt + 0.5 * g * dt * dt
+            t_last[a] = t
+            dt = t - t_last[b]
+            disp[b] += v_lo[e] * dt + 0.5 * g * dt * dt
+            t_last[b] = t
+            tok[k] = b
+            tok[j] = a
+        return m
+
+    return track
+
+
+def token_speeds(mu: float, nu: float, N: int, seed: int, T: float = 4000.0,
+                 t_skip: float = 5000.0, chunk: int = 1_000_000,
+                 keep_speeds: bool = False) -> dict:
+    """Each velocity token's mean speed (in sqrt(g / rho), downward positive) over the
+    first T/4, T/2 and T time units after ``t_skip``, from the paper's start; the two
+    lanes split at the largest gap of the sorted speeds over T (no threshold): the slow
+    lane's size and speed, the fast lane's speed, and the gap against the lanes' own
+    widths (``speeds``: every token's, sorted, if ``keep_speeds``)."""
+    p = Params(N=N, mu=mu, nu=nu, rho=100.0, seed=seed)
+    sim = Simulation(p)
+    sim.run(t_skip)
+    t0 = sim.time
+    track = _token_tracker()
+    tok, t_last, disp = np.arange(N), np.full(N, t0), np.zeros(N)
+    marks = t0 + T * np.array([0.25, 0.5, 1.0])
+    out = np.zeros((marks.size, N))
+    m = 0
+    while m < marks.size:
+        log = sim.record_events(chunk)
+        if len(log) == 0:
+            raise RuntimeError(f"no collisions left at ({mu}, {nu}), seed {seed}")
+        m = track(log.time, log.pair, log.v_upper, log.v_lower, p.g, tok, t_last, disp,
+                  marks, out, m)
+    unit = math.sqrt(p.g / p.rho)
+    speeds = -out / (marks - t0)[:, None] / unit
+    v = np.sort(speeds[-1])
+    k = int(np.argmax(np.diff(v)))  # the largest gap: slow lane v[:k+1], fast v[k+1:]
+    slow, fast = v[:k + 1], v[k + 1:]
+    width = max(float(slow.std()), float(fast.std()))
+    return {"mu": mu, "nu": nu, "N": N, "seed": seed, "T": T,
+            "flow_rate": float(speeds[-1].mean()),
+            "token_std": [float(x.std()) for x in speeds], "T_marks": (T * np.array(
+                [0.25, 0.5, 1.0])).tolist(),
+            "n_slow": int(slow.size), "v_slow": float(slow.mean()),
+            "v_fast": float(fast.mean()), "gap": float(v[k + 1] - v[k]),
+            "lane_width": width, "gap_over_width": float((v[k + 1] - v[k]) / width)
+            if width > 0 else math.inf,
+            **({"speeds": v.tolist()} if keep_speeds else {})}
+
+
+def lanes_part(n_seeds: int = 8) -> list[dict]:
+    """:func:`token_speeds` on the diagonal (mu = 0.1 ... 0.9, every seed) and 0.05 and
+    0.01 below it at mu = 0.3 (two seeds)."""
+    out = []
+    every = range(1, n_seeds + 1)
+    for mu, nu, N, seeds in ([(m, m, 1000, every) for m in (0.1, 0.3, 0.5, 0.7, 0.9)]
+                             + [(0.3, 0.29, 1000, (1, 2)), (0.3, 0.25, 1000, (1, 2))]
+                             + [(0.3, 0.3, n, every) for n in (500, 2000, 4000, 8000)]):
+        for s in seeds:
+            r = token_speeds(mu, nu, N, s, keep_speeds=s == 1 and N == 1000)
+            out.append(r)
+            print(f"  lanes ({mu}, {nu}) N = {N} seed {s}: flow {r['flow_rate']:.4f}, token spread "
+                  + " ".join(f"{x:.3f}" for x in r["token_std"])
+                  + f"; slow lane {r['n_slow']} at {r['v_slow']:.3f}, fast at "
+                  f"{r['v_fast']:.3f}, gap / width {r['gap_over_width']:.3g}", flush=True)
+    return out
+
+
+def lane_summary(lanes: list[dict]) -> list[dict]:
+    """Per (mu, nu): how frozen the tokens' speeds are (their spread over T against that
+    over T/4: 1 if frozen, 0.5 if they converge as T^-1/2), how sharp the two lanes are,
+    the slow lane's share, and, where there are 4 or more seeds, how much of the seeds'
+    flow rates a straight line in the slow lane's share explains (R^2) and the lane
+    balance (v_slow / v_fast) / (n_slow / n_fast) (1 if each token's pass rate times its
+    speed is the same in both lanes)."""
+    out = []
+    for key in dict.fromkeys((r["mu"], r["nu"], r["N"]) for r in lanes):
+        rs = [r for r in lanes if (r["mu"], r["nu"], r["N"]) == key]
+        f = np.array([r["n_slow"] / r["N"] for r in rs])
+        q = np.array([r["flow_rate"] for r in rs])
+        g = [r["gap_over_width"] for r in rs]
+        row = {"mu": key[0], "nu": key[1], "N": key[2], "runs": len(rs),
+               "slow_fraction_std": float(f.std(ddof=1)) if len(rs) > 1 else math.nan,
+               "spread_change": float(np.median([r["token_std"][-1] / r["token_std"][0]
+                                                 for r in rs])),
+               "gap_over_width": [float(min(g)), float(max(g))],
+               "slow_fraction": [float(f.min()), float(f.max())]}
+        if len(rs) >= 4 and np.ptp(f) > 0:
+            b, a = np.polyfit(f, q, 1)
+            resid = q - (a + b * f)
+            bal = [(r["v_slow"] / r["v_fast"]) / (r["n_slow"] / (r["N"] - r["n_slow"]))
+                   for r in rs]
+            row.update(slope=float(b), intercept=float(a),
+                       r2=float(1.0 - resid.var() / q.var()),
+                       balance=[float(min(bal)), float(max(bal))])
+        out.append(row)
+    return out
+
+
 def observables_part(n_seeds: int = 8) -> list[dict]:
     """The spread over starts of the plane's observables (flow rate, Fano factor, cold
     ratio) at N = 1000, measured exactly as the full atlas's plane measures a point."""
@@ -148,11 +277,13 @@ def main() -> None:
                     help="compute only the recurrence part, into OUT's JSON")
     ap.add_argument("--observables-only", action="store_true",
                     help="compute only the observables part, into OUT's JSON")
+    ap.add_argument("--lanes-only", action="store_true",
+                    help="compute only the lanes part, into OUT's JSON")
     a = ap.parse_args()
     if a.seeds < 4:
         ap.error(f"--seeds must be at least 4 (the memory part uses 4), got {a.seeds}")
     out = Path(a.out)
-    partial = a.redraw or a.periodic_only or a.observables_only
+    partial = a.redraw or a.periodic_only or a.observables_only or a.lanes_only
     if partial and not (out / "diagonal_memory.json").is_file():
         ap.error(f"--redraw and --*-only need {out / 'diagonal_memory.json'}, which "
                  "does not exist: run without them first")
@@ -162,6 +293,8 @@ def main() -> None:
             res["periodic"] = periodic_part(list(range(1, a.seeds + 1)))
         if a.observables_only:
             res["observables"] = observables_part(a.seeds)
+        if a.lanes_only:
+            res["lanes"] = lanes_part(a.seeds)
         res["memory_fits"] = memory_fits(res["memory"])
         write_text_atomic(out / "diagonal_memory.json", json.dumps(res, indent=1) + "\n")
         figure(res, out / "diagonal_memory.png")
@@ -221,6 +354,7 @@ def main() -> None:
     res["memory_fits"] = memory_fits(res["memory"])
     res["periodic"] = periodic_part(seeds)
     res["observables"] = observables_part(a.seeds)
+    res["lanes"] = lanes_part(a.seeds)
     res["wall_s"] = time.perf_counter() - t_start
     write_text_atomic(out / "diagonal_memory.json", json.dumps(res, indent=1) + "\n")
     figure(res, out / "diagonal_memory.png")
@@ -272,6 +406,16 @@ def report(res: dict) -> None:
               f"error {d['flow_rate_run_err']:.2g}); F {d['fano_mean']:.3f} spread "
               f"{d['fano_seed_std']:.2g} (a run's error {d['fano_run_err']:.2g}); cold "
               f"ratio {d['cold_ratio_mean']:.3f} spread {d['cold_ratio_seed_std']:.2g}")
+    for row in lane_summary(res.get("lanes", [])):
+        print(f"  lanes ({row['mu']}, {row['nu']}) N = {row['N']}, {row['runs']} seeds: "
+              f"slow lane's share {row['slow_fraction_std']:.2g} between seeds; token spread "
+              f"T/4 -> T x {row['spread_change']:.2f} (frozen: 1, mixing: 0.5), gap / lane "
+              f"width {row['gap_over_width'][0]:.3g}-{row['gap_over_width'][1]:.3g}, slow "
+              f"lane {row['slow_fraction'][0]:.3f}-{row['slow_fraction'][1]:.3f} of the "
+              f"tokens" + (f"; flow rate = a + b f_slow: b = {row['slope']:.2f}, explains "
+                           f"{row['r2'] * 100:.0f} % of the seeds' variance; (v_slow / "
+                           f"v_fast) / (n_slow / n_fast) = {row['balance'][0]:.2f}-"
+                           f"{row['balance'][1]:.2f}" if "slope" in row else ""))
     for f in res.get("memory_fits", []):
         print(f"  correlation time = A delta^-c over {f['deltas']}: c = {f['exponent']:.2f} "
               f"± {f['exponent_err']:.2f}, A = {f['prefactor']:.3g} ({f['runs']} runs, "
@@ -284,7 +428,10 @@ def figure(res: dict, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(1, 3, figsize=(12, 3.6))
+    lanes = res.get("lanes", [])
+    fig, axs = plt.subplots(2 if lanes else 1, 3, figsize=(12, 7.2 if lanes else 3.6),
+                            squeeze=False)
+    ax = axs[0]
     for d in res["diagonal"]:
         on = d["mu"] == d["nu"]
         x = d["mu"] + (0.0 if on else 0.012)
@@ -326,9 +473,54 @@ def figure(res: dict, path: Path) -> None:
     ax[2].set_title("below the diagonal: how long a run remembers\n(open: run shorter "
                     "than 50 correlation times)", fontsize=9)
     ax[2].legend(fontsize=7)
+    if lanes:
+        _lane_panels(axs[1], lanes)
     fig.tight_layout()
     fig.savefig(path, dpi=150)
     plt.close(fig)
+
+
+def _lane_panels(ax, lanes: list[dict]) -> None:
+    diag = [r for r in lanes if r["mu"] == r["nu"] and r["N"] == 1000]
+    off = [r for r in lanes if r["mu"] != r["nu"]]
+    mus = sorted({r["mu"] for r in diag})
+    for i, mu in enumerate(mus):
+        rs = [r for r in diag if r["mu"] == mu]
+        f = np.array([r["n_slow"] / r["N"] for r in rs])
+        q = np.array([r["flow_rate"] for r in rs])
+        ax[0].plot(f - f.mean(), (q - q.mean()) / q.mean(), "o", ms=4, color=f"C{i}",
+                   label=f"$\\mu = \\nu = {mu}$ (slow lane {f.mean():.2f})")
+    ax[0].axhline(0.0, color="k", lw=0.5)
+    ax[0].axvline(0.0, color="k", lw=0.5)
+    ax[0].set_xlabel("slow lane's share of the tokens, from its mean over seeds")
+    ax[0].set_ylabel("relative flow rate, from its mean over seeds")
+    ax[0].set_title("on the diagonal each seed's flow rate is set by\nthe size of its slow "
+                    "lane (8 seeds, N = 1000)", fontsize=9)
+    ax[0].legend(fontsize=6)
+    for r in diag[:1] + [r for r in diag if r["mu"] == 0.9][:1] + off:
+        on = r["mu"] == r["nu"]
+        ax[1].loglog(r["T_marks"], r["token_std"], "o-" if on else "s--", ms=3,
+                     color="C3" if on else "C0",
+                     label=f"({r['mu']}, {r['nu']}) seed {r['seed']}")
+    T = np.array(diag[0]["T_marks"]) if diag else np.array([1000.0, 4000.0])
+    ref = off[0]["token_std"][0] if off else 1.0
+    ax[1].loglog(T, ref * (T / T[0]) ** -0.5, ":", color="k", lw=0.8, label=r"$T^{-1/2}$")
+    ax[1].set_xlabel("averaging time T")
+    ax[1].set_ylabel("spread of the tokens' mean speeds")
+    ax[1].set_title("frozen on the diagonal, mixing off it", fontsize=9)
+    ax[1].legend(fontsize=6, loc="center right")
+    for r, c in ((next((r for r in diag if r["mu"] == 0.3), None), "C3"),
+                 (next((r for r in off if r["nu"] == 0.29), None), "C0")):
+        if r is None:
+            continue
+        ax[2].hist(r.get("speeds", []), bins=np.linspace(0.0, 3.5, 71), color=c, alpha=0.6,
+                   label=f"({r['mu']}, {r['nu']}): slow lane {r['n_slow']}, gap / width "
+                         f"{r['gap_over_width']:.3g}")
+    ax[2].set_yscale("log")
+    ax[2].set_xlabel("a token's mean speed over T = 4000")
+    ax[2].set_ylabel("tokens")
+    ax[2].set_title("two lanes on the diagonal, one off it (seed 1)", fontsize=9)
+    ax[2].legend(fontsize=7)
 
 
 if __name__ == "__main__":
