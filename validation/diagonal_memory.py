@@ -33,7 +33,7 @@ averaged over windows of ``--window`` time units:
   the start also set the Fano factor and the cold ratio, or only the flow rate?
 
 Results go to ``OUT/diagonal_memory.json`` (self-describing) and
-``OUT/diagonal_memory.png``; a rerun recomputes (about 3 minutes on one core;
+``OUT/diagonal_memory.png``; a rerun recomputes (about 7 minutes on one core: 3 for the first five parts, 2 each for ``lanes`` and ``observables``;
 ``--redraw`` only refits and redraws).
 
 Usage::
@@ -508,7 +508,8 @@ def _lane_panels(ax, lanes: list[dict]) -> None:
     ax[1].set_xlabel("averaging time T")
     ax[1].set_ylabel("spread of the tokens' mean speeds")
     ax[1].set_title("frozen on the diagonal, mixing off it", fontsize=9)
-    ax[1].legend(fontsize=6, loc="center right")
+    ax[1].set_ylim(top=ax[1].get_ylim()[1] * 6)
+    ax[1].legend(fontsize=6, loc="upper center", ncol=2)
     for r, c in ((next((r for r in diag if r["mu"] == 0.3), None), "C3"),
                  (next((r for r in off if r["nu"] == 0.29), None), "C0")):
         if r is None:
@@ -517,6 +518,7 @@ def _lane_panels(ax, lanes: list[dict]) -> None:
                    label=f"({r['mu']}, {r['nu']}): slow lane {r['n_slow']}, gap / width "
                          f"{r['gap_over_width']:.3g}")
     ax[2].set_yscale("log")
+    ax[2].set_ylim(0.5, 2e4)
     ax[2].set_xlabel("a token's mean speed over T = 4000")
     ax[2].set_ylabel("tokens")
     ax[2].set_title("two lanes on the diagonal, one off it (seed 1)", fontsize=9)
