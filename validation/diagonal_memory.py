@@ -33,8 +33,10 @@ averaged over windows of ``--window`` time units:
   the start also set the Fano factor and the cold ratio, or only the flow rate?
 
 Results go to ``OUT/diagonal_memory.json`` (self-describing) and
-``OUT/diagonal_memory.png``; a rerun recomputes (about 7 minutes on one core: 3 for the first five parts, 2 each for ``lanes`` and ``observables``;
-``--redraw`` only refits and redraws).
+``OUT/diagonal_memory.png``; a rerun recomputes (about 7 minutes on one core: 3 for
+the first five parts, 2 each for ``lanes`` and ``observables``; ``--redraw`` only refits
+and redraws; ``--lanes-only``, ``--observables-only``, ``--periodic-only`` recompute one
+part).
 
 Usage::
 
