@@ -196,7 +196,13 @@ def lane_summary(lanes: list[dict]) -> list[dict]:
     the slow lane's share, and, where there are 4 or more seeds, how much of the seeds'
     flow rates a straight line in the slow lane's share explains (R^2) and the lane
     balance (v_slow / v_fast) / (n_slow / n_fast) (1 if each token's pass rate times its
-    speed is the same in both lanes)."""
+    speed is the same in both lanes).
+
+    ``meeting_law`` (on the diagonal): a token that gains g per time unit and loses a
+    factor nu at each meeting has the mean speed g (1 + nu) / (2 (1 - nu) r) if it meets
+    others at regular intervals 1 / r, and 2 / (1 + nu) times that at Poisson times; a
+    token of one lane meets the other lane's n tokens at r = n (v_fast - v_slow) / L. The
+    measured lane speed over the regular-meeting value, per lane."""
     out = []
     for key in dict.fromkeys((r["mu"], r["nu"], r["N"]) for r in lanes):
         rs = [r for r in lanes if (r["mu"], r["nu"], r["N"]) == key]
@@ -217,6 +223,18 @@ def lane_summary(lanes: list[dict]) -> list[dict]:
             row.update(slope=float(b), intercept=float(a),
                        r2=float(1.0 - resid.var() / q.var()),
                        balance=[float(min(bal)), float(max(bal))])
+        if key[0] == key[1]:
+            # a lane's mean speed against that of a token that meets the other lane's
+            # tokens at regular intervals (1) or at Poisson times (2 / (1 + nu))
+            per = (1.0 + key[1]) / (2.0 * (1.0 - key[1]))
+            ks, kf = [], []
+            for r in rs:
+                n_s, n_f, du = r["n_slow"], r["N"] - r["n_slow"], r["v_fast"] - r["v_slow"]
+                ks.append(r["v_slow"] * du / (per * r["N"] / n_f))
+                kf.append(r["v_fast"] * du / (per * r["N"] / n_s))
+            row["meeting_law"] = {"slow": [float(min(ks)), float(max(ks))],
+                                  "fast": [float(min(kf)), float(max(kf))],
+                                  "poisson": 2.0 / (1.0 + key[1])}
         out.append(row)
     return out
 
@@ -417,7 +435,11 @@ def report(res: dict) -> None:
               f"tokens" + (f"; flow rate = a + b f_slow: b = {row['slope']:.2f}, explains "
                            f"{row['r2'] * 100:.0f} % of the seeds' variance; (v_slow / "
                            f"v_fast) / (n_slow / n_fast) = {row['balance'][0]:.2f}-"
-                           f"{row['balance'][1]:.2f}" if "slope" in row else ""))
+                           f"{row['balance'][1]:.2f}" if "slope" in row else "")
+              + (f"; lane speed / regular-meeting law: slow {ml['slow'][0]:.2f}-"
+                 f"{ml['slow'][1]:.2f}, fast {ml['fast'][0]:.2f}-{ml['fast'][1]:.2f} "
+                 f"(Poisson meetings: {ml['poisson']:.2f})"
+                 if (ml := row.get("meeting_law")) else ""))
     for f in res.get("memory_fits", []):
         print(f"  correlation time = A delta^-c over {f['deltas']}: c = {f['exponent']:.2f} "
               f"± {f['exponent_err']:.2f}, A = {f['prefactor']:.3g} ({f['runs']} runs, "
