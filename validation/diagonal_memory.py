@@ -235,6 +235,15 @@ def lane_summary(lanes: list[dict]) -> list[dict]:
             row["meeting_law"] = {"slow": [float(min(ks)), float(max(ks))],
                                   "fast": [float(min(kf)), float(max(kf))],
                                   "poisson": 2.0 / (1.0 + key[1])}
+            if len(rs) >= 4:  # each seed's flow rate from its share alone, one law per mu
+                K_s, K_f = float(np.median(ks)), float(np.median(kf))
+                x = f
+                ratio = (K_s / K_f) * x / (1.0 - x)  # v_slow / v_fast
+                v_f = np.sqrt(K_f * per / (x * (1.0 - ratio)))
+                pred = v_f * (x * ratio + 1.0 - x)
+                row["meeting_law"].update(
+                    K_slow=K_s, K_fast=K_f,
+                    r2=float(1.0 - np.mean((pred - q) ** 2) / q.var()))
         out.append(row)
     return out
 
@@ -439,6 +448,8 @@ def report(res: dict) -> None:
               + (f"; lane speed / regular-meeting law: slow {ml['slow'][0]:.2f}-"
                  f"{ml['slow'][1]:.2f}, fast {ml['fast'][0]:.2f}-{ml['fast'][1]:.2f} "
                  f"(Poisson meetings: {ml['poisson']:.2f})"
+                 + (f", the two laws with one constant each predict the seeds' flow rates "
+                    f"from the share with R^2 = {ml['r2']:.2f}" if "r2" in ml else "")
                  if (ml := row.get("meeting_law")) else ""))
     for f in res.get("memory_fits", []):
         print(f"  correlation time = A delta^-c over {f['deltas']}: c = {f['exponent']:.2f} "
