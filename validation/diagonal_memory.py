@@ -46,6 +46,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import time
@@ -99,6 +100,7 @@ def periodic_part(seeds: list[int]) -> list[dict]:
             for s in seeds[:3]]
 
 
+@functools.cache
 def _token_tracker():
     import numba
 
