@@ -20,7 +20,7 @@ TINY = AtlasMode(
     regularisation_points=((0.3, 0.85),), regularisation_N=100,
     regularisation_t_c=(1e-10, 1e-6), regularisation_t_run=60.0, map_grid=(0.3, 0.7),
     map_N=100, map_t_c=(1e-10, 1e-6), warm_check=(("nu_to_1", 0.9),),
-    plane_grid=(0.3, 0.6), plane_N0=100, diagonal_seeds=2)
+    plane_grid=(0.3, 0.6), plane_N0=100, diagonal_seeds=2, late_check=(400.0, 100.0))
 
 
 # ---------------------------------------------------------------------------- judgements
@@ -301,6 +301,12 @@ def test_atlas_json_has_the_fixed_schema(atlas):
         assert len(p.get("seeds", [0])) == (2 if p["mu"] == p["nu"] else 1)
     diag = next(p for p in d["plane"] if p["mu"] == p["nu"] == 0.3)
     assert len(set(diag["seeds"])) == 2 and diag["seed_spread"] >= 0
+    for p in d["plane"]:  # every site's first value checked against its run's late part
+        late = p["late"]
+        assert late["t_end"] == 400.0 and math.isfinite(late["late"])
+        assert late["t_min"] == (200.0 if late["lasts"] is False else 0.0)
+        if late["lasts"] is False:
+            assert all(lv["t_therm"] >= 200.0 for lv in p["levels"])
 
 
 def test_atlas_writes_its_figures_data_and_report(atlas):
@@ -648,3 +654,71 @@ def test_a_site_whose_runs_remember_their_start_converges_over_starts(tmp_path,
     assert "1 of them asymptotic" in plane
     assert "1 of the points not asymptotic lie on the diagonal mu = nu and are measured " \
            "from one start" in plane
+
+
+def test_the_late_check_tells_a_lasting_value_from_a_slow_climb():
+    t = [5000.0 * (k + 1) for k in range(20)]
+    rng = np.random.default_rng(1)
+    flat = list(8.87 + 0.002 * rng.standard_normal(20))
+    c = A.late_check(8.87, 0.001, t, flat, 1e5)
+    assert c["lasts"] and c["t_min"] == 0.0 and c["z"] < 3
+    assert c["late"] == pytest.approx(np.mean(flat[10:]))
+    assert c["late_err"] == pytest.approx(np.std(flat[10:], ddof=1) / math.sqrt(10))
+    # a climb that starts slowly and settles (as at (0.95, 0.95)): the early value is a
+    # transient, and the ladder measures again from t_end / 2
+    climb = [8.87 + 0.6 / (1 + math.exp(-(x - 5e4) / 8e3)) for x in t]
+    c = A.late_check(8.87, 0.001, t, climb, 1e5)
+    assert not c["lasts"] and c["t_min"] == 5e4 and c["rel"] > 0.05
+    # an early value without an error bar (its window drifted: not claimed steady) is
+    # not judged, and the ladder's own rule decides
+    c = A.late_check(8.87, math.nan, t, flat, 1e5)
+    assert c["lasts"] is None and c["t_min"] == 0.0
+    with pytest.raises(ValueError, match="2 or more windows"):
+        A.late_check(8.87, 0.001, t[:2], flat[:2], 1e4)
+
+
+def test_a_site_whose_first_value_does_not_last_is_measured_from_later(tmp_path, monkeypatch):
+    from grainpipe.atlas import output
+    from grainpipe.atlas import run as atlas_run
+
+    calls = []
+
+    def fake_run_points(func, points, store, **kw):
+        out = []
+        for p in points:
+            calls.append((func.__name__, dict(p)))
+            slow = (p["mu"], p["nu"]) == (0.95, 0.95)
+            if func.__name__ == "late_point":  # (0.95, 0.95) climbs to 9.45 late
+                t = [100.0 * (k + 1) for k in range(10)]
+                f = [9.45 if slow and x > 300 else 8.87 if slow else 5.0 for x in t]
+                out.append({"point": p, "ok": True, "result": {"t": t, "flow": f}})
+                continue
+            late_start = p.get("t_min", 0.0) > 0
+            q = 9.45 if slow and late_start else 8.87 if slow else 5.0
+            out.append({"point": p, "ok": True, "result": {
+                "grains": p["N"], "steady": True, "grains_per_wave": math.inf,
+                "flow_rate": q, "flow_rate_err": 0.01, "t_therm": 600.0 if late_start
+                else 100.0, "t_c": 1e-9}})
+        return out
+
+    monkeypatch.setattr(atlas_run, "run_points", fake_run_points)
+    sites = [(0.95, 0.95), (0.3, 0.6)]
+    res = atlas_run.run_asymptotic(sites, tmp_path, N0=100, N_max=400, t_run=10.0,
+                                   t_therm_max=None, target_rel_err=None, warm=False,
+                                   late=(1000.0, 100.0))
+    slow, fast = res[(0.95, 0.95)], res[(0.3, 0.6)]
+    assert not slow["late"]["lasts"] and slow["late"]["t_min"] == 500.0
+    assert slow["late"]["after"]["lasts"]  # measured from t_min it agrees with the late one
+    assert fast["late"]["lasts"] and "after" not in fast["late"]
+    assert [lv["flow_rate"] for lv in slow["levels"]] == [9.45, 9.45]
+    ladder = [p for f, p in calls if f == "atlas_point" and p["mu"] == 0.95]
+    # the first point once without t_min (the check), then every level from t_min
+    assert [p.get("t_min") for p in ladder] == [None, 500.0, 500.0]
+    assert all("t_min" not in p for f, p in calls if f == "atlas_point" and p["mu"] == 0.3)
+    lp = [p for f, p in calls if f == "late_point"]
+    assert {(p["mu"], p["nu"], p["N"], p["t_end"], p["window"]) for p in lp} == {
+        (0.95, 0.95, 100, 1000.0, 100.0), (0.3, 0.6, 100, 1000.0, 100.0)}
+    pts = [atlas_run._json_point(mu, nu, res[(mu, nu)]) for mu, nu in sites]
+    line = " ".join(output._late_lines(pts))
+    assert "2 sites checked: 1 did not last ((0.95, 0.95): 8.87 -> 9.45, +6.5 %)" in line
+    assert "1 of the 1 remeasured first values now agree" in line

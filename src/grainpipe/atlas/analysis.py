@@ -11,12 +11,15 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["Z_SAME", "above_diagonal", "asymptotic", "depends_on_regularisation", "ensemble",
-           "fit_power_law", "same_within_errors", "transition"]
+__all__ = ["Z_LATE", "Z_SAME", "above_diagonal", "asymptotic", "depends_on_regularisation",
+           "ensemble", "fit_power_law", "late_check", "same_within_errors", "transition"]
 
 #: two measurements agree "within their errors" when they differ by at most this many
 #: combined standard errors
 Z_SAME = 2.0
+#: a site's early value "did not last" when the late one differs by more than this many
+#: combined standard errors (the drift test's own level, grainpipe.steady.Z_MAX)
+Z_LATE = 3.0
 #: "N at least 10 N_w"
 WAVES_PER_SYSTEM = 10.0
 
@@ -103,9 +106,40 @@ def ensemble(results: Sequence[dict]) -> dict:
     out["wall_s"] = float(np.nansum(values("wall_s")))
     out["seeds"] = [r.get("seed") for r in rs]
     out["seed_flow_rates"] = [float(x) for x in q]
+    out["seed_flow_rate_errs"] = [float(x) for x in values("flow_rate_err")]
     out["seed_spread"] = float(np.std(q, ddof=1))
     out["run_err"] = float(np.median(values("flow_rate_err")))
     return out
+
+
+def late_check(early: float, early_err: float, t: Sequence[float], flow: Sequence[float],
+               t_end: float) -> dict:
+    """Whether a site's early steady value lasts: the flow rate ``early`` ± ``early_err``
+    measured by the ladder's first point against the same run continued to ``t_end``
+    (:func:`grainpipe.atlas.points.late_point`: window means ``flow`` ending at ``t``).
+
+    The late value is the mean of the windows after ``t_end / 2``, its error their
+    scatter over the square root of their number. ``lasts`` is false when the two differ
+    by more than :data:`Z_LATE` combined errors; then ``t_min = t_end / 2``, the time from
+    which the ladder measures the site again (before it, the late windows were still on
+    their way). An early value without an error bar (its window drifted: not claimed
+    steady) is not judged: ``lasts`` None, ``t_min`` 0. ``late_halves``
+    are the means of the late windows' two halves: whether the late value itself still
+    moves.
+    """
+    t, f = np.asarray(t, float), np.asarray(flow, float)
+    w = f[t > t_end / 2]
+    if w.size < 2:
+        raise ValueError(f"late_check needs 2 or more windows after t_end / 2, got {w.size}")
+    late, late_err = float(w.mean()), float(w.std(ddof=1) / math.sqrt(w.size))
+    ok_err = early_err is not None and math.isfinite(early_err)
+    z = abs(late - early) / math.hypot(early_err, late_err) if ok_err else math.nan
+    lasts = bool(z <= Z_LATE) if ok_err else None
+    h = w.size // 2
+    return {"early": float(early), "early_err": float(early_err) if ok_err else math.nan,
+            "late": late, "late_err": late_err, "z": z, "rel": (late - early) / early,
+            "lasts": lasts, "t_min": float(t_end / 2) if lasts is False else 0.0,
+            "t_end": float(t_end), "late_halves": [float(w[:h].mean()), float(w[h:].mean())]}
 
 
 def _fit(lx, ly, w, weighted):

@@ -304,6 +304,39 @@ def _figure_regularisation(data, plt):
     return fig
 
 
+def _late_lines(points: list[dict]) -> list[str]:
+    """ATLAS.md's sentences on the late check of a part's sites (``late`` of each point:
+    :func:`grainpipe.atlas.analysis.late_check`)."""
+    checked = [p for p in points if (p.get("late") or {}).get("lasts") is not None]
+    unjudged = sum(1 for p in points if "lasts" in (p.get("late") or {})
+                   and p["late"]["lasts"] is None)
+    if not checked:
+        return []
+    t_end = checked[0]["late"]["t_end"]
+    moved = sorted((p for p in checked if p["late"]["lasts"] is False),
+                   key=lambda p: -abs(p["late"]["rel"]))
+    pending = sum(1 for p in points if (p.get("late") or {}).get("missing"))
+    failed = sum(1 for p in points if (p.get("late") or {}).get("error")
+                 and not p["late"].get("missing"))
+    line = (f"Late check (does the first value last?): each site's first point run on from "
+            f"the same start to t = {t_end:g}; the mean after t = {t_end / 2:g} against the "
+            f"value the ladder measured. {len(checked)} sites checked"
+            + (f", {pending} not yet" if pending else "")
+            + (f", {failed} failed" if failed else "")
+            + (f", {unjudged} not judged (their first window drifted)" if unjudged else "")
+            + f": {len(moved)} did not last")
+    if moved:
+        after = [p for p in moved if "after" in p["late"]]
+        agree = sum(1 for p in after if p["late"]["after"]["lasts"])
+        line += (" (" + ", ".join(
+            f"({p['mu']}, {p['nu']}): {_f(p['late']['early'])} -> "
+            f"{_f(p['late']['late'])}, {p['late']['rel'] * 100:+.1f} %"
+            for p in moved) + f"); these are measured again from t = {t_end / 2:g}"
+            + (f", and {agree} of the {len(after)} remeasured first values now agree with "
+               "the late ones" if after else ""))
+    return [line + "."]
+
+
 def _longer_tc(points: list[dict]) -> list[str]:
     """ATLAS.md lines naming the points measured with a TC duration longer than the
     default after a CollapseError (:func:`grainpipe.atlas.run.run_asymptotic`)."""
@@ -551,6 +584,7 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
                   + (f" (the starts differ by {min(ratio):.0f}-{max(ratio):.0f} times a "
                      "run's own error)" if ratio else "")
                   + f"; {n_conv} of them asymptotic by the rule applied to the means."]
+        L += _late_lines(pl)
         diag = [p for p in pl if not p["converged"] and math.isclose(p["mu"], p["nu"])
                 and len(p.get("seeds") or ()) <= 1]
         if diag:

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..schema import by_key
 
-__all__ = ["atlas_point", "state_path"]
+__all__ = ["atlas_point", "late_point", "state_path"]
 
 #: the result keys an atlas point keeps (besides the warm-start bookkeeping)
 KEEP = ("mu", "nu", "grains", "t_c", "tc_rule", "mu_law", "nu_law", "drag", "masses", "seed",
@@ -54,7 +54,8 @@ def atlas_point(mu: float, nu: float, N: int, rho: float = by_key("density").def
                 target_rel_err: float | None = None, waves: bool = True,
                 density: bool = True, warm: bool = False, warm_from: str | None = None,
                 save_state: str | None = None, mu_law: str = "constant",
-                nu_law: str = "constant", drag: str = "0", masses: str = "equal") -> dict:
+                nu_law: str = "constant", drag: str = "0", masses: str = "equal",
+                t_min: float = 0.0) -> dict:
     """One measurement of the atlas.
 
     Parameters
@@ -78,6 +79,10 @@ def atlas_point(mu: float, nu: float, N: int, rho: float = by_key("density").def
         The physics beyond the paper's model (:class:`grainpipe.params.Params`; the
         laws' ``E`` is the point's ``mu`` / ``nu``). Given by the atlas only where they
         differ from these defaults, so that the paper's points keep their store keys.
+    t_min : float
+        Run at least until this time (natural units) before the detection of the steady
+        state starts: for a site whose early steady value did not last (the plane's late
+        check, :func:`grainpipe.atlas.run.compute_plane`). Given only where nonzero.
 
     Returns
     -------
@@ -106,6 +111,8 @@ def atlas_point(mu: float, nu: float, N: int, rho: float = by_key("density").def
             sim = Simulation.from_state(params, *sim.state)
     if sim is None:
         sim = Simulation(params)
+    if t_min > sim.time:
+        sim.run(t_min)
     r = run_experiment(params, "auto", t_run, waves=waves, density=density, sim=sim,
                        t_therm_max=t_therm_max, target_rel_err=target_rel_err, start=start)
     if save_state is not None:
@@ -118,3 +125,39 @@ def atlas_point(mu: float, nu: float, N: int, rho: float = by_key("density").def
         else d["t_therm"]
     out["t_transient"] = steady_at
     return out
+
+
+def late_point(mu: float, nu: float, N: int, seed: int, t_end: float, window: float,
+               rho: float = by_key("density").default_for("sweep"),
+               g: float = by_key("gravity").default, t_c: float = by_key("t_c").default,
+               tc_rule: str = "elastic", mu_law: str = "constant",
+               nu_law: str = "constant", drag: str = "0", masses: str = "equal") -> dict:
+    """The atlas's late check of a site: the run of one of its points continued from the
+    same start to ``t_end``, its flow rate -<v> / sqrt(g / rho) averaged over consecutive
+    windows of ``window`` time units (sampled every 2.5), so that the value measured
+    early can be compared with what the flow does late
+    (:func:`grainpipe.atlas.analysis.late_check`).
+
+    Returns
+    -------
+    dict
+        ``t`` (the windows' ends) and ``flow`` (their mean flow rates), lists of floats;
+        ``events``, ``wall_s``.
+    """
+    import time
+
+    from ..params import Params
+    from ..simulation import Simulation
+
+    p = Params(N=N, mu=mu, nu=nu, rho=rho, g=g, seed=seed, t_c=t_c, tc_rule=tc_rule,
+               mu_law=mu_law, nu_law=nu_law, drag=drag, masses=masses)
+    sim = Simulation(p)
+    unit = math.sqrt(p.g / p.rho)
+    per = max(1, round(window / 2.5))
+    flows = []
+    t0 = time.perf_counter()
+    for _ in range(round(t_end / window)):
+        s = sim.sample(window / per, per)
+        flows.append(float(-s.momentum.mean() / N / unit))
+    return {"t": [window * (k + 1) for k in range(len(flows))], "flow": flows,
+            "events": int(sim.events), "wall_s": time.perf_counter() - t0}

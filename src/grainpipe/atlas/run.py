@@ -20,7 +20,7 @@ from ..laws import law_at
 from ..schema import by_key
 from ..store import make_dir, point_key, point_seed
 from . import analysis as A
-from .points import atlas_point, state_path
+from .points import atlas_point, late_point, state_path
 
 __all__ = ["MODES", "PARTS", "AtlasMode", "compute_cuts", "compute_plane", "compute_regularisation",
            "compute_transition", "compute_warm_check", "estimate_cost", "run_asymptotic"]
@@ -79,6 +79,9 @@ class AtlasMode:
     #: run there keeps a flow rate set by its start, so the asymptotic value is the mean
     #: over starts and its error their scatter (:func:`grainpipe.atlas.analysis.ensemble`)
     diagonal_seeds: int = 1
+    #: the late check of every cut and plane site, ``(t_end, window)``
+    #: (:func:`run_asymptotic`, ``late``); None: none
+    late_check: tuple[float, float] | None = None
     seed: int = 1
     #: the physics beyond the paper's model of every point, as ``(key, spelling)`` pairs
     #: (``mu_law``, ``nu_law``: sweep templates such as ``mcnamara:mu,V0``; ``drag``,
@@ -125,7 +128,7 @@ MODES = {
         regularisation_v0=(0.01, 0.1, 1.0), regularisation_drag=(1e-4, 1e-3, 1e-2),
         map_grid=tuple(np.round(np.arange(0.1, 0.91, 0.1), 2)), map_N=1000,
         plane_grid=tuple(np.round(np.arange(0.05, 0.951, 0.05), 2)),
-        collapse_t_c=(1e-8, 1e-7), diagonal_seeds=8),
+        collapse_t_c=(1e-8, 1e-7), diagonal_seeds=8, late_check=(1e5, 5000.0)),
 }
 
 
@@ -146,7 +149,7 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                    accept_old=False, extra: dict | None = None,
                    warm: bool | set = True, physics=None, compute: bool = True,
                    tally: dict | None = None, collapse_t_c: tuple[float, ...] = (),
-                   seeds=None) -> dict:
+                   seeds=None, late: tuple[float, float] | None = None) -> dict:
     """The asymptotic limit at each ``(mu, nu)`` site: N doubles from ``N0`` at fixed
     density, each doubling warm-started from two copies of the previous steady state
     (sites in ``warm``, or all if it is True; the others start from the paper's start),
@@ -166,6 +169,14 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
     by their start. Such sites start cold at every N. A CollapseError of any replica
     sends the whole site to the next TC duration.
 
+    ``late = (t_end, window)``: first the late check. Every site's first point (N0, its
+    first start) is also run on to ``t_end`` (:func:`grainpipe.atlas.points.late_point`,
+    kept in ``store/late``); a site whose early value does not last
+    (:func:`grainpipe.atlas.analysis.late_check`) is measured, at every N and from every
+    start, only from ``t_min = t_end / 2`` on (a slow drift that starts slowly passes the
+    drift test of a window). Each site's result then has ``late`` (the check, and
+    ``after``: the same comparison for the value measured from ``t_min``).
+
     Every active site's next point runs in one batch (in parallel, resumable).
 
     Returns
@@ -175,6 +186,16 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
     """
     store = make_dir(store, "the atlas point store")
     sites = list(dict.fromkeys(sites))
+    args = {"N0": N0, "t_run": t_run, "t_therm_max": t_therm_max,
+            "target_rel_err": target_rel_err, "seed": seed, "workers": workers,
+            "client": client, "progress": progress, "accept_old": accept_old, "extra": extra,
+            "warm": warm, "compute": compute, "tally": tally, "collapse_t_c": collapse_t_c,
+            "seeds": seeds}
+    checks: dict[tuple[float, float], dict] = {}
+    if late is not None:
+        checks = _late_checks(sites, store, late, physics, desc, args)
+        if any(c.get("t_min") for c in checks.values()):
+            physics = _starting_later(physics, checks)
     levels: dict[tuple[float, float], list[dict]] = {s: [] for s in sites}
     verdict: dict[tuple[float, float], tuple[bool, str]] = {}
     # per site: its next N, the TC duration it runs with (None: the default, which
@@ -245,8 +266,67 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                 N_of[(mu, nu)] = 2 * N
                 still.append((mu, nu))
         active = still
-    return {s: {"levels": levels[s], "converged": verdict[s][0], "reason": verdict[s][1]}
-            for s in sites}
+    out = {s: {"levels": levels[s], "converged": verdict[s][0], "reason": verdict[s][1]}
+           for s in sites}
+    for s_, c in checks.items():
+        if c.get("t_min") and levels[s_]:  # the value measured from t_min
+            r = levels[s_][0]
+            early, err = _first_start(r)
+            c["after"] = A.late_check(early, err, c["t"], c["flow"], c["t_end"])
+        out[s_]["late"] = {k: v for k, v in c.items() if k not in ("t", "flow")}
+    return out
+
+
+def _starting_later(physics, checks: dict):
+    """``physics`` with ``t_min`` added for the sites whose early value did not last."""
+    def with_t_min(mu, nu):
+        t_min = checks.get((mu, nu), {}).get("t_min")
+        return {**(physics(mu, nu) if physics else {}), **({"t_min": t_min} if t_min else {})}
+    return with_t_min
+
+
+def _first_start(r: dict) -> tuple[float, float]:
+    """The flow rate and error of a level's first start (the level itself for one)."""
+    if r.get("seed_flow_rates"):
+        return r["seed_flow_rates"][0], r["seed_flow_rate_errs"][0]
+    err = r.get("flow_rate_err")
+    return r["flow_rate"], math.nan if err is None else err
+
+
+def _late_checks(sites, store: Path, late: tuple[float, float], physics, desc: str,
+                 args: dict) -> dict:
+    """The late check of every site (:func:`run_asymptotic`, ``late``): its first level
+    (the ladder's own points: computed here or read from the store) and the late run of
+    its first start."""
+    t_end, window = late
+    first = run_asymptotic(sites, store, N_max=args["N0"], physics=physics,
+                           desc=f"{desc} (first points)", **args)
+    pts, owner = [], []
+    for s_ in sites:
+        lv = first[s_]["levels"]
+        if not lv:
+            continue
+        tc = lv[0].get("t_c")
+        pts.append({"mu": s_[0], "nu": s_[1], "N": args["N0"],
+                    "seed": point_seed(args["seed"], *s_), "t_end": t_end, "window": window,
+                    **({"t_c": float(tc)} if tc is not None else {}),
+                    **(physics(*s_) if physics else {})})
+        owner.append(s_)
+    entries = run_points(late_point, pts, Path(store) / "late", workers=args["workers"],
+                         client=args["client"], progress=args["progress"],
+                         desc=f"{desc} late check", accept_old=args["accept_old"],
+                         cost=lambda p: p["nu"] / max(p["mu"], 0.05),
+                         compute=args["compute"], tally=args["tally"])
+    checks = {}
+    for s_, e in zip(owner, entries, strict=True):
+        if not e.get("ok"):
+            checks[s_] = {"error": str(e.get("error")), "missing": bool(e.get("missing"))}
+            continue
+        early, err = _first_start(first[s_]["levels"][0])
+        res = e["result"]
+        checks[s_] = {**A.late_check(early, err, res["t"], res["flow"], t_end),
+                      "t": res["t"], "flow": res["flow"]}
+    return checks
 
 
 def _json_point(mu: float, nu: float, site: dict) -> dict:
@@ -274,6 +354,7 @@ def _json_point(mu: float, nu: float, site: dict) -> dict:
         "steady": bool(last.get("steady")), "reason": site["reason"],
         "t_c": last.get("t_c", math.nan),
         **({k: last[k] for k in ("seeds", "seed_spread", "run_err") if k in last}),
+        **({"late": site["late"]} if "late" in site else {}),
         "levels": [{"N": r["grains"], "t_c": r.get("t_c"),
                     "grains_per_wave": r.get("grains_per_wave"),
                     "flow_rate": r.get("flow_rate"), "steady": bool(r.get("steady")),
@@ -367,7 +448,8 @@ def compute_plane(mode: AtlasMode, store: Path, **run) -> dict:
                          t_run=mode.t_run, t_therm_max=mode.t_therm_max,
                          target_rel_err=mode.target_rel_err, seed=mode.seed, desc="plane",
                          physics=mode.point_physics, collapse_t_c=mode.collapse_t_c,
-                         seeds=lambda mu, nu: mode.diagonal_seeds if mu == nu else 1, **run)
+                         seeds=lambda mu, nu: mode.diagonal_seeds if mu == nu else 1,
+                         late=mode.late_check, **run)
     return {"plane": [_json_point(mu, nu, res[(mu, nu)]) for mu, nu in sites]}
 
 
