@@ -312,20 +312,34 @@ def _late_checks(sites, store: Path, late: tuple[float, float], physics, desc: s
                     **({"t_c": float(tc)} if tc is not None else {}),
                     **(physics(*s_) if physics else {})})
         owner.append(s_)
-    entries = run_points(late_point, pts, Path(store) / "late", workers=args["workers"],
-                         client=args["client"], progress=args["progress"],
-                         desc=f"{desc} late check", accept_old=args["accept_old"],
-                         cost=lambda p: p["nu"] / max(p["mu"], 0.05),
-                         compute=args["compute"], tally=args["tally"])
+    def run(batch):
+        return run_points(late_point, batch, Path(store) / "late", workers=args["workers"],
+                          client=args["client"], progress=args["progress"],
+                          desc=f"{desc} late check", accept_old=args["accept_old"],
+                          cost=lambda p: p["nu"] / max(p["mu"], 0.05),
+                          compute=args["compute"], tally=args["tally"])
+
+    entries = run(pts)
+    for _ in args["collapse_t_c"]:  # a late run that collapses: the next longer t_c
+        again = [i for i, e in enumerate(entries)
+                 if str(e.get("error", "")).startswith("CollapseError")
+                 and any(t > pts[i].get("t_c", 0.0) for t in args["collapse_t_c"])]
+        if not again:
+            break
+        for i in again:
+            pts[i] = {**pts[i], "t_c": min(t for t in args["collapse_t_c"]
+                                           if t > pts[i].get("t_c", 0.0))}
+        for i, e in zip(again, run([pts[i] for i in again]), strict=True):
+            entries[i] = e
     checks = {}
-    for s_, e in zip(owner, entries, strict=True):
+    for s_, e, pt in zip(owner, entries, pts, strict=True):
         if not e.get("ok"):
             checks[s_] = {"error": str(e.get("error")), "missing": bool(e.get("missing"))}
             continue
         early, err = _first_start(first[s_]["levels"][0])
         res = e["result"]
         checks[s_] = {**A.late_check(early, err, res["t"], res["flow"], t_end),
-                      "t": res["t"], "flow": res["flow"]}
+                      "t_c": pt.get("t_c"), "t": res["t"], "flow": res["flow"]}
     return checks
 
 
@@ -336,7 +350,8 @@ def _json_point(mu: float, nu: float, site: dict) -> dict:
         return {"mu": mu, "nu": nu, "N": None, "converged": False,
                 "grains_per_wave": math.nan, "grains_per_wave_err": math.nan,
                 "flow_rate": math.nan, "flow_rate_err": math.nan, "t_therm": math.nan,
-                "t_c": math.nan, "reason": site["reason"]}
+                "t_c": math.nan, "reason": site["reason"], "levels": [],
+                **({"late": site["late"]} if "late" in site else {})}
     last = lv[-1]
     return {
         "mu": mu, "nu": nu, "N": last["grains"], "converged": site["converged"],
