@@ -20,6 +20,7 @@ for the 361 sites.
 Usage::
 
     python validation/plane_late.py [--t-end 1e5] [--workers 1] [--out data/plane-late]
+    python validation/plane_late.py --deep 0.95 0.95 --t-end 2e5   # one site, deeper
 """
 
 from __future__ import annotations
@@ -76,7 +77,13 @@ def main() -> None:
     ap.add_argument("--plane", default=str(PLANE), help="the full atlas's plane store")
     ap.add_argument("--redraw", action="store_true",
                     help="compute nothing: the report and figure from OUT's points")
+    ap.add_argument("--deep", nargs=2, type=float, metavar=("MU", "NU"),
+                    help="instead: one site from the plane's first 8 starts at N = 1000, "
+                         "4 at 2000, 2 at 4000, to --t-end, into OUT/deep_MU_NU.json")
     a = ap.parse_args()
+    if a.deep:
+        deep(*a.deep, a.t_end, a.window, Path(a.out), a.workers)
+        return
     if a.t_end < 4 * a.window:
         ap.error(f"--t-end must be at least 4 windows ({4 * a.window:g}), got {a.t_end:g}")
     plane = Path(a.plane)
@@ -107,6 +114,31 @@ def main() -> None:
     write_text_atomic(out / "plane_late.json", json.dumps(res, indent=1) + "\n")
     report(res)
     figure(res, out / "plane_late.png")
+
+
+def deep(mu: float, nu: float, t_end: float, window: float, out: Path, workers: int) -> None:
+    """A site's late flow from several starts and sizes (the plane's starts: seed bases
+    1 ... 8, as its diagonal ensembles)."""
+    pts = [{"mu": mu, "nu": nu, "N": N, "seed": point_seed(1 + k, mu, nu), "t_end": t_end,
+            "window": window} for N, n in ((1000, 8), (2000, 4), (4000, 2)) for k in range(n)]
+    entries = run_points(late_point, pts, out / "points", workers=workers, desc="deep")
+    runs = []
+    for p, e in zip(pts, entries, strict=True):
+        if not e.get("ok"):
+            print(f"  N = {p['N']} seed {p['seed']}: {e.get('error')}")
+            continue
+        f = e["result"]["flow"]
+        runs.append({**p, "t": e["result"]["t"], "flow": f})
+        print(f"  N = {p['N']:5d} seed {p['seed']:10d}: first window {f[0]:.4f}, "
+              f"last {f[-1]:.4f}; every 4th: " + " ".join(f"{x:.3f}" for x in f[::4]))
+    for N in sorted({r["N"] for r in runs}):
+        last = [r["flow"][-1] for r in runs if r["N"] == N]
+        print(f"  N = {N}: last windows {np.mean(last):.4f} ± "
+              f"{np.std(last, ddof=1) / math.sqrt(len(last)) if len(last) > 1 else math.nan:.2g}"
+              f" over {len(last)} starts")
+    res = {"description": f"({mu}, {nu}) from the plane's starts to t = {t_end:g}",
+           "grainpipe_version": __version__, "rho": 100.0, "window": window, "runs": runs}
+    write_text_atomic(out / f"deep_{mu:g}_{nu:g}.json", json.dumps(res, indent=1) + "\n")
 
 
 def report(res: dict) -> None:
