@@ -301,6 +301,8 @@ def test_atlas_json_has_the_fixed_schema(atlas):
         assert len(p.get("seeds", [0])) == (2 if p["mu"] == p["nu"] else 1)
     diag = next(p for p in d["plane"] if p["mu"] == p["nu"] == 0.3)
     assert len(set(diag["seeds"])) == 2 and diag["seed_spread"] >= 0
+    for p in [q for c in d["cuts"] for q in c["points"]]:  # the cuts are checked too
+        assert p["late"]["t_end"] == 400.0
     for p in d["plane"]:  # every site's first value checked against its run's late part
         late = p["late"]
         assert late["t_end"] == 400.0 and math.isfinite(late["late"])

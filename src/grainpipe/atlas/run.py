@@ -387,7 +387,8 @@ def compute_cuts(mode: AtlasMode, store: Path, **run) -> dict:
     res = run_asymptotic(unique, store, warm=warm, N0=mode.N0,
                          N_max=mode.N_max, t_run=mode.t_run, t_therm_max=mode.t_therm_max,
                          target_rel_err=mode.target_rel_err, seed=mode.seed, desc="cuts",
-                         physics=mode.point_physics, collapse_t_c=mode.collapse_t_c, **run)
+                         physics=mode.point_physics, collapse_t_c=mode.collapse_t_c,
+                         late=mode.late_check, **run)
     reg = _cut_regularisation(mode, store, res, **run)
     cuts = []
     for cut, (fixed, _values) in mode.cuts.items():
@@ -420,9 +421,14 @@ def _cut_regularisation(mode: AtlasMode, store: Path, res: dict, **run) -> dict:
         base[(mu, nu)] = lv[-1]
         for t_c, rule in mode.cut_regularisation:
             specs.append((mu, nu, lv[-1]["grains"], t_c, rule))
+    def t_min(mu, nu):  # a site whose first value did not last: from t_min here too
+        tm = (res[(mu, nu)].get("late") or {}).get("t_min")
+        return {"t_min": tm} if tm else {}
+
     points = [{"mu": mu, "nu": nu, "N": N, "seed": point_seed(mode.seed, mu, nu), "t_c": t_c,
                "tc_rule": rule, "t_run": mode.t_run, "t_therm_max": mode.t_therm_max,
-               "target_rel_err": mode.target_rel_err, **mode.point_physics(mu, nu)}
+               "target_rel_err": mode.target_rel_err, **mode.point_physics(mu, nu),
+               **t_min(mu, nu)}
               for mu, nu, N, t_c, rule in specs]
     entries = run_points(atlas_point, points, store, desc="cuts: regularisation",
                          cost=lambda p: p["N"] * p["nu"] / max(p["mu"], 0.05), **run)
