@@ -13,8 +13,9 @@ compared with the plane's own value at that point (``flow_rate`` ± ``flow_rate_
 ``z`` the difference in combined errors, ``rel`` the relative change. A site whose late
 value differs by z > 3 is one whose plane value was a transient at that N.
 
-Results: the points in ``OUT/points/`` (resumable: an interrupted run keeps the finished
-points), ``OUT/plane_late.json`` and ``OUT/plane_late.png``. About 40 minutes on one core
+Results: the runs in the plane store's ``late/`` (the atlas's own late check, the same
+points; resumable: an interrupted run keeps the finished ones), ``OUT/plane_late.json``
+and ``OUT/plane_late.png``; ``--deep`` keeps its runs in ``OUT/points/``. About 40 minutes on one core
 for the 361 sites.
 
 Usage::
@@ -51,8 +52,8 @@ def plane_first_points(store: Path, N: int) -> dict:
     for f in sorted(store.glob(f"mu*_nu*_N{N}_*.json")):
         d = json.loads(f.read_text())
         p = d["point"]
-        if p["seed"] != point_seed(1, p["mu"], p["nu"]) or not d.get("ok"):
-            continue
+        if p["seed"] != point_seed(1, p["mu"], p["nu"]) or not d.get("ok") or "t_min" in p:
+            continue  # the first start's first measurement (not the remeasured one)
         key = (p["mu"], p["nu"])
         if key not in out or d["result"].get("t_c", 0) > out[key].get("t_c", 0):
             out[key] = d["result"]
@@ -97,7 +98,8 @@ def main() -> None:
             "t_c": float(first[(mu, nu)].get("t_c", 1e-9)), "t_end": a.t_end,
             "window": a.window} for mu, nu in sites]
     t0 = time.perf_counter()
-    entries = run_points(late_point, pts, out / "points", workers=a.workers,
+    # the atlas's own late-check store: the same points (keys) as its plane's check
+    entries = run_points(late_point, pts, plane / "late", workers=a.workers,
                          cost=lambda p: p["nu"] / max(p["mu"], 0.05), desc="late",
                          compute=not a.redraw)
     rows = []
