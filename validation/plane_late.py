@@ -15,8 +15,8 @@ value differs by z > 3 is one whose plane value was a transient at that N.
 
 Results: the runs in the plane store's ``late/`` (the atlas's own late check, the same
 points; resumable: an interrupted run keeps the finished ones), ``OUT/plane_late.json``
-and ``OUT/plane_late.png``; ``--deep`` keeps its runs in ``OUT/points/``. About 40 minutes on one core
-for the 361 sites.
+and ``OUT/plane_late.png``; ``--deep`` keeps its runs in ``OUT/points/``. About 21
+minutes on one core for the 361 sites (beside two other jobs on two cores).
 
 Usage::
 
