@@ -312,6 +312,7 @@ def _late_checks(sites, store: Path, late: tuple[float, float], physics, desc: s
                     **({"t_c": float(tc)} if tc is not None else {}),
                     **(physics(*s_) if physics else {})})
         owner.append(s_)
+
     def run(batch):
         return run_points(late_point, batch, Path(store) / "late", workers=args["workers"],
                           client=args["client"], progress=args["progress"],
