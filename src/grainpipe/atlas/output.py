@@ -578,9 +578,10 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
             ratio = [p["seed_spread"] / p["run_err"] for p in ens
                      if p.get("run_err", 0) > 0 and math.isfinite(p.get("seed_spread", math.nan))]
             L += [f"Measured from {len(ens[0]['seeds'])} starts each: {len(ens)} points "
-                  "(the diagonal mu = nu, where a run keeps a flow rate set by its start: "
-                  "docs/atlas.md, \"The diagonal remembers its start\"), each the mean over "
-                  "its starts, with the error of that mean from their scatter"
+                  "(the diagonal mu = nu, where a run keeps a flow rate set by its start, "
+                  "its velocities in two lanes whose sizes the start picks: docs/atlas.md, "
+                  "\"The diagonal itself remembers its start\"), each the mean over its "
+                  "starts, with the error of that mean from their scatter"
                   + (f" (the starts differ by {min(ratio):.0f}-{max(ratio):.0f} times a "
                      "run's own error)" if ratio else "")
                   + f"; {n_conv} of them asymptotic by the rule applied to the means."]
@@ -591,7 +592,7 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
             L += [f"{len(diag)} of the points not asymptotic lie on the diagonal mu = nu "
                   "and are measured from one start, where the rule cannot pass: there a run "
                   "keeps a flow rate set by its start, different for N and N/2 by more than "
-                  "their errors (docs/atlas.md, \"The diagonal remembers its start\")."]
+                  "their errors (docs/atlas.md, \"The diagonal itself remembers its start\")."]
         if floc:
             lo = min(floc, key=lambda p: p["grains_per_wave"])
             hi = max(floc, key=lambda p: p["grains_per_wave"])
