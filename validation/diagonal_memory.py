@@ -56,6 +56,7 @@ import numpy as np
 
 from grainpipe import Params, Simulation, __version__
 from grainpipe.atlas.analysis import fit_power_law
+from grainpipe.atlas.points import late_point
 from grainpipe.errors import CollapseError
 from grainpipe.files import write_text_atomic
 from grainpipe.stats import autocorrelation, mean_with_error
@@ -64,19 +65,11 @@ from grainpipe.stats import autocorrelation, mean_with_error
 def flow_windows(mu: float, nu: float, N: int, seed: int, t_end: float, window: float,
                  **params) -> dict:
     """Flow rate of one run from the paper's start, averaged over consecutive windows of
-    ``window`` time units up to ``t_end`` (sampled every 2.5 time units)."""
-    p = Params(N=N, mu=mu, nu=nu, rho=100.0, seed=seed, **params)
-    sim = Simulation(p)
-    unit = math.sqrt(p.g / p.rho)
-    per = round(window / 2.5)
-    flows = []
-    t0 = time.perf_counter()
-    for _ in range(round(t_end / window)):
-        s = sim.sample(2.5, per)
-        flows.append(float(-s.momentum.mean() / N / unit))
-    return {"mu": mu, "nu": nu, "N": N, "seed": seed, "window": window,
-            "t": [window * (k + 1) for k in range(len(flows))], "flow": flows,
-            "events": int(sim.events), "wall_s": time.perf_counter() - t0,
+    ``window`` time units up to ``t_end`` (sampled every 2.5 time units): the atlas's
+    late run (:func:`grainpipe.atlas.points.late_point`) at rho = 100, with the run's
+    description."""
+    r = late_point(mu, nu, N, seed, t_end, window, rho=100.0, **params)
+    return {"mu": mu, "nu": nu, "N": N, "seed": seed, "window": window, **r,
             **{k: str(v) for k, v in params.items()}}
 
 
