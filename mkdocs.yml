@@ -15,6 +15,7 @@ nav:
       - A sweep over the plane: tutorials/03_sweep.py
       - Recordings: tutorials/04_recordings.py
       - "A closed pipe: sedimentation": tutorials/05_closed_pipe.py
+      - "The slow corner falls freely": tutorials/06_free_fall.py
   - Guides:
       - The engine: engine.md
       - Physics beyond the paper: physics.md

@@ -299,6 +299,13 @@ def test_atlas_json_has_the_fixed_schema(atlas):
         assert all(lv["start"] == "cold" for lv in p["levels"])
         # the diagonal's points from two starts each, the others from one
         assert len(p.get("seeds", [0])) == (2 if p["mu"] == p["nu"] else 1)
+        # the free-fall ratio -<v> / sqrt(g L / 2) of each level, from its flow rate -rho<v>
+        for lv in p["levels"]:
+            R = lv["flow_rate"] / 100.0 / math.sqrt(0.01 * lv["N"] / 100.0 / 2)
+            assert lv["free_fall_ratio"] == pytest.approx(R, rel=1e-12)
+        assert p["free_fall_ratio"] == p["levels"][-1]["free_fall_ratio"]
+        assert p["free_fall"] is (len(p["levels"]) >= 2 and all(
+            lv["free_fall_ratio"] >= 0.9 for lv in p["levels"][-2:]))
     diag = next(p for p in d["plane"] if p["mu"] == p["nu"] == 0.3)
     assert len(set(diag["seeds"])) == 2 and diag["seed_spread"] >= 0
     for p in [q for c in d["cuts"] for q in c["points"]]:  # the cuts are checked too
@@ -322,6 +329,8 @@ def test_atlas_writes_its_figures_data_and_report(atlas):
     with xr.open_dataset(out / "atlas_cuts.nc") as ds:
         assert ds.sizes["point"] == 7 and set(ds["cut"].values) == {
             "nu_to_1", "mu_to_0", "mu_to_0_slow"}
+    with xr.open_dataset(out / "atlas_plane.nc") as ds:
+        assert ds.sizes["point"] == 4 and "free_fall_ratio" in ds
     from test_reproduce import _check_html_offline
 
     page, n = _check_html_offline(out / "REPORT.html")
@@ -585,6 +594,43 @@ def test_the_plane_says_which_unconverged_points_are_on_the_diagonal(tmp_path):
     text = plane([point(0.3, 0.3, False), point(0.3, 0.6, False), point(0.6, 0.6, True)])
     assert "1 of the points not asymptotic lie on the diagonal mu = nu" in text
     assert "lie on the diagonal" not in plane([point(0.3, 0.3, True), point(0.3, 0.6, False)])
+
+
+def test_a_site_falling_freely_at_its_two_largest_n_is_said_to_have_no_limit(tmp_path):
+    """R = F / sqrt(g rho N / 2) >= 0.9 at N and N/2: no asymptotic regime up to N."""
+    from grainpipe.atlas.analysis import free_fall, in_free_fall
+    from grainpipe.atlas.output import write_atlas_md
+
+    def lv(N, F):
+        return {"grains": N, "flow_rate": F}
+
+    free = [lv(2000, 31.9), lv(4000, 44.9), lv(8000, 63.6)]  # sqrt(N / 2) at rho g = 1
+    assert free_fall(63.6, 8000, 100.0, 0.01) == pytest.approx(1.0056, abs=1e-4)
+    assert in_free_fall(free, 100.0, 0.01)
+    assert not in_free_fall(free[-1:], 100.0, 0.01)  # one level says nothing of N^(1/2)
+    split = [lv(2000, 31.9), lv(4000, 44.9), lv(8000, 32.0)]  # two shocks at 8000
+    assert not in_free_fall(split, 100.0, 0.01)
+    gas = [lv(4000, 6.2), lv(8000, 6.2)]
+    assert not in_free_fall(gas, 100.0, 0.01)
+    assert math.isnan(free_fall(None, 8000, 100.0, 0.01))
+
+    def point(mu, nu, levels):
+        R = free_fall(levels[-1]["flow_rate"], levels[-1]["grains"], 100.0, 0.01)
+        return {"mu": mu, "nu": nu, "N": levels[-1]["grains"], "converged": False,
+                "grains_per_wave": 900.0, "grains_per_wave_err": 1.0,
+                "flow_rate": levels[-1]["flow_rate"], "flow_rate_err": 1.0,
+                "t_therm": 500.0, "levels": [], "steady": True, "free_fall_ratio": R,
+                "free_fall": in_free_fall(levels, 100.0, 0.01),
+                "reason": "not computed yet at N = 16000"}
+
+    md = write_atlas_md({"cuts": [], "transition": [],
+                         "plane": [point(0.1, 0.5, free), point(0.3, 0.85, gas)]},
+                        tmp_path / "ATLAS.md", "tiny", {}).read_text()
+    assert "1 site falls freely through one shock per system at its two" in md
+    assert "R = -<v> / sqrt(g L / 2) = 1.01-1.01 at N = 8000" in md
+    md = write_atlas_md({"cuts": [], "transition": [], "plane": [point(0.3, 0.85, gas)]},
+                        tmp_path / "ATLAS.md", "tiny", {}).read_text()
+    assert "fall freely" not in md
 
 
 def test_an_ensemble_level_is_the_mean_over_starts_with_the_error_of_the_mean():

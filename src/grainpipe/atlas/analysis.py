@@ -11,8 +11,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["Z_LATE", "Z_SAME", "above_diagonal", "asymptotic", "depends_on_regularisation",
-           "ensemble", "fit_power_law", "late_check", "same_within_errors", "transition"]
+__all__ = ["FREE_FALL", "Z_LATE", "Z_SAME", "above_diagonal", "asymptotic",
+           "depends_on_regularisation", "ensemble", "fit_power_law", "free_fall",
+           "in_free_fall", "late_check", "same_within_errors", "transition"]
 
 #: two measurements agree "within their errors" when they differ by at most this many
 #: combined standard errors
@@ -20,8 +21,39 @@ Z_SAME = 2.0
 #: a site's early value "did not last" when the late one differs by more than this many
 #: combined standard errors (the drift test's own level, grainpipe.steady.Z_MAX)
 Z_LATE = 3.0
+#: a level is in free fall through one shock when its free-fall ratio is at least this
+#: (one shock: 1; two equally spaced: 0.71; the flow rate of a regime with a limit of
+#: large N: R falls as N^(-1/2))
+FREE_FALL = 0.9
 #: "N at least 10 N_w"
 WAVES_PER_SYSTEM = 10.0
+
+
+def free_fall(flow_rate: float | None, N: int, rho: float, g: float) -> float:
+    """The free-fall ratio ``R = -<v> / sqrt(g L / 2)`` of a point of flow rate
+    ``-rho <v>`` (:func:`grainpipe.freefall.free_fall_ratio`): 1 where every grain falls
+    freely from rest through the whole pipe (one shock per system, the flow rate
+    ``sqrt(g rho N / 2)`` growing as ``N^(1/2)``), ``1 / sqrt(k)`` for ``k`` equally
+    spaced shocks. NaN for a NaN flow rate.
+
+    >>> round(free_fall(63.2456, 8000, rho=100.0, g=0.01), 4)
+    1.0
+    """
+    from ..freefall import free_fall_ratio
+
+    if flow_rate is None or not math.isfinite(flow_rate):
+        return math.nan
+    return free_fall_ratio(-flow_rate / rho, N / rho, g)
+
+
+def in_free_fall(levels: Sequence[dict], rho: float, g: float) -> bool:
+    """Whether a site's last two levels (N and 2N) are both in free fall through one
+    shock (:data:`FREE_FALL`): its flow rate grew as ``N^(1/2)`` there, and it has no
+    asymptotic regime up to its largest N."""
+    if len(levels) < 2:
+        return False
+    return all(free_fall(r.get("flow_rate", math.nan), r["grains"], rho, g) >= FREE_FALL
+               for r in levels[-2:])
 
 
 def same_within_errors(a: float, ea: float, b: float, eb: float, z: float = Z_SAME) -> bool:

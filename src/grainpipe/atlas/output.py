@@ -34,13 +34,26 @@ def datasets(data: dict) -> dict:
         rows = [(c["name"], p) for c in data["cuts"] for p in c["points"]]
         keys = ("mu", "nu", "N", "grains_per_wave", "grains_per_wave_err", "flow_rate",
                 "flow_rate_err", "t_therm", "t_therm_final", "wave_velocity", "wave_size",
-                "collision_rate", "fano", "cold_ratio")
+                "collision_rate", "fano", "cold_ratio", "free_fall_ratio")
         ds = xr.Dataset({k: ("point", [_nan(p.get(k)) for _, p in rows]) for k in keys})
         ds["converged"] = ("point", [int(bool(p["converged"])) for _, p in rows])
         ds["cut"] = ("point", [c for c, _ in rows])
         ds.attrs["description"] = ("divergence cuts: asymptotic points (grains_per_wave a "
                                    "lower bound where converged = 0)")
         out["cuts"] = ds
+    if data.get("plane"):
+        rows = data["plane"]
+        keys = ("mu", "nu", "N", "grains_per_wave", "grains_per_wave_err", "flow_rate",
+                "flow_rate_err", "t_therm", "t_therm_final", "collision_rate", "fano",
+                "cold_ratio", "free_fall_ratio")
+        ds = xr.Dataset({k: ("point", [_nan(p.get(k)) for p in rows]) for k in keys})
+        ds["converged"] = ("point", [int(bool(p["converged"])) for p in rows])
+        ds["free_fall"] = ("point", [int(bool(p.get("free_fall"))) for p in rows])
+        ds["free_fall_ratio"].attrs["description"] = (
+            "-<v> / sqrt(g L / 2) at the largest N: 1 for one shock per system")
+        ds.attrs["description"] = ("the asymptotic plane: each site's last N "
+                                   "(grains_per_wave a lower bound where converged = 0)")
+        out["plane"] = ds
     if "transition_curves" in data:
         rows = [(c["mu"], c["N"], i) for c in data["transition_curves"]
                 for i in range(len(c["nu"]))]
@@ -337,6 +350,26 @@ def _late_lines(points: list[dict]) -> list[str]:
     return [line + "."]
 
 
+def _free_fall_lines(points: list[dict]) -> list[str]:
+    """ATLAS.md's sentence on the plane's sites in free fall through one shock."""
+    ff = [p for p in points if p.get("free_fall")]
+    if not ff:
+        return []
+    R = [p["free_fall_ratio"] for p in ff]
+    Ns = sorted({p["N"] for p in ff})
+    conv = sum(bool(p["converged"]) for p in ff)
+    one = len(ff) == 1
+    return [f"{len(ff)} site{'' if one else 's'} fall{'s' if one else ''} freely through one "
+            f"shock per system at {'its' if one else 'their'} two "
+            f"largest N (free-fall ratio R = -<v> / sqrt(g L / 2) = {min(R):.2f}-"
+            f"{max(R):.2f} at N = {', '.join(map(str, Ns))}; R >= 0.9 at N and N/2): every "
+            "grain falls from rest through the whole pipe, the flow rate is "
+            "sqrt(g rho N / 2) and grows as N^(1/2), so these sites have no asymptotic "
+            "regime up to that N (their N_w a lower bound: one shock per system"
+            + (f"; {conv} of them nevertheless passed the rule" if conv else "")
+            + "; docs/atlas.md, \"The slow corner falls freely\")."]
+
+
 def _longer_tc(points: list[dict]) -> list[str]:
     """ATLAS.md lines naming the points measured with a TC duration longer than the
     default after a CollapseError (:func:`grainpipe.atlas.run.run_asymptotic`)."""
@@ -362,23 +395,27 @@ def _pending(p: dict) -> bool:
 def _figure_plane(points, plt):
     mus = sorted({p["mu"] for p in points})
     nus = sorted({p["nu"] for p in points})
-    grids = {k: np.full((len(nus), len(mus)), np.nan) for k in ("nw", "q", "N", "conv")}
+    grids = {k: np.full((len(nus), len(mus)), np.nan)
+             for k in ("nw", "q", "N", "R", "conv")}
     for p in points:
         i, j = nus.index(p["nu"]), mus.index(p["mu"])
         grids["nw"][i, j] = np.log10(_nan(p["grains_per_wave"])) \
             if math.isfinite(_nan(p["grains_per_wave"])) else np.nan
         grids["q"][i, j] = _nan(p["flow_rate"])
         grids["N"][i, j] = np.log2(p["N"]) if p["N"] else np.nan
+        grids["R"][i, j] = _nan(p.get("free_fall_ratio", math.nan))
         grids["conv"][i, j] = np.nan if _pending(p) else float(p["converged"])
-    fig, axes = plt.subplots(1, 3, figsize=(10.5, 3.2))
+    fig, axes = plt.subplots(1, 4, figsize=(14, 3.2))
     dm = (mus[-1] - mus[0]) / max(len(mus) - 1, 1)
     dn = (nus[-1] - nus[0]) / max(len(nus) - 1, 1)
     ext = (mus[0] - dm / 2, mus[-1] + dm / 2, nus[0] - dn / 2, nus[-1] + dn / 2)
-    for ax, key, label in zip(axes, ("nw", "q", "N"),
+    for ax, key, label in zip(axes, ("nw", "q", "N", "R"),
                               ("log10 N_w (x: a lower bound)", "flow rate",
-                               "log2 N used"), strict=True):
+                               "log2 N used", "free-fall ratio R (1: one shock)"),
+                              strict=True):
         im = ax.imshow(grids[key], origin="lower", extent=ext, aspect="auto",
-                       cmap="viridis", interpolation="nearest")
+                       cmap="magma" if key == "R" else "viridis", interpolation="nearest",
+                       **({"vmin": 0.0, "vmax": 1.2} if key == "R" else {}))
         fig.colorbar(im, ax=ax, label=label)
         ax.plot([0, 1], [0, 1], "w--", lw=0.6)
         ax.set_xlim(ext[0], ext[1])
@@ -600,6 +637,7 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
                   f"{_f(lo['grains_per_wave'])} at ({lo['mu']}, {lo['nu']}), N = {lo['N']}, "
                   f"to {_f(hi['grains_per_wave'])} at ({hi['mu']}, {hi['nu']}), "
                   f"N = {hi['N']}."]
+        L += _free_fall_lines(pl)
         L += _longer_tc(pl)
         L.append("")
     if "warm_starts" in data:

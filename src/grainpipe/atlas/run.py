@@ -28,6 +28,8 @@ __all__ = ["MODES", "PARTS", "AtlasMode", "compute_cuts", "compute_plane", "comp
 #: the natural velocity unit sqrt(g / rho) of the atlas' points (the sweep's g and rho)
 VELOCITY_UNIT = math.sqrt(by_key("gravity").default_for("sweep")
                           / by_key("density").default_for("sweep"))
+RHO = by_key("density").default_for("sweep")
+G = by_key("gravity").default_for("sweep")
 CUT_AXES = {"nu_to_1": ("mu", "nu"), "mu_to_0": ("nu", "mu"), "mu_to_0_slow": ("nu", "mu")}
 
 
@@ -369,11 +371,16 @@ def _json_point(mu: float, nu: float, site: dict) -> dict:
         "fano": last.get("fano", math.nan), "cold_ratio": last.get("cold_ratio", math.nan),
         "steady": bool(last.get("steady")), "reason": site["reason"],
         "t_c": last.get("t_c", math.nan),
+        "free_fall_ratio": A.free_fall(last.get("flow_rate", math.nan), last["grains"], RHO,
+                                       G),
+        "free_fall": A.in_free_fall(lv, RHO, G),
         **({k: last[k] for k in ("seeds", "seed_spread", "run_err") if k in last}),
         **({"late": site["late"]} if "late" in site else {}),
         "levels": [{"N": r["grains"], "t_c": r.get("t_c"),
                     "grains_per_wave": r.get("grains_per_wave"),
                     "flow_rate": r.get("flow_rate"), "steady": bool(r.get("steady")),
+                    "free_fall_ratio": A.free_fall(r.get("flow_rate", math.nan),
+                                                   r["grains"], RHO, G),
                     "t_therm": r.get("t_therm"), "start": r.get("start"),
                     "wall_s": r.get("wall_s")} for r in lv],
     }

@@ -1,0 +1,258 @@
+"""The slow corner falls freely: its flow rate is that of one free fall through the whole
+pipe, F = sqrt(g rho N / 2), and grows as N^(1/2) (issue #17; docs/atlas.md, "The slow
+corner falls freely").
+
+Two parts.
+
+* **The plane** (no computation: the full atlas's stored points). At every level of every
+  plane site, the free-fall ratio R = -<v> / sqrt(g L / 2)
+  (:func:`grainpipe.freefall.free_fall_ratio`): R = 1 for one shock per system,
+  1 / sqrt(k) for k equally spaced ones, falling as N^(-1/2) where the flow rate has a
+  limit. The map of R at each site's largest N, and R against N.
+* **Runs** (``--sites``, ``--grains``): each from the paper's start (the plane's seed,
+  rho = 100, g = 0.01, the default TC model) to ``--t-end``; R in windows of ``--window``
+  time units, and every ``--snap-every`` a snapshot analysed by
+  :class:`grainpipe.freefall.FreeFall` (the grains' release points x + v^2 / 2g: the
+  number of shocks, for min_gap = 0.002, 0.01 and 0.05 of L, the fraction of the circle
+  they cover, and the ratio predicted from the shocks' spacing). The late value of R:
+  the mean of the windows after t_end / 2, error from their scatter.
+
+Results: ``OUT.json`` and ``OUT.png`` (the plane's map and R(N), the runs' R(t), and the
+phase portrait of the largest run at each site). Resumable: each finished run is kept in
+``OUT/runs/``.
+
+Usage::
+
+    python validation/free_fall.py [--sites 0.1:0.5,0.2:0.3] [--grains 1000,8000,32000]
+        [--t-end 2e5] [--workers 1] [--out data/free-fall/free_fall] [--replot]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+from _study import load, pyplot, write
+
+RHO, G = 100.0, 0.01
+GAPS = (0.002, 0.01, 0.05)
+SITES = "0.1:0.5,0.2:0.3,0.05:0.6,0.15:0.4,0.05:0.75,0.3:0.5"
+
+
+def one(job: dict) -> dict:
+    """One run: R in windows and the shocks of its snapshots. A CollapseError is recorded
+    (``collapses``: time and t_c) and the run started again with the atlas's next longer
+    TC duration (``AtlasMode.collapse_t_c``)."""
+    from grainpipe import CollapseError
+    from grainpipe.atlas.run import MODES
+
+    path = Path(job["path"])
+    if path.exists():
+        return json.loads(path.read_text())
+    collapses = []
+    t_c = job.get("t_c")
+    longer = list(MODES["full"].collapse_t_c)
+    while True:
+        try:
+            out = _one(job, t_c)
+            break
+        except CollapseError as e:
+            collapses.append({"t": e.time, "t_c": t_c})
+            t_c = next((t for t in longer if t > (t_c or 1e-9)), None)
+            if t_c is None:
+                out = {**{k: job[k] for k in ("mu", "nu", "N", "seed", "t_end")},
+                       "failed": True}
+                break
+    out["collapses"] = collapses
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(out))
+    tmp.replace(path)
+    return out
+
+
+def _one(job: dict, t_c: float | None) -> dict:
+    from grainpipe import Params, Simulation
+    from grainpipe.freefall import FreeFall
+
+    mu, nu, N = job["mu"], job["nu"], job["N"]
+    p = Params(N=N, mu=mu, nu=nu, rho=RHO, g=G, seed=job["seed"],
+               **({"t_c": t_c} if t_c is not None else {}))
+    sim = Simulation(p)
+    t0 = time.perf_counter()
+    window, per = job["window"], max(1, round(job["window"] / 2.5))
+    every = max(1, round(job["snap_every"] / window))
+    scale = math.sqrt(p.g * p.L / 2.0)
+    t, R, snaps = [], [], []
+    for k in range(round(job["t_end"] / window)):
+        s = sim.sample(window / per, per)
+        t.append(window * (k + 1))
+        R.append(float(-s.momentum.mean() / N / scale))
+        if (k + 1) % every == 0:
+            x, v = sim.state
+            ffs = [FreeFall(min_gap=m).compute(x, v, p.L, p.g) for m in GAPS]
+            snaps.append({"t": t[-1], "shocks": [f.shocks for f in ffs],
+                          "events": int(sim.events), "elastic_events": int(sim.elastic_events),
+                          "covered": ffs[1].covered, "ratio": ffs[1].ratio,
+                          "predicted_ratio": ffs[1].predicted_ratio,
+                          "positions": ffs[1].positions.tolist()})
+    x, v = sim.state
+    keep = np.linspace(0, N - 1, min(N, 3000)).astype(int)
+    late = np.array(R[len(R) // 2:])
+    return {**{k: job[k] for k in ("mu", "nu", "N", "seed", "t_end", "window")},
+            "t_c": p.t_c, "elastic_events": int(sim.elastic_events),
+            "t": t, "R": R, "snapshots": snaps,
+            "R_late": float(late.mean()),
+            "R_late_err": float(late.std(ddof=1) / math.sqrt(late.size)),
+            "x": x[keep].tolist(), "v": v[keep].tolist(), "L": p.L,
+            "events": int(sim.events), "wall_s": time.perf_counter() - t0}
+
+
+def plane_levels() -> list[dict]:
+    """R at every stored level of every site of the full atlas's plane."""
+    from grainpipe.atlas.run import MODES, run_asymptotic
+
+    mode = MODES["full"]
+    store = Path(__file__).resolve().parents[1] / "data/atlas-full/points/full/plane"
+    sites = [(float(m), float(n)) for m in mode.plane_grid for n in mode.plane_grid]
+    res = run_asymptotic(sites, store, warm=False, N0=mode.plane_N0, N_max=mode.N_max,
+                         t_run=mode.t_run, t_therm_max=mode.t_therm_max,
+                         target_rel_err=mode.target_rel_err, seed=mode.seed,
+                         physics=mode.point_physics, collapse_t_c=mode.collapse_t_c,
+                         seeds=lambda mu, nu: mode.diagonal_seeds if mu == nu else 1,
+                         late=mode.late_check, compute=False)
+    out = []
+    for (mu, nu), r in res.items():
+        lv = [(l_["grains"], l_["flow_rate"]) for l_ in r["levels"]
+              if l_.get("flow_rate") is not None and math.isfinite(l_["flow_rate"])]
+        # flow_rate = -rho <v>; R = -<v> / sqrt(g N / (2 rho))
+        out.append({"mu": mu, "nu": nu, "N": [n for n, _ in lv],
+                    "R": [f / RHO / math.sqrt(G * n / (2 * RHO)) for n, f in lv],
+                    "converged": r["converged"]})
+    return out
+
+
+def summary(plane: list[dict]) -> dict:
+    """The sites in free fall at their largest N (R >= 0.9), and those whose R stays at
+    least 0.9 from N = 2000 on (two or more levels)."""
+    top = [p for p in plane if p["N"]]
+    free = [p for p in top if p["R"][-1] >= 0.9]
+    kept = [p for p in free if len([n for n in p["N"] if n >= 2000]) >= 2
+            and min(r for n, r in zip(p["N"], p["R"], strict=True) if n >= 2000) >= 0.9]
+    return {"sites": len(top), "free_at_largest_N": len(free),
+            "free_from_2000_on": len(kept),
+            "R_free": [min(p["R"][-1] for p in free), max(p["R"][-1] for p in free)]
+            if free else None,
+            "largest_N_free": sorted({p["N"][-1] for p in free}),
+            "converged_among_free": sum(p["converged"] for p in free)}
+
+
+def run(args) -> dict:
+    from grainpipe.atlas.run import MODES
+    from grainpipe.store import point_seed
+
+    runs_dir = Path(args.out).parent / "runs"
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    jobs = []
+    for site in args.sites.split(","):
+        mu, nu = (float(a) for a in site.split(":"))
+        for N in (int(n) for n in args.grains.split(",")):
+            seed = point_seed(MODES["full"].seed, mu, nu)
+            tc = "" if args.t_c is None else f"_tc{args.t_c:g}"
+            jobs.append({"mu": mu, "nu": nu, "N": N, "seed": seed, "t_end": args.t_end,
+                         "window": args.window, "snap_every": args.snap_every,
+                         "t_c": args.t_c,
+                         "path": str(runs_dir / f"mu{mu}_nu{nu}_N{N}_t{args.t_end:g}{tc}.json")})
+    jobs.sort(key=lambda j: -j["N"])
+    if args.workers == 1:
+        from tqdm import tqdm
+
+        runs = [one(j) for j in tqdm(jobs, unit="run")]
+    else:
+        from _study import run_all
+
+        runs = run_all(one, jobs, args.workers)
+    plane = plane_levels()
+    return {"rho": RHO, "g": G, "min_gaps": list(GAPS), "plane": plane,
+            "plane_summary": summary(plane), "runs": runs}
+
+
+def plot(data: dict, out: str) -> None:
+    plt = pyplot()
+    runs = [r for r in data["runs"] if not r.get("failed")]
+    sites = list(dict.fromkeys((r["mu"], r["nu"]) for r in runs))
+    fig = plt.figure(figsize=(15, 9))
+    gs = fig.add_gridspec(2, max(3, len(sites)))
+    ax = fig.add_subplot(gs[0, 0])
+    plane = data["plane"]
+    grid = sorted({p["mu"] for p in plane})
+    M = np.full((len(grid), len(grid)), np.nan)
+    for p in plane:
+        if p["R"]:
+            M[grid.index(p["nu"]), grid.index(p["mu"])] = p["R"][-1]
+    im = ax.imshow(M, origin="lower", extent=(grid[0] - 0.025, grid[-1] + 0.025,
+                                              grid[0] - 0.025, grid[-1] + 0.025),
+                   vmin=0, vmax=1.2, cmap="magma")
+    fig.colorbar(im, ax=ax, label="R at the largest N")
+    ax.plot([0, 1], [0, 1], "w--", lw=0.7)
+    ax.set(xlabel="mu", ylabel="nu", title="free-fall ratio R = -<v> / sqrt(gL/2)")
+    ax = fig.add_subplot(gs[0, 1])
+    for p in plane:
+        if len(p["N"]) > 1:
+            free = p["R"][-1] >= 0.9
+            ax.plot(p["N"], p["R"], "-", lw=0.6, alpha=0.8 if free else 0.25,
+                    color="C3" if free else "C0")
+    for k in (1, 2, 4):
+        ax.axhline(k ** -0.5, color="k", lw=0.5, ls=":")
+    ax.set(xscale="log", yscale="log", xlabel="N", ylabel="R",
+           title="plane sites: red = R >= 0.9 at the largest N")
+    ax = fig.add_subplot(gs[0, 2])
+    for i, s in enumerate(sites):
+        big = max((r for r in runs if (r["mu"], r["nu"]) == s), key=lambda r: r["N"])
+        ax.plot(big["t"], big["R"], "-", lw=0.8, color=f"C{i}",
+                label=f"{s} N={big['N']}")
+    for k in (1, 2, 4):
+        ax.axhline(k ** -0.5, color="k", lw=0.5, ls=":")
+    ax.set(xlabel="t", ylabel="R (windows)", ylim=(0, 1.3), title="runs: R(t)")
+    ax.legend(fontsize=7)
+    from grainpipe.freefall import FreeFall
+
+    for i, s in enumerate(sites):
+        big = max((r for r in runs if (r["mu"], r["nu"]) == s), key=lambda r: r["N"])
+        ax = fig.add_subplot(gs[1, i])
+        ff = FreeFall().compute(np.array(big["x"]), np.array(big["v"]), big["L"], G)
+        ff.plot(ax)
+        last = big["snapshots"][-1] if big["snapshots"] else {}
+        ax.set_title(f"{s} N={big['N']} t={big['t_end']:g}\nshocks {ff.shocks} "
+                     f"(min_gap 0.002/0.01/0.05: {last.get('shocks')}), "
+                     f"R late {big['R_late']:.3f}", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out + ".png", dpi=90)
+    plt.close(fig)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--sites", default=SITES, help="mu:nu,mu:nu,...")
+    ap.add_argument("--grains", default="1000,4000,16000", help="N,N,...")
+    ap.add_argument("--t-end", type=float, default=2e5)
+    ap.add_argument("--window", type=float, default=2000.0)
+    ap.add_argument("--snap-every", type=float, default=10000.0)
+    ap.add_argument("--t-c", type=float, default=None,
+                    help="TC duration (natural units; default: the package's)")
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--out", default="data/free-fall/free_fall")
+    ap.add_argument("--replot", action="store_true")
+    args = ap.parse_args()
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    if args.replot:
+        plot(load(args.out), args.out)
+    else:
+        write(run(args), args.out, plot)
+
+
+if __name__ == "__main__":
+    main()
