@@ -184,9 +184,11 @@ def plot(data: dict, out: str) -> None:
     plt = pyplot()
     runs = [r for r in data["runs"] if not r.get("failed")]
     sites = list(dict.fromkeys((r["mu"], r["nu"]) for r in runs))
-    fig = plt.figure(figsize=(15, 9))
-    gs = fig.add_gridspec(2, max(3, len(sites)))
-    ax = fig.add_subplot(gs[0, 0])
+    cols = max(3, len(sites))
+    fig = plt.figure(figsize=(2.6 * cols, 8), layout="constrained")
+    gs = fig.add_gridspec(2, 3 * cols)
+    w = cols  # each top panel: a third of the width
+    ax = fig.add_subplot(gs[0, 0:w])
     plane = data["plane"]
     grid = sorted({p["mu"] for p in plane})
     M = np.full((len(grid), len(grid)), np.nan)
@@ -198,8 +200,8 @@ def plot(data: dict, out: str) -> None:
                    vmin=0, vmax=1.2, cmap="magma")
     fig.colorbar(im, ax=ax, label="R at the largest N")
     ax.plot([0, 1], [0, 1], "w--", lw=0.7)
-    ax.set(xlabel="mu", ylabel="nu", title="free-fall ratio R = -<v> / sqrt(gL/2)")
-    ax = fig.add_subplot(gs[0, 1])
+    ax.set(xlabel="mu", ylabel="nu", title="R = -<v> / sqrt(gL/2), plane store")
+    ax = fig.add_subplot(gs[0, w:2 * w])
     for p in plane:
         if len(p["N"]) > 1:
             free = p["R"][-1] >= 0.9
@@ -209,27 +211,26 @@ def plot(data: dict, out: str) -> None:
         ax.axhline(k ** -0.5, color="k", lw=0.5, ls=":")
     ax.set(xscale="log", yscale="log", xlabel="N", ylabel="R",
            title="plane sites: red = R >= 0.9 at the largest N")
-    ax = fig.add_subplot(gs[0, 2])
+    ax = fig.add_subplot(gs[0, 2 * w:3 * w])
     for i, s in enumerate(sites):
         big = max((r for r in runs if (r["mu"], r["nu"]) == s), key=lambda r: r["N"])
-        ax.plot(big["t"], big["R"], "-", lw=0.8, color=f"C{i}",
+        ax.plot(np.array(big["t"]) / 1e3, big["R"], "-", lw=0.8, color=f"C{i}",
                 label=f"{s} N={big['N']}")
     for k in (1, 2, 4):
         ax.axhline(k ** -0.5, color="k", lw=0.5, ls=":")
-    ax.set(xlabel="t", ylabel="R (windows)", ylim=(0, 1.3), title="runs: R(t)")
-    ax.legend(fontsize=7)
+    ax.set(xlabel="t / 1000", ylabel="R (windows)", ylim=(0, 1.3), title="runs: R(t)")
+    ax.legend(fontsize=6, loc="center right")
     from grainpipe.freefall import FreeFall
 
     for i, s in enumerate(sites):
         big = max((r for r in runs if (r["mu"], r["nu"]) == s), key=lambda r: r["N"])
-        ax = fig.add_subplot(gs[1, i])
+        ax = fig.add_subplot(gs[1, 3 * i:3 * i + 3])
         ff = FreeFall().compute(np.array(big["x"]), np.array(big["v"]), big["L"], G)
         ff.plot(ax)
-        last = big["snapshots"][-1] if big["snapshots"] else {}
-        ax.set_title(f"{s} N={big['N']} t={big['t_end']:g}\nshocks {ff.shocks} "
-                     f"(min_gap 0.002/0.01/0.05: {last.get('shocks')}), "
+        if i:
+            ax.set_ylabel("")
+        ax.set_title(f"{s} N={big['N']} t={big['t_end']:g}\n{ff.shocks} shocks, "
                      f"R late {big['R_late']:.3f}", fontsize=8)
-    fig.tight_layout()
     fig.savefig(out + ".png", dpi=90)
     plt.close(fig)
 
