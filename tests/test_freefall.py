@@ -84,3 +84,22 @@ def test_bad_parameters_are_refused():
         free_fall_ratio(-1.0, L=0.0, g=G)
     with pytest.raises(RuntimeError, match="compute"):
         _ = FreeFall().shocks
+
+
+def test_a_run_reports_its_free_fall_ratio_and_says_when_it_falls_freely():
+    from grainpipe.experiment import run_experiment
+    from grainpipe.summary import run_summary
+
+    out = {}
+    for mu, nu in ((0.1, 0.5), (0.3, 0.85)):
+        p = Params(N=500, mu=mu, nu=nu, rho=100.0, g=G, seed=4)
+        r = run_experiment(p, 15000.0, 1000.0, waves=False).to_dict()
+        assert r["free_fall_ratio"] == pytest.approx(
+            -r["mean_velocity"] / math.sqrt(G * p.L / 2), rel=1e-12)
+        out[(mu, nu)] = r
+    r = out[(0.1, 0.5)]
+    assert r["free_fall_ratio"] > 0.95
+    assert "one shock per system" in run_summary(r)
+    r = out[(0.3, 0.85)]
+    assert r["free_fall_ratio"] < 0.6 and "free fall" in run_summary(r)
+    assert "one shock per system" not in run_summary(r)

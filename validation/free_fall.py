@@ -79,8 +79,10 @@ def _one(job: dict, t_c: float | None) -> dict:
     from grainpipe.freefall import FreeFall
 
     mu, nu, N = job["mu"], job["nu"], job["N"]
-    p = Params(N=N, mu=mu, nu=nu, rho=RHO, g=G, seed=job["seed"],
-               **({"t_c": t_c} if t_c is not None else {}))
+    law = job.get("mu_law")
+    p = Params(N=N, mu=None if law else mu, nu=nu, rho=RHO, g=G, seed=job["seed"],
+               **({"t_c": t_c} if t_c is not None else {}),
+               **({"mu_law": f"mcnamara:{mu!r},{law * math.sqrt(G / RHO)!r}"} if law else {}))
     sim = Simulation(p)
     t0 = time.perf_counter()
     window, per = job["window"], max(1, round(job["window"] / 2.5))
@@ -103,7 +105,7 @@ def _one(job: dict, t_c: float | None) -> dict:
     keep = np.linspace(0, N - 1, min(N, 3000)).astype(int)
     late = np.array(R[len(R) // 2:])
     return {**{k: job[k] for k in ("mu", "nu", "N", "seed", "t_end", "window")},
-            "t_c": p.t_c, "elastic_events": int(sim.elastic_events),
+            "t_c": p.t_c, "mcnamara_v0": law, "elastic_events": int(sim.elastic_events),
             "t": t, "R": R, "snapshots": snaps,
             "R_late": float(late.mean()),
             "R_late_err": float(late.std(ddof=1) / math.sqrt(late.size)),
@@ -161,10 +163,11 @@ def run(args) -> dict:
         mu, nu = (float(a) for a in site.split(":"))
         for N in (int(n) for n in args.grains.split(",")):
             seed = point_seed(MODES["full"].seed, mu, nu)
-            tc = "" if args.t_c is None else f"_tc{args.t_c:g}"
+            tc = ("" if args.t_c is None else f"_tc{args.t_c:g}") + (
+                "" if args.mcnamara is None else f"_mcnamara{args.mcnamara:g}")
             jobs.append({"mu": mu, "nu": nu, "N": N, "seed": seed, "t_end": args.t_end,
                          "window": args.window, "snap_every": args.snap_every,
-                         "t_c": args.t_c,
+                         "t_c": args.t_c, "mu_law": args.mcnamara,
                          "path": str(runs_dir / f"mu{mu}_nu{nu}_N{N}_t{args.t_end:g}{tc}.json")})
     jobs.sort(key=lambda j: -j["N"])
     if args.workers == 1:
@@ -244,6 +247,9 @@ def main() -> None:
     ap.add_argument("--snap-every", type=float, default=10000.0)
     ap.add_argument("--t-c", type=float, default=None,
                     help="TC duration (natural units; default: the package's)")
+    ap.add_argument("--mcnamara", type=float, default=None, metavar="V0",
+                    help="McNamara's law on mu instead of the constant, V0 in sqrt(g/rho) "
+                         "(give --t-c 0 for no TC model)")
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--out", default="data/free-fall/free_fall")
     ap.add_argument("--replot", action="store_true")

@@ -142,6 +142,11 @@ class RunResult:
         The initial condition (its scheme, or ``"given"``).
     t_therm_max : float
         The budget of the automatic thermalization, in time units.
+    free_fall_ratio, free_fall_ratio_err : float
+        ``-mean_velocity / sqrt(g L / 2)`` (:mod:`grainpipe.freefall`): at least
+        :data:`~grainpipe.freefall.ONE_SHOCK` where every grain falls from rest through
+        the whole pipe (one shock per system; the flow rate ``sqrt(g rho N / 2)`` then
+        grows with ``N``), ``1 / sqrt(k)`` for ``k`` equally spaced shocks.
     """
 
     mu: float
@@ -206,6 +211,8 @@ class RunResult:
     velocity_spread: float | None = None
     cold_ratio: float | None = None
     cold_level: float | None = None
+    free_fall_ratio: float | None = None
+    free_fall_ratio_err: float | None = None
     start: str = "params"
     record: str | None = None
     positions: str = "equidistant"
@@ -410,6 +417,9 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
         m[f"{name}_drift"] = d.change
         m[f"{name}_drift_err"] = d.change_err
     m["drift_z"] = z
+    fall = math.sqrt(params.g * params.L / 2.0)  # one free fall from rest through the pipe
+    m["free_fall_ratio"] = -m["mean_velocity"] / fall if fall > 0 else math.nan
+    m["free_fall_ratio_err"] = m["mean_velocity_err"] / fall if fall > 0 else math.nan
     if not steady:  # an error bar only where the drift test passed
         m = {k: (math.nan if k.endswith("_err") and not k.endswith("_drift_err") else v)
              for k, v in m.items()}

@@ -29,7 +29,11 @@ import numpy as np
 
 from .errors import ParameterError
 
-__all__ = ["FreeFall", "free_fall_ratio", "release_points"]
+__all__ = ["ONE_SHOCK", "FreeFall", "free_fall_ratio", "release_points"]
+
+#: a flow whose free-fall ratio is at least this falls through one shock per system (one
+#: shock: 1, slightly more where it moves down; two equally spaced: 0.71)
+ONE_SHOCK = 0.9
 
 
 def free_fall_ratio(mean_velocity: float, L: float, g: float) -> float:

@@ -92,6 +92,15 @@ def run_summary(d: dict[str, Any]) -> str:
             + ("" if d["wave_tracks"] == 0 else
                f"; wave velocity {d['wave_velocity']:.4g}, {d['wave_size']:.3g} grains "
                "inside a wave"))
+    R = d.get("free_fall_ratio")
+    if R is not None and R == R:
+        from .freefall import ONE_SHOCK
+
+        row("free fall", f"R = {R:.4g}{pm('free_fall_ratio')} (-<v> / sqrt(g L / 2))"
+            + (": one shock per system, every grain falls from rest through the whole "
+               "pipe; the flow rate is then sqrt(g rho N / 2) and grows with N, it is not "
+               "a property of (mu, nu) (docs/atlas.md, \"The slow corner falls freely\")"
+               if R >= ONE_SHOCK else ""))
     if d["steady"] and not d["errors_reliable"]:
         lines.append("  note: the run is shorter than 50 correlation times; error bars are "
                      "rough")

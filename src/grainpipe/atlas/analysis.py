@@ -11,6 +11,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ..freefall import ONE_SHOCK
+
 __all__ = ["FREE_FALL", "Z_LATE", "Z_SAME", "above_diagonal", "asymptotic",
            "depends_on_regularisation", "ensemble", "fit_power_law", "free_fall",
            "in_free_fall", "late_check", "same_within_errors", "transition"]
@@ -22,9 +24,9 @@ Z_SAME = 2.0
 #: combined standard errors (the drift test's own level, grainpipe.steady.Z_MAX)
 Z_LATE = 3.0
 #: a level is in free fall through one shock when its free-fall ratio is at least this
-#: (one shock: 1; two equally spaced: 0.71; the flow rate of a regime with a limit of
-#: large N: R falls as N^(-1/2))
-FREE_FALL = 0.9
+#: (:data:`grainpipe.freefall.ONE_SHOCK`; where the flow rate has a limit of large N, R
+#: falls as N^(-1/2))
+FREE_FALL = ONE_SHOCK
 #: "N at least 10 N_w"
 WAVES_PER_SYSTEM = 10.0
 

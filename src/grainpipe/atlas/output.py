@@ -670,6 +670,11 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
           + "validation/slow_corner.py measures it at (0.2, 0.4) over seeds "
           "(docs/atlas.md).",
           "* Where a point is a lower bound, larger N (the full mode, or a cluster) decides.",
+          *(["* Where a site falls freely through one shock, whether it has an asymptotic "
+             "regime at all depends on how the shock's inelastic collapse is treated: at "
+             "N = 32000 one shock was kept at (0.1, 0.5) and broke up, or the run "
+             "collapsed, elsewhere (docs/atlas.md, \"The slow corner falls freely\")."]
+            if any(p.get("free_fall") for p in data.get("plane") or []) else []),
           "* The wave count's cold-flow condition (cold ratio below min(0.19, max(0.038, "
           "1.3 mu))) was fitted on runs of the corner mu = 0.01 ... 0.1 at N <= 4000; at "
           "mu = 0.01 the gas and the flocculent flow are only 1.15 apart in that ratio, so "
