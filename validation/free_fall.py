@@ -47,7 +47,6 @@ def one(job: dict) -> dict:
     """One run: R in windows and the shocks of its snapshots. A CollapseError is recorded
     (``collapses``: time and t_c) and the run started again with the atlas's next longer
     TC duration (``AtlasMode.collapse_t_c``)."""
-    from grainpipe import CollapseError
     from grainpipe.atlas.run import MODES
 
     path = Path(job["path"])
@@ -60,8 +59,10 @@ def one(job: dict) -> dict:
         try:
             out = _one(job, t_c)
             break
-        except CollapseError as e:
-            collapses.append({"t": e.time, "t_c": t_c})
+        except _Collapsed as c:
+            e = c.error
+            collapses.append({"t": e.time, "t_c": t_c, "t_windows": c.partial["t"],
+                              "R": c.partial["R"], "snapshots": c.partial["snapshots"]})
             t_c = next((t for t in longer if t > (t_c or 1e-9)), None)
             if t_c is None:
                 out = {**{k: job[k] for k in ("mu", "nu", "N", "seed", "t_end")},
@@ -74,8 +75,16 @@ def one(job: dict) -> dict:
     return out
 
 
+class _Collapsed(Exception):
+    """A CollapseError with what the run measured before it."""
+
+    def __init__(self, error, partial: dict):
+        super().__init__(str(error))
+        self.error, self.partial = error, partial
+
+
 def _one(job: dict, t_c: float | None) -> dict:
-    from grainpipe import Params, Simulation
+    from grainpipe import CollapseError, Params, Simulation
     from grainpipe.freefall import FreeFall
 
     mu, nu, N = job["mu"], job["nu"], job["N"]
@@ -90,7 +99,10 @@ def _one(job: dict, t_c: float | None) -> dict:
     scale = math.sqrt(p.g * p.L / 2.0)
     t, R, snaps = [], [], []
     for k in range(round(job["t_end"] / window)):
-        s = sim.sample(window / per, per)
+        try:
+            s = sim.sample(window / per, per)
+        except CollapseError as e:
+            raise _Collapsed(e, {"t": t, "R": R, "snapshots": snaps}) from None
         t.append(window * (k + 1))
         R.append(float(-s.momentum.mean() / N / scale))
         if (k + 1) % every == 0:
