@@ -200,7 +200,7 @@ def plot(data: dict, out: str) -> None:
     runs = [r for r in data["runs"] if not r.get("failed")]
     sites = list(dict.fromkeys((r["mu"], r["nu"]) for r in runs))
     cols = max(3, len(sites))
-    fig = plt.figure(figsize=(2.6 * cols, 8), layout="constrained")
+    fig = plt.figure(figsize=(max(14.0, 2.6 * cols), 8), layout="constrained")
     gs = fig.add_gridspec(2, 3 * cols)
     w = cols  # each top panel: a third of the width
     ax = fig.add_subplot(gs[0, 0:w])
