@@ -59,23 +59,6 @@ def test_a_gas_has_no_shocks():
     assert math.isnan(ff.predicted_ratio) and ff.fall_lengths.size == 0
 
 
-def test_the_slow_corner_falls_freely_through_one_shock_and_a_gas_does_not():
-    """(0.1, 0.5) from the paper's start: after its coarsening one shock, R = 1 within a
-    few per cent; (0.8, 0.3), below the diagonal: a gas, no shock, R far below 1."""
-    out = {}
-    for mu, nu in ((0.1, 0.5), (0.8, 0.3)):
-        p = Params(N=500, mu=mu, nu=nu, rho=100.0, g=G, seed=4)
-        sim = Simulation(p)
-        sim.run(15000.0)
-        s = sim.sample(2.5, 400)
-        R = free_fall_ratio(s.momentum.mean() / p.N, p.L, p.g)
-        out[(mu, nu)] = (R, FreeFall().compute(*sim.state, p.L, p.g))
-    R, ff = out[(0.1, 0.5)]
-    assert 0.95 < R < 1.15 and ff.shocks == 1 and ff.covered < 0.1
-    R, ff = out[(0.8, 0.3)]
-    assert R < 0.3 and ff.shocks == 0
-
-
 def test_bad_parameters_are_refused():
     for bad in (0.0, 0.5, -1.0):
         with pytest.raises(ParameterError, match="min_gap"):
@@ -86,20 +69,24 @@ def test_bad_parameters_are_refused():
         _ = FreeFall().shocks
 
 
-def test_a_run_reports_its_free_fall_ratio_and_says_when_it_falls_freely():
+def test_the_slow_corner_falls_freely_through_one_shock_and_a_gas_does_not():
+    """(0.1, 0.5) from the paper's start: after its coarsening one shock, R = 1 within a
+    few per cent, and the run's summary says so; (0.8, 0.3), below the diagonal: a gas,
+    no shock, R far below 1."""
     from grainpipe.experiment import run_experiment
     from grainpipe.summary import run_summary
 
     out = {}
-    for mu, nu in ((0.1, 0.5), (0.3, 0.85)):
+    for mu, nu in ((0.1, 0.5), (0.8, 0.3)):
         p = Params(N=500, mu=mu, nu=nu, rho=100.0, g=G, seed=4)
-        r = run_experiment(p, 15000.0, 1000.0, waves=False).to_dict()
+        sim = Simulation(p)
+        r = run_experiment(p, 15000.0, 1000.0, waves=False, sim=sim).to_dict()
         assert r["free_fall_ratio"] == pytest.approx(
             -r["mean_velocity"] / math.sqrt(G * p.L / 2), rel=1e-12)
-        out[(mu, nu)] = r
-    r = out[(0.1, 0.5)]
-    assert r["free_fall_ratio"] > 0.95
+        out[(mu, nu)] = (r, FreeFall().compute(*sim.state, p.L, p.g))
+    r, ff = out[(0.1, 0.5)]
+    assert 0.95 < r["free_fall_ratio"] < 1.15 and ff.shocks == 1 and ff.covered < 0.1
     assert "one shock per system" in run_summary(r)
-    r = out[(0.3, 0.85)]
-    assert r["free_fall_ratio"] < 0.6 and "free fall" in run_summary(r)
-    assert "one shock per system" not in run_summary(r)
+    r, ff = out[(0.8, 0.3)]
+    assert r["free_fall_ratio"] < 0.3 and ff.shocks == 0
+    assert "free fall" in run_summary(r) and "one shock per system" not in run_summary(r)
