@@ -48,6 +48,7 @@ def one(job: dict) -> dict:
     (``collapses``: time and t_c) and the run started again with the atlas's next longer
     TC duration (``AtlasMode.collapse_t_c``)."""
     from grainpipe.atlas.run import MODES
+    from grainpipe.schema import by_key
 
     path = Path(job["path"])
     if path.exists():
@@ -63,7 +64,7 @@ def one(job: dict) -> dict:
             e = c.error
             collapses.append({"t": e.time, "t_c": t_c, "t_windows": c.partial["t"],
                               "R": c.partial["R"], "snapshots": c.partial["snapshots"]})
-            t_c = next((t for t in longer if t > (t_c or 1e-9)), None)
+            t_c = next((t for t in longer if t > (t_c or by_key("t_c").default)), None)
             if t_c is None:
                 out = {**{k: job[k] for k in ("mu", "nu", "N", "seed", "t_end")},
                        "failed": True}
@@ -85,10 +86,10 @@ class _Collapsed(Exception):
 
 def _one(job: dict, t_c: float | None) -> dict:
     from grainpipe import CollapseError, Params, Simulation
-    from grainpipe.freefall import FreeFall
+    from grainpipe.freefall import FreeFall, free_fall_ratio
 
     mu, nu, N = job["mu"], job["nu"], job["N"]
-    law = job.get("mu_law")
+    law = job.get("mcnamara")
     p = Params(N=N, mu=None if law else mu, nu=nu, rho=RHO, g=G, seed=job["seed"],
                **({"t_c": t_c} if t_c is not None else {}),
                **({"mu_law": f"mcnamara:{mu!r},{law * math.sqrt(G / RHO)!r}"} if law else {}))
@@ -96,7 +97,6 @@ def _one(job: dict, t_c: float | None) -> dict:
     t0 = time.perf_counter()
     window, per = job["window"], max(1, round(job["window"] / 2.5))
     every = max(1, round(job["snap_every"] / window))
-    scale = math.sqrt(p.g * p.L / 2.0)
     t, R, snaps = [], [], []
     for k in range(round(job["t_end"] / window)):
         try:
@@ -104,7 +104,7 @@ def _one(job: dict, t_c: float | None) -> dict:
         except CollapseError as e:
             raise _Collapsed(e, {"t": t, "R": R, "snapshots": snaps}) from None
         t.append(window * (k + 1))
-        R.append(float(-s.momentum.mean() / N / scale))
+        R.append(free_fall_ratio(s.momentum.mean() / N, p.L, p.g))
         if (k + 1) % every == 0:
             x, v = sim.state
             ffs = [FreeFall(min_gap=m).compute(x, v, p.L, p.g) for m in GAPS]
@@ -126,26 +126,17 @@ def _one(job: dict, t_c: float | None) -> dict:
 
 
 def plane_levels() -> list[dict]:
-    """R at every stored level of every site of the full atlas's plane."""
-    from grainpipe.atlas.run import MODES, run_asymptotic
+    """R at every stored level of every site of the full atlas's plane (the atlas's own
+    levels, :func:`grainpipe.atlas.run.compute_plane` reading its store)."""
+    from grainpipe.atlas.run import MODES, compute_plane
 
-    mode = MODES["full"]
     store = Path(__file__).resolve().parents[1] / "data/atlas-full/points/full/plane"
-    sites = [(float(m), float(n)) for m in mode.plane_grid for n in mode.plane_grid]
-    res = run_asymptotic(sites, store, warm=False, N0=mode.plane_N0, N_max=mode.N_max,
-                         t_run=mode.t_run, t_therm_max=mode.t_therm_max,
-                         target_rel_err=mode.target_rel_err, seed=mode.seed,
-                         physics=mode.point_physics, collapse_t_c=mode.collapse_t_c,
-                         seeds=lambda mu, nu: mode.diagonal_seeds if mu == nu else 1,
-                         late=mode.late_check, compute=False)
     out = []
-    for (mu, nu), r in res.items():
-        lv = [(l_["grains"], l_["flow_rate"]) for l_ in r["levels"]
-              if l_.get("flow_rate") is not None and math.isfinite(l_["flow_rate"])]
-        # flow_rate = -rho <v>; R = -<v> / sqrt(g N / (2 rho))
-        out.append({"mu": mu, "nu": nu, "N": [n for n, _ in lv],
-                    "R": [f / RHO / math.sqrt(G * n / (2 * RHO)) for n, f in lv],
-                    "converged": r["converged"]})
+    for p in compute_plane(MODES["full"], store, compute=False)["plane"]:
+        lv = [(l_["N"], l_["free_fall_ratio"]) for l_ in p["levels"]
+              if math.isfinite(l_["free_fall_ratio"])]
+        out.append({"mu": p["mu"], "nu": p["nu"], "N": [n for n, _ in lv],
+                    "R": [r for _, r in lv], "converged": p["converged"]})
     return out
 
 
@@ -179,7 +170,7 @@ def run(args) -> dict:
                 "" if args.mcnamara is None else f"_mcnamara{args.mcnamara:g}")
             jobs.append({"mu": mu, "nu": nu, "N": N, "seed": seed, "t_end": args.t_end,
                          "window": args.window, "snap_every": args.snap_every,
-                         "t_c": args.t_c, "mu_law": args.mcnamara,
+                         "t_c": args.t_c, "mcnamara": args.mcnamara,
                          "path": str(runs_dir / f"mu{mu}_nu{nu}_N{N}_t{args.t_end:g}{tc}.json")})
     jobs.sort(key=lambda j: -j["N"])
     if args.workers == 1:

@@ -11,7 +11,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..freefall import ONE_SHOCK
+from ..freefall import ONE_SHOCK, free_fall_ratio
 
 __all__ = ["FREE_FALL", "Z_LATE", "Z_SAME", "above_diagonal", "asymptotic",
            "depends_on_regularisation", "ensemble", "fit_power_law", "free_fall",
@@ -41,8 +41,6 @@ def free_fall(flow_rate: float | None, N: int, rho: float, g: float) -> float:
     >>> round(free_fall(63.2456, 8000, rho=100.0, g=0.01), 4)
     1.0
     """
-    from ..freefall import free_fall_ratio
-
     if flow_rate is None or not math.isfinite(flow_rate):
         return math.nan
     return free_fall_ratio(-flow_rate / rho, N / rho, g)

@@ -25,11 +25,11 @@ from .points import atlas_point, late_point, state_path
 __all__ = ["MODES", "PARTS", "AtlasMode", "compute_cuts", "compute_plane", "compute_regularisation",
            "compute_transition", "compute_warm_check", "estimate_cost", "run_asymptotic"]
 
-#: the natural velocity unit sqrt(g / rho) of the atlas' points (the sweep's g and rho)
-VELOCITY_UNIT = math.sqrt(by_key("gravity").default_for("sweep")
-                          / by_key("density").default_for("sweep"))
+#: the density and gravity of the atlas' points (the sweep's)
 RHO = by_key("density").default_for("sweep")
 G = by_key("gravity").default_for("sweep")
+#: the natural velocity unit sqrt(g / rho) of the atlas' points
+VELOCITY_UNIT = math.sqrt(G / RHO)
 CUT_AXES = {"nu_to_1": ("mu", "nu"), "mu_to_0": ("nu", "mu"), "mu_to_0_slow": ("nu", "mu")}
 
 
