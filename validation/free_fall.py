@@ -19,12 +19,15 @@ Two parts.
 
 Results: ``OUT.json`` and ``OUT.png`` (the plane's map and R(N), the runs' R(t), and the
 phase portrait of the largest run at each site). Resumable: each finished run is kept in
-``OUT/runs/``.
+``runs/`` beside OUT (named by its site, N, t_end, regularisation and start), and every
+OUT of one folder shares them. ``--seeds K``: K starts per site and N, start k with the
+seed the atlas gives it (base seed + k).
 
 Usage::
 
     python validation/free_fall.py [--sites 0.1:0.5,0.2:0.3] [--grains 1000,8000,32000]
-        [--t-end 2e5] [--workers 1] [--out data/free-fall/free_fall] [--replot]
+        [--t-end 2e5] [--t-c T | --mcnamara V0 --t-c 0] [--seeds 1] [--workers 1]
+        [--out data/free-fall/free_fall] [--replot]
 """
 
 from __future__ import annotations
@@ -165,13 +168,18 @@ def run(args) -> dict:
     for site in args.sites.split(","):
         mu, nu = (float(a) for a in site.split(":"))
         for N in (int(n) for n in args.grains.split(",")):
-            seed = point_seed(MODES["full"].seed, mu, nu)
-            tc = ("" if args.t_c is None else f"_tc{args.t_c:g}") + (
-                "" if args.mcnamara is None else f"_mcnamara{args.mcnamara:g}")
-            jobs.append({"mu": mu, "nu": nu, "N": N, "seed": seed, "t_end": args.t_end,
-                         "window": args.window, "snap_every": args.snap_every,
-                         "t_c": args.t_c, "mcnamara": args.mcnamara,
-                         "path": str(runs_dir / f"mu{mu}_nu{nu}_N{N}_t{args.t_end:g}{tc}.json")})
+            for k in range(args.seeds):
+                # the atlas's seeds: start k of a site has the seed of base seed + k
+                seed = point_seed(MODES["full"].seed + k, mu, nu)
+                tag = ("" if args.t_c is None else f"_tc{args.t_c:g}") + (
+                    "" if args.mcnamara is None else f"_mcnamara{args.mcnamara:g}") + (
+                    f"_s{k}" if k else "")
+                jobs.append({"mu": mu, "nu": nu, "N": N, "seed": seed, "start": k,
+                             "t_end": args.t_end, "window": args.window,
+                             "snap_every": args.snap_every, "t_c": args.t_c,
+                             "mcnamara": args.mcnamara,
+                             "path": str(runs_dir
+                                         / f"mu{mu}_nu{nu}_N{N}_t{args.t_end:g}{tag}.json")})
     jobs.sort(key=lambda j: -j["N"])
     if args.workers == 1:
         from tqdm import tqdm
@@ -253,6 +261,8 @@ def main() -> None:
     ap.add_argument("--mcnamara", type=float, default=None, metavar="V0",
                     help="McNamara's law on mu instead of the constant, V0 in sqrt(g/rho) "
                          "(give --t-c 0 for no TC model)")
+    ap.add_argument("--seeds", type=int, default=1,
+                    help="starts per site and N (the first: the plane's seed)")
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--out", default="data/free-fall/free_fall")
     ap.add_argument("--replot", action="store_true")
