@@ -20,7 +20,9 @@ Two parts.
 Results: ``OUT.json`` and ``OUT.png`` (the plane's map and R(N), the runs' R(t), and the
 phase portrait of the largest run at each site). Resumable: each finished run is kept in
 ``runs/`` beside OUT (named by its site, N, t_end, regularisation and start), and every
-OUT of one folder shares them. ``--seeds K``: K starts per site and N, start k with the
+OUT of one folder shares them. ``--by-regularisation``: no runs; the late flow rate
+against N of every kept run at ``--sites``, by regularisation (TC duration, McNamara's
+law), with the collapses met. ``--seeds K``: K starts per site and N, start k with the
 seed the atlas gives it (base seed + k).
 
 Usage::
@@ -249,6 +251,78 @@ def plot(data: dict, out: str) -> None:
     plt.close(fig)
 
 
+def regularisation_of(r: dict) -> str:
+    """A kept run's regularisation, as a label: the TC duration it ended with, or
+    McNamara's law and its V0 (with the TC duration where one was used too)."""
+    t_c = r.get("t_c", 1e-9)  # the first version of the script kept no t_c: the default
+    if r.get("mcnamara_v0"):
+        return f"McNamara V0 = {r['mcnamara_v0']:g}" + (f", TC {t_c:g}" if t_c else "")
+    return f"TC {t_c:g}"
+
+
+def by_regularisation(args) -> dict:
+    """Every run kept in ``runs/`` at ``--sites`` (no computation): the late flow rate
+    F = R rho sqrt(g L / 2) against N, grouped by regularisation; the collapses met on
+    the way (the run then went on with a longer t_c) are listed with the t_c and time."""
+    runs_dir = Path(args.out).parent / "runs"
+    sites = {tuple(float(a) for a in site.split(":")) for site in args.sites.split(",")}
+    rows = []
+    for f in sorted(runs_dir.glob("*.json")):
+        r = json.loads(f.read_text())
+        if (r["mu"], r["nu"]) not in sites:
+            continue
+        row = {k: r[k] for k in ("mu", "nu", "N", "seed", "t_end")}
+        row["collapses"] = [{"t": c["t"], "t_c": c["t_c"] if c["t_c"] is not None else 1e-9}
+                            for c in r.get("collapses", [])]
+        if r.get("failed"):
+            rows.append(row | {"failed": True})
+            continue
+        L = r["L"]
+        late = [sn for sn in r["snapshots"] if sn["t"] > r["t_end"] / 2]
+        shocks = [sn["shocks"][1] for sn in late]
+        rows.append(row | {
+            "regularisation": regularisation_of(r), "R": r["R_late"], "R_err": r["R_late_err"],
+            "F": r["R_late"] * RHO * math.sqrt(G * L / 2),
+            "F_err": r["R_late_err"] * RHO * math.sqrt(G * L / 2),
+            "F_one_shock": math.sqrt(G * RHO * r["N"] / 2),
+            "shocks_late": [min(shocks), max(shocks)] if shocks else None,
+            "elastic_fraction": (r["elastic_events"] / r["events"]
+                                 if "elastic_events" in r else None),
+            "wall_s": r.get("wall_s")})
+    rows.sort(key=lambda r: (r.get("regularisation", ""), r["N"], r["seed"]))
+    return {"rho": RHO, "g": G, "sites": sorted(sites), "shock_gap": GAPS[1], "runs": rows}
+
+
+def plot_by_regularisation(data: dict, out: str) -> None:
+    plt = pyplot()
+    sites = data["sites"]
+    fig, axs = plt.subplots(1, len(sites), figsize=(7 * len(sites), 5), squeeze=False,
+                            layout="constrained")
+    for ax, (mu, nu) in zip(axs[0], sites, strict=True):
+        rows = [r for r in data["runs"] if (r["mu"], r["nu"]) == (mu, nu)]
+        labels = sorted({r["regularisation"] for r in rows if not r.get("failed")})
+        for i, lab in enumerate(labels):
+            rs = sorted((r for r in rows if r.get("regularisation") == lab),
+                        key=lambda r: r["N"])
+            ax.errorbar([r["N"] for r in rs], [r["F"] for r in rs],
+                        [r["F_err"] for r in rs], fmt="o-" if "TC" == lab[:2] else "s--",
+                        ms=5, mfc="none", color=f"C{i}", label=lab, capsize=2)
+        for r in rows:
+            for c in r["collapses"]:
+                ax.plot(r["N"], 20, "x", color="k", ms=7)
+                ax.annotate(f"collapse, TC {c['t_c']:g}", (r["N"], 20), fontsize=6,
+                            xytext=(3, 3 + 8 * r["collapses"].index(c)),
+                            textcoords="offset points")
+        Ns = np.geomspace(min(r["N"] for r in rows), max(r["N"] for r in rows), 50)
+        ax.plot(Ns, np.sqrt(G * RHO * Ns / 2), "k:", lw=1,
+                label="one shock: sqrt(g rho N / 2)")
+        ax.set(xscale="log", yscale="log", xlabel="N", ylabel="flow rate F (late)",
+               title=f"({mu}, {nu}): F against N by regularisation")
+        ax.legend(fontsize=7)
+    fig.savefig(out + ".png", dpi=90)
+    plt.close(fig)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sites", default=SITES, help="mu:nu,mu:nu,...")
@@ -266,9 +340,17 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--out", default="data/free-fall/free_fall")
     ap.add_argument("--replot", action="store_true")
+    ap.add_argument("--by-regularisation", action="store_true",
+                    help="no runs: F against N by regularisation from every run kept at "
+                         "--sites (OUT.json, OUT.png)")
     args = ap.parse_args()
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    if args.replot:
+    if args.by_regularisation:
+        if args.replot:
+            plot_by_regularisation(load(args.out), args.out)
+        else:
+            write(by_regularisation(args), args.out, plot_by_regularisation)
+    elif args.replot:
         plot(load(args.out), args.out)
     else:
         write(run(args), args.out, plot)
