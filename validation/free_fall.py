@@ -310,7 +310,8 @@ def plot_by_regularisation(data: dict, out: str) -> None:
         for r in rows:
             for c in r["collapses"]:
                 ax.plot(r["N"], 20, "x", color="k", ms=7)
-                ax.annotate(f"collapse, TC {c['t_c']:g}", (r["N"], 20), fontsize=6,
+                what = f"TC {c['t_c']:g}" if c["t_c"] else "no TC"
+                ax.annotate(f"collapse ({what})", (r["N"], 20), fontsize=6,
                             xytext=(3, 3 + 8 * r["collapses"].index(c)),
                             textcoords="offset points")
         Ns = np.geomspace(min(r["N"] for r in rows), max(r["N"] for r in rows), 50)

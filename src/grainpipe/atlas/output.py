@@ -671,9 +671,12 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
           "(docs/atlas.md).",
           "* Where a point is a lower bound, larger N (the full mode, or a cluster) decides.",
           *(["* Where a site falls freely through one shock, whether it has an asymptotic "
-             "regime at all depends on how the shock's inelastic collapse is treated: at "
-             "N = 32000 one shock was kept at (0.1, 0.5) and broke up, or the run "
-             "collapsed, elsewhere (docs/atlas.md, \"The slow corner falls freely\")."]
+             "regime at all depends on how the shock's inelastic collapse is treated: "
+             "the TC model breaks the shock, once the pipe is long enough, into a lattice "
+             "whose flow rate is set by t_c, and McNamara's law keeps the single shock to "
+             "the largest N run (validation/free_fall.py; docs/atlas.md, \"At large N "
+             "the answer is the regularisation's\"). This report's points are the TC "
+             "model's with the t_c each names, at the N in its tables."]
             if any(p.get("free_fall") for p in data.get("plane") or []) else []),
           "* The wave count's cold-flow condition (cold ratio below min(0.19, max(0.038, "
           "1.3 mu))) was fitted on runs of the corner mu = 0.01 ... 0.1 at N <= 4000; at "
