@@ -41,7 +41,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _study import load, pyplot, write
+from _study import pyplot, replot_or_run
 
 RHO, G = 100.0, 0.01
 GAPS = (0.002, 0.01, 0.05)
@@ -347,14 +347,9 @@ def main() -> None:
     args = ap.parse_args()
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     if args.by_regularisation:
-        if args.replot:
-            plot_by_regularisation(load(args.out), args.out)
-        else:
-            write(by_regularisation(args), args.out, plot_by_regularisation)
-    elif args.replot:
-        plot(load(args.out), args.out)
+        replot_or_run(args, by_regularisation, plot_by_regularisation)
     else:
-        write(run(args), args.out, plot)
+        replot_or_run(args, run, plot)
 
 
 if __name__ == "__main__":

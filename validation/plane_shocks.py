@@ -35,7 +35,7 @@ import math
 from pathlib import Path
 
 import numpy as np
-from _study import load, pyplot, write
+from _study import pyplot, replot_or_run
 
 RHO, G = 100.0, 0.01
 GAPS = (0.002, 0.005, 0.01, 0.02, 0.05)
@@ -203,10 +203,7 @@ def main() -> None:
     ap.add_argument("--replot", action="store_true")
     args = ap.parse_args()
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    if args.replot:
-        plot(load(args.out), args.out)
-    else:
-        write(run(args), args.out, plot)
+    replot_or_run(args, run, plot)
 
 
 if __name__ == "__main__":
