@@ -771,3 +771,58 @@ def test_a_site_whose_first_value_does_not_last_is_measured_from_later(tmp_path,
     line = " ".join(output._late_lines(pts))
     assert "2 sites checked: 1 did not last ((0.95, 0.95): 8.87 -> 9.45, +6.5 %)" in line
     assert "1 of the 1 remeasured first values now agree" in line
+
+
+def test_a_point_another_part_computed_is_copied_not_computed_again(tmp_path, monkeypatch):
+    """The cuts and the plane share cold starts (the same key is the same computation):
+    ``shared`` copies them, with their states; a warm site's level only with its state,
+    and never an entry of another version or a failure."""
+    from grainpipe.atlas import run as atlas_run
+    from grainpipe.atlas.points import state_path
+    from grainpipe.store import load_result, point_key, save_result
+
+    computed = []
+
+    def fake_run_points(func, points, store, **kw):  # the executor's reading of a store
+        out = []
+        for p in points:
+            e = load_result(store, p)
+            if e is None:
+                computed.append((Path(store).name, p["mu"], p["N"]))
+                state_path(store, point_key(p)).parent.mkdir(parents=True, exist_ok=True)
+                state_path(store, point_key(p)).write_bytes(b"state")
+                e = save_result(store, p, {"ok": True, "result": {
+                    "grains": p["N"], "t_c": 1e-9, "steady": True, "grains_per_wave": 10.0,
+                    "grains_per_wave_err": 1.0, "flow_rate": 5.0 + p["mu"] + p["N"] / 1e4,
+                    "flow_rate_err": 0.1}})
+            out.append(e)
+        return out
+
+    monkeypatch.setattr(atlas_run, "run_points", fake_run_points)
+    plane, cuts = tmp_path / "plane", tmp_path / "cuts"
+    ladder = {"N0": 100, "N_max": 200, "t_run": 10.0, "t_therm_max": None,
+              "target_rel_err": None}
+    a, b, c = (0.1, 0.5), (0.2, 0.5), (0.3, 0.9)
+    first = atlas_run.run_asymptotic([a, b, c], plane, warm=False, **ladder)
+    assert len(computed) == 6
+    # b's states are gone (as in a repository's copy of the store), c's entry is old
+    for N in (100, 200):
+        pt = {"mu": 0.2, "nu": 0.5, "N": N, "seed": atlas_run.point_seed(1, 0.2, 0.5),
+              "t_run": 10.0, "t_therm_max": None, "target_rel_err": None}
+        state_path(plane, point_key(pt)).unlink()
+    old = next(plane.glob("mu0.3_nu0.9_N100_*.json"))
+    old.write_text(old.read_text().replace('"grainpipe_version": "',
+                                           '"grainpipe_version": "0.0.1+'))
+    computed.clear()
+    res = atlas_run.run_asymptotic([a, b, c], cuts, warm={b}, shared=(plane,), **ladder)
+    # a: both levels copied (with their states); b, warm: not without its state; c: old
+    assert sorted(computed) == [("cuts", 0.2, 100), ("cuts", 0.2, 200), ("cuts", 0.3, 100)]
+    assert res[a]["levels"] == first[a]["levels"]
+    entry = json.loads(next(cuts.glob("mu0.1_nu0.5_N200_*.json")).read_text())
+    assert entry["adopted_from"] == str(plane) and entry["point"]["save_state"].startswith(
+        str(cuts))
+    assert len(list((cuts / "states").glob("mu0.1_nu0.5_*.npz"))) == 2
+    # without shared stores nothing is copied
+    computed.clear()
+    atlas_run.run_asymptotic([a], tmp_path / "alone", warm=False, **ladder)
+    assert len(computed) == 2

@@ -9,6 +9,7 @@ loses at most the points in flight; the final states kept for warm starts are be
 from __future__ import annotations
 
 import math
+import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,7 +19,7 @@ import numpy as np
 from ..executor import run_points
 from ..laws import law_at
 from ..schema import by_key
-from ..store import make_dir, point_key, point_seed
+from ..store import load_result, make_dir, point_key, point_seed, save_result
 from . import analysis as A
 from .points import atlas_point, late_point, state_path
 
@@ -151,7 +152,8 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                    accept_old=False, extra: dict | None = None,
                    warm: bool | set = True, physics=None, compute: bool = True,
                    tally: dict | None = None, collapse_t_c: tuple[float, ...] = (),
-                   seeds=None, late: tuple[float, float] | None = None) -> dict:
+                   seeds=None, late: tuple[float, float] | None = None,
+                   shared: tuple[Path, ...] = ()) -> dict:
     """The asymptotic limit at each ``(mu, nu)`` site: N doubles from ``N0`` at fixed
     density, each doubling warm-started from two copies of the previous steady state
     (sites in ``warm``, or all if it is True; the others start from the paper's start),
@@ -181,6 +183,12 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
 
     Every active site's next point runs in one batch (in parallel, resumable).
 
+    ``shared``: the stores of the atlas's other parts. A point not in ``store`` that one
+    of them holds, computed by this version, is copied from there instead of computed
+    again (the same key is the same computation: the plane and the cuts share their cold
+    starts); a point whose final state its site's next, warm-started level needs is
+    copied only with that state. Only when computing (``compute``).
+
     Returns
     -------
     dict
@@ -192,7 +200,7 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
             "target_rel_err": target_rel_err, "seed": seed, "workers": workers,
             "client": client, "progress": progress, "accept_old": accept_old, "extra": extra,
             "warm": warm, "compute": compute, "tally": tally, "collapse_t_c": collapse_t_c,
-            "seeds": seeds}
+            "seeds": seeds, "shared": shared}
     checks: dict[tuple[float, float], dict] = {}
     if late is not None:
         checks = _late_checks(sites, store, late, physics, desc, args)
@@ -227,6 +235,10 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                     pt["warm_from"] = str(state_path(store, last_key[(mu, nu)]))
                 points.append(pt)
                 owner.append((mu, nu))
+        if compute and shared:
+            _adopt(points, store, shared,
+                   lambda p: n_seeds[(p["mu"], p["nu"])] == 1 and (
+                       warm is True or (warm is not False and (p["mu"], p["nu"]) in warm)))
         Ns = sorted({p["N"] for p in points})
         entries = run_points(atlas_point, points, store, workers=workers, client=client,
                              progress=progress,
@@ -277,6 +289,35 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
             c["after"] = A.late_check(early, err, c["t"], c["flow"], c["t_end"])
         out[s_]["late"] = {k: v for k, v in c.items() if k not in ("t", "flow")}
     return out
+
+
+def _adopt(points: list[dict], store: Path, shared: tuple[Path, ...], keeps_state) -> int:
+    """Copy into ``store`` the points that a store of ``shared`` already holds, computed
+    successfully by this version (with their final states where those exist; a point
+    for which ``keeps_state(point)`` is true only with its state). Returns how many."""
+    n = 0
+    for pt in points:
+        if load_result(store, pt) is not None:
+            continue
+        key = point_key(pt)
+        for other in shared:
+            if Path(other).resolve() == Path(store).resolve():
+                continue
+            e = load_result(other, pt, accept_old=False)
+            if e is None or not e.get("ok"):
+                continue
+            src = state_path(other, key)
+            if keeps_state(pt) and not src.exists():
+                continue
+            if src.exists():
+                dst = state_path(store, key)
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(src, dst)
+            save_result(store, pt, {"ok": True, "result": e["result"],
+                                    "adopted_from": str(other)})
+            n += 1
+            break
+    return n
 
 
 def _starting_later(physics, checks: dict):
@@ -396,7 +437,8 @@ def compute_cuts(mode: AtlasMode, store: Path, **run) -> dict:
                          N_max=mode.N_max, t_run=mode.t_run, t_therm_max=mode.t_therm_max,
                          target_rel_err=mode.target_rel_err, seed=mode.seed, desc="cuts",
                          physics=mode.point_physics, collapse_t_c=mode.collapse_t_c,
-                         late=mode.late_check, **run)
+                         late=mode.late_check, shared=(Path(store).parent / "plane",),
+                         **run)
     reg = _cut_regularisation(mode, store, res, **run)
     cuts = []
     for cut, (fixed, _values) in mode.cuts.items():
@@ -478,7 +520,8 @@ def compute_plane(mode: AtlasMode, store: Path, **run) -> dict:
                          target_rel_err=mode.target_rel_err, seed=mode.seed, desc="plane",
                          physics=mode.point_physics, collapse_t_c=mode.collapse_t_c,
                          seeds=lambda mu, nu: mode.diagonal_seeds if mu == nu else 1,
-                         late=mode.late_check, **run)
+                         late=mode.late_check, shared=(Path(store).parent / "cuts",),
+                         **run)
     return {"plane": [_json_point(mu, nu, res[(mu, nu)]) for mu, nu in sites]}
 
 
