@@ -307,13 +307,16 @@ def plot_by_regularisation(data: dict, out: str) -> None:
             ax.errorbar([r["N"] for r in rs], [r["F"] for r in rs],
                         [r["F_err"] for r in rs], fmt="o-" if "TC" == lab[:2] else "s--",
                         ms=5, mfc="none", color=f"C{i}", label=lab, capsize=2)
+        low = 0.8 * min(r["F"] for r in rows if not r.get("failed"))
+        met: dict[int, list[str]] = {}  # N -> the collapses met there, over all runs
         for r in rows:
             for c in r["collapses"]:
-                ax.plot(r["N"], 20, "x", color="k", ms=7)
-                what = f"TC {c['t_c']:g}" if c["t_c"] else "no TC"
-                ax.annotate(f"collapse ({what})", (r["N"], 20), fontsize=6,
-                            xytext=(3, 3 + 8 * r["collapses"].index(c)),
-                            textcoords="offset points")
+                met.setdefault(r["N"], []).append(f"TC {c['t_c']:g}" if c["t_c"]
+                                                   else "no TC")
+        for N, what in met.items():
+            ax.plot(N, low, "x", color="k", ms=7)
+            ax.annotate("collapse: " + ", ".join(what), (N, low), fontsize=6,
+                        xytext=(-20, 6), textcoords="offset points")
         Ns = np.geomspace(min(r["N"] for r in rows), max(r["N"] for r in rows), 50)
         ax.plot(Ns, np.sqrt(G * RHO * Ns / 2), "k:", lw=1,
                 label="one shock: sqrt(g rho N / 2)")
