@@ -48,8 +48,10 @@ plt.show()
 # %% [markdown]
 # ## A gas, and a flow with many shocks
 # Below the diagonal, (0.8, 0.3), the grains do not fall freely: no shock, `R` small.
-# At the paper's Fig. 2 point (0.3, 0.85) the waves are shocks too, but many of them,
-# and `R` is close to what their spacing predicts.
+# At the paper's Fig. 2 point (0.3, 0.85) the release points gather near many waves,
+# but not into sharp shocks: how many `FreeFall` finds depends on its `min_gap`, and so
+# does the `R` their spacing predicts (last lines). Only the one-shock state is a free
+# fall without a threshold (docs/atlas.md, "Are the other waves free-fall shocks too?").
 
 # %%
 for mu, nu in ((0.8, 0.3), (0.3, 0.85)):
@@ -60,3 +62,16 @@ for mu, nu in ((0.8, 0.3), (0.3, 0.85)):
     print(f"({mu}, {nu}): R = {free_fall_ratio(s.momentum.mean() / q.N, q.L, q.g):.3f}, "
           f"shocks {f.shocks}, release points cover {f.covered:.2f} of the pipe, "
           f"predicted R {f.predicted_ratio:.3f}")
+    if mu < nu:
+        for gap in (0.002, 0.01, 0.05):
+            f = FreeFall(min_gap=gap).compute(*other.state, q.L, q.g)
+            print(f"    min_gap {gap} L: {f.shocks} shocks, predicted R "
+                  f"{f.predicted_ratio:.3f}")
+
+# %% [markdown]
+# ## At large N
+# Whether one shock lasts in longer pipes depends on how its inelastic collapse is
+# treated: the TC model breaks it into a lattice of shocks whose flow rate is set by
+# `t_c`, while McNamara's law (`mu_law="mcnamara:mu,V0"`, `t_c=0`), where it prevents
+# the collapse, keeps one shock to N = 262144 (`validation/free_fall.py`,
+# docs/atlas.md, "At large N the answer is the regularisation's").
