@@ -296,9 +296,13 @@ def by_regularisation(args) -> dict:
 def plot_by_regularisation(data: dict, out: str) -> None:
     plt = pyplot()
     sites = data["sites"]
-    fig, axs = plt.subplots(1, len(sites), figsize=(7 * len(sites), 5), squeeze=False,
+    cols = min(2, len(sites))
+    rows_ = -(-len(sites) // cols)
+    fig, axs = plt.subplots(rows_, cols, figsize=(7 * cols, 5 * rows_), squeeze=False,
                             layout="constrained")
-    for ax, (mu, nu) in zip(axs[0], sites, strict=True):
+    for ax in axs.flat[len(sites):]:
+        ax.set_visible(False)
+    for ax, (mu, nu) in zip(axs.flat, sites, strict=False):
         rows = [r for r in data["runs"] if (r["mu"], r["nu"]) == (mu, nu)]
         labels = sorted({r["regularisation"] for r in rows if not r.get("failed")})
         for i, lab in enumerate(labels):
