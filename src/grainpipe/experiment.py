@@ -16,6 +16,7 @@ from typing import Any
 from tqdm import tqdm
 
 from .errors import GrainpipeWarning, ParameterError
+from .freefall import free_fall_ratio
 from .observables import Measurement
 from .params import Params
 from .schema import SPECS
@@ -417,9 +418,12 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
         m[f"{name}_drift"] = d.change
         m[f"{name}_drift_err"] = d.change_err
     m["drift_z"] = z
-    fall = math.sqrt(params.g * params.L / 2.0)  # one free fall from rest through the pipe
-    m["free_fall_ratio"] = -m["mean_velocity"] / fall if fall > 0 else math.nan
-    m["free_fall_ratio_err"] = m["mean_velocity_err"] / fall if fall > 0 else math.nan
+    if params.g > 0:  # the error on the same scale as the ratio
+        m["free_fall_ratio"] = free_fall_ratio(m["mean_velocity"], params.L, params.g)
+        m["free_fall_ratio_err"] = abs(free_fall_ratio(m["mean_velocity_err"], params.L,
+                                                       params.g))
+    else:
+        m["free_fall_ratio"] = m["free_fall_ratio_err"] = math.nan
     if not steady:  # an error bar only where the drift test passed
         m = {k: (math.nan if k.endswith("_err") and not k.endswith("_drift_err") else v)
              for k, v in m.items()}

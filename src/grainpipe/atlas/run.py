@@ -214,6 +214,10 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
     tc_of: dict[tuple[float, float], float | None] = dict.fromkeys(sites)
     last_key: dict[tuple[float, float], str | None] = dict.fromkeys(sites)
     n_seeds = {s: max(1, int(seeds(*s))) if seeds else 1 for s in sites}
+
+    def warm_site(s: tuple[float, float]) -> bool:  # its next N starts from its last state
+        return n_seeds[s] == 1 and (warm is True or (warm is not False and s in warm))
+
     default_tc = by_key("t_c").default
     active = list(sites)
     common = {"t_run": t_run, "t_therm_max": t_therm_max, "target_rel_err": target_rel_err,
@@ -223,8 +227,7 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
         for mu, nu in active:
             N = N_of[(mu, nu)]
             S = n_seeds[(mu, nu)]
-            starts_warm = (S == 1 and N > N0
-                           and (warm is True or (warm is not False and (mu, nu) in warm)))
+            starts_warm = N > N0 and warm_site((mu, nu))
             phys = physics(mu, nu) if physics else {}
             tc = {} if tc_of[(mu, nu)] is None else {"t_c": tc_of[(mu, nu)]}
             for k in range(S):
@@ -236,9 +239,7 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                 points.append(pt)
                 owner.append((mu, nu))
         if compute and shared:
-            _adopt(points, store, shared,
-                   lambda p: n_seeds[(p["mu"], p["nu"])] == 1 and (
-                       warm is True or (warm is not False and (p["mu"], p["nu"]) in warm)))
+            _adopt(points, store, shared, lambda p: warm_site((p["mu"], p["nu"])))
         Ns = sorted({p["N"] for p in points})
         entries = run_points(atlas_point, points, store, workers=workers, client=client,
                              progress=progress,
