@@ -60,12 +60,14 @@ def parser(doc: str, out: str, *, seeds: int = 3, t_run: float = 4000.0,
 
 
 def run_all(one, jobs: list, workers: int) -> list:
-    """``[one(job) for job in jobs]`` on ``workers`` processes, in order, with a progress
-    bar and an ETA on stderr."""
+    """``[one(job) for job in jobs]`` on ``workers`` processes (one: in this process), in
+    order, with a progress bar and an ETA on stderr."""
     from concurrent.futures import ProcessPoolExecutor
 
     from tqdm import tqdm
 
+    if workers == 1:
+        return [one(j) for j in tqdm(jobs, unit="run", smoothing=0.1)]
     with ProcessPoolExecutor(workers) as pool:
         return list(tqdm(pool.map(one, jobs), total=len(jobs), unit="run", smoothing=0.1))
 

@@ -37,13 +37,20 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
-from _study import pyplot, replot_or_run
+from _study import pyplot, replot_or_run, run_all
 
-RHO, G = 100.0, 0.01
+from grainpipe.atlas.run import MODES, RHO, G, compute_plane  # the plane's rho and g
+from grainpipe.files import write_text_atomic
+from grainpipe.schema import by_key
+from grainpipe.store import point_seed
+
+DEFAULT_TC = by_key("t_c").default
+
 GAPS = (0.002, 0.01, 0.05)
 SITES = "0.1:0.5,0.2:0.3,0.05:0.6,0.15:0.4,0.05:0.75,0.3:0.5"
 
@@ -52,9 +59,6 @@ def one(job: dict) -> dict:
     """One run: R in windows and the shocks of its snapshots. A CollapseError is recorded
     (``collapses``: time and t_c) and the run started again with the atlas's next longer
     TC duration (``AtlasMode.collapse_t_c``)."""
-    from grainpipe.atlas.run import MODES
-    from grainpipe.schema import by_key
-
     path = Path(job["path"])
     if path.exists():
         return json.loads(path.read_text())
@@ -69,15 +73,13 @@ def one(job: dict) -> dict:
             e = c.error
             collapses.append({"t": e.time, "t_c": t_c, "t_windows": c.partial["t"],
                               "R": c.partial["R"], "snapshots": c.partial["snapshots"]})
-            t_c = next((t for t in longer if t > (t_c or by_key("t_c").default)), None)
+            t_c = next((t for t in longer if t > (t_c or DEFAULT_TC)), None)
             if t_c is None:
                 out = {**{k: job[k] for k in ("mu", "nu", "N", "seed", "t_end")},
                        "failed": True}
                 break
     out["collapses"] = collapses
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(out))
-    tmp.replace(path)
+    write_text_atomic(path, json.dumps(out), what="run")
     return out
 
 
@@ -133,8 +135,6 @@ def _one(job: dict, t_c: float | None) -> dict:
 def plane_levels() -> list[dict]:
     """R at every stored level of every site of the full atlas's plane (the atlas's own
     levels, :func:`grainpipe.atlas.run.compute_plane` reading its store)."""
-    from grainpipe.atlas.run import MODES, compute_plane
-
     store = Path(__file__).resolve().parents[1] / "data/atlas-full/points/full/plane"
     out = []
     for p in compute_plane(MODES["full"], store, compute=False)["plane"]:
@@ -161,9 +161,6 @@ def summary(plane: list[dict]) -> dict:
 
 
 def run(args) -> dict:
-    from grainpipe.atlas.run import MODES
-    from grainpipe.store import point_seed
-
     runs_dir = Path(args.out).parent / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     jobs = []
@@ -183,14 +180,7 @@ def run(args) -> dict:
                              "path": str(runs_dir
                                          / f"mu{mu}_nu{nu}_N{N}_t{args.t_end:g}{tag}.json")})
     jobs.sort(key=lambda j: -j["N"])
-    if args.workers == 1:
-        from tqdm import tqdm
-
-        runs = [one(j) for j in tqdm(jobs, unit="run")]
-    else:
-        from _study import run_all
-
-        runs = run_all(one, jobs, args.workers)
+    runs = run_all(one, jobs, args.workers)
     plane = plane_levels()
     return {"rho": RHO, "g": G, "min_gaps": list(GAPS), "plane": plane,
             "plane_summary": summary(plane), "runs": runs}
@@ -254,7 +244,7 @@ def plot(data: dict, out: str) -> None:
 def regularisation_of(r: dict) -> str:
     """A kept run's regularisation, as a label: the TC duration it ended with, or
     McNamara's law and its V0 (with the TC duration where one was used too)."""
-    t_c = r.get("t_c", 1e-9)  # the first version of the script kept no t_c: the default
+    t_c = r.get("t_c", DEFAULT_TC)  # the first version of the script kept no t_c
     if r.get("mcnamara_v0"):
         return f"McNamara V0 = {r['mcnamara_v0']:g}" + (f", TC {t_c:g}" if t_c else "")
     return f"TC {t_c:g}"
@@ -272,7 +262,7 @@ def by_regularisation(args) -> dict:
         if (r["mu"], r["nu"]) not in sites:
             continue
         row = {k: r[k] for k in ("mu", "nu", "N", "seed", "t_end")}
-        row["collapses"] = [{"t": c["t"], "t_c": c["t_c"] if c["t_c"] is not None else 1e-9}
+        row["collapses"] = [{"t": c["t"], "t_c": DEFAULT_TC if c["t_c"] is None else c["t_c"]}
                             for c in r.get("collapses", [])]
         if r.get("failed"):
             rows.append(row | {"failed": True})
@@ -289,6 +279,10 @@ def by_regularisation(args) -> dict:
             "elastic_fraction": (r["elastic_events"] / r["events"]
                                  if "elastic_events" in r else None),
             "wall_s": r.get("wall_s")})
+    if not rows:
+        print(f"free_fall.py: no kept run at --sites {args.sites} in {runs_dir}/ (run them "
+              "first, with the same --out folder)", file=sys.stderr)
+        raise SystemExit(2)
     rows.sort(key=lambda r: (r.get("regularisation", ""), r["N"], r["seed"]))
     return {"rho": RHO, "g": G, "sites": sorted(sites), "shock_gap": GAPS[1], "runs": rows}
 

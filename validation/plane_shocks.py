@@ -35,9 +35,11 @@ import math
 from pathlib import Path
 
 import numpy as np
-from _study import pyplot, replot_or_run
+from _study import pyplot, replot_or_run, run_all
 
-RHO, G = 100.0, 0.01
+from grainpipe.atlas.run import RHO, G  # the plane's density and gravity
+from grainpipe.files import write_text_atomic
+
 GAPS = (0.002, 0.005, 0.01, 0.02, 0.05)
 
 
@@ -90,9 +92,7 @@ def one(job: dict) -> dict:
                       "covered": [f.covered for f in ffs],
                       "predicted_ratio": [f.predicted_ratio for f in ffs]})
     out = {k: v for k, v in job.items() if k != "path"} | {"L": p.L, "snapshots_": snaps}
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(out))
-    tmp.replace(path)
+    write_text_atomic(path, json.dumps(out), what="run")
     return out
 
 
@@ -127,14 +127,7 @@ def run(args) -> dict:
              "path": str(runs_dir / f"mu{p['mu']}_nu{p['nu']}_N{p['N']}.json")}
             for p in points()]
     jobs.sort(key=lambda j: -j["N"] * j["t_therm"])
-    if args.workers == 1:
-        from tqdm import tqdm
-
-        runs = [one(j) for j in tqdm(jobs, unit="point")]
-    else:
-        from _study import run_all
-
-        runs = run_all(one, jobs, args.workers)
+    runs = run_all(one, jobs, args.workers)
     rows = sorted((summarise(r) for r in runs), key=lambda r: (r["mu"], r["nu"]))
     stats = {}
     for m in GAPS:
