@@ -36,3 +36,48 @@ def pytest_collection_modifyitems(config, items):
             if item.nodeid.startswith(prefix):
                 item.add_marker(pytest.mark.xdist_group(group))
                 break
+
+
+#: the event loop's variants most tests need, compiled into numba's cache before the xdist
+#: workers start, in two processes side by side: otherwise each worker (and the first
+#: subprocesses they start) compiles the paper's loop at the same time (19 s each here,
+#: three times in a cold run: measured 198 s cold against 162 s with that loop cached)
+WARM_UP = r"""
+import sys
+from grainpipe import Params, Simulation
+SPECS = {"paper": {}, "masses": {"masses": "uniform:0.5,2"},
+         "mcnamara": {"mu": None, "mu_law": "mcnamara:0.5,0.1"},
+         "laws": {"mu": None, "nu": None, "mu_law": "mcnamara:0.5,0.1",
+                  "nu_law": "viscoelastic:0.9,0.1"},
+         "drag": {"drag": "0.05"}}
+for name in sys.argv[1:]:
+    sim = Simulation(Params(**{"N": 9, "mu": 0.5, "nu": 0.9, "seed": 1, "t_c": 1e-9,
+                               **SPECS[name]}))
+    sim.step(200)
+    sim.sample(0.05, 20)
+"""
+
+
+def pytest_configure(config):
+    if hasattr(config, "workerinput") or not config.getoption("numprocesses", None):
+        return
+    import subprocess
+    import sys
+    import time
+
+    t0 = time.perf_counter()
+    procs = [subprocess.Popen([sys.executable, "-c", WARM_UP, *names])
+             for names in (("paper", "masses"), ("mcnamara", "laws", "drag"))]
+    failed = [p.wait() for p in procs]
+    config.stash[WARM_UP_S] = (time.perf_counter() - t0, any(failed))
+
+
+WARM_UP_S = pytest.StashKey[tuple]()
+
+
+def pytest_report_header(config):
+    if WARM_UP_S in config.stash:
+        s, failed = config.stash[WARM_UP_S]
+        return (f"kernel variants compiled ahead of the workers in {s:.1f} s (not in the "
+                "session time below)" + ("; the warm-up failed, the tests will say why"
+                                         if failed else ""))

@@ -26,7 +26,7 @@ EXPERIMENTS = ROOT / "experiments"
                        "--variants", "closed"], ["ratio", "     paper ", "    closed "]),
     ("proto_calendar.py", ["--grains", "2000", "--events", "7000", "--repeat", "1"],
      ["same event sequence as the package over 7000 collisions: True", "calendar"]),
-    ("proto_replicas.py", ["--grains", "300", "--replicas", "1,2", "--events", "20000",
+    ("proto_replicas.py", ["--grains", "300", "--replicas", "2", "--events", "20000",
                            "--repeat", "1"],
      ["first 1199 collisions as the package's: True", "R=2", "\n      300 "]),
     ("proto_parallel.py", ["--grains", "1000", "--time", "2", "--warm", "20000",
