@@ -179,6 +179,13 @@ def test_a_cut_point_says_which_regularisation_failed_or_is_missing():
     assert _regularisation_cell(reg) == (
         "**depends** (N = 2000): 1e-10 elastic: failed (CollapseError); 1e-06 elastic: "
         "8.7, 86; 1e-06 mu: not computed yet")
+    # a point none of whose other regularisations is measured is not called independent
+    none = {**reg, "depends": False, "error": ["not computed yet"] * 3}
+    assert _regularisation_cell(none).startswith("unmeasured (N = 2000): 1e-10 elastic: not")
+    some = {**reg, "depends": False}
+    assert _regularisation_cell(some).startswith("independent so far (N = 2000): ")
+    every = {**reg, "depends": False, "error": [None] * 3, "flow_rate": [8.5, 8.7, 8.6]}
+    assert _regularisation_cell(every).startswith("independent (N = 2000): 1e-10 elastic: 8.5")
 
 
 def test_the_transition_needs_no_fixed_level_of_f():

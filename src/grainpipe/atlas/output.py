@@ -530,6 +530,8 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
         conv = sum(p["converged"] for c in data["cuts"] for p in c["points"])
         dep = sum(p["converged"] and bool((p.get("regularisation") or {}).get("depends"))
                   for c in data["cuts"] for p in c["points"])
+        unmeasured = sum(p["converged"] and not _measured(p.get("regularisation"))
+                         for c in data["cuts"] for p in c["points"])
         L += [f"**The paper's conjecture** (an asymptotic regime everywhere in the open "
               f"square): reached at {conv} of {total} cut points in this mode"
               + (f" ({pend} not computed to the end yet)" if pend else "")
@@ -538,7 +540,9 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
                  "nor refuted there")
               + (f". At {dep} of the {conv} the asymptotic N_w and flow rate depend on the "
                  "regularisation of collapse (t_c, the TC rule): an asymptotic regime of the "
-                 "regularised model, not yet one of the model itself." if dep else "."),
+                 "regularised model, not yet one of the model itself." if dep else ".")
+              + (f" At {unmeasured} more the other regularisations are not measured yet."
+                 if unmeasured else ""),
               ""]
     if "transition" in data:
         L += ["## The transition at mu = nu", "",
@@ -757,8 +761,17 @@ def _regularisation_cell(reg) -> str:
                                   "failed (" + err.split(":")[0] + ")")
              for t, rule, q, nw, err in zip(reg["t_c"], reg["tc_rule"], reg["flow_rate"],
                                             reg["grains_per_wave"], errors, strict=True)]
-    return (("**depends** (N = " if reg["depends"] else "independent (N = ")
-            + f"{reg['N']}): " + "; ".join(parts))
+    n_ok = _measured(reg)
+    verdict = ("**depends**" if reg["depends"] else "unmeasured" if n_ok == 0
+               else "independent so far" if n_ok < len(parts) else "independent")
+    return f"{verdict} (N = {reg['N']}): " + "; ".join(parts)
+
+
+def _measured(reg) -> int:
+    """How many of a cut point's other regularisations were measured (0 for none)."""
+    if not reg:
+        return 0
+    return sum(not e for e in (reg.get("error") or [None] * len(reg["t_c"])))
 
 
 def _claims_without_regularisation(maps) -> list[str]:
