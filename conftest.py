@@ -68,8 +68,8 @@ def pytest_configure(config):
     t0 = time.perf_counter()
     procs = [subprocess.Popen([sys.executable, "-c", WARM_UP, *names])
              for names in (("paper", "masses"), ("mcnamara", "laws", "drag"))]
-    failed = [p.wait() for p in procs]
-    config.stash[WARM_UP_S] = (time.perf_counter() - t0, any(failed))
+    codes = [p.wait() for p in procs]
+    config.stash[WARM_UP_S] = (time.perf_counter() - t0, any(codes))
 
 
 WARM_UP_S = pytest.StashKey[tuple]()

@@ -755,7 +755,7 @@ def _regularisation_cell(reg) -> str:
     whether the point depends on it."""
     if not reg:
         return ""
-    errors = reg.get("error") or [None] * len(reg["t_c"])
+    errors = _errors(reg)
     parts = [f"{t:g} {rule}: " + (f"{_f(q)}, {_f(nw)}" if not err else
                                   "not computed yet" if err == "not computed yet" else
                                   "failed (" + err.split(":")[0] + ")")
@@ -767,11 +767,14 @@ def _regularisation_cell(reg) -> str:
     return f"{verdict} (N = {reg['N']}): " + "; ".join(parts)
 
 
+def _errors(reg) -> list:
+    """Each other regularisation's error of a cut point, None where it was measured."""
+    return reg.get("error") or [None] * len(reg["t_c"])
+
+
 def _measured(reg) -> int:
     """How many of a cut point's other regularisations were measured (0 for none)."""
-    if not reg:
-        return 0
-    return sum(not e for e in (reg.get("error") or [None] * len(reg["t_c"])))
+    return sum(not e for e in _errors(reg)) if reg else 0
 
 
 def _claims_without_regularisation(maps) -> list[str]:
