@@ -9,7 +9,8 @@ No threads and no pairing logic: two simulations (seeds 1 and 2, the benchmark's
 (0.5, 0.9), TC 1e-9, after 1000 collisions) each hand over one event-loop call of
 ``--events`` collisions (caught through the kernel's ``runner`` seam, so the arguments
 are exactly those ``Simulation.step`` passes), timed once in
-:func:`grainpipe._interleave.run_pair` and once as two calls of the single loop; every
+:func:`grainpipe._interleave.run_pair` and once as two calls of the single loop (the
+script checks that both give the same positions and velocities, bitwise); every
 repetition starts from fresh simulations and times both, so that each ratio is of
 two measurements seconds apart. It prints every repetition (pair and single events/s,
 their ratio) and, since this machine's speed moves by a third between seconds (a
@@ -71,12 +72,15 @@ def measure(N: int, events: int, repeat: int) -> list[dict]:
         t0 = time.perf_counter()
         out = _interleave.run_pair(a, b, code)
         pair = (out[1] + out[5]) / (time.perf_counter() - t0)
-        (a, code), (b, _) = _call_of(_fresh(N, 1), events), _call_of(_fresh(N, 2), events)
+        (a1, code), (b1, _) = _call_of(_fresh(N, 1), events), _call_of(_fresh(N, 2), events)
         t0 = time.perf_counter()
-        n = K._run_loop(a, code)[1] + K._run_loop(b, code)[1]
+        n = K._run_loop(a1, code)[1] + K._run_loop(b1, code)[1]
         single = n / (time.perf_counter() - t0)
+        same = (n == out[1] + out[5]
+                and all(np.array_equal(p, q) for p, q in zip(a[:2] + b[:2], a1[:2] + b1[:2],
+                                                             strict=True)))
         rows.append({"pair_events_per_s": pair, "single_events_per_s": single,
-                     "ratio": pair / single})
+                     "ratio": pair / single, "same_state": same})
         print(f"{pair:12.4e} {single:12.4e} {pair / single:7.3f}", flush=True)
     return rows
 
@@ -92,6 +96,8 @@ def main() -> None:
     rows = measure(args.grains, args.events, args.repeat)
     ratio = np.array([r["ratio"] for r in rows])
     single = np.array([r["single_events_per_s"] for r in rows])
+    same = all(r["same_state"] for r in rows)
+    print(f"both lanes' positions and velocities bitwise the single calls': {same}")
     print(f"N = {args.grains}: median ratio {statistics.median(ratio):.3f} "
           f"(min {ratio.min():.3f}, max {ratio.max():.3f}, {len(rows)} repetitions)")
     edges = np.quantile(single, [0, 1 / 3, 2 / 3, 1])

@@ -24,6 +24,8 @@ EXPERIMENTS = ROOT / "experiments"
      ["ratio", "\n      200 "]),
     ("bench_laws.py", ["--grains", "100", "--events", "20000", "--repeat", "1",
                        "--variants", "closed"], ["ratio", "     paper ", "    closed "]),
+    ("bench_pair.py", ["--grains", "200", "--events", "20000", "--repeat", "3"],
+     ["bitwise the single calls': True", "N = 200: median ratio", "fastest third"]),
     ("proto_calendar.py", ["--grains", "2000", "--events", "7000", "--repeat", "1"],
      ["same event sequence as the package over 7000 collisions: True", "calendar"]),
     ("proto_replicas.py", ["--grains", "300", "--replicas", "2", "--events", "20000",
