@@ -833,3 +833,34 @@ def test_a_point_another_part_computed_is_copied_not_computed_again(tmp_path, mo
     computed.clear()
     atlas_run.run_asymptotic([a], tmp_path / "alone", warm=False, **ladder)
     assert len(computed) == 2
+
+
+def test_the_cuts_figure_marks_unconverged_points_and_other_regularisations_in_both_rows():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from grainpipe.atlas import output as O
+
+    def point(mu, conv, q, reg=None):
+        return {"mu": mu, "nu": 0.5, "N": 4000, "converged": conv, "grains_per_wave": 100 * q,
+                "grains_per_wave_err": 1.0, "flow_rate": q, "flow_rate_err": 0.1,
+                "t_therm": 10.0, "regularisation": reg}
+
+    reg = {"t_c": [1e-10, 1e-6], "tc_rule": ["elastic", "mu"], "flow_rate": [7.0, 3.0],
+           "grains_per_wave": [700.0, None], "depends": True}
+    cut = {"name": "mu_to_0_slow", "nu": 0.5, "fit": {"exponent": math.nan},
+           "points": [point(0.1, False, 50.0), point(0.2, True, 5.0, reg),
+                      point(0.3, True, 4.0)]}
+    fig = O._figure_cuts([cut], plt)
+    for row, key in ((0, "grains_per_wave"), (1, "flow_rate")):
+        lines = {ln.get_label(): ln for ln in fig.axes[row].get_lines()}
+        red = next(ln for label, ln in lines.items() if label.startswith("not converged"))
+        assert list(red.get_ydata()) == [cut["points"][0][key]]
+        grey = sorted(float(ln.get_ydata()[0]) for ln in fig.axes[row].get_lines()
+                      if ln.get_color() == "0.55")
+        assert grey == sorted(v for v in reg[key] if v is not None)
+    legend = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert "other: t_c = 1e-06, mu rule" in legend and "asymptotic, depends on t_c" in legend
+    plt.close(fig)

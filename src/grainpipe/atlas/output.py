@@ -133,37 +133,77 @@ def _figure_cuts(cuts, plt):
         dep = np.array([bool((p.get("regularisation") or {}).get("depends", False))
                         for p in pts])
         ax = axes[0, j]
-        ax.errorbar(x[conv & ~dep], nw[conv & ~dep], yerr=enw[conv & ~dep], fmt="o", ms=4,
-                    color="C0", label="asymptotic")
-        if (conv & dep).any():
-            ax.errorbar(x[conv & dep], nw[conv & dep], yerr=enw[conv & dep], fmt="o", ms=4,
-                        mfc="none", color="C0", label="asymptotic, depends on t_c")
-        if (~conv).any():
-            ax.plot(x[~conv], nw[~conv], "^", ms=5, mfc="none", color="C3",
-                    label="lower bound")
+        _cut_points(ax, x, nw, enw, conv, dep, "C0")
+        _other_regularisations(ax, x, pts, "grains_per_wave")
         f = c.get("fit") or {}
+        fit = None
         if math.isfinite(f.get("exponent", math.nan)) and f.get("holds", True):
             xs = np.geomspace(*f["range"], 20)
-            ax.plot(xs, f["prefactor"] * xs ** (-f["exponent"]), "k--", lw=0.8,
-                    label=f"$a = {f['exponent']:.2f} \\pm {f['exponent_err']:.2f}$")
+            (fit,) = ax.plot(xs, f["prefactor"] * xs ** (-f["exponent"]), "k--", lw=0.8,
+                             label=f"$a = {f['exponent']:.2f} \\pm {f['exponent_err']:.2f}$")
         if _loggable(ax, x, nw):
             ax.set_xscale("log")
             ax.set_yscale("log")
             _plain_log_ticks(ax)
-            ax.legend(fontsize=6)
+            if fit is not None:
+                ax.legend(handles=[fit], fontsize=6)
         var = "1 - \\nu" if c["name"] == "nu_to_1" else "\\mu"
         fixed = f"$\\mu = {c['mu']}$" if "mu" in c else f"$\\nu = {c['nu']}$"
         ax.set_title(f"{c['name']}: {fixed}")
         ax.set_ylabel("$N_w$")
         ax = axes[1, j]
-        ax.errorbar(x, q, yerr=np.where(np.isfinite(eq), eq, 0), fmt="o", ms=4, color="C1")
+        _cut_points(ax, x, q, eq, conv, dep, "C1")
+        _other_regularisations(ax, x, pts, "flow_rate")
         if _loggable(ax, x, q, log_values=False):
             ax.set_xscale("log")
             _plain_log_ticks(ax, y=False)
         ax.set_xlabel(f"${var}$")
         ax.set_ylabel("flow rate")
-    fig.tight_layout()
+    keys: dict[str, object] = {}  # one legend for all panels, below them
+    for ax in axes.flat:
+        for h, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            if not label.startswith("$a ="):
+                keys.setdefault(label, h)
+    fig.tight_layout(rect=(0, 0.1 if keys else 0, 1, 1))
+    if keys:
+        fig.legend(list(keys.values()), list(keys), loc="lower center", ncol=3, fontsize=7,
+                   frameon=False)
     return fig
+
+
+def _cut_points(ax, x, y, err, conv, dep, color):
+    """A cut's values: filled where asymptotic and independent of the regularisation,
+    open where asymptotic but depending on it, red triangles where not converged."""
+    err = np.where(np.isfinite(err), err, 0)
+    ax.errorbar(x[conv & ~dep], y[conv & ~dep], yerr=err[conv & ~dep], fmt="o", ms=4,
+                color=color, label="asymptotic")
+    if (conv & dep).any():
+        ax.errorbar(x[conv & dep], y[conv & dep], yerr=err[conv & dep], fmt="o", ms=4,
+                    mfc="none", color=color, label="asymptotic, depends on t_c")
+    if (~conv).any():
+        ax.plot(x[~conv], y[~conv], "^", ms=5, mfc="none", color="C3",
+                label="not converged (N_w a lower bound; flow rate at the largest N)")
+
+
+_REG_MARKERS = ("v", "s", "D", "x", "+", "*")
+
+
+def _other_regularisations(ax, x, pts, key):
+    """Each cut point's values under its other regularisations (small grey markers, one
+    per t_c and rule, at the regularisation part's N), where measured."""
+    seen: dict[str, str] = {}
+    for xi, p in zip(x, pts, strict=True):
+        r = p.get("regularisation") or {}
+        for t_c, rule, value in zip(r.get("t_c", ()), r.get("tc_rule", ()), r.get(key, ()),
+                                    strict=False):
+            value = _nan(value)
+            if not math.isfinite(value):
+                continue
+            name = f"other: t_c = {t_c:g}" + (", mu rule" if rule == "mu" else "")
+            marker = seen.setdefault(name, _REG_MARKERS[len(seen) % len(_REG_MARKERS)])
+            labelled = {h.get_label() for h in ax.get_lines()}
+            ax.plot([xi], [value], marker, ms=3, color="0.55", mfc="none", mew=0.6,
+                    label=None if name in labelled else name, zorder=1)
 
 
 def _loggable(ax, x, values, *, log_values: bool = True) -> bool:
