@@ -54,3 +54,37 @@ def test_density_field_separates_a_gas_from_waves():
         _ = DensityField().fano
     with pytest.raises(ParameterError, match="window_grains"):
         DensityField(window_grains=0)
+
+
+def test_density_field_fed_in_chunks_is_the_field_fed_at_once_and_joins_only_when_read(
+        monkeypatch):
+    import types
+
+    from grainpipe import density as D
+
+    class Chunk:
+        def __init__(self, x):
+            self.positions = x
+
+        def __len__(self):
+            return len(self.positions)
+
+    rng = np.random.default_rng(3)
+    x = rng.uniform(0, 2.0, size=(60, 500))
+    sim = types.SimpleNamespace(params=types.SimpleNamespace(N=500, L=2.0))
+    whole, parts = DensityField(window_grains=50), DensityField(window_grains=50)
+    whole.start(sim, 1.0, stride=3)
+    whole.feed(Chunk(x))
+    parts.start(sim, 1.0, stride=3)
+    joins = []
+    real = D.np.concatenate
+    monkeypatch.setattr(D.np, "concatenate", lambda *a, **k: joins.append(1) or real(*a, **k))
+    for i in range(0, 60, 7):
+        before = len(joins)
+        parts.feed(Chunk(x[i:i + 7]))
+        assert len(joins) == before  # feeding never joins the parts (it did at every chunk)
+        if i == 28:  # reading between feeds, then feeding on
+            assert parts.fano_series.size == len(range(0, 35, 3))
+    assert np.array_equal(parts.fano_series, whole.fano_series)
+    assert np.array_equal(parts.structure, whole.structure)
+    assert parts.fano == whole.fano and parts.fano_err == whole.fano_err

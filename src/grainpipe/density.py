@@ -139,12 +139,15 @@ class DensityField:
         if len(x):
             self._fparts.append(fano_factor(x, self._L, self._windows))
             self._sparts.append(structure_factor(x, self._L, self.modes))
-            self._f = np.concatenate(self._fparts)
-            self._s = np.concatenate(self._sparts)
+            self._f = None  # joined when read: joining at every chunk was quadratic
 
     def _need(self):
         if self._f is None:
-            raise ParameterError("call compute(sim, duration) first")
+            if not getattr(self, "_fparts", None):
+                raise ParameterError("call compute(sim, duration) first")
+            self._f = np.concatenate(self._fparts)
+            self._s = np.concatenate(self._sparts)
+            self._fparts, self._sparts = [self._f], [self._s]
 
     @property
     def windows(self) -> int:
