@@ -88,3 +88,17 @@ def test_density_field_fed_in_chunks_is_the_field_fed_at_once_and_joins_only_whe
     assert np.array_equal(parts.fano_series, whole.fano_series)
     assert np.array_equal(parts.structure, whole.structure)
     assert parts.fano == whole.fano and parts.fano_err == whole.fano_err
+
+
+@pytest.mark.parametrize("N,L", [(400, 4.0), (5000, 50.0)])
+def test_structure_factor_by_powers_of_the_first_mode_is_the_direct_sum(N, L):
+    rng = np.random.default_rng(N)
+    gas = rng.uniform(0, L, (6, N))
+    clusters = (np.floor(rng.uniform(0, 7, (6, N))) * L / 7 + rng.normal(0, 1e-3 * L, (6, N))) % L
+    for x in (gas, clusters):
+        direct = np.empty((len(x), 8))
+        for n in range(1, 9):
+            k = 2 * np.pi * n / L
+            direct[:, n - 1] = (np.cos(k * x).sum(1) ** 2 + np.sin(k * x).sum(1) ** 2) / N
+        np.testing.assert_allclose(structure_factor(x, L, 8), direct, rtol=1e-12, atol=1e-13)
+        assert structure_factor(x[0], L, 8).shape == (8,)

@@ -60,9 +60,17 @@ def structure_factor(positions: np.ndarray, L: float, modes: int) -> np.ndarray:
     modes``; shape ``(modes,)`` or ``(snapshots, modes)``."""
     x = np.atleast_2d(np.asarray(positions, dtype=float))
     s = np.empty((x.shape[0], modes))
-    for n in range(1, modes + 1):  # one mode at a time: memory of one snapshot array
-        phase = (2.0 * np.pi * n / L) * x
-        s[:, n - 1] = (np.cos(phase).sum(axis=1) ** 2 + np.sin(phase).sum(axis=1) ** 2)
+    phase = (2.0 * np.pi / L) * x
+    z1 = np.cos(phase) + 1j * np.sin(phase)
+    z = z1.copy()
+    # exp(i k_n x) = exp(i k_1 x)^n: one cosine and one sine per grain instead of one per
+    # mode (numpy's are scalar here, 11 and 20 ns; the products agree with the direct
+    # n k_1 x to a few ulp, 1e-13 in S at 8 modes, tested)
+    for n in range(modes):
+        if n:
+            z *= z1
+        t = z.sum(axis=1)
+        s[:, n] = t.real ** 2 + t.imag ** 2
     s /= x.shape[1]
     return s if np.ndim(positions) == 2 else s[0]
 
