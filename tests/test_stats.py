@@ -69,3 +69,49 @@ def test_mser_finds_the_end_of_a_transient():
     assert 1000 < d < 5000  # the transient has decayed below the noise by ~2000
     stationary = rng.normal(size=20_000)
     assert mser(stationary) < 2000
+
+
+def _blocked_reference(chunks, capacity):
+    """BlockedSeries as it was written first (the whole buffer joined at every call)."""
+    points, block, pend, pend_n = np.zeros(0), 1, 0.0, 0
+    for values in chunks:
+        values = np.asarray(values, dtype=float).ravel()
+        head = min(block - pend_n, values.size)
+        pend += float(np.sum(values[:head]))
+        pend_n += head
+        if pend_n < block:
+            continue
+        rest = values[head:]
+        nb = rest.size // block
+        blocks = rest[: nb * block].reshape(nb, block).mean(axis=1)
+        points = np.concatenate((points, [pend / block], blocks))
+        tail = rest[nb * block:]
+        pend, pend_n = float(np.sum(tail)), tail.size
+        while points.size >= capacity:
+            m = points.size // 2 * 2
+            if m < points.size:
+                pend += points[-1] * block
+                pend_n += block
+            points = 0.5 * (points[0:m:2] + points[1:m:2])
+            block *= 2
+    return points, block, pend, pend_n
+
+
+@pytest.mark.parametrize("capacity,sizes", [(8, (1, 2, 3)), (64, (1, 7, 50)),
+                                            (1024, (1, 2, 5000))])
+def test_blocked_series_is_bitwise_the_series_joined_at_every_call(capacity, sizes):
+    rng = np.random.default_rng(capacity)
+    # signed zeros too (a flux of no crossings is -0.0): a block's mean turns them to 0.0
+    chunks = [rng.normal(size=rng.choice(sizes)) * rng.choice([1.0, 0.0, -0.0])
+              for _ in range(600)]
+    b = BlockedSeries(capacity=capacity)
+    for i, c in enumerate(chunks):
+        b.extend(c)
+        if i % 23 == 0:  # reading in between changes nothing, and agrees there too
+            early = _blocked_reference(chunks[:i + 1], capacity)[0]
+            assert np.array_equal(b.values.view(np.int64), early.view(np.int64))
+    points, block, pend, pend_n = _blocked_reference(chunks, capacity)
+    assert b.block == block > 1
+    assert np.array_equal(b.values.view(np.int64), points.view(np.int64))
+    assert (b._pending_sum, b._pending_n) == (pend, pend_n)
+    assert b.n_raw == sum(c.size for c in chunks)

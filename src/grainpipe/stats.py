@@ -256,10 +256,20 @@ class BlockedSeries:
             raise ParameterError(f"capacity must be an even number >= 8, got {capacity}")
         self.capacity = capacity
         self.block = 1
+        # the complete blocks: _points followed by the arrays in _new, joined only when
+        # read or full (joining at every call copied the whole buffer each time)
         self._points = np.zeros(0)
+        self._new: list[np.ndarray] = []
+        self._size = 0
         self._pending_sum = 0.0  # raw samples of the incomplete block
         self._pending_n = 0
         self.n_raw = 0
+
+    def _join(self) -> np.ndarray:
+        if self._new:
+            self._points = np.concatenate((self._points, *self._new))
+            self._new = []
+        return self._points
 
     def extend(self, values) -> None:
         """Append raw samples."""
@@ -272,23 +282,30 @@ class BlockedSeries:
             return
         rest = values[head:]
         nb = rest.size // self.block
-        blocks = rest[: nb * self.block].reshape(nb, self.block).mean(axis=1)
-        self._points = np.concatenate(
-            (self._points, [self._pending_sum / self.block], blocks))
+        if self.block == 1:  # the mean of one sample, bitwise, without its overhead
+            blocks = rest + 0.0  # as the mean does: 0 + x (-0.0 becomes 0.0)
+        else:
+            blocks = rest[: nb * self.block].reshape(nb, self.block).mean(axis=1)
+        self._new += [np.array([self._pending_sum / self.block]), blocks]
+        self._size += 1 + nb
         tail = rest[nb * self.block:]
         self._pending_sum, self._pending_n = float(np.sum(tail)), tail.size
-        while self._points.size >= self.capacity:
-            m = self._points.size // 2 * 2
-            if m < self._points.size:  # an unpaired block becomes part of the pending one
-                self._pending_sum += self._points[-1] * self.block
+        if self._size < self.capacity:
+            return
+        points = self._join()
+        while points.size >= self.capacity:
+            m = points.size // 2 * 2
+            if m < points.size:  # an unpaired block becomes part of the pending one
+                self._pending_sum += points[-1] * self.block
                 self._pending_n += self.block
-            self._points = 0.5 * (self._points[0:m:2] + self._points[1:m:2])
+            points = 0.5 * (points[0:m:2] + points[1:m:2])
             self.block *= 2
+        self._points, self._size = points, points.size
 
     @property
     def values(self) -> np.ndarray:
         """The complete blocks (a trailing partial block is left out)."""
-        return np.asarray(self._points)
+        return np.asarray(self._join())
 
     def estimate(self) -> MeanEstimate:
         """Mean of the complete blocks with its correlation-aware error."""
