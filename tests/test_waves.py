@@ -216,3 +216,27 @@ def test_compiled_linking_equals_the_python_reference(mu, nu):
         life = w.last - w.birth
         if life > 0:
             assert g["velocity"] == pytest.approx(w.displacement / life)
+
+
+@pytest.mark.parametrize("mu,nu,N", [(0.3, 0.85, 3000), (0.8, 0.3, 2000)])
+def test_compiled_linking_equals_the_reference_with_many_clusters(mu, nu, N):
+    """Hundreds of clusters and tracks a snapshot (the linking tries only the tracks
+    whose range can reach a cluster), tracks that skip snapshots, chunks of odd size."""
+    from wave_reference import ReferenceLinker
+
+    sim = Simulation(Params(N=N, rho=100, mu=mu, nu=nu, seed=2, t_c=1e-9)).run(100.0)
+    s = sim.sample(0.25, 240, snapshots=True)
+    keep = np.ones(240, dtype=bool)
+    keep[50:53] = keep[120] = False  # gaps: tracks then predicted forward by their rate
+    t, X = s.time[keep], s.positions[keep]
+    fast = WaveTracker(N, sim.params.L, 0.0, min_lifetime=5.0, memory=1.0)
+    for a in range(0, len(t), 37):
+        fast.update_many(t[a:a + 37], X[a:a + 37])
+    ref = ReferenceLinker(N, sim.params.L, 1.0)
+    for ti, x in zip(t, X, strict=True):
+        ref.update(float(ti), *find_clusters(x, sim.params.L, fast.threshold, 5, 0.0, 5))
+    got, want = fast.tracks(), ref.tracks()
+    assert len(got) == len(want) > 200
+    for g, w in zip(got, want, strict=True):
+        assert (g["birth"], g["death"], g["turnover"]) == (w.birth, w.last, w.turnover)
+        assert g["mean_size"] == pytest.approx(w.size_sum / w.samples)

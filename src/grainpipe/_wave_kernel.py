@@ -177,6 +177,8 @@ def link_batch(times, row, cstart, csize, ccentre, N, L, memory,
     claim = np.empty(t_start.shape[0], dtype=np.int64)  # per active slot: cluster or -1
     rstart = np.empty(t_start.shape[0], dtype=np.int64)
     rsize = np.empty(t_start.shape[0], dtype=np.int64)
+    ra = np.empty(t_start.shape[0], dtype=np.int64)  # range starts in [0, N)
+    sa = np.empty(t_start.shape[0], dtype=np.int64)  # the same, sorted
     new_act = np.empty(act.shape[0], dtype=np.int64)
     continued = np.zeros(cap_c, dtype=np.bool_)
     a = 0
@@ -198,13 +200,34 @@ def link_batch(times, row, cstart, csize, ccentre, N, L, memory,
                 tol = max(1, t_size[i] // 4)
                 rstart[q] = t_start[i] + np.int64(round(rate * gap)) - tol
                 rsize[q] = t_size[i] + 2 * tol
+        # each cluster's best track: the largest overlap, ties to the earliest active
+        # track; only tracks whose range can reach the cluster are tried (the ranges
+        # sorted by start: all pairs cost C * A overlaps, 9 ms a snapshot at N = 64000)
+        maxlen = 0
+        for q in range(n_act):
+            ra[q] = rstart[q] % N
+            maxlen = max(maxlen, rsize[q])
+        order = np.argsort(ra[:n_act])
+        for p in range(n_act):
+            sa[p] = ra[order[p]]
         for j in range(a, b):
             best_track[j] = -1
             best_share[j] = 0
             continued[j] = False
-            for q in range(n_act):
-                sh = _overlap(cstart[j], csize[j], rstart[q] % N, rsize[q], N)
-                if 2 * sh >= min(csize[j], t_size[act[q]]) and sh > best_share[j]:
+            span = maxlen + csize[j] - 1  # a range [r, r + len) meets [s, s + n) iff r
+            if span >= N:  # lies in [s - len + 1, s + n - 1] (cyclically)
+                p0, p1, p2 = 0, n_act, 0
+            else:
+                lo = (cstart[j] - maxlen + 1) % N
+                hi = lo + span
+                p0 = np.searchsorted(sa[:n_act], lo)
+                p1 = np.searchsorted(sa[:n_act], min(hi, N))
+                p2 = np.searchsorted(sa[:n_act], hi - N) if hi > N else 0
+            for p in range(p0, p1 + p2):
+                q = order[p] if p < p1 else order[p - p1]
+                sh = _overlap(cstart[j], csize[j], ra[q], rsize[q], N)
+                if 2 * sh >= min(csize[j], t_size[act[q]]) and (
+                        sh > best_share[j] or (sh == best_share[j] and 0 <= q < best_track[j])):
                     best_share[j] = sh
                     best_track[j] = q
         for q in range(n_act):
