@@ -713,13 +713,15 @@ def estimate_cost(mode: AtlasMode, workers: int, parts: tuple[str, ...] = PARTS)
     atlas starts.
 
     The model: a measurement window with waves and the density field costs about
-    2e-6 s per grain per time unit, windows drift and are redone about twice on
-    average near the slow corner and the diagonal, and a thermalization costs about 2e-8
-    s per grain per time unit of its budget where it is spent (calibrated on this
-    project's 2-core machine: the quick atlas, estimated 9-10 minutes, took 9.7). The
+    1.4e-6 s per grain per time unit, windows drift and are redone about twice on
+    average near the slow corner and the diagonal, and a thermalization costs about
+    1.4e-8 s per grain per time unit of its budget where it is spent (calibrated on this
+    project's 2-core machine: the quick atlas took 9.7 minutes against an estimate of
+    9-10 with 2e-6 and 2e-8, and 6.8 after the analysis got faster in 0.5.0.dev1). The
     asymptotic plane (full mode) is not modelled: the line says so when it is asked for.
     """
-    per = 2e-6
+    per = 1.4e-6
+    therm = 1.4e-8
     sites = _sites(mode)
     levels = int(math.log2(mode.N_max / mode.N0)) + 1
     n_trans = len(mode.transition_mus) * (2 * mode.transition_half / mode.transition_step
@@ -728,16 +730,16 @@ def estimate_cost(mode: AtlasMode, workers: int, parts: tuple[str, ...] = PARTS)
     if "cuts" in parts:
         cuts = sum(mode.N0 * 2 ** k * mode.t_run * 2 * per for k in range(levels)) * len(sites)
         low += cuts
-        high += cuts + 2e-8 * mode.t_therm_max * len(sites) * mode.N_max / 4
+        high += cuts + therm * mode.t_therm_max * len(sites) * mode.N_max / 4
     if "warm" in parts:  # at each check point N0, then 2 N0 warm and 2 N0 cold
         n = len(mode.warm_check)
         warm = n * 5 * mode.N0 * mode.t_run * 2 * per
         low += warm
-        high += warm + 2e-8 * mode.t_therm_max * n * 3 * mode.N0
+        high += warm + therm * mode.t_therm_max * n * 3 * mode.N0
     if "transition" in parts:
         trans = sum(N * mode.transition_t_run * per for N in mode.transition_N) * n_trans
         low += trans
-        high += trans + 2e-8 * mode.transition_t_therm_max * n_trans * max(
+        high += trans + therm * mode.transition_t_therm_max * n_trans * max(
             mode.transition_N) / 2
     if "regularisation" in parts:
         per_site = (len(mode.regularisation_t_c) + 1 + len(mode.regularisation_v0)
