@@ -196,20 +196,20 @@ def test_bad_parameters():
         _ = WaveAnalysis().n_waves
 
 
-@pytest.mark.parametrize("mu,nu", [(0.3, 0.85), (0.55, 0.65), (0.8, 0.3)])
-def test_compiled_linking_equals_the_python_reference(mu, nu):
+def _assert_linking_matches_the_reference(N, L, times, X, chunk, min_lifetime, memory,
+                                          at_least):
+    """The compiled linking, fed ``X`` in chunks of ``chunk``, against the Python
+    reference fed one snapshot at a time: the same tracks."""
     from wave_reference import ReferenceLinker
 
-    sim = Simulation(Params(N=200, rho=100, mu=mu, nu=nu, seed=5, t_c=1e-9)).run(200.0)
-    s = sim.sample(0.25, 2000, snapshots=True)
-    fast = WaveTracker(200, sim.params.L, 0.0, min_lifetime=10.0, memory=0.5)
-    for a in range(0, 2000, 333):  # chunks of odd size
-        fast.update_many(s.time[a:a + 333], s.positions[a:a + 333])
-    ref = ReferenceLinker(200, sim.params.L, 0.5)
-    for t, x in zip(s.time, s.positions, strict=True):
-        ref.update(float(t), *find_clusters(x, sim.params.L, fast.threshold, 5, 0.0, 5))
+    fast = WaveTracker(N, L, 0.0, min_lifetime=min_lifetime, memory=memory)
+    for a in range(0, len(times), chunk):
+        fast.update_many(times[a:a + chunk], X[a:a + chunk])
+    ref = ReferenceLinker(N, L, memory)
+    for t, x in zip(times, X, strict=True):
+        ref.update(float(t), *find_clusters(x, L, fast.threshold, 5, 0.0, 5))
     got, want = fast.tracks(), ref.tracks()
-    assert len(got) == len(want) > 50
+    assert len(got) == len(want) > at_least
     for g, w in zip(got, want, strict=True):
         assert (g["birth"], g["death"], g["turnover"]) == (w.birth, w.last, w.turnover)
         assert g["mean_size"] == pytest.approx(w.size_sum / w.samples)
@@ -218,25 +218,21 @@ def test_compiled_linking_equals_the_python_reference(mu, nu):
             assert g["velocity"] == pytest.approx(w.displacement / life)
 
 
+@pytest.mark.parametrize("mu,nu", [(0.3, 0.85), (0.55, 0.65), (0.8, 0.3)])
+def test_compiled_linking_equals_the_python_reference(mu, nu):
+    sim = Simulation(Params(N=200, rho=100, mu=mu, nu=nu, seed=5, t_c=1e-9)).run(200.0)
+    s = sim.sample(0.25, 2000, snapshots=True)
+    _assert_linking_matches_the_reference(200, sim.params.L, s.time, s.positions, 333,
+                                          10.0, 0.5, 50)  # chunks of odd size
+
+
 @pytest.mark.parametrize("mu,nu,N", [(0.3, 0.85, 3000), (0.8, 0.3, 2000)])
 def test_compiled_linking_equals_the_reference_with_many_clusters(mu, nu, N):
     """Hundreds of clusters and tracks a snapshot (the linking tries only the tracks
     whose range can reach a cluster), tracks that skip snapshots, chunks of odd size."""
-    from wave_reference import ReferenceLinker
-
     sim = Simulation(Params(N=N, rho=100, mu=mu, nu=nu, seed=2, t_c=1e-9)).run(100.0)
     s = sim.sample(0.25, 240, snapshots=True)
     keep = np.ones(240, dtype=bool)
     keep[50:53] = keep[120] = False  # gaps: tracks then predicted forward by their rate
-    t, X = s.time[keep], s.positions[keep]
-    fast = WaveTracker(N, sim.params.L, 0.0, min_lifetime=5.0, memory=1.0)
-    for a in range(0, len(t), 37):
-        fast.update_many(t[a:a + 37], X[a:a + 37])
-    ref = ReferenceLinker(N, sim.params.L, 1.0)
-    for ti, x in zip(t, X, strict=True):
-        ref.update(float(ti), *find_clusters(x, sim.params.L, fast.threshold, 5, 0.0, 5))
-    got, want = fast.tracks(), ref.tracks()
-    assert len(got) == len(want) > 200
-    for g, w in zip(got, want, strict=True):
-        assert (g["birth"], g["death"], g["turnover"]) == (w.birth, w.last, w.turnover)
-        assert g["mean_size"] == pytest.approx(w.size_sum / w.samples)
+    _assert_linking_matches_the_reference(N, sim.params.L, s.time[keep], s.positions[keep],
+                                          37, 5.0, 1.0, 200)
