@@ -17,7 +17,8 @@ is large, the start (or a correlation time longer than the window) sets the valu
 Usage::
 
     python validation/near_diagonal.py [--grains 2000] [--seeds 4] [--t-run 2000]
-                                       [--workers 2] [--out data/near-diagonal/near_diagonal]
+                                       [--sites "0.3,0.85;0.65,0.75"] [--workers 2]
+                                       [--out data/near-diagonal/near_diagonal]
 
 Writes ``OUT.json`` (every run, with its settings) and ``OUT.png``.
 """
@@ -80,7 +81,9 @@ def summarise(runs: list[dict]) -> list[dict]:
 
 
 def run(args) -> dict:
-    jobs = [(mu, nu, args.grains, s, args.t_run) for mu, nu in SITES
+    sites = SITES if not args.sites else [tuple(float(v) for v in s.split(","))
+                                          for s in args.sites.split(";")]
+    jobs = [(mu, nu, args.grains, s, args.t_run) for mu, nu in sites
             for s in range(1, args.seeds + 1)]
     runs = _study.run_all(one, jobs, args.workers)
     mode = MODES["full"]
@@ -103,6 +106,8 @@ def plot(data: dict, out: str) -> None:
         for mu, marker in ((0.5, "o"), (0.8, "s"), (None, "^")):
             rows = [s for s in data["sites"] if (s["mu"] == mu if mu is not None
                                                  else s["mu"] not in (0.5, 0.8))]
+            if not rows:
+                continue
             ax.plot([s["distance"] for s in rows], [s[key]["ratio"] for s in rows], marker,
                     ls="-" if mu is not None else "none", mfc="none",
                     label=f"mu = {mu}" if mu is not None else "others")
@@ -130,6 +135,7 @@ def plot(data: dict, out: str) -> None:
 def main() -> None:
     ap = _study.parser(__doc__, "data/near-diagonal/near_diagonal", seeds=4, grains=2000,
                        t_run=MODES["full"].t_run)
+    ap.add_argument("--sites", help="MU,NU;MU,NU;... instead of the default ten")
     args = ap.parse_args()
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     _study.replot_or_run(args, run, plot)
