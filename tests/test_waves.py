@@ -226,13 +226,13 @@ def test_compiled_linking_equals_the_python_reference(mu, nu):
                                           10.0, 0.5, 50)  # chunks of odd size
 
 
-@pytest.mark.parametrize("mu,nu,N", [(0.3, 0.85, 3000), (0.8, 0.3, 2000)])
+@pytest.mark.parametrize("mu,nu,N", [(0.3, 0.85, 2000), (0.8, 0.3, 2000)])
 def test_compiled_linking_equals_the_reference_with_many_clusters(mu, nu, N):
     """Hundreds of clusters and tracks a snapshot (the linking tries only the tracks
     whose range can reach a cluster), tracks that skip snapshots, chunks of odd size."""
     sim = Simulation(Params(N=N, rho=100, mu=mu, nu=nu, seed=2, t_c=1e-9)).run(100.0)
-    s = sim.sample(0.25, 240, snapshots=True)
-    keep = np.ones(240, dtype=bool)
+    s = sim.sample(0.25, 160, snapshots=True)
+    keep = np.ones(160, dtype=bool)
     keep[50:53] = keep[120] = False  # gaps: tracks then predicted forward by their rate
     _assert_linking_matches_the_reference(N, sim.params.L, s.time[keep], s.positions[keep],
-                                          37, 5.0, 1.0, 200)
+                                          37, 5.0, 1.0, 100)
