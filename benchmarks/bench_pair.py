@@ -25,6 +25,7 @@ import argparse
 import json
 import statistics
 import time
+import types
 from pathlib import Path
 
 import numpy as np
@@ -45,7 +46,7 @@ def _call_of(sim: Simulation, events: int) -> tuple[tuple, int]:
         caught.append((args, code))
         raise _Caught
 
-    _interleave._local.runner = catch
+    _interleave.using(types.SimpleNamespace(run=catch))  # the runner seam of each call
     try:
         sim.step(events)
     except _Caught:

@@ -45,7 +45,21 @@ from grainpipe.atlas.run import MODES
 SITES = [(0.5, 0.55), (0.5, 0.6), (0.5, 0.7), (0.5, 0.85), (0.8, 0.85), (0.8, 0.9),
          (0.8, 0.95), (0.65, 0.75), (0.9, 0.95), (0.3, 0.85)]
 KEYS = ("flow_rate", "flow_rate_err", "grains_per_wave", "grains_per_wave_err", "t_therm",
-        "steady", "windows", "n_waves", "wall_s")
+        "steady", "windows", "n_waves")
+
+
+def _sites(text: str) -> list[tuple[float, float]]:
+    """``--sites``: ``MU,NU;MU,NU;...``, each in [0, 1]."""
+    import argparse
+
+    try:
+        sites = [tuple(float(v) for v in s.split(",")) for s in text.split(";")]
+    except ValueError:
+        sites = []
+    if not sites or any(len(s) != 2 or not all(0 <= v <= 1 for v in s) for s in sites):
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: give MU,NU pairs in [0, 1] separated by ';', e.g. '0.3,0.85;0.65,0.75'")
+    return sites
 
 
 def one(job: tuple) -> dict:
@@ -81,8 +95,7 @@ def summarise(runs: list[dict]) -> list[dict]:
 
 
 def run(args) -> dict:
-    sites = SITES if not args.sites else [tuple(float(v) for v in s.split(","))
-                                          for s in args.sites.split(";")]
+    sites = args.sites or SITES
     jobs = [(mu, nu, args.grains, s, args.t_run) for mu, nu in sites
             for s in range(1, args.seeds + 1)]
     runs = _study.run_all(one, jobs, args.workers)
@@ -135,7 +148,8 @@ def plot(data: dict, out: str) -> None:
 def main() -> None:
     ap = _study.parser(__doc__, "data/near-diagonal/near_diagonal", seeds=4, grains=2000,
                        t_run=MODES["full"].t_run)
-    ap.add_argument("--sites", help="MU,NU;MU,NU;... instead of the default ten")
+    ap.add_argument("--sites", type=_sites,
+                    help="MU,NU;MU,NU;... instead of the default ten")
     args = ap.parse_args()
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     _study.replot_or_run(args, run, plot)

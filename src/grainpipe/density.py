@@ -107,6 +107,8 @@ class DensityField:
         self.window_grains = float(window_grains)
         self.sample_dt = sample_dt
         self.modes = modes
+        self._fparts: list[np.ndarray] = []
+        self._sparts: list[np.ndarray] = []
         self._f = None
 
     def compute(self, sim: Simulation, duration: float, *, progress=None) -> DensityField:
@@ -151,7 +153,7 @@ class DensityField:
 
     def _need(self):
         if self._f is None:
-            if not getattr(self, "_fparts", None):
+            if not self._fparts:
                 raise ParameterError("call compute(sim, duration) first")
             self._f = np.concatenate(self._fparts)
             self._s = np.concatenate(self._sparts)

@@ -200,10 +200,10 @@ def _other_regularisations(ax, x, pts, key):
             if not math.isfinite(value):
                 continue
             name = f"other: t_c = {t_c:g}" + (", mu rule" if rule == "mu" else "")
+            first = name not in seen  # labelled once per panel
             marker = seen.setdefault(name, _REG_MARKERS[len(seen) % len(_REG_MARKERS)])
-            labelled = {h.get_label() for h in ax.get_lines()}
             ax.plot([xi], [value], marker, ms=3, color="0.55", mfc="none", mew=0.6,
-                    label=None if name in labelled else name, zorder=1)
+                    label=name if first else None, zorder=1)
 
 
 def _loggable(ax, x, values, *, log_values: bool = True) -> bool:
