@@ -712,6 +712,88 @@ def test_a_site_whose_runs_remember_their_start_converges_over_starts(tmp_path,
            "from one start" in plane
 
 
+def _lv(N, q, nw=20.0, e=1e-3, steady=True):
+    return {"grains": N, "flow_rate": q, "flow_rate_err": e, "grains_per_wave": nw,
+            "grains_per_wave_err": 0.5, "steady": steady}
+
+
+def test_a_ladder_that_scatters_between_starts_is_told_from_one_that_moves_with_N():
+    zig = [_lv(500, 5.0), _lv(1000, 5.1), _lv(2000, 5.0)]
+    assert A.start_scatter(zig) == 500          # 10 N_w = 200: from the first level
+    assert A.start_scatter([_lv(500, 9.0), *zig]) == 500  # only the last three count
+    big = [_lv(500, 5.0, nw=60.0), _lv(1000, 5.1, nw=45.0), _lv(2000, 5.0, nw=120.0)]
+    assert A.start_scatter(big) is None         # 500 < 10 N_w: the rule's size not met
+    big[0]["grains"], big[1]["grains"], big[2]["grains"] = 2000, 4000, 8000
+    assert A.start_scatter(big) == 2000         # from 10 max(N_w) = 1200 up: N0 2^k
+    assert A.start_scatter(zig[:2]) is None
+    assert A.start_scatter([_lv(500, 5.0), _lv(1000, 5.1), _lv(2000, 5.2)]) is None  # a trend
+    assert A.start_scatter([_lv(500, 5.0), _lv(1000, 5.002), _lv(2000, 5.0)]) is None
+    assert A.start_scatter([_lv(500, 5.0), _lv(1000, 5.1), _lv(2000, 5.099)]) is None
+    assert A.start_scatter([*zig[:2], _lv(2000, 5.0, steady=False)]) is None
+    nw_zig = [_lv(500, 5.0, nw=20.0), _lv(1000, 5.0, nw=24.0), _lv(2000, 5.0, nw=20.0)]
+    assert A.start_scatter(nw_zig) == 500      # N_w's scatter counts as the flow rate's
+    assert A.start_scatter(zig, z=100.0) is None
+
+
+def test_a_site_whose_starts_scatter_is_measured_from_several_from_then_on(tmp_path,
+                                                                           monkeypatch):
+    """The first start alternates by 0.05 between levels with an error of 1e-4: the rule
+    never passes on one start; the scatter rule switches the site to 4 starts from its
+    first level, whose means agree (their errors from the scatter)."""
+    from grainpipe.atlas import output
+    from grainpipe.atlas import run as atlas_run
+    from grainpipe.store import point_seed
+
+    k_of = {point_seed(1 + k, 0.5, 0.6): k for k in range(4)}
+    calls = []
+    nw0 = [5.0]
+
+    def fake_run_points(func, points, store, **kw):
+        out = []
+        for p in points:
+            calls.append(p)
+            k, level = k_of[p["seed"]], round(math.log2(p["N"] / 100))
+            sign = (-1) ** (k + level)
+            out.append({"point": p, "ok": True, "result": {
+                "grains": p["N"], "seed": p["seed"], "steady": True, "t_therm": 500.0,
+                "grains_per_wave": nw0[0] + 0.1 * sign, "grains_per_wave_err": 0.01,
+                "flow_rate": 2.6 + 0.05 * sign, "flow_rate_err": 1e-4}})
+        return out
+
+    monkeypatch.setattr(atlas_run, "run_points", fake_run_points)
+    kw = dict(N0=100, N_max=1600, t_run=10.0, t_therm_max=None, target_rel_err=None,
+              warm=False)
+    one = atlas_run.run_asymptotic([(0.5, 0.6)], tmp_path / "a", **kw)[(0.5, 0.6)]
+    assert not one["converged"] and "scatter" not in one
+    assert [r["grains"] for r in one["levels"]] == [100, 200, 400, 800, 1600]
+    calls.clear()
+    res = atlas_run.run_asymptotic([(0.5, 0.6)], tmp_path / "b", scatter_seeds=4,
+                                   **kw)[(0.5, 0.6)]
+    assert res["scatter"] == {"trigger_N": 400, "from_N": 100, "seeds": 4}
+    assert res["converged"] and [r["grains"] for r in res["levels"]] == [100, 200]
+    assert [(p["N"], k_of[p["seed"]]) for p in calls] == \
+        [(100, 0), (200, 0), (400, 0)] + [(N, k) for N in (100, 200) for k in range(4)]
+    last = res["levels"][-1]
+    assert last["flow_rate"] == pytest.approx(2.6)
+    assert last["flow_rate_err"] == pytest.approx(np.std([2.65, 2.55] * 2, ddof=1) / 2)
+    pt = atlas_run._json_point(0.5, 0.6, res)
+    assert pt["scatter"]["from_N"] == 100 and len(pt["seeds"]) == 4
+    md = output.write_atlas_md({"cuts": [], "transition": [], "plane": [pt]},
+                               tmp_path / "ATLAS.md", "tiny", {}).read_text()
+    plane = md.split("## The asymptotic plane")[1].split("\n## ")[0]
+    assert "Measured from 4 starts once one start was not enough: 1 sites" in plane
+    assert "(0.5, 0.6): from N = 100, F = 2.6 ± 0.029" in plane
+    assert "the diagonal mu = nu, where" not in plane
+    # N_w = 15: the first level is too small to judge, the ensembles begin at N = 200,
+    # and the first of them is not compared with the single start below it
+    nw0[0] = 15.0
+    res = atlas_run.run_asymptotic([(0.5, 0.6)], tmp_path / "c", scatter_seeds=4,
+                                   **kw)[(0.5, 0.6)]
+    assert res["scatter"] == {"trigger_N": 800, "from_N": 200, "seeds": 4}
+    assert res["converged"] and [r["grains"] for r in res["levels"]] == [100, 200, 400]
+    assert "seeds" not in res["levels"][0] and len(res["levels"][1]["seeds"]) == 4
+
+
 def test_the_late_check_tells_a_lasting_value_from_a_slow_climb():
     t = [5000.0 * (k + 1) for k in range(20)]
     rng = np.random.default_rng(1)

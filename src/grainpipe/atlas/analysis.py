@@ -87,6 +87,50 @@ def asymptotic(prev: dict | None, cur: dict) -> tuple[bool, str]:
     return True, ""
 
 
+def start_scatter(levels: Sequence[dict], z: float = Z_SAME) -> int | None:
+    """Whether a single-start ladder's values scatter between its starts instead of
+    moving with N, and if so from which N to measure it from several starts.
+
+    Every level of a ladder is another start (the seed is part of the point). The last
+    three levels ``a, b, c`` (N/4, N/2, N) are judged: all steady, each at
+    ``N >= 10 N_w`` (the size the rule of :func:`asymptotic` accepts), and the flow rate
+    or N_w moves by more than ``z`` combined errors from ``a`` to ``b`` and again from
+    ``b`` to ``c``, the other way. The rule's own test fails twice in a row in opposite
+    directions at sizes it accepts: a trend with N cannot do that, a run's error bar
+    that is smaller than the scatter between starts does (docs/atlas.md, "Near the
+    diagonal one start is not enough").
+
+    Returns
+    -------
+    int or None
+        The smallest N of the ladder (``N0 2^k``, ``N0`` its first level) with
+        ``N >= 10 max(N_w)`` over the three levels: the site's levels from there on are
+        to be measured from several starts. None if the ladder does not scatter so.
+    """
+    if len(levels) < 3:
+        return None
+    a, b, c = levels[-3:]
+    nws = [r.get("grains_per_wave", math.nan) for r in (a, b, c)]
+    if not all(r.get("steady") for r in (a, b, c)) or not all(map(math.isfinite, nws)):
+        return None
+    if any(r["grains"] < WAVES_PER_SYSTEM * nw for r, nw in zip((a, b, c), nws,
+                                                                   strict=True)):
+        return None
+
+    def step(x: dict, y: dict, key: str) -> float:
+        e = math.hypot(x.get(f"{key}_err", math.nan), y.get(f"{key}_err", math.nan))
+        return (y[key] - x[key]) / e if e > 0 else math.nan
+
+    for key in ("flow_rate", "grains_per_wave"):
+        d1, d2 = step(a, b, key), step(b, c, key)
+        if d1 * d2 < 0 and abs(d1) > z and abs(d2) > z:
+            N = int(levels[0]["grains"])
+            while N < WAVES_PER_SYSTEM * max(nws):
+                N *= 2
+            return N
+    return None
+
+
 def ensemble(results: Sequence[dict]) -> dict:
     """One level of a site measured from several independent starts (seeds): the mean of
     each quantity over the runs, with the standard error of that mean from their scatter,

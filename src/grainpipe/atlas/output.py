@@ -357,6 +357,35 @@ def _figure_regularisation(data, plt):
     return fig
 
 
+def _scatter_lines(pl: list[dict]) -> list[str]:
+    """ATLAS.md's sentence on the plane sites measured from several starts because their
+    single-start ladder scattered (:func:`grainpipe.atlas.analysis.start_scatter`)."""
+    sc = [p for p in pl if "scatter" in p]
+    if not sc:
+        return []
+    conv = [p for p in sc if p["converged"]]
+    S = sc[0]["scatter"]["seeds"]
+
+    def site(p):
+        s_ = p["scatter"]
+        tail = (f"F = {_f(p['flow_rate'], p['flow_rate_err'])}, N_w = "
+                f"{_f(p['grains_per_wave'], p['grains_per_wave_err'])} at N = {p['N']}"
+                if p["converged"] else "not asymptotic yet")
+        return f"({p['mu']}, {p['nu']}): from N = {s_['from_N']}, {tail}"
+
+    ratio = [p["seed_spread"] / p["run_err"] for p in sc
+             if p.get("run_err", 0) > 0 and math.isfinite(p.get("seed_spread", math.nan))]
+    return [f"Measured from {S} starts once one start was not enough: {len(sc)} sites off "
+            "the diagonal whose single-start ladder failed the rule twice in a row in "
+            "opposite directions at sizes it accepts (the values scatter between starts "
+            "instead of moving with N: docs/atlas.md, \"Near the diagonal one start is not "
+            "enough\"), measured from the first N >= 10 N_w on as the mean over "
+            f"{S} starts with the error of their scatter"
+            + (f" (the starts differ by {min(ratio):.1f}-{max(ratio):.1f} times a run's "
+               "own error)" if ratio else "")
+            + f"; {len(conv)} of them asymptotic: " + "; ".join(map(site, sc)) + "."]
+
+
 def _late_lines(points: list[dict]) -> list[str]:
     """ATLAS.md's sentences on the late check of a part's sites (``late`` of each point:
     :func:`grainpipe.atlas.analysis.late_check`)."""
@@ -655,7 +684,7 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
               + (f", {len(pend)} not computed to the end yet" if pend else "")
               + (f"; {rest} with N_w only a lower bound at the mode's N_max (or failed), "
                  "marked in the figure" if rest else "") + "."]
-        ens = [p for p in pl if len(p.get("seeds") or ()) > 1]
+        ens = [p for p in pl if len(p.get("seeds") or ()) > 1 and "scatter" not in p]
         if ens:
             n_conv = sum(bool(p["converged"]) for p in ens)
             ratio = [p["seed_spread"] / p["run_err"] for p in ens
@@ -668,6 +697,7 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
                   + (f" (the starts differ by {min(ratio):.0f}-{max(ratio):.0f} times a "
                      "run's own error)" if ratio else "")
                   + f"; {n_conv} of them asymptotic by the rule applied to the means."]
+        L += _scatter_lines(pl)
         L += _late_lines(pl)
         diag = [p for p in pl if not p["converged"] and math.isclose(p["mu"], p["nu"])
                 and len(p.get("seeds") or ()) <= 1]

@@ -82,6 +82,10 @@ class AtlasMode:
     #: run there keeps a flow rate set by its start, so the asymptotic value is the mean
     #: over starts and its error their scatter (:func:`grainpipe.atlas.analysis.ensemble`)
     diagonal_seeds: int = 1
+    #: starts a plane site off the diagonal is measured from once its single-start
+    #: ladder scatters between starts (:func:`grainpipe.atlas.analysis.start_scatter`;
+    #: 0: never)
+    scatter_seeds: int = 0
     #: the late check of every cut and plane site, ``(t_end, window)``
     #: (:func:`run_asymptotic`, ``late``); None: none
     late_check: tuple[float, float] | None = None
@@ -131,7 +135,8 @@ MODES = {
         regularisation_v0=(0.01, 0.1, 1.0), regularisation_drag=(1e-4, 1e-3, 1e-2),
         map_grid=tuple(np.round(np.arange(0.1, 0.91, 0.1), 2)), map_N=1000,
         plane_grid=tuple(np.round(np.arange(0.05, 0.951, 0.05), 2)),
-        collapse_t_c=(1e-8, 1e-7), diagonal_seeds=8, late_check=(1e5, 5000.0)),
+        collapse_t_c=(1e-8, 1e-7), diagonal_seeds=8, scatter_seeds=4,
+        late_check=(1e5, 5000.0)),
 }
 
 
@@ -153,7 +158,8 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                    warm: bool | set = True, physics=None, compute: bool = True,
                    tally: dict | None = None, collapse_t_c: tuple[float, ...] = (),
                    seeds=None, late: tuple[float, float] | None = None,
-                   shared: tuple[Path, ...] = ()) -> dict:
+                   shared: tuple[Path, ...] = (), scatter_seeds: int = 0,
+                   scatter_z: float = A.Z_SAME) -> dict:
     """The asymptotic limit at each ``(mu, nu)`` site: N doubles from ``N0`` at fixed
     density, each doubling warm-started from two copies of the previous steady state
     (sites in ``warm``, or all if it is True; the others start from the paper's start),
@@ -172,6 +178,14 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
     with the error of the mean from their scatter, for sites whose runs keep a value set
     by their start. Such sites start cold at every N. A CollapseError of any replica
     sends the whole site to the next TC duration.
+
+    ``scatter_seeds`` (> 1): a single-start site whose ladder scatters between its
+    starts (:func:`grainpipe.atlas.analysis.start_scatter`: the rule fails twice in a
+    row in opposite directions at sizes it accepts) is measured from that many starts
+    from the N the judgement names on, its single-start levels from there on set aside;
+    the rule then compares two such ensembles. Its result has ``scatter``
+    (``trigger_N``, ``from_N``, ``seeds``). ``scatter_z``: the judgement's threshold in
+    combined errors (the rule's own by default; validation/scatter_rule.py varies it).
 
     ``late = (t_end, window)``: first the late check. Every site's first point (N0, its
     first start) is also run on to ``t_end`` (:func:`grainpipe.atlas.points.late_point`,
@@ -214,6 +228,7 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
     tc_of: dict[tuple[float, float], float | None] = dict.fromkeys(sites)
     last_key: dict[tuple[float, float], str | None] = dict.fromkeys(sites)
     n_seeds = {s: max(1, int(seeds(*s))) if seeds else 1 for s in sites}
+    scattered: dict[tuple[float, float], dict] = {}
 
     def warm_site(s: tuple[float, float]) -> bool:  # its next N starts from its last state
         return n_seeds[s] == 1 and (warm is True or (warm is not False and s in warm))
@@ -271,7 +286,20 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
             r = A.ensemble([e["result"] for e in es])
             levels[(mu, nu)].append(r)
             last_key[(mu, nu)] = point_key(pt)
+            if scatter_seeds > 1 and n_seeds[(mu, nu)] == 1:
+                n_from = A.start_scatter(levels[(mu, nu)], z=scatter_z)
+                if n_from is not None:
+                    scattered[(mu, nu)] = {"trigger_N": N, "from_N": n_from,
+                                           "seeds": scatter_seeds}
+                    n_seeds[(mu, nu)] = scatter_seeds
+                    levels[(mu, nu)] = [x for x in levels[(mu, nu)] if x["grains"] < n_from]
+                    N_of[(mu, nu)] = n_from
+                    still.append((mu, nu))
+                    continue
             prev = levels[(mu, nu)][-2] if len(levels[(mu, nu)]) > 1 else None
+            if prev is not None and (mu, nu) in scattered \
+                    and prev["grains"] < scattered[(mu, nu)]["from_N"]:
+                prev = None  # the rule compares two ensembles
             ok, why = A.asymptotic(prev, r)
             if ok:
                 verdict[(mu, nu)] = (True, "")
@@ -281,8 +309,8 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                 N_of[(mu, nu)] = 2 * N
                 still.append((mu, nu))
         active = still
-    out = {s: {"levels": levels[s], "converged": verdict[s][0], "reason": verdict[s][1]}
-           for s in sites}
+    out = {s: {"levels": levels[s], "converged": verdict[s][0], "reason": verdict[s][1],
+               **({"scatter": scattered[s]} if s in scattered else {})} for s in sites}
     for s_, c in checks.items():
         if c.get("t_min") and levels[s_]:  # the value measured from t_min
             r = levels[s_][0]
@@ -418,6 +446,7 @@ def _json_point(mu: float, nu: float, site: dict) -> dict:
         "free_fall": A.in_free_fall(lv, RHO, G),
         **({k: last[k] for k in ("seeds", "seed_spread", "run_err") if k in last}),
         **({"late": site["late"]} if "late" in site else {}),
+        **({"scatter": site["scatter"]} if "scatter" in site else {}),
         "levels": [{"N": r["grains"], "t_c": r.get("t_c"),
                     "grains_per_wave": r.get("grains_per_wave"),
                     "flow_rate": r.get("flow_rate"), "steady": bool(r.get("steady")),
@@ -522,7 +551,7 @@ def compute_plane(mode: AtlasMode, store: Path, **run) -> dict:
                          physics=mode.point_physics, collapse_t_c=mode.collapse_t_c,
                          seeds=lambda mu, nu: mode.diagonal_seeds if mu == nu else 1,
                          late=mode.late_check, shared=(Path(store).parent / "cuts",),
-                         **run)
+                         scatter_seeds=mode.scatter_seeds, **run)
     return {"plane": [_json_point(mu, nu, res[(mu, nu)]) for mu, nu in sites]}
 
 

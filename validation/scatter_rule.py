@@ -1,0 +1,166 @@
+"""Does the full plane move with the scatter rule's threshold? The atlas's plane measured
+again from its store (computing nothing) with the rule that switches a site to several
+starts (:func:`grainpipe.atlas.analysis.start_scatter`) at other thresholds ``z``, and
+without it (docs/atlas.md, "Near the diagonal one start is not enough").
+
+A single-start ladder is judged to scatter between its starts when the flow rate or N_w
+moves by more than ``z`` combined errors from N/4 to N/2 and again, the other way, from
+N/2 to N, at sizes the convergence rule accepts (N >= 10 N_w, steady). The atlas uses
+the rule's own ``z = 2``. For each ``z`` this reports which sites switch, from which N,
+how many sites are asymptotic, and, for every site asymptotic under two thresholds, how
+far apart the two values are in combined errors. Sites whose points at another
+threshold are not computed yet say so (run the atlas with that threshold to fill them).
+
+Usage::
+
+    python validation/scatter_rule.py [--z 1.5,2,3] [--store data/atlas-full]
+                                      [--out data/scatter-rule/scatter_rule] [--replot]
+
+Writes ``OUT.json`` and ``OUT.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _study
+
+from grainpipe import __version__
+from grainpipe.atlas.run import MODES, compute_plane
+
+
+def _zs(text: str) -> list[float]:
+    """``--z``: positive thresholds separated by commas (``inf``: the rule off)."""
+    try:
+        zs = [float(v) for v in text.split(",")]
+    except ValueError:
+        zs = []
+    if not zs or any(not z > 0 for z in zs):
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: give positive thresholds separated by ',', e.g. '1.5,2,3'")
+    return zs
+
+
+def _apart(p: dict, q: dict, key: str) -> float:
+    """``|p - q|`` in combined errors of ``key`` (nan where an error is missing)."""
+    e = math.hypot(p.get(f"{key}_err") or math.nan, q.get(f"{key}_err") or math.nan)
+    return abs(p[key] - q[key]) / e if e > 0 else math.nan
+
+
+def run(args) -> dict:
+    mode = MODES["full"]
+    store = Path(args.store) / "points" / "full" / "plane"
+    planes = {}
+    for z in [math.inf, *args.z]:
+        m = replace(mode, scatter_seeds=0) if math.isinf(z) else mode
+        pl = compute_plane(m, store, compute=False, scatter_z=min(z, 1e300))["plane"]
+        planes[z] = {(p["mu"], p["nu"]): p for p in pl}
+    rows = []
+    for z, pl in planes.items():
+        sw = {s: p["scatter"] for s, p in pl.items() if "scatter" in p}
+        rows.append({"z": z, "switched": len(sw),
+                     "asymptotic": sum(bool(p["converged"]) for p in pl.values()),
+                     "not_computed": sum(p["reason"].startswith("not computed")
+                                         for p in pl.values()),
+                     "sites": [{"mu": s[0], "nu": s[1], **v} for s, v in sw.items()]})
+    flagged = sorted({(s["mu"], s["nu"]) for r in rows for s in r["sites"]})
+    values = [{"mu": mu, "nu": nu, "by_z": {str(z): {
+        k: planes[z][(mu, nu)].get(k) for k in ("N", "converged", "flow_rate",
+                                               "flow_rate_err", "grains_per_wave",
+                                               "grains_per_wave_err", "reason")}
+        | {"switched": "scatter" in planes[z][(mu, nu)]} for z in planes}}
+        for mu, nu in flagged]
+    zs = list(planes)
+    pairs = []
+    for i, a in enumerate(zs):
+        for b in zs[i + 1:]:
+            both = [s for s in planes[a] if planes[a][s]["converged"]
+                    and planes[b][s]["converged"]]
+            d = [(s, _apart(planes[a][s], planes[b][s], "flow_rate"),
+                  _apart(planes[a][s], planes[b][s], "grains_per_wave")) for s in both]
+            moved = [(s, f, w) for s, f, w in d
+                     if planes[a][s]["flow_rate"] != planes[b][s]["flow_rate"]]
+            pairs.append({"z": [a, b], "both_asymptotic": len(both),
+                          "different_values": len(moved),
+                          "max_flow_rate_apart": max((f for _, f, _ in moved),
+                                                     default=0.0),
+                          "max_grains_per_wave_apart": max((w for *_, w in moved),
+                                                           default=0.0),
+                          "moved": [{"mu": s[0], "nu": s[1], "flow_rate_apart": f,
+                                     "grains_per_wave_apart": w} for s, f, w in moved]})
+    return {"description": "the full plane from its store with the scatter rule at other "
+                           "thresholds z (inf: off) (validation/scatter_rule.py)",
+            "grainpipe_version": __version__,
+            "settings": {"store": str(store), "z": [str(z) for z in zs],
+                         "scatter_seeds": mode.scatter_seeds},
+            "thresholds": [dict(r, z=str(r["z"])) for r in rows],
+            "pairs": [dict(p, z=[str(x) for x in p["z"]]) for p in pairs],
+            "values": values}
+
+
+def plot(data: dict, out: str) -> None:
+    plt = _study.pyplot()
+    vals = data["values"]
+    zs = data["settings"]["z"]
+    fig, ax = plt.subplots(figsize=(max(6, 0.45 * len(vals) + 2), 3.6))
+    width = 0.7 / max(1, len(zs))
+    for j, z in enumerate(zs):
+        x = np.arange(len(vals)) + (j - (len(zs) - 1) / 2) * width
+        for xi, v in zip(x, vals, strict=True):
+            p = v["by_z"][z]
+            if p["flow_rate"] is None or not math.isfinite(p["flow_rate"]):
+                continue
+            err = p["flow_rate_err"] if p["flow_rate_err"] is not None else math.nan
+            ax.errorbar(xi, p["flow_rate"], yerr=err if math.isfinite(err) else None,
+                        fmt="o" if p["switched"] else "s", color=f"C{j}", ms=4,
+                        mfc=f"C{j}" if p["converged"] else "none", capsize=2)
+        ax.plot([], [], "o", color=f"C{j}", label=f"z = {z}" if z != "inf" else "rule off")
+    ax.plot([], [], "o", color="0.4", mfc="none", label="not asymptotic (last level)")
+    ax.plot([], [], "s", color="0.4", label="one start")
+    ax.set_xticks(range(len(vals)), [f"({v['mu']}, {v['nu']})" for v in vals],
+                  rotation=60, fontsize=7)
+    ax.set_ylabel("flow rate")
+    ax.set_yscale("log")
+    ax.set_title("plane sites switched to several starts at some threshold: the value "
+                 "reported at each", fontsize=9)
+    ax.legend(fontsize=7, ncol=3)
+    fig.tight_layout()
+    fig.savefig(out + ".png", dpi=150)
+    plt.close(fig)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--z", type=_zs, default=[1.5, 2.0, 3.0],
+                    help="thresholds in combined errors, e.g. 1.5,2,3 (default)")
+    ap.add_argument("--store", default="data/atlas-full",
+                    help="the atlas's output directory (default data/atlas-full)")
+    ap.add_argument("--out", default="data/scatter-rule/scatter_rule")
+    ap.add_argument("--replot", action="store_true", help="redraw OUT.png from OUT.json")
+    args = ap.parse_args()
+    if not args.replot and not (Path(args.store) / "points" / "full" / "plane").is_dir():
+        ap.error(f"--store {args.store}: no full-mode plane store there "
+                 "(points/full/plane)")
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    _study.replot_or_run(args, run, plot)
+    if not args.replot:
+        data = _study.load(args.out)
+        for r in data["thresholds"]:
+            print(f"z = {r['z']}: {r['switched']} sites switched, {r['asymptotic']} "
+                  f"asymptotic, {r['not_computed']} not computed yet")
+        for p in data["pairs"]:
+            print(f"z = {p['z'][0]} vs {p['z'][1]}: {p['both_asymptotic']} asymptotic "
+                  f"under both, {p['different_values']} with different values, at most "
+                  f"{p['max_flow_rate_apart']:.2f} (flow rate) and "
+                  f"{p['max_grains_per_wave_apart']:.2f} (N_w) combined errors apart")
+
+
+if __name__ == "__main__":
+    main()
