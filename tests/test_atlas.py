@@ -733,6 +733,15 @@ def test_a_ladder_that_scatters_between_starts_is_told_from_one_that_moves_with_
     nw_zig = [_lv(500, 5.0, nw=20.0), _lv(1000, 5.0, nw=24.0), _lv(2000, 5.0, nw=20.0)]
     assert A.start_scatter(nw_zig) == 500      # N_w's scatter counts as the flow rate's
     assert A.start_scatter(zig, z=100.0) is None
+    # a free fall (F = sqrt(g rho N / 2), growing as N^(1/2)) that breaks up at 4N
+    ff = [_lv(N, math.sqrt(0.01 * 100.0 * N / 2), nw=N / 20) for N in (500, 1000, 2000)]
+    fall = [*ff, _lv(4000, 20.0, nw=150.0)]
+    assert A.start_scatter([*fall[1:], _lv(8000, 30.0, nw=150.0)]) == 2000  # blind
+    assert A.start_scatter([*fall[1:], _lv(8000, 30.0, nw=150.0)], rho=100.0,
+                           g=0.01) is None
+    after = [*fall, _lv(8000, 21.0, nw=150.0), _lv(16000, 20.0, nw=150.0)]
+    assert A.start_scatter(after) == 2000
+    assert A.start_scatter(after, rho=100.0, g=0.01) == 4000  # above the free fall
 
 
 def test_a_site_whose_starts_scatter_is_measured_from_several_from_then_on(tmp_path,
@@ -766,6 +775,9 @@ def test_a_site_whose_starts_scatter_is_measured_from_several_from_then_on(tmp_p
     one = atlas_run.run_asymptotic([(0.5, 0.6)], tmp_path / "a", **kw)[(0.5, 0.6)]
     assert not one["converged"] and "scatter" not in one
     assert [r["grains"] for r in one["levels"]] == [100, 200, 400, 800, 1600]
+    warm = atlas_run.run_asymptotic([(0.5, 0.6)], tmp_path / "w", scatter_seeds=4,
+                                    **dict(kw, warm=True))[(0.5, 0.6)]
+    assert "scatter" not in warm  # a warm level continues the last: not another start
     calls.clear()
     res = atlas_run.run_asymptotic([(0.5, 0.6)], tmp_path / "b", scatter_seeds=4,
                                    **kw)[(0.5, 0.6)]

@@ -87,7 +87,8 @@ def asymptotic(prev: dict | None, cur: dict) -> tuple[bool, str]:
     return True, ""
 
 
-def start_scatter(levels: Sequence[dict], z: float = Z_SAME) -> int | None:
+def start_scatter(levels: Sequence[dict], z: float = Z_SAME, rho: float | None = None,
+                  g: float | None = None) -> int | None:
     """Whether a single-start ladder's values scatter between its starts instead of
     moving with N, and if so from which N to measure it from several starts.
 
@@ -98,14 +99,19 @@ def start_scatter(levels: Sequence[dict], z: float = Z_SAME) -> int | None:
     ``b`` to ``c``, the other way. The rule's own test fails twice in a row in opposite
     directions at sizes it accepts: a trend with N cannot do that, a run's error bar
     that is smaller than the scatter between starts does (docs/atlas.md, "Near the
-    diagonal one start is not enough").
+    diagonal one start is not enough"). One trend can: a free fall through one shock,
+    whose flow grows as ``N^(1/2)`` until the shock breaks up at a larger N; so with
+    ``rho`` and ``g`` given, a level in free fall (:func:`free_fall` at least
+    :data:`FREE_FALL`) is never one of the three, and the several starts begin above
+    the ladder's last such level.
 
     Returns
     -------
     int or None
         The smallest N of the ladder (``N0 2^k``, ``N0`` its first level) with
-        ``N >= 10 max(N_w)`` over the three levels: the site's levels from there on are
-        to be measured from several starts. None if the ladder does not scatter so.
+        ``N >= 10 max(N_w)`` over the three levels (and above any level in free fall):
+        the site's levels from there on are to be measured from several starts. None if
+        the ladder does not scatter so.
     """
     if len(levels) < 3:
         return None
@@ -116,6 +122,10 @@ def start_scatter(levels: Sequence[dict], z: float = Z_SAME) -> int | None:
     if any(r["grains"] < WAVES_PER_SYSTEM * nw for r, nw in zip((a, b, c), nws,
                                                                    strict=True)):
         return None
+    falling = [r["grains"] for r in levels if rho is not None and g is not None
+               and free_fall(r.get("flow_rate"), r["grains"], rho, g) >= FREE_FALL]
+    if falling and max(falling) >= a["grains"]:
+        return None
 
     def step(x: dict, y: dict, key: str) -> float:
         e = math.hypot(x.get(f"{key}_err", math.nan), y.get(f"{key}_err", math.nan))
@@ -125,7 +135,7 @@ def start_scatter(levels: Sequence[dict], z: float = Z_SAME) -> int | None:
         d1, d2 = step(a, b, key), step(b, c, key)
         if d1 * d2 < 0 and abs(d1) > z and abs(d2) > z:
             N = int(levels[0]["grains"])
-            while N < WAVES_PER_SYSTEM * max(nws):
+            while N < WAVES_PER_SYSTEM * max(nws) or N <= max(falling, default=0):
                 N *= 2
             return N
     return None

@@ -82,9 +82,9 @@ class AtlasMode:
     #: run there keeps a flow rate set by its start, so the asymptotic value is the mean
     #: over starts and its error their scatter (:func:`grainpipe.atlas.analysis.ensemble`)
     diagonal_seeds: int = 1
-    #: starts a plane site off the diagonal is measured from once its single-start
-    #: ladder scatters between starts (:func:`grainpipe.atlas.analysis.start_scatter`;
-    #: 0: never)
+    #: starts a cold cut or plane site off the diagonal is measured from once its
+    #: single-start ladder scatters between starts
+    #: (:func:`grainpipe.atlas.analysis.start_scatter`; 0: never)
     scatter_seeds: int = 0
     #: the late check of every cut and plane site, ``(t_end, window)``
     #: (:func:`run_asymptotic`, ``late``); None: none
@@ -179,7 +179,8 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
     by their start. Such sites start cold at every N. A CollapseError of any replica
     sends the whole site to the next TC duration.
 
-    ``scatter_seeds`` (> 1): a single-start site whose ladder scatters between its
+    ``scatter_seeds`` (> 1): a single-start site started cold at every N (not in
+    ``warm``: each of its levels is another start) whose ladder scatters between its
     starts (:func:`grainpipe.atlas.analysis.start_scatter`: the rule fails twice in a
     row in opposite directions at sizes it accepts) is measured from that many starts
     from the N the judgement names on, its single-start levels from there on set aside;
@@ -286,8 +287,8 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
             r = A.ensemble([e["result"] for e in es])
             levels[(mu, nu)].append(r)
             last_key[(mu, nu)] = point_key(pt)
-            if scatter_seeds > 1 and n_seeds[(mu, nu)] == 1:
-                n_from = A.start_scatter(levels[(mu, nu)], z=scatter_z)
+            if scatter_seeds > 1 and n_seeds[(mu, nu)] == 1 and not warm_site((mu, nu)):
+                n_from = A.start_scatter(levels[(mu, nu)], z=scatter_z, rho=RHO, g=G)
                 if n_from is not None:
                     scattered[(mu, nu)] = {"trigger_N": N, "from_N": n_from,
                                            "seeds": scatter_seeds}
@@ -468,7 +469,7 @@ def compute_cuts(mode: AtlasMode, store: Path, **run) -> dict:
                          target_rel_err=mode.target_rel_err, seed=mode.seed, desc="cuts",
                          physics=mode.point_physics, collapse_t_c=mode.collapse_t_c,
                          late=mode.late_check, shared=(Path(store).parent / "plane",),
-                         **run)
+                         scatter_seeds=mode.scatter_seeds, **run)
     reg = _cut_regularisation(mode, store, res, **run)
     cuts = []
     for cut, (fixed, _values) in mode.cuts.items():
