@@ -796,6 +796,7 @@ def test_a_site_whose_starts_scatter_is_measured_from_several_from_then_on(tmp_p
     assert "Measured from 4 starts once one start was not enough: 1 sites" in plane
     assert "(0.5, 0.6): from N = 100, F = 2.6 ± 0.029" in plane
     assert "the diagonal mu = nu, where" not in plane
+    assert "* The scatter rule (several starts where one is not enough)" in md
     # N_w = 15: the first level is too small to judge, the ensembles begin at N = 200,
     # and the first of them is not compared with the single start below it
     nw0[0] = 15.0

@@ -28,6 +28,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from scipy.stats import chi2
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _study
@@ -74,7 +75,8 @@ def run(args) -> dict:
     values = [{"mu": mu, "nu": nu, "by_z": {str(z): {
         k: planes[z][(mu, nu)].get(k) for k in ("N", "converged", "flow_rate",
                                                "flow_rate_err", "grains_per_wave",
-                                               "grains_per_wave_err", "reason")}
+                                               "grains_per_wave_err", "reason",
+                                               "seed_spread", "run_err")}
         | {"switched": "scatter" in planes[z][(mu, nu)]} for z in planes}}
         for mu, nu in flagged]
     zs = list(planes)
@@ -109,16 +111,18 @@ def plot(data: dict, out: str) -> None:
     plt = _study.pyplot()
     vals = data["values"]
     zs = data["settings"]["z"]
-    fig, ax = plt.subplots(figsize=(max(6, 0.45 * len(vals) + 2), 3.6))
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(max(6, 0.45 * len(vals) + 2) + 4, 3.8),
+                                  gridspec_kw={"width_ratios": [max(6, 0.45 * len(vals)), 4]})
     width = 0.7 / max(1, len(zs))
     for j, z in enumerate(zs):
         x = np.arange(len(vals)) + (j - (len(zs) - 1) / 2) * width
         for xi, v in zip(x, vals, strict=True):
-            p = v["by_z"][z]
-            if p["flow_rate"] is None or not math.isfinite(p["flow_rate"]):
+            p, off = v["by_z"][z], v["by_z"][zs[0]]["flow_rate"]
+            if p["flow_rate"] is None or not math.isfinite(p["flow_rate"]) or not off:
                 continue
             err = p["flow_rate_err"] if p["flow_rate_err"] is not None else math.nan
-            ax.errorbar(xi, p["flow_rate"], yerr=err if math.isfinite(err) else None,
+            ax.errorbar(xi, 100 * (p["flow_rate"] / off - 1),
+                        yerr=100 * err / off if math.isfinite(err) else None,
                         fmt="o" if p["switched"] else "s", color=f"C{j}", ms=4,
                         mfc=f"C{j}" if p["converged"] else "none", capsize=2)
         ax.plot([], [], "o", color=f"C{j}", label=f"z = {z}" if z != "inf" else "rule off")
@@ -126,11 +130,33 @@ def plot(data: dict, out: str) -> None:
     ax.plot([], [], "s", color="0.4", label="one start")
     ax.set_xticks(range(len(vals)), [f"({v['mu']}, {v['nu']})" for v in vals],
                   rotation=60, fontsize=7)
-    ax.set_ylabel("flow rate")
-    ax.set_yscale("log")
-    ax.set_title("plane sites switched to several starts at some threshold: the value "
+    ax.axhline(0, color="k", lw=0.8)
+    ax.set_ylabel("flow rate against the rule off (%)" if zs[0] == "inf"
+                  else f"flow rate against z = {zs[0]} (%)")
+    ax.set_yscale("symlog", linthresh=2)
+    ticks = [-30, -10, -3, -1, 0, 1, 3, 10, 30, 100]
+    ax.set_yticks(ticks, [f"{t:+d}" if t else "0" for t in ticks])
+    ax.set_title("plane sites switched to several starts at some threshold: the flow rate "
                  "reported at each", fontsize=9)
     ax.legend(fontsize=7, ncol=3)
+    ref = "2.0" if "2.0" in zs else zs[-1]
+    pts = [(v["nu"] - v["mu"], v["by_z"][ref]["seed_spread"] / v["by_z"][ref]["run_err"],
+            v["mu"]) for v in vals if v["by_z"][ref]["switched"]
+           and v["by_z"][ref].get("run_err") and v["by_z"][ref].get("seed_spread")
+           is not None]
+    if pts:
+        d, r, m = zip(*pts, strict=True)
+        sc = ax2.scatter(d, r, c=m, cmap="viridis", vmin=0, vmax=1, s=18)
+        fig.colorbar(sc, ax=ax2, label=r"$\mu$")
+        k = data["settings"]["scatter_seeds"] - 1
+        ax2.axhspan(*np.sqrt(chi2.ppf([0.025, 0.975], k) / k), color="0.9", zorder=0,
+                    label="95 % band if one run's error held")
+        ax2.legend(fontsize=7)
+    ax2.axhline(1, color="k", lw=0.8, ls="--")
+    ax2.set_yscale("log")
+    ax2.set_xlabel(r"$\nu - \mu$")
+    ax2.set_ylabel("scatter between starts / one run's error")
+    ax2.set_title(f"switched sites at z = {ref}, last level", fontsize=9)
     fig.tight_layout()
     fig.savefig(out + ".png", dpi=150)
     plt.close(fig)

@@ -754,6 +754,12 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
              "the answer is the regularisation's\"). This report's points are the TC "
              "model's with the t_c each names, at the N in its tables."]
             if any(p.get("free_fall") for p in data.get("plane") or []) else []),
+          *(["* The scatter rule (several starts where one is not enough) judges a site "
+             "from its own ladder only, at the convergence rule's threshold: a site whose "
+             "starts scatter but whose ladder happens to move the same way at every step "
+             "is not switched and goes on doubling; validation/scatter_rule.py replays the "
+             "store at other thresholds (docs/atlas.md, \"The scatter rule\")."]
+            if any("scatter" in p for p in data.get("plane") or []) else []),
           "* The wave count's cold-flow condition (cold ratio below min(0.19, max(0.038, "
           "1.3 mu))) was fitted on runs of the corner mu = 0.01 ... 0.1 at N <= 4000; at "
           "mu = 0.01 the gas and the flocculent flow are only 1.15 apart in that ratio, so "
