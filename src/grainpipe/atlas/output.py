@@ -452,9 +452,9 @@ def _longer_tc(points: list[dict]) -> list[str]:
     if not named:
         return []
     return ["", f"Measured with a longer TC duration after a CollapseError at t_c = "
-            f"{default:g} (at the regularisation part's N the slow corner's flow is the "
-            "same for every t_c up to 1e-7; at N >= 32000 it is not: docs/atlas.md, "
-            "\"At large N the answer is the regularisation's\"): "
+            f"{default:g}; in the slow corner a longer t_c can give another flow (the "
+            "regularisation table above at its points; docs/atlas.md, \"At large N the "
+            "answer is the regularisation's\" and \"The scatter rule\"): "
             + ", ".join(named) + "."]
 
 
