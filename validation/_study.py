@@ -19,6 +19,16 @@ def seed_mean(values) -> tuple[float, float]:
                              else math.nan)
 
 
+def scatter_band(starts: int) -> tuple[float, float]:
+    """Where the standard deviation of ``starts`` values over their true error falls 95 %
+    of the time if that error holds (chi-squared with ``starts - 1`` degrees of freedom)."""
+    from scipy.stats import chi2
+
+    k = starts - 1
+    lo, hi = np.sqrt(chi2.ppf([0.025, 0.975], k) / k)
+    return float(lo), float(hi)
+
+
 def pyplot():
     """matplotlib's pyplot on the file-only Agg backend."""
     import matplotlib

@@ -31,7 +31,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-from scipy.stats import chi2
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _study
@@ -129,9 +128,8 @@ def plot(data: dict, out: str) -> None:
                     ax.annotate(f"({s['mu']}, {s['nu']})", (s["distance"], s[key]["ratio"]),
                                 fontsize=6, xytext=(3, 3), textcoords="offset points")
         ax.axhline(1, color="k", lw=0.8, ls="--")
-        k = len(data["settings"]["seeds"]) - 1  # where a ratio of 1 puts the scatter of k + 1
-        band = np.sqrt(chi2.ppf([0.025, 0.975], k) / k)  # starts, 95 % of the time
-        ax.axhspan(*band, color="0.9", zorder=0, label="95 % band if the errors hold")
+        ax.axhspan(*_study.scatter_band(len(data["settings"]["seeds"])), color="0.9",
+                   zorder=0, label="95 % band if the errors hold")
         ax.set_yscale("log")
         ax.set_xlabel(r"$\nu - \mu$")
         ax.set_title(name, fontsize=9)

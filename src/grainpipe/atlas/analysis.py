@@ -122,8 +122,9 @@ def start_scatter(levels: Sequence[dict], z: float = Z_SAME, rho: float | None =
     if any(r["grains"] < WAVES_PER_SYSTEM * nw for r, nw in zip((a, b, c), nws,
                                                                    strict=True)):
         return None
-    falling = [r["grains"] for r in levels if rho is not None and g is not None
-               and free_fall(r.get("flow_rate"), r["grains"], rho, g) >= FREE_FALL]
+    falling = ([r["grains"] for r in levels
+                if free_fall(r.get("flow_rate"), r["grains"], rho, g) >= FREE_FALL]
+               if rho is not None and g is not None else [])
     if falling and max(falling) >= a["grains"]:
         return None
 

@@ -357,6 +357,13 @@ def _figure_regularisation(data, plt):
     return fig
 
 
+def _seed_ratios(points: list[dict]) -> list[float]:
+    """The starts' spread over the median of their own errors, at each ensemble point
+    that has both (:func:`grainpipe.atlas.analysis.ensemble`)."""
+    return [p["seed_spread"] / p["run_err"] for p in points
+            if p.get("run_err", 0) > 0 and math.isfinite(p.get("seed_spread", math.nan))]
+
+
 def _scatter_lines(pl: list[dict]) -> list[str]:
     """ATLAS.md's sentence on the plane sites measured from several starts because their
     single-start ladder scattered (:func:`grainpipe.atlas.analysis.start_scatter`)."""
@@ -373,8 +380,7 @@ def _scatter_lines(pl: list[dict]) -> list[str]:
                 if p["converged"] else "not asymptotic yet")
         return f"({p['mu']}, {p['nu']}): from N = {s_['from_N']}, {tail}"
 
-    ratio = [p["seed_spread"] / p["run_err"] for p in sc
-             if p.get("run_err", 0) > 0 and math.isfinite(p.get("seed_spread", math.nan))]
+    ratio = _seed_ratios(sc)
     return [f"Measured from {S} starts once one start was not enough: {len(sc)} sites off "
             "the diagonal whose single-start ladder failed the rule twice in a row in "
             "opposite directions at sizes it accepts (the values scatter between starts "
@@ -687,8 +693,7 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
         ens = [p for p in pl if len(p.get("seeds") or ()) > 1 and "scatter" not in p]
         if ens:
             n_conv = sum(bool(p["converged"]) for p in ens)
-            ratio = [p["seed_spread"] / p["run_err"] for p in ens
-                     if p.get("run_err", 0) > 0 and math.isfinite(p.get("seed_spread", math.nan))]
+            ratio = _seed_ratios(ens)
             L += [f"Measured from {len(ens[0]['seeds'])} starts each: {len(ens)} points "
                   "(the diagonal mu = nu, where a run keeps a flow rate set by its start, "
                   "its velocities in two lanes whose sizes the start picks: docs/atlas.md, "
