@@ -28,7 +28,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from scipy.stats import chi2
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _study
@@ -61,7 +60,7 @@ def run(args) -> dict:
     planes = {}
     for z in [math.inf, *args.z]:
         m = replace(mode, scatter_seeds=0) if math.isinf(z) else mode
-        pl = compute_plane(m, store, compute=False, scatter_z=min(z, 1e300))["plane"]
+        pl = compute_plane(m, store, compute=False, scatter_z=z)["plane"]
         planes[z] = {(p["mu"], p["nu"]): p for p in pl}
     rows = []
     for z, pl in planes.items():
@@ -134,7 +133,7 @@ def plot(data: dict, out: str) -> None:
     ax.set_ylabel("flow rate against the rule off (%)" if zs[0] == "inf"
                   else f"flow rate against z = {zs[0]} (%)")
     ax.set_yscale("symlog", linthresh=2)
-    ticks = [-30, -10, -3, -1, 0, 1, 3, 10, 30, 100]
+    ticks = [-30, -10, -3, -1, 0, 1, 3, 10, 30, 100, 300]
     ax.set_yticks(ticks, [f"{t:+d}" if t else "0" for t in ticks])
     ax.set_title("plane sites switched to several starts at some threshold: the flow rate "
                  "reported at each", fontsize=9)
@@ -148,9 +147,8 @@ def plot(data: dict, out: str) -> None:
         d, r, m = zip(*pts, strict=True)
         sc = ax2.scatter(d, r, c=m, cmap="viridis", vmin=0, vmax=1, s=18)
         fig.colorbar(sc, ax=ax2, label=r"$\mu$")
-        k = data["settings"]["scatter_seeds"] - 1
-        ax2.axhspan(*np.sqrt(chi2.ppf([0.025, 0.975], k) / k), color="0.9", zorder=0,
-                    label="95 % band if one run's error held")
+        ax2.axhspan(*_study.scatter_band(data["settings"]["scatter_seeds"]), color="0.9",
+                    zorder=0, label="95 % band if one run's error held")
         ax2.legend(fontsize=7)
     ax2.axhline(1, color="k", lw=0.8, ls="--")
     ax2.set_yscale("log")
