@@ -959,3 +959,47 @@ def test_the_cuts_figure_marks_unconverged_points_and_other_regularisations_in_b
     legend = [t.get_text() for t in fig.legends[0].get_texts()]
     assert "other: t_c = 1e-06, mu rule" in legend and "asymptotic, depends on t_c" in legend
     plt.close(fig)
+
+
+def test_the_plane_outlook_is_read_from_the_store(tmp_path, monkeypatch):
+    from grainpipe.atlas import MODES, estimate_cost, plane_outlook, point_store
+    from grainpipe.atlas import run as atlas_run
+
+    mode = MODES["full"]
+    store = point_store(tmp_path / "out", mode)
+    assert plane_outlook(mode, store, 2) is None  # nothing stored: nothing said, nothing made
+    assert not (tmp_path / "out").exists()
+    assert "not estimated in advance" in estimate_cost(mode, 2, ("plane",), store=store)
+    (store / "plane").mkdir(parents=True)
+    (store / "plane" / "x.json").write_text("{}")
+
+    def lv(N, wall):
+        return {"N": N, "wall_s": wall}
+    points = [
+        {"mu": 0.5, "nu": 0.7, "converged": True, "reason": "", "levels": [lv(1000, 1.0)]},
+        # one costly level among cheap ones: the median, 1e-3 s a grain, not the mean
+        {"mu": 0.1, "nu": 0.5, "converged": False, "reason": "not computed yet at N = 8000",
+         "levels": [lv(1000, 1.0), lv(2000, 2.0), lv(4000, 4000.0)]},
+        # switched to 4 starts from 4000: its 4-start level cost 4 times one start's
+        {"mu": 0.8, "nu": 0.85, "converged": False, "reason": "not computed yet at N = 8000",
+         "scatter": {"trigger_N": 4000, "from_N": 4000, "seeds": 4},
+         "levels": [lv(2000, 2.0), lv(4000, 16.0)]},
+        {"mu": 0.3, "nu": 0.3, "converged": False, "reason": "not computed yet at N = 2000",
+         "levels": [lv(1000, 8 * 2.0)]},
+        {"mu": 0.2, "nu": 0.65, "converged": False, "reason": "failed at N = 2000: boom",
+         "levels": [lv(1000, 1.0)]},
+    ]
+    monkeypatch.setattr(atlas_run, "compute_plane",
+                        lambda m, s, **kw: {"plane": points} if not kw.get("compute", True)
+                        else pytest.fail("the outlook computed"))
+    line = plane_outlook(mode, store, 2)
+    # 1e-3 * 8000 + (mean of 1e-3, 1e-3) * 8000 * 4 + 2e-3 * 2000 * 8 = 8 + 32 + 32 s on 2
+    assert line.startswith("1 of 5 plane sites asymptotic, 1 ended short of it, 3 still "
+                           "doubling: their next level (N = 2000-8000) about 1 minute on 2 "
+                           "worker(s)"), line
+    assert "under a minute" in plane_outlook(mode, store, 4)  # 72 s on 4 workers: 18 s
+    assert line in estimate_cost(mode, 2, ("plane",), store=store)
+    assert f"plus the asymptotic plane ({line})" in estimate_cost(mode, 2, store=store)
+    for p in points[1:4]:
+        p["converged"] = True
+    assert plane_outlook(mode, store, 2).endswith("none left to compute")

@@ -378,7 +378,7 @@ def _cmd_reproduce(args: argparse.Namespace, only=None) -> int:
 
 
 def _cmd_atlas(args: argparse.Namespace) -> int:
-    from .atlas import MODES, PARTS, check_physics, estimate_cost, run_atlas
+    from .atlas import MODES, PARTS, check_physics, estimate_cost, point_store, run_atlas
     from .executor import dask_client
 
     for name in ("workers", "dask_local"):
@@ -393,7 +393,8 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
                          "(computing nothing)\n")
     else:
         sys.stderr.write(estimate_cost(MODES[args.mode], workers,
-                                       tuple(args.parts or PARTS)) + "\n")
+                                       tuple(args.parts or PARTS),
+                                       store=point_store(args.out, MODES[args.mode])) + "\n")
     try:
         with dask_client(args.scheduler, args.dask_local) as client:
             written = run_atlas(args.out, args.mode, parts=tuple(args.parts or PARTS),

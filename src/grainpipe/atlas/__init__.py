@@ -38,9 +38,12 @@ from .run import (
     compute_transition,
     compute_warm_check,
     estimate_cost,
+    plane_outlook,
+    point_store,
 )
 
-__all__ = ["MODES", "PARTS", "AtlasMode", "check_physics", "estimate_cost", "run_atlas"]
+__all__ = ["MODES", "PARTS", "AtlasMode", "check_physics", "estimate_cost", "plane_outlook",
+           "point_store", "run_atlas"]
 
 
 def check_physics(physics: dict | None) -> tuple[tuple[str, str], ...]:
@@ -101,7 +104,7 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
     m = replace(m, physics=check_physics(physics))
     out = make_dir(out, "the output directory")
     check_writable(out, "the atlas")  # before anything is computed
-    store = out / "points" / m.name
+    store = point_store(out, m)
     tally: dict = {}
 
     def run(here: bool) -> dict:

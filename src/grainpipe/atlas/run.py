@@ -24,7 +24,8 @@ from . import analysis as A
 from .points import atlas_point, late_point, state_path
 
 __all__ = ["MODES", "PARTS", "AtlasMode", "compute_cuts", "compute_plane", "compute_regularisation",
-           "compute_transition", "compute_warm_check", "estimate_cost", "run_asymptotic"]
+           "compute_transition", "compute_warm_check", "estimate_cost", "plane_outlook",
+           "point_store", "run_asymptotic"]
 
 #: the density and gravity of the atlas' points (the sweep's)
 RHO = by_key("density").default_for("sweep")
@@ -738,7 +739,72 @@ def compute_warm_check(mode: AtlasMode, store: Path, cuts_store: Path, **run) ->
 
 
 # ---------------------------------------------------------------------------- cost
-def estimate_cost(mode: AtlasMode, workers: int, parts: tuple[str, ...] = PARTS) -> str:
+def point_store(out: str | Path, mode: AtlasMode) -> Path:
+    """Where :func:`grainpipe.atlas.run_atlas` keeps a mode's points under ``out`` (one
+    folder per part)."""
+    return Path(out) / "points" / mode.name
+
+
+def plane_outlook(mode: AtlasMode, store: Path, workers: int) -> str | None:
+    """What the asymptotic plane still costs, from its stored points (``store``: the
+    mode's :func:`point_store`): the sites still doubling, the N of their next level and
+    its cost, each site's median wall time per grain and start over its stored levels
+    times the next level's grains and starts. The median, because one level of a site can
+    cost a thousand times another (a time unit costs what its collisions cost: a free fall
+    has few, a state near collapse very many). None if nothing of the plane is stored.
+
+    Computes nothing, and creates nothing in ``store``.
+    """
+    plane = Path(store) / "plane"
+    if not mode.plane_grid or not plane.is_dir() or not any(plane.glob("*.json")):
+        return None
+    points = compute_plane(mode, plane, compute=False)["plane"]
+    done = sum(bool(p.get("converged")) for p in points)
+    pending, nexts, cost, unknown = 0, [], 0.0, 0
+    for p in points:
+        reason = p.get("reason") or ""
+        if p.get("converged") or not reason.startswith("not computed yet at N = "):
+            continue
+        pending += 1
+        N = int(reason.rsplit("= ", 1)[1])
+        nexts.append(N)
+
+        def starts(n: int, p: dict = p) -> int:  # how many starts measure its level n
+            return (mode.diagonal_seeds if p["mu"] == p["nu"] else
+                    p["scatter"]["seeds"] if "scatter" in p and n >= p["scatter"]["from_N"]
+                    else 1)
+        # a level's wall time over its grains and starts (an ensemble's is their sum)
+        per = [lv["wall_s"] / lv["N"] / starts(lv["N"]) for lv in p.get("levels", [])
+               if lv.get("wall_s")]
+        if not per:
+            unknown += 1
+            continue
+        cost += float(np.median(per)) * N * starts(N)
+    ended = len(points) - done - pending
+    head = (f"{done} of {len(points)} plane sites asymptotic"
+            + (f", {ended} ended short of it" if ended else ""))
+    if not pending:
+        return head + ", none left to compute"
+    span = (f"N = {min(nexts)}" if min(nexts) == max(nexts)
+            else f"N = {min(nexts)}-{max(nexts)}")
+    return (f"{head}, {pending} still doubling: their next level ({span}) about "
+            f"{fmt_duration(cost / max(workers, 1))} on {workers} worker(s)"
+            + (f" ({unknown} of them without a stored wall time)" if unknown else "")
+            + f" (each site's median wall time per grain and start over its levels, times the "
+            f"next level's); each may double on to "
+            f"N_max = {mode.N_max}, each doubling about twice the cost of the last")
+
+
+def fmt_duration(s: float) -> str:
+    """A wall time in words: minutes below an hour, else hours to one decimal."""
+    if s >= 3600:
+        return f"{s / 3600:.1f} hours"
+    m = round(s / 60)
+    return "under a minute" if m < 1 else "1 minute" if m == 1 else f"{m} minutes"
+
+
+def estimate_cost(mode: AtlasMode, workers: int, parts: tuple[str, ...] = PARTS,
+                  store: Path | None = None) -> str:
     """One line with a rough estimate of the wall time of ``parts``, printed before the
     atlas starts.
 
@@ -748,7 +814,8 @@ def estimate_cost(mode: AtlasMode, workers: int, parts: tuple[str, ...] = PARTS)
     1.4e-8 s per grain per time unit of its budget where it is spent (calibrated on this
     project's 2-core machine: the quick atlas took 9.7 minutes against an estimate of
     9-10 with 2e-6 and 2e-8, and 6.8 after the analysis got faster in 0.5.0.dev1). The
-    asymptotic plane (full mode) is not modelled: the line says so when it is asked for.
+    asymptotic plane (full mode) is not modelled in advance; with ``store`` (the mode's
+    :func:`point_store`) holding plane points, the line has :func:`plane_outlook`.
     """
     per = 1.4e-6
     therm = 1.4e-8
@@ -780,24 +847,24 @@ def estimate_cost(mode: AtlasMode, workers: int, parts: tuple[str, ...] = PARTS)
         low += reg
         high += reg
     low, high = low / workers, high / workers
-
-    def fmt(s):
-        if s >= 3600:
-            return f"{s / 3600:.1f} hours"
-        m = round(s / 60)
-        return "under a minute" if m < 1 else "1 minute" if m == 1 else f"{m} minutes"
-    plane = (" plus the asymptotic plane (many hours; its cost is not estimated in "
+    fmt = fmt_duration
+    outlook = (plane_outlook(mode, store, workers)
+               if store is not None and "plane" in parts else None)
+    plane = (f" plus the asymptotic plane ({outlook})" if outlook else
+             " plus the asymptotic plane (many hours; its cost is not estimated in "
              "advance)" if "plane" in parts and mode.plane_grid else "")
     which = "" if set(parts) >= set(PARTS) else f" ({', '.join(parts)})"
     span = (f"{fmt(low)} to {fmt(high)}" if fmt(low) != fmt(high) else fmt(high)
             if high < 30 else f"about {fmt(high)}")
+    tail = ("(a rough estimate; slow points may need their whole thermalization budget). "
+            "Interrupt at any time: rerunning the same command resumes.")
     if plane and high == 0:
+        if outlook:
+            return f"grainpipe: {mode.name} atlas{which}: {outlook} {tail}"
         span, plane = ("many hours (the asymptotic plane's cost is not estimated in "
                        "advance: it depends on how far each point must double N)"), ""
-    return (f"grainpipe: {mode.name} atlas{which}: expected {span}{plane} "
-            f"on {workers} worker(s) (a rough estimate; slow points may need their whole "
-            "thermalization budget). Interrupt at any time: rerunning the same command "
-            "resumes.")
+    return f"grainpipe: {mode.name} atlas{which}: expected {span}{plane} on {workers} " \
+        f"worker(s) {tail}"
 
 
 def timed(fn, *args, **kw):
