@@ -1003,3 +1003,30 @@ def test_the_plane_outlook_is_read_from_the_store(tmp_path, monkeypatch):
     for p in points[1:4]:
         p["converged"] = True
     assert plane_outlook(mode, store, 2).endswith("none left to compute")
+
+
+def _without_wall(x):  # (as JSON: nan == nan there)
+    def drop(x):
+        if isinstance(x, dict):
+            return {k: drop(v) for k, v in x.items() if k != "wall_s"}
+        return [drop(v) for v in x] if isinstance(x, list) else x
+    return json.dumps(drop(x), sort_keys=True)
+
+
+@pytest.mark.slow
+def test_ladders_by_site_on_a_pool_are_the_ladders_of_rounds(tmp_path):
+    from dataclasses import replace
+
+    from grainpipe.atlas.run import compute_plane
+
+    mode = replace(TINY, late_check=None)
+    t1, t2 = {}, {}
+    rounds = compute_plane(mode, tmp_path / "rounds", workers=1, tally=t1)["plane"]
+    by_site = compute_plane(mode, tmp_path / "sites", workers=2, tally=t2)["plane"]
+    assert len(rounds) == 4 and any(p["levels"] for p in rounds)
+    assert _without_wall(by_site) == _without_wall(rounds)
+    assert t2 == t1 and t1["computed"] > 0
+    # and the store it filled is complete: read back, nothing is missing
+    t3 = {}
+    again = compute_plane(mode, tmp_path / "sites", compute=False, tally=t3)["plane"]
+    assert _without_wall(again) == _without_wall(rounds) and not t3.get("missing")

@@ -9,9 +9,11 @@ loses at most the points in flight; the final states kept for warm starts are be
 from __future__ import annotations
 
 import math
+import os
 import shutil
 import time
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -160,7 +162,7 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                    tally: dict | None = None, collapse_t_c: tuple[float, ...] = (),
                    seeds=None, late: tuple[float, float] | None = None,
                    shared: tuple[Path, ...] = (), scatter_seeds: int = 0,
-                   scatter_z: float = A.Z_SAME) -> dict:
+                   scatter_z: float = A.Z_SAME, by_site: bool = False) -> dict:
     """The asymptotic limit at each ``(mu, nu)`` site: N doubles from ``N0`` at fixed
     density, each doubling warm-started from two copies of the previous steady state
     (sites in ``warm``, or all if it is True; the others start from the paper's start),
@@ -197,7 +199,11 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
     drift test of a window). Each site's result then has ``late`` (the check, and
     ``after``: the same comparison for the value measured from ``t_min``).
 
-    Every active site's next point runs in one batch (in parallel, resumable).
+    Every active site's next point runs in one batch (in parallel, resumable): a round
+    lasts as long as its slowest point. ``by_site`` (computing on a local pool of more
+    than one worker, no ``client``): each site's whole ladder runs in one worker instead,
+    the sites expected to cost most first, so that no worker waits for another's point
+    (a site's starts then run one after another); the same points, the same results.
 
     ``shared``: the stores of the atlas's other parts. A point not in ``store`` that one
     of them holds, computed by this version, is copied from there instead of computed
@@ -212,6 +218,15 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
     """
     store = make_dir(store, "the atlas point store")
     sites = list(dict.fromkeys(sites))
+    n_workers = (os.cpu_count() or 1) if workers is None else workers
+    if by_site and compute and client is None and n_workers > 1 and len(sites) > 1:
+        ladder = {"N0": N0, "N_max": N_max, "t_run": t_run, "t_therm_max": t_therm_max,
+                  "target_rel_err": target_rel_err, "seed": seed, "accept_old": accept_old,
+                  "extra": extra, "warm": warm, "physics": physics,
+                  "collapse_t_c": collapse_t_c, "seeds": seeds, "late": late,
+                  "shared": shared, "scatter_seeds": scatter_seeds, "scatter_z": scatter_z,
+                  "desc": desc}
+        return _by_site(sites, store, n_workers, progress, tally, ladder)
     args = {"N0": N0, "t_run": t_run, "t_therm_max": t_therm_max,
             "target_rel_err": target_rel_err, "seed": seed, "workers": workers,
             "client": client, "progress": progress, "accept_old": accept_old, "extra": extra,
@@ -320,6 +335,57 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
             c["after"] = A.late_check(early, err, c["t"], c["flow"], c["t_end"])
         out[s_]["late"] = {k: v for k, v in c.items() if k not in ("t", "flow")}
     return out
+
+
+def _one_ladder(site: tuple[float, float], store: Path, ladder: dict) -> dict:
+    """One site's :func:`run_asymptotic` in this process (a worker of :func:`_by_site`),
+    with its tally."""
+    tally: dict = {}
+    return {"site": run_asymptotic([tuple(site)], store, workers=1, tally=tally,
+                                   **ladder)[tuple(site)], "tally": tally}
+
+
+def _by_site(sites: list, store: Path, workers: int, progress: bool, tally: dict | None,
+             ladder: dict) -> dict:
+    """:func:`run_asymptotic` with each site's ladder in one worker of a local pool (the
+    executor's), the sites expected to cost most (many starts, small mu, large nu)
+    submitted first."""
+    from tqdm import tqdm
+
+    from ..errors import GrainpipeError
+    from ..executor import _run_pool
+
+    seeds = ladder["seeds"]
+
+    def cost(s):
+        return (max(1, int(seeds(*s))) if seeds else 1) * s[1] / max(s[0], 0.05)
+    jobs = [{"site": s, "store": store, "ladder": ladder} for s in sites]
+    order = sorted(range(len(sites)), key=lambda i: -cost(sites[i]))
+    out: dict = {}
+    bar = tqdm(total=len(sites), desc=f"{ladder['desc']} (sites)", unit="site",
+               disable=None if progress else True, dynamic_ncols=True)
+
+    def finish(i: int, outcome: dict) -> None:
+        if not outcome.get("ok"):
+            raise GrainpipeError(f"the ladder of site {sites[i]} failed: "
+                                 f"{outcome.get('error')}\n{outcome.get('traceback', '')}")
+        out[sites[i]] = outcome["result"]["site"]
+        for k, v in outcome["result"]["tally"].items():
+            if tally is None:
+                continue
+            if k == "old":
+                for st, vs in v.items():
+                    mine = tally.setdefault("old", {}).setdefault(st, {})
+                    for ver, n in vs.items():
+                        mine[ver] = mine.get(ver, 0) + n
+            else:
+                tally[k] = tally.get(k, 0) + v
+        bar.update(1)
+    try:
+        _run_pool(workers, _one_ladder, jobs, order, finish, lambda i: True)
+    finally:
+        bar.close()
+    return {s: out[s] for s in sites}
 
 
 def _adopt(points: list[dict], store: Path, shared: tuple[Path, ...], keeps_state) -> int:
@@ -470,7 +536,7 @@ def compute_cuts(mode: AtlasMode, store: Path, **run) -> dict:
                          target_rel_err=mode.target_rel_err, seed=mode.seed, desc="cuts",
                          physics=mode.point_physics, collapse_t_c=mode.collapse_t_c,
                          late=mode.late_check, shared=(Path(store).parent / "plane",),
-                         scatter_seeds=mode.scatter_seeds, **run)
+                         scatter_seeds=mode.scatter_seeds, by_site=True, **run)
     reg = _cut_regularisation(mode, store, res, **run)
     cuts = []
     for cut, (fixed, _values) in mode.cuts.items():
@@ -540,6 +606,11 @@ def _cut_regularisation(mode: AtlasMode, store: Path, res: dict, **run) -> dict:
     return out
 
 
+def _diagonal_seeds(n: int, mu: float, nu: float) -> int:
+    """The plane's starts per level: ``n`` on the diagonal, one elsewhere."""
+    return n if mu == nu else 1
+
+
 def compute_plane(mode: AtlasMode, store: Path, **run) -> dict:
     """Fig. 3 again with every grid point asymptotic (cold starts at every N: warm ones are
     unsafe in the slow corner), or a lower bound on N_w where the mode's N_max does not
@@ -551,9 +622,9 @@ def compute_plane(mode: AtlasMode, store: Path, **run) -> dict:
                          t_run=mode.t_run, t_therm_max=mode.t_therm_max,
                          target_rel_err=mode.target_rel_err, seed=mode.seed, desc="plane",
                          physics=mode.point_physics, collapse_t_c=mode.collapse_t_c,
-                         seeds=lambda mu, nu: mode.diagonal_seeds if mu == nu else 1,
+                         seeds=partial(_diagonal_seeds, mode.diagonal_seeds),
                          late=mode.late_check, shared=(Path(store).parent / "cuts",),
-                         scatter_seeds=mode.scatter_seeds, **run)
+                         scatter_seeds=mode.scatter_seeds, by_site=True, **run)
     return {"plane": [_json_point(mu, nu, res[(mu, nu)]) for mu, nu in sites]}
 
 
