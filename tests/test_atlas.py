@@ -1030,3 +1030,20 @@ def test_ladders_by_site_on_a_pool_are_the_ladders_of_rounds(tmp_path):
     t3 = {}
     again = compute_plane(mode, tmp_path / "sites", compute=False, tally=t3)["plane"]
     assert _without_wall(again) == _without_wall(rounds) and not t3.get("missing")
+
+
+def test_ladders_by_site_fall_back_to_rounds_for_arguments_a_worker_cannot_get(
+        tmp_path, monkeypatch):
+    from grainpipe.atlas import run as atlas_run
+
+    monkeypatch.setattr(atlas_run, "_by_site", lambda *a, **k: pytest.fail("by site"))
+    seen = []
+
+    def fake_run_points(func, points, store, **kw):
+        seen.extend(points)
+        return [{"point": p, "ok": False, "error": "boom"} for p in points]
+    monkeypatch.setattr(atlas_run, "run_points", fake_run_points)
+    res = atlas_run.run_asymptotic([(0.1, 0.5), (0.2, 0.5)], tmp_path, N0=100, N_max=200,
+                                   t_run=10.0, t_therm_max=None, target_rel_err=None,
+                                   workers=2, seeds=lambda mu, nu: 1, by_site=True)
+    assert len(seen) == 2 and all("boom" in r["reason"] for r in res.values())

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import os
+import pickle
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -204,6 +205,7 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
     than one worker, no ``client``): each site's whole ladder runs in one worker instead,
     the sites expected to cost most first, so that no worker waits for another's point
     (a site's starts then run one after another); the same points, the same results.
+    By rounds all the same where an argument cannot be pickled (a lambda).
 
     ``shared``: the stores of the atlas's other parts. A point not in ``store`` that one
     of them holds, computed by this version, is copied from there instead of computed
@@ -226,7 +228,12 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                   "collapse_t_c": collapse_t_c, "seeds": seeds, "late": late,
                   "shared": shared, "scatter_seeds": scatter_seeds, "scatter_z": scatter_z,
                   "desc": desc}
-        return _by_site(sites, store, n_workers, progress, tally, ladder)
+        try:  # (a lambda among the arguments cannot reach a worker: then by rounds)
+            pickle.dumps(ladder)
+        except (pickle.PicklingError, AttributeError, TypeError):
+            pass
+        else:
+            return _by_site(sites, store, n_workers, progress, tally, ladder)
     args = {"N0": N0, "t_run": t_run, "t_therm_max": t_therm_max,
             "target_rel_err": target_rel_err, "seed": seed, "workers": workers,
             "client": client, "progress": progress, "accept_old": accept_old, "extra": extra,
