@@ -283,7 +283,7 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
         entries = run_points(atlas_point, points, store, workers=workers, client=client,
                              progress=progress,
                              desc=f"{desc} N={'/'.join(map(str, Ns))}", accept_old=accept_old,
-                             cost=lambda p: p["nu"] / max(p["mu"], 0.05), compute=compute,
+                             cost=lambda p: _slowness(p["mu"], p["nu"]), compute=compute,
                              tally=tally)
         of_site: dict[tuple[float, float], list] = {s: [] for s in active}
         for s_, pt, e in zip(owner, points, entries, strict=True):
@@ -344,12 +344,31 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
     return out
 
 
+def _slowness(mu: float, nu: float) -> float:
+    """The expected relative cost of a point at ``(mu, nu)`` (slow at small mu and large
+    nu, where waves are large and thermalization long), to start the costly ones first."""
+    return nu / max(mu, 0.05)
+
+
+def _add_tally(into: dict, other: dict) -> None:
+    """Add a :func:`grainpipe.executor.run_points` tally (counts, and ``"old"``:
+    ``{store: {version: count}}``) into another."""
+    for k, v in other.items():
+        if k == "old":
+            for st, versions in v.items():
+                mine = into.setdefault("old", {}).setdefault(st, {})
+                for ver, n in versions.items():
+                    mine[ver] = mine.get(ver, 0) + n
+        else:
+            into[k] = into.get(k, 0) + v
+
+
 def _one_ladder(site: tuple[float, float], store: Path, ladder: dict) -> dict:
     """One site's :func:`run_asymptotic` in this process (a worker of :func:`_by_site`),
     with its tally."""
     tally: dict = {}
-    return {"site": run_asymptotic([tuple(site)], store, workers=1, tally=tally,
-                                   **ladder)[tuple(site)], "tally": tally}
+    return {"site": run_asymptotic([site], store, workers=1, tally=tally, **ladder)[site],
+            "tally": tally}
 
 
 def _by_site(sites: list, store: Path, workers: int, progress: bool, tally: dict | None,
@@ -365,7 +384,7 @@ def _by_site(sites: list, store: Path, workers: int, progress: bool, tally: dict
     seeds = ladder["seeds"]
 
     def cost(s):
-        return (max(1, int(seeds(*s))) if seeds else 1) * s[1] / max(s[0], 0.05)
+        return (max(1, int(seeds(*s))) if seeds else 1) * _slowness(*s)
     jobs = [{"site": s, "store": store, "ladder": ladder} for s in sites]
     order = sorted(range(len(sites)), key=lambda i: -cost(sites[i]))
     out: dict = {}
@@ -377,16 +396,8 @@ def _by_site(sites: list, store: Path, workers: int, progress: bool, tally: dict
             raise GrainpipeError(f"the ladder of site {sites[i]} failed: "
                                  f"{outcome.get('error')}\n{outcome.get('traceback', '')}")
         out[sites[i]] = outcome["result"]["site"]
-        for k, v in outcome["result"]["tally"].items():
-            if tally is None:
-                continue
-            if k == "old":
-                for st, vs in v.items():
-                    mine = tally.setdefault("old", {}).setdefault(st, {})
-                    for ver, n in vs.items():
-                        mine[ver] = mine.get(ver, 0) + n
-            else:
-                tally[k] = tally.get(k, 0) + v
+        if tally is not None:
+            _add_tally(tally, outcome["result"]["tally"])
         bar.update(1)
     try:
         _run_pool(workers, _one_ladder, jobs, order, finish, lambda i: True)
@@ -464,7 +475,7 @@ def _late_checks(sites, store: Path, late: tuple[float, float], physics, desc: s
         return run_points(late_point, batch, Path(store) / "late", workers=args["workers"],
                           client=args["client"], progress=args["progress"],
                           desc=f"{desc} late check", accept_old=args["accept_old"],
-                          cost=lambda p: p["nu"] / max(p["mu"], 0.05),
+                          cost=lambda p: _slowness(p["mu"], p["nu"]),
                           compute=args["compute"], tally=args["tally"])
 
     entries = run(pts)
@@ -586,7 +597,7 @@ def _cut_regularisation(mode: AtlasMode, store: Path, res: dict, **run) -> dict:
                **t_min(mu, nu)}
               for mu, nu, N, t_c, rule in specs]
     entries = run_points(atlas_point, points, store, desc="cuts: regularisation",
-                         cost=lambda p: p["N"] * p["nu"] / max(p["mu"], 0.05), **run)
+                         cost=lambda p: p["N"] * _slowness(p["mu"], p["nu"]), **run)
     out: dict = {}
     for (mu, nu, N, t_c, rule), e in zip(specs, entries, strict=True):
         r = e.get("result", {}) if e.get("ok") else {}
@@ -720,7 +731,7 @@ def compute_regularisation(mode: AtlasMode, store: Path, **run) -> dict:
                "t_therm_max": mode.t_therm_max, **phys}
               for _, mu, nu, N, t_c, rule, phys in specs]
     entries = run_points(atlas_point, points, store, desc="regularisation",
-                         cost=lambda p: p["N"] * p["nu"] / max(p["mu"], 0.05), **run)
+                         cost=lambda p: p["N"] * _slowness(p["mu"], p["nu"]), **run)
     out, grid = [], {}
     for (part, mu, nu, N, t_c, rule, phys), e in zip(specs, entries, strict=True):
         r = e["result"] if e.get("ok") else {}
@@ -848,9 +859,8 @@ def plane_outlook(mode: AtlasMode, store: Path, workers: int) -> str | None:
         nexts.append(N)
 
         def starts(n: int, p: dict = p) -> int:  # how many starts measure its level n
-            return (mode.diagonal_seeds if p["mu"] == p["nu"] else
-                    p["scatter"]["seeds"] if "scatter" in p and n >= p["scatter"]["from_N"]
-                    else 1)
+            return (p["scatter"]["seeds"] if "scatter" in p and n >= p["scatter"]["from_N"]
+                    else _diagonal_seeds(mode.diagonal_seeds, p["mu"], p["nu"]))
         # a level's wall time over its grains and starts (an ensemble's is their sum)
         per = [lv["wall_s"] / lv["N"] / starts(lv["N"]) for lv in p.get("levels", [])
                if lv.get("wall_s")]
@@ -925,15 +935,14 @@ def estimate_cost(mode: AtlasMode, workers: int, parts: tuple[str, ...] = PARTS,
         low += reg
         high += reg
     low, high = low / workers, high / workers
-    fmt = fmt_duration
     outlook = (plane_outlook(mode, store, workers)
                if store is not None and "plane" in parts else None)
     plane = (f" plus the asymptotic plane ({outlook})" if outlook else
              " plus the asymptotic plane (many hours; its cost is not estimated in "
              "advance)" if "plane" in parts and mode.plane_grid else "")
     which = "" if set(parts) >= set(PARTS) else f" ({', '.join(parts)})"
-    span = (f"{fmt(low)} to {fmt(high)}" if fmt(low) != fmt(high) else fmt(high)
-            if high < 30 else f"about {fmt(high)}")
+    lo, hi = fmt_duration(low), fmt_duration(high)
+    span = f"{lo} to {hi}" if lo != hi else hi if high < 30 else f"about {hi}"
     tail = ("(a rough estimate; slow points may need their whole thermalization budget). "
             "Interrupt at any time: rerunning the same command resumes.")
     if plane and high == 0:
