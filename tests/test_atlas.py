@@ -396,6 +396,7 @@ def test_a_partial_report_computes_nothing_and_says_what_is_missing(atlas, tmp_p
     assert not list((empty / "points").rglob("*.json"))  # nothing computed, nothing stored
     assert not (empty / "atlas_parts.json").exists()
     assert {p["converged"] for c in data["cuts"] for p in c["points"]} == {False}
+    assert {p["pending_N"] for c in data["cuts"] for p in c["points"]} == {TINY.N0}
     assert {t["kind"] for t in data["transition"]} <= {"undecided"}
     # a point not computed is said to be so, not reported as a result (no "0 of 4 depend",
     # no "steady: no", no lower bound, no "same: no")
@@ -428,6 +429,7 @@ def test_a_partial_report_computes_nothing_and_says_what_is_missing(atlas, tmp_p
                                 "computed_parts": []}
     assert again["transition"] == done["transition"]
     assert [c["points"] for c in again["cuts"]] == [c["points"] for c in done["cuts"]]
+    assert {p["pending_N"] for c in again["cuts"] for p in c["points"]} == {None}
     assert "Partial report" not in (tmp_path / "copy" / "ATLAS.md").read_text()
     # a run of one part keeps the others in the report (from their stored points)
     said = []
@@ -591,7 +593,8 @@ def test_the_plane_says_which_unconverged_points_are_on_the_diagonal(tmp_path):
                 "grains_per_wave": math.inf if nu <= mu else 100.0,
                 "grains_per_wave_err": 1.0, "flow_rate": 2.6, "flow_rate_err": 1e-3,
                 "t_therm": 500.0, "levels": [], "steady": True,
-                "reason": "" if converged else "not computed yet at N = 8000"}
+                "reason": "" if converged else "not computed yet at N = 8000",
+                "pending_N": None if converged else 8000}
 
     def plane(points):
         md = write_atlas_md({"cuts": [], "transition": [], "plane": points},
@@ -628,7 +631,7 @@ def test_a_site_falling_freely_at_its_two_largest_n_is_said_to_have_no_limit(tmp
                 "flow_rate": levels[-1]["flow_rate"], "flow_rate_err": 1.0,
                 "t_therm": 500.0, "levels": [], "steady": True, "free_fall_ratio": R,
                 "free_fall": in_free_fall(levels, 100.0, 0.01),
-                "reason": "not computed yet at N = 16000"}
+                "reason": "not computed yet at N = 16000", "pending_N": 16000}
 
     md = write_atlas_md({"cuts": [], "transition": [],
                          "plane": [point(0.1, 0.5, free), point(0.3, 0.85, gas)]},
@@ -979,12 +982,15 @@ def test_the_plane_outlook_is_read_from_the_store(tmp_path, monkeypatch):
         {"mu": 0.5, "nu": 0.7, "converged": True, "reason": "", "levels": [lv(1000, 1.0)]},
         # one costly level among cheap ones: the median, 1e-3 s a grain, not the mean
         {"mu": 0.1, "nu": 0.5, "converged": False, "reason": "not computed yet at N = 8000",
+         "pending_N": 8000,
          "levels": [lv(1000, 1.0), lv(2000, 2.0), lv(4000, 4000.0)]},
         # switched to 4 starts from 4000: its 4-start level cost 4 times one start's
         {"mu": 0.8, "nu": 0.85, "converged": False, "reason": "not computed yet at N = 8000",
+         "pending_N": 8000,
          "scatter": {"trigger_N": 4000, "from_N": 4000, "seeds": 4},
          "levels": [lv(2000, 2.0), lv(4000, 16.0)]},
         {"mu": 0.3, "nu": 0.3, "converged": False, "reason": "not computed yet at N = 2000",
+         "pending_N": 2000,
          "levels": [lv(1000, 8 * 2.0)]},
         {"mu": 0.2, "nu": 0.65, "converged": False, "reason": "failed at N = 2000: boom",
          "levels": [lv(1000, 1.0)]},
@@ -1003,6 +1009,47 @@ def test_the_plane_outlook_is_read_from_the_store(tmp_path, monkeypatch):
     for p in points[1:4]:
         p["converged"] = True
     assert plane_outlook(mode, store, 2).endswith("none left to compute")
+
+
+def test_a_resumed_estimate_counts_only_what_is_left(atlas, tmp_path, monkeypatch):
+    import shutil
+
+    from grainpipe.atlas import PARTS, estimate_cost, point_store
+    from grainpipe.atlas import run as atlas_run
+
+    out, _ = atlas
+    shutil.copytree(out / "points", tmp_path / "points")
+    store = point_store(tmp_path, TINY)
+    files = sorted(store.rglob("*"))
+    assert atlas_run.stored_parts(TINY, store, PARTS) == [
+        "cuts", "transition", "regularisation", "warm"]
+    assert estimate_cost(TINY, 2, ("transition", "warm"), store=store).endswith(
+        "(transition, warm) (transition, warm: every point stored): nothing left to "
+        "compute (the report is written again from the stored points)")
+    next((store / "transition").glob("*.json")).unlink()
+    assert atlas_run.stored_parts(TINY, store, PARTS) == ["cuts", "regularisation", "warm"]
+    line = estimate_cost(TINY, 2, ("transition", "warm"), store=store)
+    assert "(warm: every point stored): expected" in line
+    assert sorted(store.rglob("*")) == [f for f in files if f.exists()]  # nothing made
+
+    # the cuts' cost from their own ladders: a site on two cuts counted once
+    def lv(N, wall):
+        return {"N": N, "wall_s": wall}
+    points = [{"mu": 0.3, "nu": 0.85, "converged": True, "pending_N": None,
+               "levels": [lv(1000, 1.0)]},
+              {"mu": 0.1, "nu": 0.5, "converged": False, "pending_N": 8000,
+               "levels": [lv(2000, 120.0), lv(4000, 240.0)]}]
+    monkeypatch.setattr(atlas_run, "compute_cuts",
+                        lambda m, s, **kw: {"cuts": [{"points": points},
+                                                     {"points": points[:1]}]}
+                        if not kw.get("compute", True) else pytest.fail("computed"))
+    told = atlas_run.cuts_outlook(TINY, store, 2)
+    assert told.startswith("1 of 2 cut sites asymptotic, 1 still doubling: their next "
+                           "level (N = 8000) about 4 minutes on 2 worker(s)"), told
+    line = estimate_cost(TINY, 2, ("cuts",), store=store)
+    assert f"(cuts): the cuts: {told} (a rough estimate" in line and "expected" not in line
+    assert f"plus the cuts ({told})" in estimate_cost(TINY, 2, ("cuts", "transition"),
+                                                       store=store)
 
 
 def _without_wall(x):  # (as JSON: nan == nan there)

@@ -198,7 +198,9 @@ def _add_atlas(sub) -> None:
                     "mu = nu at several N, and how the results move with the "
                     "regularisation of collapse. Writes figures (PNG, PDF, netCDF), "
                     "DIR/atlas.json, DIR/ATLAS.md and DIR/REPORT.html; prints its estimated "
-                    "cost first (resuming --full: the plane's from its stored points). "
+                    "cost first (resuming: from the stored points, the parts complete there "
+                    "costing nothing, the cuts' and the plane's next level from their "
+                    "own wall times). "
                     "Resumable: rerun the same command after an interruption.")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     _add_mode(p, "reduced cuts, one transition cut at N = 1e3 and 1e4, the regularisation "

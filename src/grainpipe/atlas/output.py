@@ -466,7 +466,7 @@ def _longer_tc(points: list[dict]) -> list[str]:
 
 def _pending(p: dict) -> bool:
     """A cut or plane point whose next level is not computed yet (a partial report)."""
-    return (p.get("reason") or "").startswith("not computed yet")
+    return p.get("pending_N") is not None
 
 
 def _figure_plane(points, plt):

@@ -216,7 +216,9 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
     Returns
     -------
     dict
-        ``(mu, nu) -> {"levels": [result, ...], "converged": bool, "reason": str}``.
+        ``(mu, nu) -> {"levels": [result, ...], "converged": bool, "reason": str,
+        "pending_N": int | None}``; ``pending_N`` is the N of the level not computed yet
+        (``compute=False``), None where the ladder has ended.
     """
     store = make_dir(store, "the atlas point store")
     sites = list(dict.fromkeys(sites))
@@ -246,6 +248,7 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
             physics = _starting_later(physics, checks)
     levels: dict[tuple[float, float], list[dict]] = {s: [] for s in sites}
     verdict: dict[tuple[float, float], tuple[bool, str]] = {}
+    pending: dict[tuple[float, float], int] = {}
     # per site: its next N, the TC duration it runs with (None: the default, which
     # keeps the paper's points' store keys) and the key of its last finished level
     N_of = dict.fromkeys(sites, N0)
@@ -294,6 +297,7 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
             pt, N = pts[0], pts[0]["N"]
             if any(e.get("missing") for e in es):
                 verdict[(mu, nu)] = (False, f"not computed yet at N = {N}")
+                pending[(mu, nu)] = N
                 continue
             bad = next((e for e in es if not e.get("ok")), None)
             if bad is not None:
@@ -334,6 +338,7 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                 still.append((mu, nu))
         active = still
     out = {s: {"levels": levels[s], "converged": verdict[s][0], "reason": verdict[s][1],
+               "pending_N": pending.get(s),
                **({"scatter": scattered[s]} if s in scattered else {})} for s in sites}
     for s_, c in checks.items():
         if c.get("t_min") and levels[s_]:  # the value measured from t_min
@@ -509,7 +514,8 @@ def _json_point(mu: float, nu: float, site: dict) -> dict:
         return {"mu": mu, "nu": nu, "N": None, "converged": False,
                 "grains_per_wave": math.nan, "grains_per_wave_err": math.nan,
                 "flow_rate": math.nan, "flow_rate_err": math.nan, "t_therm": math.nan,
-                "t_c": math.nan, "reason": site["reason"], "levels": [],
+                "t_c": math.nan, "reason": site["reason"],
+                "pending_N": site.get("pending_N"), "levels": [],
                 **({"late": site["late"]} if "late" in site else {})}
     last = lv[-1]
     return {
@@ -526,7 +532,7 @@ def _json_point(mu: float, nu: float, site: dict) -> dict:
         "collision_rate": last.get("collision_rate", math.nan),
         "fano": last.get("fano", math.nan), "cold_ratio": last.get("cold_ratio", math.nan),
         "steady": bool(last.get("steady")), "reason": site["reason"],
-        "t_c": last.get("t_c", math.nan),
+        "pending_N": site.get("pending_N"), "t_c": last.get("t_c", math.nan),
         "free_fall_ratio": A.free_fall(last.get("flow_rate", math.nan), last["grains"], RHO,
                                        G),
         "free_fall": A.in_free_fall(lv, RHO, G),
@@ -848,19 +854,39 @@ def plane_outlook(mode: AtlasMode, store: Path, workers: int) -> str | None:
     if not mode.plane_grid or not plane.is_dir() or not any(plane.glob("*.json")):
         return None
     points = compute_plane(mode, plane, compute=False)["plane"]
+    return _outlook(points, partial(_diagonal_seeds, mode.diagonal_seeds), mode,
+                    workers, "plane sites")
+
+
+def cuts_outlook(mode: AtlasMode, store: Path, workers: int) -> str | None:
+    """:func:`plane_outlook` for the divergence cuts (a site on two cuts counted once; one
+    start a level unless the scatter rule switched the site to several). None if nothing
+    of the cuts is stored."""
+    cuts = Path(store) / "cuts"
+    if not cuts.is_dir() or not any(cuts.glob("*.json")):
+        return None
+    found = compute_cuts(mode, cuts, workers=1, compute=False)["cuts"]
+    points = list({(p["mu"], p["nu"]): p for c in found for p in c["points"]}.values())
+    return _outlook(points, lambda mu, nu: 1, mode, workers, "cut sites")
+
+
+def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
+             what: str) -> str:
+    """The sites still doubling among ``points`` (atlas.json points), their next level's
+    N and its wall time (:func:`plane_outlook`); ``seeds(mu, nu)``: a level's starts
+    where the scatter rule did not switch the site."""
     done = sum(bool(p.get("converged")) for p in points)
     pending, nexts, cost, unknown = 0, [], 0.0, 0
     for p in points:
-        reason = p.get("reason") or ""
-        if p.get("converged") or not reason.startswith("not computed yet at N = "):
+        N = p.get("pending_N")
+        if p.get("converged") or not N:
             continue
         pending += 1
-        N = int(reason.rsplit("= ", 1)[1])
         nexts.append(N)
 
         def starts(n: int, p: dict = p) -> int:  # how many starts measure its level n
             return (p["scatter"]["seeds"] if "scatter" in p and n >= p["scatter"]["from_N"]
-                    else _diagonal_seeds(mode.diagonal_seeds, p["mu"], p["nu"]))
+                    else seeds(p["mu"], p["nu"]))
         # a level's wall time over its grains and starts (an ensemble's is their sum)
         per = [lv["wall_s"] / lv["N"] / starts(lv["N"]) for lv in p.get("levels", [])
                if lv.get("wall_s")]
@@ -869,14 +895,15 @@ def plane_outlook(mode: AtlasMode, store: Path, workers: int) -> str | None:
             continue
         cost += float(np.median(per)) * N * starts(N)
     ended = len(points) - done - pending
-    head = (f"{done} of {len(points)} plane sites asymptotic"
+    head = (f"{done} of {len(points)} {what} asymptotic"
             + (f", {ended} ended short of it" if ended else ""))
     if not pending:
         return head + ", none left to compute"
     span = (f"N = {min(nexts)}" if min(nexts) == max(nexts)
             else f"N = {min(nexts)}-{max(nexts)}")
-    return (f"{head}, {pending} still doubling: their next level ({span}) about "
-            f"{fmt_duration(cost / max(workers, 1))} on {workers} worker(s)"
+    took = fmt_duration(cost / max(workers, 1))
+    return (f"{head}, {pending} still doubling: their next level ({span}) "
+            f"{'' if took.startswith('under') else 'about '}{took} on {workers} worker(s)"
             + (f" ({unknown} of them without a stored wall time)" if unknown else "")
             + f" (each site's median wall time per grain and start over its levels, times the "
             f"next level's); each may double on to "
@@ -891,6 +918,27 @@ def fmt_duration(s: float) -> str:
     return "under a minute" if m < 1 else "1 minute" if m == 1 else f"{m} minutes"
 
 
+def stored_parts(mode: AtlasMode, store: Path, parts: tuple[str, ...]) -> list[str]:
+    """The parts among ``parts`` (not the plane) whose every point is stored under
+    ``store`` (the mode's :func:`point_store`), computed by this version: a resumed run
+    has nothing left to compute there. Computes nothing, and creates nothing."""
+    store = Path(store)
+    read = {"cuts": lambda **r: compute_cuts(mode, store / "cuts", **r),
+            "transition": lambda **r: compute_transition(mode, store / "transition", **r),
+            "regularisation": lambda **r: compute_regularisation(
+                mode, store / "regularisation", **r),
+            "warm": lambda **r: compute_warm_check(mode, store / "warm", store / "cuts", **r)}
+    done = []
+    for part in parts:
+        if part not in read or not (store / part).is_dir():
+            continue
+        tally: dict = {}
+        read[part](workers=1, compute=False, tally=tally)
+        if tally.get("stored") and not tally.get("missing") and not tally.get("old"):
+            done.append(part)
+    return done
+
+
 def estimate_cost(mode: AtlasMode, workers: int, parts: tuple[str, ...] = PARTS,
                   store: Path | None = None) -> str:
     """One line with a rough estimate of the wall time of ``parts``, printed before the
@@ -903,7 +951,8 @@ def estimate_cost(mode: AtlasMode, workers: int, parts: tuple[str, ...] = PARTS,
     project's 2-core machine: the quick atlas took 9.7 minutes against an estimate of
     9-10 with 2e-6 and 2e-8, and 6.8 after the analysis got faster in 0.5.0.dev1). The
     asymptotic plane (full mode) is not modelled in advance; with ``store`` (the mode's
-    :func:`point_store`) holding plane points, the line has :func:`plane_outlook`.
+    :func:`point_store`) holding plane points, the line has :func:`plane_outlook`, and
+    the parts whose every point is stored there (:func:`stored_parts`) cost nothing.
     """
     per = 1.4e-6
     therm = 1.4e-8
@@ -911,45 +960,59 @@ def estimate_cost(mode: AtlasMode, workers: int, parts: tuple[str, ...] = PARTS,
     levels = int(math.log2(mode.N_max / mode.N0)) + 1
     n_trans = len(mode.transition_mus) * (2 * mode.transition_half / mode.transition_step
                                           + 1 + mode.transition_refine)
-    low = high = 0.0
+    cost: dict[str, tuple[float, float]] = {}
     if "cuts" in parts:
         cuts = sum(mode.N0 * 2 ** k * mode.t_run * 2 * per for k in range(levels)) * len(sites)
-        low += cuts
-        high += cuts + therm * mode.t_therm_max * len(sites) * mode.N_max / 4
+        cost["cuts"] = (cuts, cuts + therm * mode.t_therm_max * len(sites) * mode.N_max / 4)
     if "warm" in parts:  # at each check point N0, then 2 N0 warm and 2 N0 cold
         n = len(mode.warm_check)
         warm = n * 5 * mode.N0 * mode.t_run * 2 * per
-        low += warm
-        high += warm + therm * mode.t_therm_max * n * 3 * mode.N0
+        cost["warm"] = (warm, warm + therm * mode.t_therm_max * n * 3 * mode.N0)
     if "transition" in parts:
         trans = sum(N * mode.transition_t_run * per for N in mode.transition_N) * n_trans
-        low += trans
-        high += trans + therm * mode.transition_t_therm_max * n_trans * max(
-            mode.transition_N) / 2
+        cost["transition"] = (trans, trans + therm * mode.transition_t_therm_max * n_trans
+                              * max(mode.transition_N) / 2)
     if "regularisation" in parts:
         per_site = (len(mode.regularisation_t_c) + 1 + len(mode.regularisation_v0)
                     + len(mode.regularisation_drag))
         reg = (len(mode.regularisation_points) * per_site * mode.regularisation_N
                + len(mode.map_grid) ** 2 * len(mode.map_t_c) * mode.map_N) \
             * mode.regularisation_t_run * per
-        low += reg
-        high += reg
-    low, high = low / workers, high / workers
+        cost["regularisation"] = (reg, reg)
+    done = (stored_parts(mode, store, tuple(p for p in PARTS if p in cost))
+            if store is not None else [])
+    cut_outlook = (cuts_outlook(mode, store, workers)
+                   if store is not None and "cuts" in cost and "cuts" not in done else None)
+    if cut_outlook:  # the cuts' own ladders say what they still cost
+        done_or_told = [*done, "cuts"]
+    else:
+        done_or_told = done
+    low = sum(lo for part, (lo, _) in cost.items() if part not in done_or_told) / workers
+    high = sum(hi for part, (_, hi) in cost.items() if part not in done_or_told) / workers
     outlook = (plane_outlook(mode, store, workers)
                if store is not None and "plane" in parts else None)
-    plane = (f" plus the asymptotic plane ({outlook})" if outlook else
-             " plus the asymptotic plane (many hours; its cost is not estimated in "
-             "advance)" if "plane" in parts and mode.plane_grid else "")
+    told = [(name, text) for name, text in (("the cuts", cut_outlook),
+                                            ("the asymptotic plane", outlook)) if text]
+    plane = "".join(f" plus {name} ({text})" for name, text in told)
+    if not outlook and "plane" in parts and mode.plane_grid:
+        plane += " plus the asymptotic plane (many hours; its cost is not estimated in advance)"
     which = "" if set(parts) >= set(PARTS) else f" ({', '.join(parts)})"
+    if done:
+        which += f" ({', '.join(done)}: every point stored)"
     lo, hi = fmt_duration(low), fmt_duration(high)
     span = f"{lo} to {hi}" if lo != hi else hi if high < 30 else f"about {hi}"
     tail = ("(a rough estimate; slow points may need their whole thermalization budget). "
             "Interrupt at any time: rerunning the same command resumes.")
+    if not plane and high == 0 and done:
+        return (f"grainpipe: {mode.name} atlas{which}: nothing left to compute (the report "
+                "is written again from the stored points)")
     if plane and high == 0:
-        if outlook:
-            return f"grainpipe: {mode.name} atlas{which}: {outlook} {tail}"
-        span, plane = ("many hours (the asymptotic plane's cost is not estimated in "
-                       "advance: it depends on how far each point must double N)"), ""
+        if told and (outlook or not ("plane" in parts and mode.plane_grid)):
+            said = "; ".join(f"{name}: {text}" for name, text in told)
+            return f"grainpipe: {mode.name} atlas{which}: {said} {tail}"
+        if not told:
+            span, plane = ("many hours (the asymptotic plane's cost is not estimated in "
+                           "advance: it depends on how far each point must double N)"), ""
     return f"grainpipe: {mode.name} atlas{which}: expected {span}{plane} on {workers} " \
         f"worker(s) {tail}"
 
