@@ -47,6 +47,19 @@ def test_the_asymptotic_rule():
     ok, why = A.asymptotic(_r(500, 40.0, q=5.0), _r(1000, 40.0, q=6.0))
     assert not ok and "flow rate" in why
     assert A.asymptotic(None, _r(1000, 40.0))[0] is False
+    # an ensemble whose starts are in two states (one in free fall) is no reference
+    mixed = dict(_r(16000, 400.0, q=54.8, e=0.23), seed_flow_rates=[36.6, 39.9, 91.5, 51.1])
+    lattice = dict(_r(32000, 466.0, q=39.7, e=0.03), seed_flow_rates=[40.8, 39.8, 41.7, 36.7])
+    assert A.asymptotic(mixed, lattice) == (True, "")  # (its error lets the means agree)
+    ok, why = A.asymptotic(mixed, lattice, rho=100.0, g=0.01)
+    assert not ok and "starts at N / 2 are in different states" in why
+    ok, why = A.asymptotic(lattice, mixed | {"grains": 64000,
+                                             "seed_flow_rates": [50.0, 55.0, 180.0, 60.0]},
+                           rho=100.0, g=0.01)
+    assert not ok and "starts at N are in" in why
+    falling = dict(mixed, seed_flow_rates=[91.5, 90.0, 89.9, 92.0])  # all one shock
+    assert not A.mixed_states(falling, 100.0, 0.01)
+    assert not A.mixed_states(_r(16000, 400.0, q=91.5), 100.0, 0.01)  # one start
 
 
 def test_power_law_fit_recovers_a_known_exponent():

@@ -15,7 +15,7 @@ from ..freefall import ONE_SHOCK, free_fall_ratio
 
 __all__ = ["FREE_FALL", "Z_LATE", "Z_SAME", "above_diagonal", "asymptotic",
            "depends_on_regularisation", "ensemble", "fit_power_law", "free_fall",
-           "in_free_fall", "late_check", "same_within_errors", "transition"]
+           "in_free_fall", "late_check", "mixed_states", "same_within_errors", "transition"]
 
 #: two measurements agree "within their errors" when they differ by at most this many
 #: combined standard errors
@@ -56,6 +56,23 @@ def in_free_fall(levels: Sequence[dict], rho: float, g: float) -> bool:
                for r in levels[-2:])
 
 
+def mixed_states(level: dict, rho: float, g: float) -> bool:
+    """Whether a level measured from several starts (:func:`ensemble`) holds starts in
+    different states: one falls freely through one shock (:func:`free_fall` at least
+    :data:`FREE_FALL`), another does not. Its mean is then a mixture of two flows and its
+    error their distance, not the error of one steady state. A single start never is.
+
+    >>> mixed_states({"grains": 16000, "seed_flow_rates": [36.6, 39.9, 91.5, 51.1]},
+    ...              rho=100.0, g=0.01)
+    True
+    >>> mixed_states({"grains": 32000, "seed_flow_rates": [40.8, 39.8, 41.7, 36.7]},
+    ...              rho=100.0, g=0.01)
+    False
+    """
+    R = [free_fall(q, level["grains"], rho, g) for q in level.get("seed_flow_rates") or []]
+    return any(r >= FREE_FALL for r in R) and any(r < FREE_FALL for r in R)
+
+
 def same_within_errors(a: float, ea: float, b: float, eb: float, z: float = Z_SAME) -> bool:
     """``|a - b| <= z sqrt(ea^2 + eb^2)`` (infinities agree with each other only; a NaN
     error never agrees)."""
@@ -66,14 +83,22 @@ def same_within_errors(a: float, ea: float, b: float, eb: float, z: float = Z_SA
     return abs(a - b) <= z * math.hypot(ea, eb)
 
 
-def asymptotic(prev: dict | None, cur: dict) -> tuple[bool, str]:
+def asymptotic(prev: dict | None, cur: dict, rho: float | None = None,
+               g: float | None = None) -> tuple[bool, str]:
     """Whether ``cur`` (at ``N``) is the asymptotic value, given ``prev`` (at ``N / 2``):
     both steady, ``N >= 10 N_w``, and N_w and the flow rate unchanged within their errors
-    between ``N / 2`` and ``N``. Returns the verdict and, if false, why."""
+    between ``N / 2`` and ``N``. With ``rho`` and ``g``, neither level may be an ensemble
+    of starts in different states (:func:`mixed_states`): a mixture's wide error would
+    let almost anything agree with it. Returns the verdict and, if false, why."""
     if prev is None:
         return False, "no measurement at N / 2 yet"
     if not (cur.get("steady") and prev.get("steady")):
         return False, "not steady within the budget"
+    if rho is not None and g is not None:
+        for name, r in (("N / 2", prev), ("N", cur)):
+            if mixed_states(r, rho, g):
+                return False, (f"the starts at {name} are in different states (one falls "
+                               "freely through one shock, another does not)")
     nw = cur.get("grains_per_wave", math.inf)
     if math.isfinite(nw) and cur["grains"] < WAVES_PER_SYSTEM * nw:
         return False, f"N = {cur['grains']} < 10 N_w = {10 * nw:.0f}"

@@ -328,7 +328,7 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
             if prev is not None and (mu, nu) in scattered \
                     and prev["grains"] < scattered[(mu, nu)]["from_N"]:
                 prev = None  # the rule compares two ensembles
-            ok, why = A.asymptotic(prev, r)
+            ok, why = A.asymptotic(prev, r, rho=RHO, g=G)
             if ok:
                 verdict[(mu, nu)] = (True, "")
             elif 2 * N > N_max:
