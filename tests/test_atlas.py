@@ -598,6 +598,61 @@ def test_a_collapsed_point_is_measured_again_with_a_longer_tc(tmp_path, monkeypa
     assert res[(0.1, 0.6)]["reason"] == "failed at N = 200: CollapseError: collapse"
 
 
+def test_a_point_not_steady_within_its_budget_is_measured_again_with_a_longer_one(
+        tmp_path, monkeypatch):
+    from grainpipe.atlas import run as atlas_run
+
+    calls, missing = [], set()
+
+    def fake_run_points(func, points, store, compute=True, **kw):
+        out = []
+        for p in points:
+            calls.append(p)
+            key = (p["mu"], p["N"], p["t_therm_max"])
+            if not compute and key in missing:
+                out.append({"point": p, "ok": False, "missing": True})
+                continue
+            # (0.2, 0.3) settles at N = 200 only within 1000; (0.1, 0.6) never does
+            steady = p["N"] != 200 or (p["mu"] == 0.2 and p["t_therm_max"] >= 1000)
+            out.append({"point": p, "ok": True, "result": {
+                "grains": p["N"], "steady": steady, "grains_per_wave": 10.0,
+                "grains_per_wave_err": 1.0, "flow_rate": 6.0 if p["N"] == 100 else 5.0,
+                "flow_rate_err": 0.1}})
+        return out
+
+    monkeypatch.setattr(atlas_run, "run_points", fake_run_points)
+    sites = [(0.2, 0.3), (0.1, 0.6)]
+    kw = {"N0": 100, "N_max": 800, "t_run": 10.0, "t_therm_max": 500.0,
+          "target_rel_err": None, "warm": False}
+    res = atlas_run.run_asymptotic(sites, tmp_path, longer_t_therm=(2000.0, 1000.0), **kw)
+    settles, never = res[(0.2, 0.3)], res[(0.1, 0.6)]
+    # the shorter of the longer budgets first; the site's next N begins at 500 again
+    assert [(p["N"], p["t_therm_max"]) for p in calls if p["mu"] == 0.2] == [
+        (100, 500.0), (200, 500.0), (200, 1000.0), (400, 500.0)]
+    assert [r["t_therm_max"] for r in settles["levels"]] == [500.0, 1000.0, 500.0]
+    assert settles["converged"]  # 200 (steady with 1000) against 400
+    assert [(p["N"], p["t_therm_max"]) for p in calls if p["mu"] == 0.1][:4] == [
+        (100, 500.0), (200, 500.0), (200, 1000.0), (200, 2000.0)]
+    assert never["levels"][1]["t_therm_max"] == 2000.0 and not never["levels"][1]["steady"]
+    assert never["converged"]  # (400 against 800: both steady)
+    assert atlas_run._json_point(0.2, 0.3, settles)["levels"][1]["t_therm_max"] == 1000.0
+    from grainpipe.atlas import output
+
+    line = " ".join(output._longer_therm([atlas_run._json_point(*s_, res[s_])
+                                          for s_ in sites]))
+    assert "(2 levels, 1 of them steady with it" in line
+    assert "(0.2, 0.3) at N = 200; (0.1, 0.6) at N = 200 (not steady)." in line
+    # without longer budgets the unsteady level stands and the ladder doubles on
+    calls.clear()
+    atlas_run.run_asymptotic(sites, tmp_path, **kw)
+    assert {p["t_therm_max"] for p in calls} == {500.0}
+    # a longer budget's point not computed yet leaves its site pending at that N
+    missing.add((0.2, 200, 1000.0))
+    res = atlas_run.run_asymptotic(sites, tmp_path, longer_t_therm=(1000.0,),
+                                   compute=False, **kw)
+    assert res[(0.2, 0.3)]["pending_N"] == 200 and not res[(0.2, 0.3)]["converged"]
+
+
 def test_the_plane_says_which_unconverged_points_are_on_the_diagonal(tmp_path):
     from grainpipe.atlas.output import write_atlas_md
 

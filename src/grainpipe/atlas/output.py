@@ -464,6 +464,28 @@ def _longer_tc(points: list[dict]) -> list[str]:
             + ", ".join(named) + "."]
 
 
+def _longer_therm(points: list[dict]) -> list[str]:
+    """ATLAS.md lines naming the levels measured again with a longer thermalization budget
+    (:func:`grainpipe.atlas.run.run_asymptotic`, ``longer_t_therm``), and whether that
+    made them steady."""
+    named, n, steady = [], 0, 0
+    for p in points:
+        lv = p.get("levels", [])
+        base = min((x["t_therm_max"] for x in lv if x.get("t_therm_max")), default=None)
+        longer = [x for x in lv if base and (x.get("t_therm_max") or base) > base]
+        if longer:
+            n += len(longer)
+            steady += sum(bool(x.get("steady")) for x in longer)
+            named.append(f"({p['mu']}, {p['nu']}) at N = "
+                         + ", ".join(f"{x['N']}{'' if x.get('steady') else ' (not steady)'}"
+                                     for x in longer))
+    if not named:
+        return []
+    return ["", f"Measured again with a longer thermalization budget, not steady within "
+            f"the first ({n} levels, {steady} of them steady with it; docs/atlas.md, "
+            "\"Definitions\"): " + "; ".join(named) + "."]
+
+
 def _pending(p: dict) -> bool:
     """A cut or plane point whose next level is not computed yet (a partial report)."""
     return p.get("pending_N") is not None
@@ -599,6 +621,7 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
                          f", which does not describe the data (chi2/dof "
                          f"{ft['chi2_dof']:.2g}).")]
             L += _longer_tc(c["points"])
+            L += _longer_therm(c["points"])
             L.append("")
         total = sum(len(c["points"]) for c in data["cuts"])
         pend = sum(_pending(p) for c in data["cuts"] for p in c["points"])
@@ -720,6 +743,7 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
                   f"N = {hi['N']}."]
         L += _free_fall_lines(pl)
         L += _longer_tc(pl)
+        L += _longer_therm(pl)
         L.append("")
     if "warm_starts" in data:
         L += ["## Warm starts", "",

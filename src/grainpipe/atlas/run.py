@@ -90,6 +90,10 @@ class AtlasMode:
     #: single-start ladder scatters between starts
     #: (:func:`grainpipe.atlas.analysis.start_scatter`; 0: never)
     scatter_seeds: int = 0
+    #: longer thermalization budgets a cut or plane point not steady within
+    #: ``t_therm_max`` is measured again with, in turn (the same start: the budget only
+    #: bounds the search, so where the shorter one sufficed the result is the same)
+    longer_t_therm: tuple[float, ...] = ()
     #: the late check of every cut and plane site, ``(t_end, window)``
     #: (:func:`run_asymptotic`, ``late``); None: none
     late_check: tuple[float, float] | None = None
@@ -140,7 +144,7 @@ MODES = {
         map_grid=tuple(np.round(np.arange(0.1, 0.91, 0.1), 2)), map_N=1000,
         plane_grid=tuple(np.round(np.arange(0.05, 0.951, 0.05), 2)),
         collapse_t_c=(1e-8, 1e-7), diagonal_seeds=8, scatter_seeds=4,
-        late_check=(1e5, 5000.0)),
+        late_check=(1e5, 5000.0), longer_t_therm=(8e5,)),
 }
 
 
@@ -163,7 +167,8 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                    tally: dict | None = None, collapse_t_c: tuple[float, ...] = (),
                    seeds=None, late: tuple[float, float] | None = None,
                    shared: tuple[Path, ...] = (), scatter_seeds: int = 0,
-                   scatter_z: float = A.Z_SAME, by_site: bool = False) -> dict:
+                   scatter_z: float = A.Z_SAME, by_site: bool = False,
+                   longer_t_therm: tuple[float, ...] = ()) -> dict:
     """The asymptotic limit at each ``(mu, nu)`` site: N doubles from ``N0`` at fixed
     density, each doubling warm-started from two copies of the previous steady state
     (sites in ``warm``, or all if it is True; the others start from the paper's start),
@@ -175,6 +180,12 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
     TC duration of ``collapse_t_c`` (larger than the default and than the one that
     failed), which its site then keeps for its larger N; each level's result records
     its ``t_c``. Empty: a CollapseError ends the site (``reason`` says so).
+
+    A point not steady within ``t_therm_max`` is measured again from the same start with
+    the next budget of ``longer_t_therm`` (larger), in turn, until one is steady or none
+    is left (its level is the last one measured; its site's later levels begin again
+    with ``t_therm_max``). Where the shorter budget sufficed a longer one gives the same
+    result (it only bounds the search), so only the points that need it are run again.
 
     ``seeds(mu, nu)``, if given, is how many independent starts a site is measured from
     at each N (the first keeps the single run's seed and store key; replica k the seed
@@ -229,7 +240,7 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                   "extra": extra, "warm": warm, "physics": physics,
                   "collapse_t_c": collapse_t_c, "seeds": seeds, "late": late,
                   "shared": shared, "scatter_seeds": scatter_seeds, "scatter_z": scatter_z,
-                  "desc": desc}
+                  "desc": desc, "longer_t_therm": longer_t_therm}
         try:  # (a lambda among the arguments cannot reach a worker: then by rounds)
             pickle.dumps(ladder)
         except (pickle.PicklingError, AttributeError, TypeError):
@@ -288,6 +299,28 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                              desc=f"{desc} N={'/'.join(map(str, Ns))}", accept_old=accept_old,
                              cost=lambda p: _slowness(p["mu"], p["nu"]), compute=compute,
                              tally=tally)
+        for budget in sorted(longer_t_therm):  # not steady within the budget: a longer one
+            redo = [i for i, (pt, e) in enumerate(zip(points, entries, strict=True))
+                    if e.get("ok") and not e["result"].get("steady")
+                    and pt.get("t_therm_max") is not None and pt["t_therm_max"] < budget]
+            if not redo:
+                break
+            again = []
+            for i in redo:
+                q = {k: v for k, v in points[i].items() if k != "save_state"}
+                q["t_therm_max"] = budget
+                q["save_state"] = str(state_path(store, point_key(q)))
+                again.append(q)
+            if compute and shared:
+                _adopt(again, store, shared, lambda p: warm_site((p["mu"], p["nu"])))
+            longer = run_points(atlas_point, again, store, workers=workers, client=client,
+                                progress=progress,
+                                desc=f"{desc}: longer thermalization ({budget:g})",
+                                accept_old=accept_old,
+                                cost=lambda p: _slowness(p["mu"], p["nu"]),
+                                compute=compute, tally=tally)
+            for i, q, e in zip(redo, again, longer, strict=True):
+                points[i], entries[i] = q, e
         of_site: dict[tuple[float, float], list] = {s: [] for s in active}
         for s_, pt, e in zip(owner, points, entries, strict=True):
             of_site[s_].append((pt, e))
@@ -312,6 +345,8 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                                      + f": {bad.get('error')}")
                 continue
             r = A.ensemble([e["result"] for e in es])
+            r["t_therm_max"] = max((q["t_therm_max"] for q in pts  # (longer where needed)
+                                    if q.get("t_therm_max") is not None), default=None)
             levels[(mu, nu)].append(r)
             last_key[(mu, nu)] = point_key(pt)
             if scatter_seeds > 1 and n_seeds[(mu, nu)] == 1 and not warm_site((mu, nu)):
@@ -544,8 +579,8 @@ def _json_point(mu: float, nu: float, site: dict) -> dict:
                     "flow_rate": r.get("flow_rate"), "steady": bool(r.get("steady")),
                     "free_fall_ratio": A.free_fall(r.get("flow_rate", math.nan),
                                                    r["grains"], RHO, G),
-                    "t_therm": r.get("t_therm"), "start": r.get("start"),
-                    "wall_s": r.get("wall_s")} for r in lv],
+                    "t_therm": r.get("t_therm"), "t_therm_max": r.get("t_therm_max"),
+                    "start": r.get("start"), "wall_s": r.get("wall_s")} for r in lv],
     }
 
 
@@ -560,7 +595,8 @@ def compute_cuts(mode: AtlasMode, store: Path, **run) -> dict:
                          target_rel_err=mode.target_rel_err, seed=mode.seed, desc="cuts",
                          physics=mode.point_physics, collapse_t_c=mode.collapse_t_c,
                          late=mode.late_check, shared=(Path(store).parent / "plane",),
-                         scatter_seeds=mode.scatter_seeds, by_site=True, **run)
+                         scatter_seeds=mode.scatter_seeds, by_site=True,
+                         longer_t_therm=mode.longer_t_therm, **run)
     reg = _cut_regularisation(mode, store, res, **run)
     cuts = []
     for cut, (fixed, _values) in mode.cuts.items():
@@ -648,7 +684,8 @@ def compute_plane(mode: AtlasMode, store: Path, **run) -> dict:
                          physics=mode.point_physics, collapse_t_c=mode.collapse_t_c,
                          seeds=partial(_diagonal_seeds, mode.diagonal_seeds),
                          late=mode.late_check, shared=(Path(store).parent / "cuts",),
-                         scatter_seeds=mode.scatter_seeds, by_site=True, **run)
+                         scatter_seeds=mode.scatter_seeds, by_site=True,
+                         longer_t_therm=mode.longer_t_therm, **run)
     return {"plane": [_json_point(mu, nu, res[(mu, nu)]) for mu, nu in sites]}
 
 
