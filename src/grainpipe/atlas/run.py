@@ -313,13 +313,13 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                 again.append(q)
             if compute and shared:
                 _adopt(again, store, shared, lambda p: warm_site((p["mu"], p["nu"])))
-            longer = run_points(atlas_point, again, store, workers=workers, client=client,
+            redone = run_points(atlas_point, again, store, workers=workers, client=client,
                                 progress=progress,
                                 desc=f"{desc}: longer thermalization ({budget:g})",
                                 accept_old=accept_old,
                                 cost=lambda p: _slowness(p["mu"], p["nu"]),
                                 compute=compute, tally=tally)
-            for i, q, e in zip(redo, again, longer, strict=True):
+            for i, q, e in zip(redo, again, redone, strict=True):
                 points[i], entries[i] = q, e
         of_site: dict[tuple[float, float], list] = {s: [] for s in active}
         for s_, pt, e in zip(owner, points, entries, strict=True):
@@ -1020,12 +1020,9 @@ def estimate_cost(mode: AtlasMode, workers: int, parts: tuple[str, ...] = PARTS,
             if store is not None else [])
     cut_outlook = (cuts_outlook(mode, store, workers)
                    if store is not None and "cuts" in cost and "cuts" not in done else None)
-    if cut_outlook:  # the cuts' own ladders say what they still cost
-        done_or_told = [*done, "cuts"]
-    else:
-        done_or_told = done
-    low = sum(lo for part, (lo, _) in cost.items() if part not in done_or_told) / workers
-    high = sum(hi for part, (_, hi) in cost.items() if part not in done_or_told) / workers
+    skip = [*done, *(["cuts"] if cut_outlook else [])]  # (the cuts' ladders tell theirs)
+    low = sum(lo for part, (lo, _) in cost.items() if part not in skip) / workers
+    high = sum(hi for part, (_, hi) in cost.items() if part not in skip) / workers
     outlook = (plane_outlook(mode, store, workers)
                if store is not None and "plane" in parts else None)
     told = [(name, text) for name, text in (("the cuts", cut_outlook),
