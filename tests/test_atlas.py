@@ -653,6 +653,29 @@ def test_a_point_not_steady_within_its_budget_is_measured_again_with_a_longer_on
     assert res[(0.2, 0.3)]["pending_N"] == 200 and not res[(0.2, 0.3)]["converged"]
 
 
+def test_slow_corner_lattices_at_large_n_are_flagged_as_possible_plateaus():
+    from grainpipe.atlas.output import _plateau_lines
+
+    def point(mu, nu, N, F, converged=True):
+        return {"mu": mu, "nu": nu, "N": N, "converged": converged, "flow_rate": F,
+                "free_fall_ratio": F / math.sqrt(N / 2)}  # (rho g = 1)
+
+    flagged = point(0.05, 0.5, 64000, 45.2)  # R = 0.25: a lattice
+    others = [point(0.15, 0.35, 64000, 182.0),  # one shock: R = 1.02
+              point(0.05, 0.5, 8000, 20.0),  # below PLATEAU_N
+              point(0.3, 0.5, 64000, 20.0),  # mu outside the corner
+              point(0.05, 0.8, 64000, 20.0),  # nu outside the corner
+              point(0.1, 0.05, 64000, 20.0),  # below the diagonal
+              point(0.1, 0.5, 64000, 20.0, converged=False)]  # not claimed asymptotic
+    assert _plateau_lines(others) == []
+    blank, text = _plateau_lines([flagged, *others])
+    assert blank == ""
+    assert text.startswith("1 site of the slow corner (mu <= 0.25, mu < nu <= 0.7) is "
+                           "asymptotic by the rule in a lattice of shocks (R < 0.9) at "
+                           "N >= 16000: (0.05, 0.5) F = 45.2 at N = 64000.")
+    assert "lower bounds until a late run confirms them" in text
+
+
 def test_the_plane_says_which_unconverged_points_are_on_the_diagonal(tmp_path):
     from grainpipe.atlas.output import write_atlas_md
 

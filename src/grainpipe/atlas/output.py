@@ -445,6 +445,38 @@ def _free_fall_lines(points: list[dict]) -> list[str]:
             + "; docs/atlas.md, \"The slow corner falls freely\")."]
 
 
+#: the slow corner (docs/atlas.md): mu <= 0.25, mu < nu <= 0.7
+SLOW_CORNER = (0.25, 0.7)
+#: from this N on a lattice of the slow corner was seen to coarsen over 1e5-1e6 time units
+PLATEAU_N = 16000
+
+
+def _plateau_lines(points: list[dict]) -> list[str]:
+    """ATLAS.md's caveat on the slow corner's sites called asymptotic in a lattice of
+    shocks (free-fall ratio below :data:`grainpipe.atlas.analysis.FREE_FALL`) at large N:
+    a drift test over a window cannot see a coarsening whose shocks merge one by one,
+    tens of thousands of time units apart."""
+    from .analysis import FREE_FALL
+
+    mu_max, nu_max = SLOW_CORNER
+    named = [p for p in points if p.get("converged") and p["mu"] <= mu_max
+             and p["mu"] < p["nu"] <= nu_max and (p.get("N") or 0) >= PLATEAU_N
+             and p.get("free_fall_ratio", math.nan) < FREE_FALL]
+    if not named:
+        return []
+    return ["", f"{len(named)} site{'s' if len(named) > 1 else ''} of the slow corner "
+            f"(mu <= {mu_max}, mu < nu <= {nu_max}) {'are' if len(named) > 1 else 'is'} "
+            f"asymptotic by the rule in a lattice of shocks (R < {FREE_FALL}) at "
+            f"N >= {PLATEAU_N}: "
+            + ", ".join(f"({p['mu']}, {p['nu']}) F = {_f(p['flow_rate'])} at N = {p['N']}"
+                        for p in named)
+            + ". Such a value may be a plateau of a coarsening slower than the drift "
+            "test's window: run on to t = 1e6, some lattices merge into one shock and "
+            "others keep a fluctuating number of shocks at a higher flow rate "
+            "(docs/atlas.md, \"The slow corner coarsens\"); read these values as lower "
+            "bounds until a late run confirms them."]
+
+
 def _longer_tc(points: list[dict]) -> list[str]:
     """ATLAS.md lines naming the points measured with a TC duration longer than the
     default after a CollapseError (:func:`grainpipe.atlas.run.run_asymptotic`)."""
@@ -742,6 +774,7 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
                   f"to {_f(hi['grains_per_wave'])} at ({hi['mu']}, {hi['nu']}), "
                   f"N = {hi['N']}."]
         L += _free_fall_lines(pl)
+        L += _plateau_lines(pl)
         L += _longer_tc(pl)
         L += _longer_therm(pl)
         L.append("")
