@@ -653,6 +653,61 @@ def test_a_point_not_steady_within_its_budget_is_measured_again_with_a_longer_on
     assert res[(0.2, 0.3)]["pending_N"] == 200 and not res[(0.2, 0.3)]["converged"]
 
 
+def test_a_lattice_called_asymptotic_at_large_n_must_last_to_the_late_check(
+        tmp_path, monkeypatch):
+    from grainpipe.atlas import run as atlas_run
+
+    calls, missing = [], set()
+
+    def fake_run_points(func, points, store, compute=True, **kw):
+        out = []
+        for p in points:
+            calls.append(p)
+            if "t_end" in p:  # a late run: (0.2, 0.3)'s flow climbs later, (0.1, 0.6) lasts
+                if not compute and (p["mu"], p["nu"]) in missing:
+                    out.append({"point": p, "ok": False, "missing": True})
+                    continue
+                late = 7.0 if p["mu"] == 0.2 else 5.0
+                t = [100.0 * (k + 1) for k in range(10)]
+                out.append({"point": p, "ok": True, "result": {
+                    "t": t, "flow": [5.0] * 5 + [late + 0.01 * (-1) ** k for k in range(5)]}})
+                continue
+            # R = F / sqrt(N / 2): 5 at N = 400 is a lattice (0.35); (0.3, 0.6) one shock
+            F = math.sqrt(p["N"] / 2) if p["mu"] == 0.3 else 5.0
+            out.append({"point": p, "ok": True, "result": {
+                "grains": p["N"], "steady": True, "grains_per_wave": 10.0,
+                "grains_per_wave_err": 0.1, "flow_rate": F * (1.2 if p["N"] == 100 else 1),
+                "flow_rate_err": 0.05 * F}})
+        return out
+
+    monkeypatch.setattr(atlas_run, "run_points", fake_run_points)
+    sites = [(0.2, 0.3), (0.1, 0.6), (0.3, 0.6)]
+    kw = {"N0": 100, "N_max": 800, "t_run": 10.0, "t_therm_max": 500.0,
+          "target_rel_err": None, "warm": False, "last_late": (1000.0, 100.0, 400)}
+    res = atlas_run.run_asymptotic(sites, tmp_path, **kw)
+    climbs, lasts = res[(0.2, 0.3)], res[(0.1, 0.6)]
+    # both asymptotic by the rule at N = 400 (200 against 400), then the late check
+    late = [p for p in calls if "t_end" in p]
+    assert [(p["mu"], p["N"], p["t_end"], p["window"]) for p in late] == [
+        (0.2, 400, 1000.0, 100.0), (0.1, 400, 1000.0, 100.0)]  # not the free fall
+    assert not climbs["converged"] and climbs["reason"].startswith(
+        "did not last: F = 5 at N = 400, 7 ± 0.0")
+    assert climbs["last_late"]["lasts"] is False and climbs["last_late"]["N"] == 400
+    assert lasts["converged"] and lasts["last_late"]["lasts"] is True
+    assert "last_late" not in res[(0.3, 0.6)]
+    point = atlas_run._json_point(0.1, 0.6, lasts)
+    assert point["last_late"]["late"] == pytest.approx(5.0, abs=0.01)
+    # below from_N no check; without last_late none
+    calls.clear()
+    atlas_run.run_asymptotic(sites, tmp_path, **(kw | {"last_late": (1000.0, 100.0, 800)}))
+    assert not [p for p in calls if "t_end" in p]
+    # a late check not computed yet leaves its site pending at its N
+    missing.add((0.1, 0.6))
+    res = atlas_run.run_asymptotic(sites, tmp_path, compute=False, **kw)
+    assert res[(0.1, 0.6)]["pending_N"] == 400 and not res[(0.1, 0.6)]["converged"]
+    assert "its late check to t = 1000" in res[(0.1, 0.6)]["reason"]
+
+
 def test_slow_corner_lattices_at_large_n_are_flagged_as_possible_plateaus():
     from grainpipe.atlas.output import _plateau_lines
 
@@ -674,6 +729,17 @@ def test_slow_corner_lattices_at_large_n_are_flagged_as_possible_plateaus():
                            "asymptotic by the rule in a lattice of shocks (R < 0.9) at "
                            "N >= 16000: (0.05, 0.5) F = 45.2 at N = 64000.")
     assert "lower bounds until a late run confirms them" in text
+    # a mode with the late check of the last level says what it found instead
+    check = {"t_end": 1e6, "early": 45.2, "late": 50.6, "N": 64000}
+    kept = flagged | {"last_late": check | {"lasts": True, "late": 45.4}}
+    lost = flagged | {"converged": False, "last_late": check | {"lasts": False}}
+    said = _plateau_lines([kept, lost])
+    assert said[1].startswith("1 site called asymptotic in a lattice of shocks at N >= "
+                              "16000 kept its value to the late check (the last level's "
+                              "first start run on to t = 1e+06") and "45.2 -> 45.4" in said[1]
+    assert said[3].startswith("1 site found asymptotic by the rule in a lattice of shocks at "
+                              "N >= 16000 did not keep its value") and "45.2 -> 50.6" in said[3]
+    assert len(said) == 4  # (and no caveat: both were checked)
 
 
 def test_the_plane_says_which_unconverged_points_are_on_the_diagonal(tmp_path):

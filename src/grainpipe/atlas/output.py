@@ -452,29 +452,55 @@ PLATEAU_N = 16000
 
 
 def _plateau_lines(points: list[dict]) -> list[str]:
-    """ATLAS.md's caveat on the slow corner's sites called asymptotic in a lattice of
-    shocks (free-fall ratio below :data:`grainpipe.atlas.analysis.FREE_FALL`) at large N:
-    a drift test over a window cannot see a coarsening whose shocks merge one by one,
-    tens of thousands of time units apart."""
+    """ATLAS.md on the sites called asymptotic in a lattice of shocks (free-fall ratio
+    below :data:`grainpipe.atlas.analysis.FREE_FALL`) at large N, where a drift test over
+    a window cannot see a coarsening whose shocks merge tens of thousands of time units
+    apart: which passed the late check of their last level
+    (:func:`grainpipe.atlas.run.run_asymptotic`, ``last_late``), which did not last, and
+    (in a mode without that check) which slow-corner ones were never checked."""
     from .analysis import FREE_FALL
 
+    def lattice(p):
+        return (p.get("N") or 0) >= PLATEAU_N and p.get("free_fall_ratio", math.nan) < FREE_FALL
+
+    L = []
+    passed = [p for p in points if p.get("converged") and (p.get("last_late") or {}).get(
+        "lasts")]
+    failed = [p for p in points if (p.get("last_late") or {}).get("lasts") is False]
+    if passed:
+        many = len(passed) > 1
+        L += ["", f"{len(passed)} site{'s' if many else ''} called asymptotic in a lattice "
+              f"of shocks at N >= {PLATEAU_N} kept {'their' if many else 'its'} value"
+              " to the late check (the last level's first start run on to t = "
+              f"{passed[0]['last_late']['t_end']:g}, its mean after half of that within "
+              "3 combined errors): "
+              + ", ".join(f"({p['mu']}, {p['nu']}) {_f(p['last_late']['early'])} -> "
+                          f"{_f(p['last_late']['late'])}" for p in passed) + "."]
+    if failed:
+        L += ["", f"{len(failed)} site{'s' if len(failed) > 1 else ''} found asymptotic by "
+              f"the rule in a lattice of shocks at N >= {PLATEAU_N} did not keep "
+              f"{'their' if len(failed) > 1 else 'its'} value to the late check (a "
+              "coarsening or a slow climb after the window the rule judged; not asymptotic, "
+              "the late value the better estimate): "
+              + ", ".join(f"({p['mu']}, {p['nu']}) at N = {p['last_late']['N']}: "
+                          f"{_f(p['last_late']['early'])} -> {_f(p['last_late']['late'])}"
+                          for p in failed) + "."]
     mu_max, nu_max = SLOW_CORNER
-    named = [p for p in points if p.get("converged") and p["mu"] <= mu_max
-             and p["mu"] < p["nu"] <= nu_max and (p.get("N") or 0) >= PLATEAU_N
-             and p.get("free_fall_ratio", math.nan) < FREE_FALL]
-    if not named:
-        return []
-    return ["", f"{len(named)} site{'s' if len(named) > 1 else ''} of the slow corner "
-            f"(mu <= {mu_max}, mu < nu <= {nu_max}) {'are' if len(named) > 1 else 'is'} "
-            f"asymptotic by the rule in a lattice of shocks (R < {FREE_FALL}) at "
-            f"N >= {PLATEAU_N}: "
-            + ", ".join(f"({p['mu']}, {p['nu']}) F = {_f(p['flow_rate'])} at N = {p['N']}"
-                        for p in named)
-            + ". Such a value may be a plateau of a coarsening slower than the drift "
-            "test's window: run on to t = 1e6, some lattices merge into one shock and "
-            "others keep a fluctuating number of shocks at a higher flow rate "
-            "(docs/atlas.md, \"The slow corner coarsens\"); read these values as lower "
-            "bounds until a late run confirms them."]
+    named = [p for p in points if p.get("converged") and "last_late" not in p
+             and p["mu"] <= mu_max and p["mu"] < p["nu"] <= nu_max and lattice(p)]
+    if named:
+        L += ["", f"{len(named)} site{'s' if len(named) > 1 else ''} of the slow corner "
+              f"(mu <= {mu_max}, mu < nu <= {nu_max}) {'are' if len(named) > 1 else 'is'} "
+              f"asymptotic by the rule in a lattice of shocks (R < {FREE_FALL}) at "
+              f"N >= {PLATEAU_N}: "
+              + ", ".join(f"({p['mu']}, {p['nu']}) F = {_f(p['flow_rate'])} at N = {p['N']}"
+                          for p in named)
+              + ". Such a value may be a plateau of a coarsening slower than the drift "
+              "test's window: run on to t = 1e6, some lattices merge into one shock and "
+              "others keep a fluctuating number of shocks at a higher flow rate "
+              "(docs/atlas.md, \"The slow corner coarsens\"); read these values as lower "
+              "bounds until a late run confirms them."]
+    return L
 
 
 def _longer_tc(points: list[dict]) -> list[str]:

@@ -94,6 +94,12 @@ class AtlasMode:
     #: ``t_therm_max`` is measured again with, in turn (the same start: the budget only
     #: bounds the search, so where the shorter one sufficed the result is the same)
     longer_t_therm: tuple[float, ...] = ()
+    #: the late check of a site called asymptotic in a lattice of shocks (free-fall ratio
+    #: below :data:`grainpipe.atlas.analysis.FREE_FALL`) at ``N >= from_N``,
+    #: ``(t_end, window, from_N)``: its last level's first start run on to ``t_end``;
+    #: a value that does not last is no asymptotic value (:func:`run_asymptotic`,
+    #: ``last_late``). None: none
+    last_late_check: tuple[float, float, int] | None = None
     #: the late check of every cut and plane site, ``(t_end, window)``
     #: (:func:`run_asymptotic`, ``late``); None: none
     late_check: tuple[float, float] | None = None
@@ -144,7 +150,8 @@ MODES = {
         map_grid=tuple(np.round(np.arange(0.1, 0.91, 0.1), 2)), map_N=1000,
         plane_grid=tuple(np.round(np.arange(0.05, 0.951, 0.05), 2)),
         collapse_t_c=(1e-8, 1e-7), diagonal_seeds=8, scatter_seeds=4,
-        late_check=(1e5, 5000.0), longer_t_therm=(8e5,)),
+        late_check=(1e5, 5000.0), longer_t_therm=(8e5,),
+        last_late_check=(1e6, 1e4, 16000)),
 }
 
 
@@ -168,7 +175,8 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                    seeds=None, late: tuple[float, float] | None = None,
                    shared: tuple[Path, ...] = (), scatter_seeds: int = 0,
                    scatter_z: float = A.Z_SAME, by_site: bool = False,
-                   longer_t_therm: tuple[float, ...] = ()) -> dict:
+                   longer_t_therm: tuple[float, ...] = (),
+                   last_late: tuple[float, float, int] | None = None) -> dict:
     """The asymptotic limit at each ``(mu, nu)`` site: N doubles from ``N0`` at fixed
     density, each doubling warm-started from two copies of the previous steady state
     (sites in ``warm``, or all if it is True; the others start from the paper's start),
@@ -186,6 +194,15 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
     is left (its level is the last one measured; its site's later levels begin again
     with ``t_therm_max``). Where the shorter budget sufficed a longer one gives the same
     result (it only bounds the search), so only the points that need it are run again.
+
+    ``last_late = (t_end, window, from_N)``: a site found asymptotic at
+    ``N >= from_N`` in a lattice of shocks (free-fall ratio below
+    :data:`grainpipe.atlas.analysis.FREE_FALL`: in the slow corner such a lattice can
+    coarsen, its shocks merging tens of thousands of time units apart, too slowly for a
+    window's drift test) has its last level's first start run on to ``t_end``
+    (:func:`grainpipe.atlas.points.late_point`, in ``store/late``); where the value
+    does not last (:func:`grainpipe.atlas.analysis.late_check`) the site is not
+    asymptotic (``reason`` says so, ``last_late`` has the check).
 
     ``seeds(mu, nu)``, if given, is how many independent starts a site is measured from
     at each N (the first keeps the single run's seed and store key; replica k the seed
@@ -240,7 +257,7 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                   "extra": extra, "warm": warm, "physics": physics,
                   "collapse_t_c": collapse_t_c, "seeds": seeds, "late": late,
                   "shared": shared, "scatter_seeds": scatter_seeds, "scatter_z": scatter_z,
-                  "desc": desc, "longer_t_therm": longer_t_therm}
+                  "desc": desc, "longer_t_therm": longer_t_therm, "last_late": last_late}
         try:  # (a lambda among the arguments cannot reach a worker: then by rounds)
             pickle.dumps(ladder)
         except (pickle.PicklingError, AttributeError, TypeError):
@@ -372,8 +389,13 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                 N_of[(mu, nu)] = 2 * N
                 still.append((mu, nu))
         active = still
+    lasting = (_last_late(levels, verdict, pending, store, last_late, physics, seed, desc,
+                          {"workers": workers, "client": client, "progress": progress,
+                           "accept_old": accept_old, "compute": compute, "tally": tally})
+               if last_late else {})
     out = {s: {"levels": levels[s], "converged": verdict[s][0], "reason": verdict[s][1],
                "pending_N": pending.get(s),
+               **({"last_late": lasting[s]} if s in lasting else {}),
                **({"scatter": scattered[s]} if s in scattered else {})} for s in sites}
     for s_, c in checks.items():
         if c.get("t_min") and levels[s_]:  # the value measured from t_min
@@ -381,6 +403,54 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
             early, err = _first_start(r)
             c["after"] = A.late_check(early, err, c["t"], c["flow"], c["t_end"])
         out[s_]["late"] = {k: v for k, v in c.items() if k not in ("t", "flow")}
+    return out
+
+
+def _last_late(levels: dict, verdict: dict, pending: dict, store: Path,
+               last_late: tuple[float, float, int], physics, seed: int, desc: str,
+               run: dict) -> dict:
+    """The late check of the sites found asymptotic in a lattice at large N
+    (:func:`run_asymptotic`, ``last_late``); updates ``verdict`` and ``pending`` where the
+    value does not last or the check is not computed yet. Returns the checks by site."""
+    t_end, window, from_N = last_late
+    sites, pts = [], []
+    for s_, (ok, _) in verdict.items():
+        r = levels[s_][-1] if levels[s_] else None
+        if not ok or r is None or r["grains"] < from_N:
+            continue
+        if not A.free_fall(r.get("flow_rate"), r["grains"], RHO, G) < A.FREE_FALL:
+            continue
+        phys = {k: v for k, v in (physics(*s_) if physics else {}).items() if k != "t_min"}
+        tc = r.get("t_c")
+        sites.append(s_)
+        pts.append({"mu": s_[0], "nu": s_[1], "N": r["grains"],
+                    "seed": point_seed(seed, *s_), "t_end": t_end, "window": window,
+                    **({"t_c": float(tc)} if tc is not None else {}), **phys})
+    if not pts:
+        return {}
+    entries = run_points(late_point, pts, Path(store) / "late",
+                         desc=f"{desc} last late check",
+                         cost=lambda p: p["N"] * _slowness(p["mu"], p["nu"]), **run)
+    out = {}
+    for s_, pt, e in zip(sites, pts, entries, strict=True):
+        N = pt["N"]
+        if e.get("missing"):
+            verdict[s_] = (False, f"not computed yet at N = {N} (its late check to "
+                                  f"t = {t_end:g})")
+            pending[s_] = N
+            continue
+        if not e.get("ok"):
+            verdict[s_] = (False, f"the late check at N = {N} failed: {e.get('error')}")
+            out[s_] = {"error": str(e.get("error"))}
+            continue
+        early, err = _first_start(levels[s_][-1])
+        res = e["result"]
+        c = A.late_check(early, err, res["t"], res["flow"], t_end)
+        out[s_] = {"N": N, **{k: v for k, v in c.items() if k != "t_min"}}
+        if c["lasts"] is False:
+            verdict[s_] = (False, f"did not last: F = {early:.3g} at N = {N}, "
+                                  f"{c['late']:.3g} ± {c['late_err']:.2g} after "
+                                  f"t = {t_end / 2:g} (late check to t = {t_end:g})")
     return out
 
 
@@ -574,6 +644,7 @@ def _json_point(mu: float, nu: float, site: dict) -> dict:
         **({k: last[k] for k in ("seeds", "seed_spread", "run_err") if k in last}),
         **({"late": site["late"]} if "late" in site else {}),
         **({"scatter": site["scatter"]} if "scatter" in site else {}),
+        **({"last_late": site["last_late"]} if "last_late" in site else {}),
         "levels": [{"N": r["grains"], "t_c": r.get("t_c"),
                     "grains_per_wave": r.get("grains_per_wave"),
                     "flow_rate": r.get("flow_rate"), "steady": bool(r.get("steady")),
@@ -596,7 +667,8 @@ def compute_cuts(mode: AtlasMode, store: Path, **run) -> dict:
                          physics=mode.point_physics, collapse_t_c=mode.collapse_t_c,
                          late=mode.late_check, shared=(Path(store).parent / "plane",),
                          scatter_seeds=mode.scatter_seeds, by_site=True,
-                         longer_t_therm=mode.longer_t_therm, **run)
+                         longer_t_therm=mode.longer_t_therm,
+                         last_late=mode.last_late_check, **run)
     reg = _cut_regularisation(mode, store, res, **run)
     cuts = []
     for cut, (fixed, _values) in mode.cuts.items():
@@ -685,7 +757,8 @@ def compute_plane(mode: AtlasMode, store: Path, **run) -> dict:
                          seeds=partial(_diagonal_seeds, mode.diagonal_seeds),
                          late=mode.late_check, shared=(Path(store).parent / "cuts",),
                          scatter_seeds=mode.scatter_seeds, by_site=True,
-                         longer_t_therm=mode.longer_t_therm, **run)
+                         longer_t_therm=mode.longer_t_therm,
+                         last_late=mode.last_late_check, **run)
     return {"plane": [_json_point(mu, nu, res[(mu, nu)]) for mu, nu in sites]}
 
 
