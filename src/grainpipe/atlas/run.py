@@ -391,7 +391,8 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
         active = still
     lasting = (_last_late(levels, verdict, pending, store, last_late, physics, seed, desc,
                           {"workers": workers, "client": client, "progress": progress,
-                           "accept_old": accept_old, "compute": compute, "tally": tally})
+                           "accept_old": accept_old, "compute": compute, "tally": tally},
+                          shared)
                if last_late else {})
     out = {s: {"levels": levels[s], "converged": verdict[s][0], "reason": verdict[s][1],
                "pending_N": pending.get(s),
@@ -408,7 +409,7 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
 
 def _last_late(levels: dict, verdict: dict, pending: dict, store: Path,
                last_late: tuple[float, float, int], physics, seed: int, desc: str,
-               run: dict) -> dict:
+               run: dict, shared: tuple[Path, ...] = ()) -> dict:
     """The late check of the sites found asymptotic in a lattice at large N
     (:func:`run_asymptotic`, ``last_late``); updates ``verdict`` and ``pending`` where the
     value does not last or the check is not computed yet. Returns the checks by site."""
@@ -428,6 +429,9 @@ def _last_late(levels: dict, verdict: dict, pending: dict, store: Path,
                     **({"t_c": float(tc)} if tc is not None else {}), **phys})
     if not pts:
         return {}
+    if run["compute"] and shared:  # the cuts and the plane share sites
+        _adopt(pts, make_dir(Path(store) / "late", "the atlas point store"),
+               tuple(Path(o) / "late" for o in shared), lambda p: False)
     entries = run_points(late_point, pts, Path(store) / "late",
                          desc=f"{desc} last late check",
                          cost=lambda p: p["N"] * _slowness(p["mu"], p["nu"]), **run)
