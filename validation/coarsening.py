@@ -2,7 +2,8 @@
 ``--t-end`` (1e6 here), read back, no computation (issue #17; docs/atlas.md, "The slow
 corner coarsens into one shock").
 
-For each kept run of ``data/free-fall/runs/`` that reached ``--t-end``: the free-fall
+For each kept run of ``data/free-fall/runs/`` that reached ``--t-end`` (and, dashed, the
+full atlas's late checks of its last levels to the same time: R only): the free-fall
 ratio R = -<v> / sqrt(g L / 2) in its windows, the number of shocks at each snapshot
 (:class:`grainpipe.freefall.FreeFall`, min_gap 0.01 L, the middle of the three gaps the
 runs record; the others are kept in the JSON), and R at the atlas's budgets (t = 2e5, the
@@ -32,7 +33,11 @@ from _study import pyplot
 
 from grainpipe.files import write_text_atomic
 
-RUNS = Path(__file__).resolve().parents[1] / "data" / "free-fall" / "runs"
+ROOT = Path(__file__).resolve().parents[1]
+RUNS = ROOT / "data" / "free-fall" / "runs"
+#: the full atlas's late checks (its last levels' runs to t = 1e6: flow rates, no shocks)
+LATE = [ROOT / "data" / "atlas-full" / "points" / "full" / part / "late"
+        for part in ("plane", "cuts")]
 GAP = 1  # index of min_gap = 0.01 L among the runs' three
 
 
@@ -55,7 +60,34 @@ def summarise(run: dict) -> dict:
             "wall_s": run.get("wall_s"), "t": run["t"], "R": run["R"]}
 
 
-def plot(rows: list[dict], out: str) -> None:
+def atlas_late(t_end: float) -> list[dict]:
+    """The full atlas's late checks to ``t_end`` (``last_late_check``): R(t) from their
+    flow rates, R = F sqrt(2 / N) (F in units of sqrt(g / rho), L = N / rho)."""
+    from grainpipe.store import load_result
+
+    out, seen = [], set()
+    for store in LATE:
+        for f in sorted(store.glob("*.json")) if store.is_dir() else []:
+            e = json.loads(f.read_text())
+            pt = e.get("point", {})
+            if pt.get("t_end") != t_end or not e.get("ok"):
+                continue
+            key = (pt["mu"], pt["nu"], pt["N"], pt.get("t_c"))
+            if key in seen:
+                continue
+            seen.add(key)
+            r = (load_result(store, pt) or {}).get("result") or e["result"]
+            k = math.sqrt(2.0 / pt["N"])
+            R = [x * k for x in r["flow"]]
+            out.append({"mu": pt["mu"], "nu": pt["nu"], "N": pt["N"], "t_c": pt.get("t_c"),
+                        "t_end": t_end, "t": r["t"], "R": R,
+                        "R_2e5": R[int(np.searchsorted(r["t"], 2e5))],
+                        "R_8e5": R[int(np.searchsorted(r["t"], 8e5))], "R_end": R[-1],
+                        "wall_s": r.get("wall_s"), "source": str(store)})
+    return out
+
+
+def plot(rows: list[dict], out: str, late: list[dict] | None = None) -> None:
     plt = pyplot()
     fig, (a, b) = plt.subplots(1, 2, figsize=(13, 4.8), layout="constrained")
     for i, r in enumerate(rows):
@@ -63,6 +95,10 @@ def plot(rows: list[dict], out: str) -> None:
         a.plot(np.array(r["t"]) / 1e3, r["R"], "-", lw=1, color=f"C{i}", label=lab)
         b.plot(np.array(r["snapshot_t"]) / 1e3, r["shocks"], "o-", ms=4, color=f"C{i}",
                label=lab)
+    for j, r in enumerate(late or []):
+        a.plot(np.array(r["t"]) / 1e3, r["R"], "--", lw=0.9, color=f"C{len(rows) + j}",
+               label=f"atlas late check ({r['mu']}, {r['nu']}) N={r['N']} "
+                     f"t_c={r['t_c']:g}")
     for k in (1, 2, 3, 4, 6, 10):
         a.axhline(k ** -0.5, color="k", lw=0.5, ls=":")
         a.annotate(f"k={k}", (0, k ** -0.5), fontsize=6, xytext=(2, 2),
@@ -101,10 +137,15 @@ def main() -> None:
         raise SystemExit(f"coarsening.py: no run to t_end = {args.t_end:g} in {RUNS}/ "
                          "(run validation/free_fall.py --t-end first)")
     runs.sort(key=lambda r: (r["mu"], r["nu"], r["N"]))
+    late = atlas_late(args.t_end)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(Path(args.out + ".json"), json.dumps(
-        {"t_end": args.t_end, "min_gap": 0.01, "runs": runs}), what="coarsening summary")
-    plot(runs, args.out)
+        {"t_end": args.t_end, "min_gap": 0.01, "runs": runs, "atlas_late": late}),
+        what="coarsening summary")
+    plot(runs, args.out, late)
+    for r in late:
+        print(f"atlas late check ({r['mu']}, {r['nu']}) N={r['N']} t_c={r['t_c']:g}: R "
+              f"{r['R_2e5']:.2f} at 2e5, {r['R_8e5']:.2f} at 8e5, {r['R_end']:.2f} at end")
     for r in runs:
         print(f"({r['mu']}, {r['nu']}) N={r['N']} t_c={r['t_c']:g}: R {r['R_2e5']:.2f} at "
               f"2e5, {r['R_8e5']:.2f} at 8e5, {r['R_end']:.2f} at {r['t_end']:g}; shocks "
