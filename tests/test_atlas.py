@@ -706,6 +706,7 @@ def test_a_lattice_called_asymptotic_at_large_n_must_last_to_the_late_check(
     res = atlas_run.run_asymptotic(sites, tmp_path, compute=False, **kw)
     assert res[(0.1, 0.6)]["pending_N"] == 400 and not res[(0.1, 0.6)]["converged"]
     assert "its late check to t = 1000" in res[(0.1, 0.6)]["reason"]
+    assert res[(0.1, 0.6)]["last_late"] == {"N": 400, "pending": True}
 
 
 def test_slow_corner_lattices_at_large_n_are_flagged_as_possible_plateaus():
@@ -1151,20 +1152,30 @@ def test_the_plane_outlook_is_read_from_the_store(tmp_path, monkeypatch):
          "levels": [lv(1000, 8 * 2.0)]},
         {"mu": 0.2, "nu": 0.65, "converged": False, "reason": "failed at N = 2000: boom",
          "levels": [lv(1000, 1.0)]},
+        # waiting for the late check of its last level: not a level, not in the estimate
+        {"mu": 0.05, "nu": 0.5, "converged": False, "pending_N": 64000,
+         "reason": "not computed yet at N = 64000 (its late check to t = 1e+06)",
+         "last_late": {"N": 64000, "pending": True}, "levels": [lv(64000, 600.0)]},
     ]
     monkeypatch.setattr(atlas_run, "compute_plane",
                         lambda m, s, **kw: {"plane": points} if not kw.get("compute", True)
                         else pytest.fail("the outlook computed"))
     line = plane_outlook(mode, store, 2)
     # 1e-3 * 8000 + (mean of 1e-3, 1e-3) * 8000 * 4 + 2e-3 * 2000 * 8 = 8 + 32 + 32 s on 2
-    assert line.startswith("1 of 5 plane sites asymptotic, 1 ended short of it, 3 still "
+    assert line.startswith("1 of 6 plane sites asymptotic, 1 ended short of it, 3 still "
                            "doubling: their next level (N = 2000-8000) about 1 minute on 2 "
                            "worker(s)"), line
+    assert line.endswith("; 1 waits for the late check of its last level (a run to "
+                         "t = 1e+06 each, not in this estimate)"), line
     assert "under a minute" in plane_outlook(mode, store, 4)  # 72 s on 4 workers: 18 s
     assert line in estimate_cost(mode, 2, ("plane",), store=store)
     assert f"plus the asymptotic plane ({line})" in estimate_cost(mode, 2, store=store)
     for p in points[1:4]:
         p["converged"] = True
+    assert plane_outlook(mode, store, 2).endswith(
+        "1 ended short of it, 1 waits for the late check of its last level (a run to "
+        "t = 1e+06 each, not in this estimate)")
+    points[5]["converged"] = True
     assert plane_outlook(mode, store, 2).endswith("none left to compute")
 
 

@@ -442,6 +442,7 @@ def _last_late(levels: dict, verdict: dict, pending: dict, store: Path,
             verdict[s_] = (False, f"not computed yet at N = {N} (its late check to "
                                   f"t = {t_end:g})")
             pending[s_] = N
+            out[s_] = {"N": N, "pending": True}
             continue
         if not e.get("ok"):
             verdict[s_] = (False, f"the late check at N = {N} failed: {e.get('error')}")
@@ -990,12 +991,15 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
     N and its wall time (:func:`plane_outlook`); ``seeds(mu, nu)``: a level's starts
     where the scatter rule did not switch the site."""
     done = sum(bool(p.get("converged")) for p in points)
-    pending, nexts, cost, unknown = 0, [], 0.0, 0
+    pending, nexts, cost, unknown, late = 0, [], 0.0, 0, 0
     for p in points:
         N = p.get("pending_N")
         if p.get("converged") or not N:
             continue
         pending += 1
+        if (p.get("last_late") or {}).get("pending"):
+            late += 1  # (a run to t_end, not a level: not in the estimate)
+            continue
         nexts.append(N)
 
         def starts(n: int, p: dict = p) -> int:  # how many starts measure its level n
@@ -1013,15 +1017,23 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
             + (f", {ended} ended short of it" if ended else ""))
     if not pending:
         return head + ", none left to compute"
+    one = late == 1
+    waits = (f"{late} wait{'s' if one else ''} for the late check of "
+             f"{'its' if one else 'their'} last level (a run to "
+             f"t = {mode.last_late_check[0]:g} each, not in this estimate)"
+             if late and mode.last_late_check else "")
+    if not nexts:
+        return f"{head}, {waits}"
     span = (f"N = {min(nexts)}" if min(nexts) == max(nexts)
             else f"N = {min(nexts)}-{max(nexts)}")
     took = fmt_duration(cost / max(workers, 1))
-    return (f"{head}, {pending} still doubling: their next level ({span}) "
+    return (f"{head}, {pending - late} still doubling: their next level ({span}) "
             f"{'' if took.startswith('under') else 'about '}{took} on {workers} worker(s)"
             + (f" ({unknown} of them without a stored wall time)" if unknown else "")
             + f" (each site's median wall time per grain and start over its levels, times the "
             f"next level's); each may double on to "
-            f"N_max = {mode.N_max}, each doubling about twice the cost of the last")
+            f"N_max = {mode.N_max}, each doubling about twice the cost of the last"
+            + (f"; {waits}" if waits else ""))
 
 
 def fmt_duration(s: float) -> str:
