@@ -89,7 +89,7 @@ def atlas_late(t_end: float) -> list[dict]:
 
 def plot(rows: list[dict], out: str, late: list[dict] | None = None) -> None:
     plt = pyplot()
-    fig, (a, b) = plt.subplots(1, 2, figsize=(13, 4.8), layout="constrained")
+    fig, (a, b) = plt.subplots(1, 2, figsize=(13, 6.2), layout="constrained")
     for i, r in enumerate(rows):
         lab = f"({r['mu']}, {r['nu']}) N={r['N']} t_c={r['t_c']:g}"
         a.plot(np.array(r["t"]) / 1e3, r["R"], "-", lw=1, color=f"C{i}", label=lab)
@@ -108,7 +108,8 @@ def plot(rows: list[dict], out: str, late: list[dict] | None = None) -> None:
     a.set(xlabel="t / 1000", ylabel="R = -<v> / sqrt(g L / 2) (1e4-unit windows)",
           ylim=(0, 1.15),
           title="R(t); dotted: k equally spaced shocks; dashed: the atlas's budgets")
-    a.legend(fontsize=7, loc="lower right")
+    fig.legend(*a.get_legend_handles_labels(), loc="outside lower center", ncol=3,
+               fontsize=7)
     from matplotlib.ticker import NullFormatter, ScalarFormatter
 
     b.set(xscale="log", yscale="log")
@@ -117,7 +118,6 @@ def plot(rows: list[dict], out: str, late: list[dict] | None = None) -> None:
     b.set_yticks([1, 2, 3, 5, 10, 20, 50])
     b.set(xlabel="t / 1000",
           ylabel="shocks (FreeFall, min_gap 0.01 L)", title="the shocks merge")
-    b.legend(fontsize=7)
     fig.savefig(out + ".png", dpi=90)
     plt.close(fig)
 
