@@ -32,12 +32,8 @@ from .run import (
     MODES,
     PARTS,
     AtlasMode,
-    compute_cuts,
-    compute_plane,
-    compute_regularisation,
-    compute_transition,
-    compute_warm_check,
     estimate_cost,
+    part_builders,
     plane_outlook,
     point_store,
 )
@@ -111,13 +107,7 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
         return {"workers": workers, "client": client, "progress": progress and here,
                 "accept_old": accept_old, "compute": here, "tally": tally}
 
-    builders = {
-        "cuts": lambda r: compute_cuts(m, store / "cuts", **r),
-        "transition": lambda r: compute_transition(m, store / "transition", **r),
-        "regularisation": lambda r: compute_regularisation(m, store / "regularisation", **r),
-        "warm": lambda r: compute_warm_check(m, store / "warm", store / "cuts", **r),
-        "plane": lambda r: compute_plane(m, store / "plane", **r),
-    }
+    builders = part_builders(m, store)
     data: dict = {}
     timings: dict[str, float] = {}
     # the parts asked for are computed; the others are reported from their stored points

@@ -458,7 +458,7 @@ def _plateau_lines(points: list[dict]) -> list[str]:
     apart: which passed the late check of their last level
     (:func:`grainpipe.atlas.run.run_asymptotic`, ``last_late``), which did not last, and
     (in a mode without that check) which slow-corner ones were never checked."""
-    from .analysis import FREE_FALL
+    from .analysis import FREE_FALL, Z_LATE
 
     def lattice(p):
         return (p.get("N") or 0) >= PLATEAU_N and p.get("free_fall_ratio", math.nan) < FREE_FALL
@@ -473,7 +473,7 @@ def _plateau_lines(points: list[dict]) -> list[str]:
               f"of shocks at N >= {PLATEAU_N} kept {'their' if many else 'its'} value"
               " to the late check (the last level's first start run on to t = "
               f"{passed[0]['last_late']['t_end']:g}, its mean after half of that within "
-              "3 combined errors): "
+              f"{Z_LATE:g} combined errors): "
               + ", ".join(f"({p['mu']}, {p['nu']}) {_f(p['last_late']['early'])} -> "
                           f"{_f(p['last_late']['late'])}" for p in passed) + "."]
     if failed:

@@ -1044,22 +1044,32 @@ def fmt_duration(s: float) -> str:
     return "under a minute" if m < 1 else "1 minute" if m == 1 else f"{m} minutes"
 
 
+def part_builders(mode: AtlasMode, store: Path) -> dict:
+    """Each part's compute function over the mode's point store ``store``
+    (:func:`point_store`), called with the run's keyword arguments as one dict."""
+    store = Path(store)
+    return {
+        "cuts": lambda r: compute_cuts(mode, store / "cuts", **r),
+        "transition": lambda r: compute_transition(mode, store / "transition", **r),
+        "regularisation": lambda r: compute_regularisation(mode, store / "regularisation",
+                                                           **r),
+        "warm": lambda r: compute_warm_check(mode, store / "warm", store / "cuts", **r),
+        "plane": lambda r: compute_plane(mode, store / "plane", **r),
+    }
+
+
 def stored_parts(mode: AtlasMode, store: Path, parts: tuple[str, ...]) -> list[str]:
     """The parts among ``parts`` (not the plane) whose every point is stored under
     ``store`` (the mode's :func:`point_store`), computed by this version: a resumed run
     has nothing left to compute there. Computes nothing, and creates nothing."""
     store = Path(store)
-    read = {"cuts": lambda **r: compute_cuts(mode, store / "cuts", **r),
-            "transition": lambda **r: compute_transition(mode, store / "transition", **r),
-            "regularisation": lambda **r: compute_regularisation(
-                mode, store / "regularisation", **r),
-            "warm": lambda **r: compute_warm_check(mode, store / "warm", store / "cuts", **r)}
+    read = part_builders(mode, store)
     done = []
     for part in parts:
-        if part not in read or not (store / part).is_dir():
+        if part == "plane" or not (store / part).is_dir():
             continue
         tally: dict = {}
-        read[part](workers=1, compute=False, tally=tally)
+        read[part]({"workers": 1, "compute": False, "tally": tally})
         if tally.get("stored") and not tally.get("missing") and not tally.get("old"):
             done.append(part)
     return done
