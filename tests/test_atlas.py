@@ -1175,6 +1175,19 @@ def test_the_plane_outlook_is_read_from_the_store(tmp_path, monkeypatch):
     assert plane_outlook(mode, store, 2).endswith(
         "1 ended short of it, 1 waits for the late check of its last level (a run to "
         "t = 1e+06 each, not in this estimate)")
+    # a stored late check to t_end prices the wait: 32000 grains to 1e6 took 640 s, 2e-8 s
+    # a grain and time unit, so the 64000-grain one costs 1280 s, on 2 workers 11 minutes
+    import json
+    (store / "plane" / "late").mkdir()
+    late = {"ok": True, "point": {"N": 32000, "t_end": 1e6}, "result": {"wall_s": 640.0}}
+    (store / "plane" / "late" / "a.json").write_text(json.dumps(late))
+    late["point"]["t_end"] = 1e5  # a shorter run's rate is not a late check's
+    (store / "plane" / "late" / "b.json").write_text(json.dumps(late))
+    (store / "plane" / "late" / "c.json.tmp").write_text("{")  # unfinished: not read
+    assert plane_outlook(mode, store, 2).endswith(
+        "1 waits for the late check of its last level (a run to t = 1e+06 each, about "
+        "11 minutes on 2 worker(s), at the median wall time per grain and time unit of the "
+        "stored late checks)")
     points[5]["converged"] = True
     assert plane_outlook(mode, store, 2).endswith("none left to compute")
 

@@ -8,6 +8,7 @@ loses at most the points in flight; the final states kept for warm starts are be
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import pickle
@@ -970,7 +971,7 @@ def plane_outlook(mode: AtlasMode, store: Path, workers: int) -> str | None:
         return None
     points = compute_plane(mode, plane, compute=False)["plane"]
     return _outlook(points, partial(_diagonal_seeds, mode.diagonal_seeds), mode,
-                    workers, "plane sites")
+                    workers, "plane sites", _late_rate(mode, (plane, Path(store) / "cuts")))
 
 
 def cuts_outlook(mode: AtlasMode, store: Path, workers: int) -> str | None:
@@ -982,23 +983,49 @@ def cuts_outlook(mode: AtlasMode, store: Path, workers: int) -> str | None:
         return None
     found = compute_cuts(mode, cuts, workers=1, compute=False)["cuts"]
     points = list({(p["mu"], p["nu"]): p for c in found for p in c["points"]}.values())
-    return _outlook(points, lambda mu, nu: 1, mode, workers, "cut sites")
+    return _outlook(points, lambda mu, nu: 1, mode, workers, "cut sites",
+                    _late_rate(mode, (cuts, Path(store) / "plane")))
+
+
+def _late_rate(mode: AtlasMode, folders: tuple[Path, ...]) -> float | None:
+    """The median wall time (s) per grain and time unit of the late checks to the mode's
+    ``last_late_check`` t_end stored under ``folders`` (their ``late`` subfolders), None if
+    there is none. Measured, because a level's own wall time is a poor guide: it samples
+    waves and snapshots, which a late check, recording the flow rate only, does not (its
+    time unit cost 2-13 times less in the twentieth session's seven late checks)."""
+    if not mode.last_late_check:
+        return None
+    t_end = mode.last_late_check[0]
+    rates = []
+    for folder in folders:
+        for f in sorted((Path(folder) / "late").glob("*.json")):
+            try:
+                doc = json.loads(f.read_text())
+                point, wall = doc["point"], doc["result"]["wall_s"]
+                if doc.get("ok") and point["t_end"] == t_end and wall > 0:
+                    rates.append(wall / point["N"] / t_end)
+            except (OSError, ValueError, KeyError, TypeError):
+                continue
+    return float(np.median(rates)) if rates else None
 
 
 def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
-             what: str) -> str:
+             what: str, late_rate: float | None = None) -> str:
     """The sites still doubling among ``points`` (atlas.json points), their next level's
     N and its wall time (:func:`plane_outlook`); ``seeds(mu, nu)``: a level's starts
-    where the scatter rule did not switch the site."""
+    where the scatter rule did not switch the site; ``late_rate``: the wall time per
+    grain and time unit of a late check (:func:`_late_rate`), which prices the sites
+    waiting for theirs (None: they are counted, not priced)."""
     done = sum(bool(p.get("converged")) for p in points)
-    pending, nexts, cost, unknown, late = 0, [], 0.0, 0, 0
+    pending, nexts, cost, unknown, late, late_grains = 0, [], 0.0, 0, 0, 0
     for p in points:
         N = p.get("pending_N")
         if p.get("converged") or not N:
             continue
         pending += 1
         if (p.get("last_late") or {}).get("pending"):
-            late += 1  # (a run to t_end, not a level: not in the estimate)
+            late += 1  # a run to t_end from one start, not a level
+            late_grains += int(p["last_late"].get("N") or N)
             continue
         nexts.append(N)
 
@@ -1018,10 +1045,19 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
     if not pending:
         return head + ", none left to compute"
     one = late == 1
-    waits = (f"{late} wait{'s' if one else ''} for the late check of "
-             f"{'its' if one else 'their'} last level (a run to "
-             f"t = {mode.last_late_check[0]:g} each, not in this estimate)"
-             if late and mode.last_late_check else "")
+    waits = ""
+    if late and mode.last_late_check:
+        t_end = mode.last_late_check[0]
+        if late_rate:
+            took = fmt_duration(late_rate * late_grains * t_end / max(workers, 1))
+            priced = (f"{'' if took.startswith('under') else 'about '}{took} on {workers} "
+                      f"worker(s), at the median wall time per grain and time unit of the "
+                      f"stored late checks")
+        else:
+            priced = "not in this estimate"
+        waits = (f"{late} wait{'s' if one else ''} for the late check of "
+                 f"{'its' if one else 'their'} last level (a run to t = {t_end:g} each, "
+                 f"{priced})")
     if not nexts:
         return f"{head}, {waits}"
     span = (f"N = {min(nexts)}" if min(nexts) == max(nexts)
