@@ -864,6 +864,12 @@ def test_a_site_whose_runs_remember_their_start_converges_over_starts(tmp_path,
                                                   / math.sqrt(8))
     pts = [atlas_run._json_point(mu, nu, res[(mu, nu)]) for mu, nu in sites]
     assert pts[0]["seeds"] == [point_seed(1 + k, 0.3, 0.3) for k in range(8)]
+    # each level says each start's flow rate and free-fall ratio: its state, start by start
+    lvj = pts[0]["levels"][-1]
+    assert lvj["seed_flow_rates"] == last["seed_flow_rates"]
+    assert lvj["seed_free_fall_ratios"] == pytest.approx(
+        [q / 100.0 / math.sqrt(0.01 * lvj["N"] / 100.0 / 2) for q in last["seed_flow_rates"]])
+    assert "seed_flow_rates" not in pts[1]["levels"][-1]  # one start: the level's own values
     md = output.write_atlas_md({"cuts": [], "transition": [], "plane": pts},
                                tmp_path / "ATLAS.md", "tiny", {}).read_text()
     plane = md.split("## The asymptotic plane")[1].split("\n## ")[0]

@@ -657,7 +657,11 @@ def _json_point(mu: float, nu: float, site: dict) -> dict:
                     "free_fall_ratio": A.free_fall(r.get("flow_rate", math.nan),
                                                    r["grains"], RHO, G),
                     "t_therm": r.get("t_therm"), "t_therm_max": r.get("t_therm_max"),
-                    "start": r.get("start"), "wall_s": r.get("wall_s")} for r in lv],
+                    "start": r.get("start"), "wall_s": r.get("wall_s"),
+                    **({"seed_flow_rates": r["seed_flow_rates"],
+                        "seed_free_fall_ratios": [A.free_fall(q, r["grains"], RHO, G)
+                                                  for q in r["seed_flow_rates"]]}
+                       if r.get("seed_flow_rates") else {})} for r in lv],
     }
 
 
