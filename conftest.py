@@ -39,9 +39,11 @@ def pytest_collection_modifyitems(config, items):
 
 
 #: the event loop's variants most tests need, compiled into numba's cache before the xdist
-#: workers start, in two processes side by side: otherwise each worker (and the first
-#: subprocesses they start) compiles the paper's loop at the same time (19 s each here,
-#: three times in a cold run: measured 198 s cold against 162 s with that loop cached)
+#: workers get their first test (they start and collect meanwhile), in two processes side
+#: by side: otherwise each worker (and the first subprocesses they start) compiles the
+#: paper's loop at the same time (19 s each here, three times in a cold run: measured
+#: 198 s cold against 162 s with that loop cached). Waiting in pytest_configure instead,
+#: before the workers started, cost 191-212 s against 179 s (twenty-first session, cold)
 WARM_UP = r"""
 import sys
 from grainpipe import Params, Simulation
@@ -65,19 +67,40 @@ def pytest_configure(config):
     import sys
     import time
 
-    t0 = time.perf_counter()
     procs = [subprocess.Popen([sys.executable, "-c", WARM_UP, *names])
              for names in (("paper", "masses"), ("mcnamara", "laws", "drag"))]
-    codes = [p.wait() for p in procs]
-    config.stash[WARM_UP_S] = (time.perf_counter() - t0, any(codes))
+    config.stash[WARM_UP_PROCS] = (time.perf_counter(), procs)
 
 
+@pytest.hookimpl(optionalhook=True)
+def pytest_xdist_make_scheduler(config, log):
+    """The controller waits for the warm-up here, before it hands out the first test: the
+    workers start and collect meanwhile (a few seconds each, overlapping the warm-up's
+    shorter lane). Returns None: xdist's own scheduler for ``--dist``."""
+    import time
+
+    if WARM_UP_PROCS in config.stash and WARM_UP_S not in config.stash:
+        t0, procs = config.stash[WARM_UP_PROCS]
+        codes = [p.wait() for p in procs]
+        config.stash[WARM_UP_S] = (time.perf_counter() - t0, any(codes))
+    return None
+
+
+WARM_UP_PROCS = pytest.StashKey[tuple]()
 WARM_UP_S = pytest.StashKey[tuple]()
 
 
-def pytest_report_header(config):
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
     if WARM_UP_S in config.stash:
         s, failed = config.stash[WARM_UP_S]
-        return (f"kernel variants compiled ahead of the workers in {s:.1f} s (not in the "
-                "session time below)" + ("; the warm-up failed, the tests will say why"
-                                         if failed else ""))
+        terminalreporter.write_line(
+            f"kernel variants compiled ahead of the tests in {s:.1f} s (part of the session "
+            "time, the workers started meanwhile)" + ("; the warm-up failed, the tests say why"
+                                                     if failed else ""))
+
+
+def pytest_unconfigure(config):
+    if WARM_UP_PROCS in config.stash and WARM_UP_S not in config.stash:
+        for p in config.stash[WARM_UP_PROCS][1]:  # the session ended before any test
+            p.kill()
+            p.wait()
