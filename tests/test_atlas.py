@@ -961,7 +961,12 @@ def test_a_site_whose_starts_scatter_is_measured_from_several_from_then_on(tmp_p
                                tmp_path / "ATLAS.md", "tiny", {}).read_text()
     plane = md.split("## The asymptotic plane")[1].split("\n## ")[0]
     assert "Measured from 4 starts once one start was not enough: 1 sites" in plane
-    assert "(0.5, 0.6): from N = 100, F = 2.6 ± 0.029" in plane
+    R = [q / 100.0 / math.sqrt(0.01 * 200 / 100.0 / 2)
+         for q in pt["levels"][-1]["seed_flow_rates"]]
+    assert len(R) == 4
+    assert ("\n| (0.5, 0.6) | 100 | 200 | 2.6 ± 0.029 | " in plane
+            and plane.split("| (0.5, 0.6) | 100 | 200 |")[1].split("\n")[0].endswith(
+                " | " + ", ".join(f"{r:.2f}" for r in R) + " |")), plane
     assert "the diagonal mu = nu, where" not in plane
     assert "* The scatter rule (several starts where one is not enough)" in md
     # N_w = 15: the first level is too small to judge, the ensembles begin at N = 200,

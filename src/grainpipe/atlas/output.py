@@ -373,12 +373,13 @@ def _scatter_lines(pl: list[dict]) -> list[str]:
     conv = [p for p in sc if p["converged"]]
     S = sc[0]["scatter"]["seeds"]
 
-    def site(p):
-        s_ = p["scatter"]
-        tail = (f"F = {_f(p['flow_rate'], p['flow_rate_err'])}, N_w = "
-                f"{_f(p['grains_per_wave'], p['grains_per_wave_err'])} at N = {p['N']}"
-                if p["converged"] else "not asymptotic yet")
-        return f"({p['mu']}, {p['nu']}): from N = {s_['from_N']}, {tail}"
+    def row(p: dict) -> str:
+        R = (p.get("levels") or [{}])[-1].get("seed_free_fall_ratios") or []
+        cells = ([_f(p["flow_rate"], p["flow_rate_err"]),
+                  _f(p["grains_per_wave"], p["grains_per_wave_err"])]
+                 if p["converged"] else ["not asymptotic yet", ""])
+        return (f"| ({p['mu']}, {p['nu']}) | {p['scatter']['from_N']} | {p['N']} | "
+                + " | ".join(cells) + " | " + ", ".join(f"{r:.2f}" for r in R) + " |")
 
     ratio = _seed_ratios(sc)
     return [f"Measured from {S} starts once one start was not enough: {len(sc)} sites off "
@@ -389,7 +390,14 @@ def _scatter_lines(pl: list[dict]) -> list[str]:
             f"{S} starts with the error of their scatter"
             + (f" (the starts differ by {min(ratio):.1f}-{max(ratio):.1f} times a run's "
                "own error)" if ratio else "")
-            + f"; {len(conv)} of them asymptotic: " + "; ".join(map(site, sc)) + "."]
+            + f"; {len(conv)} of them asymptotic. The last column is each start's free-fall "
+            "ratio R at the last N measured from several starts (R >= 0.9: it falls freely "
+            "through one shock):",
+            "",
+            f"| site | {S} starts from N | last N measured | flow rate | N_w "
+            "| R of each start there |",
+            "| --- | --- | --- | --- | --- | --- |",
+            *map(row, sc), ""]
 
 
 def _late_lines(points: list[dict]) -> list[str]:
