@@ -393,11 +393,9 @@ def _scatter_lines(pl: list[dict]) -> list[str]:
             + f"; {len(conv)} of them asymptotic. The last column is each start's free-fall "
             "ratio R at the last N measured from several starts (R >= 0.9: it falls freely "
             "through one shock):",
-            "",
-            f"| site | {S} starts from N | last N measured | flow rate | N_w "
-            "| R of each start there |",
-            "| --- | --- | --- | --- | --- | --- |",
-            *map(row, sc), ""]
+            "\n".join([f"| site | {S} starts from N | last N measured | flow rate | N_w "
+                       "| R of each start there |", "| --- | --- | --- | --- | --- | --- |",
+                       *map(row, sc)])]
 
 
 def _late_lines(points: list[dict]) -> list[str]:
@@ -774,8 +772,8 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
         floc = [p for p in conv if p["nu"] > p["mu"]
                 and math.isfinite(_nan(p["grains_per_wave"]))]
         rest = len(pl) - len(conv) - len(pend)
-        L += ["## The asymptotic plane", "",
-              f"{len(conv)} of {len(pl)} grid points asymptotic"
+        L += ["## The asymptotic plane", ""]
+        P = [f"{len(conv)} of {len(pl)} grid points asymptotic"
               + (f", {len(pend)} not computed to the end yet" if pend else "")
               + (f"; {rest} with N_w only a lower bound at the mode's N_max (or failed), "
                  "marked in the figure" if rest else "") + "."]
@@ -783,7 +781,7 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
         if ens:
             n_conv = sum(bool(p["converged"]) for p in ens)
             ratio = _seed_ratios(ens)
-            L += [f"Measured from {len(ens[0]['seeds'])} starts each: {len(ens)} points "
+            P += [f"Measured from {len(ens[0]['seeds'])} starts each: {len(ens)} points "
                   "(the diagonal mu = nu, where a run keeps a flow rate set by its start, "
                   "its velocities in two lanes whose sizes the start picks: docs/atlas.md, "
                   "\"The diagonal itself remembers its start\"), each the mean over its "
@@ -791,27 +789,28 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
                   + (f" (the starts differ by {min(ratio):.0f}-{max(ratio):.0f} times a "
                      "run's own error)" if ratio else "")
                   + f"; {n_conv} of them asymptotic by the rule applied to the means."]
-        L += _scatter_lines(pl)
-        L += _late_lines(pl)
+        P += _scatter_lines(pl)
+        P += _late_lines(pl)
         diag = [p for p in pl if not p["converged"] and math.isclose(p["mu"], p["nu"])
                 and len(p.get("seeds") or ()) <= 1]
         if diag:
-            L += [f"{len(diag)} of the points not asymptotic lie on the diagonal mu = nu "
+            P += [f"{len(diag)} of the points not asymptotic lie on the diagonal mu = nu "
                   "and are measured from one start, where the rule cannot pass: there a run "
                   "keeps a flow rate set by its start, different for N and N/2 by more than "
                   "their errors (docs/atlas.md, \"The diagonal itself remembers its start\")."]
         if floc:
             lo = min(floc, key=lambda p: p["grains_per_wave"])
             hi = max(floc, key=lambda p: p["grains_per_wave"])
-            L += [f"N_w over the asymptotic flocculent points: from "
+            P += [f"N_w over the asymptotic flocculent points: from "
                   f"{_f(lo['grains_per_wave'])} at ({lo['mu']}, {lo['nu']}), N = {lo['N']}, "
                   f"to {_f(hi['grains_per_wave'])} at ({hi['mu']}, {hi['nu']}), "
                   f"N = {hi['N']}."]
-        L += _free_fall_lines(pl)
-        L += _plateau_lines(pl)
-        L += _longer_tc(pl)
-        L += _longer_therm(pl)
-        L.append("")
+        P += _free_fall_lines(pl)
+        P += _plateau_lines(pl)
+        P += _longer_tc(pl)
+        P += _longer_therm(pl)
+        for para in filter(None, P):  # paragraphs apart, each table's rows together
+            L += [para, ""]
     if "warm_starts" in data:
         L += ["## Warm starts", "",
               "The second doubling of a cut point, started from two copies of the steady "
