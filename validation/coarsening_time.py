@@ -17,7 +17,8 @@ below it. The thresholds 0.8, 0.9 and 0.95 all lie between the plateaus of two s
 (R = 0.71) and of one (R = 1), so they give the same time unless a run sits between
 plateaus: the result is not the threshold's. Per site and N the median over the starts
 (defined while fewer than half are censored), and a power law t_one ~ N^b fitted to the
-medians (least squares in log-log, error from the fit's residuals).
+medians (least squares in log-log; errors from the fit's residuals and, since the starts
+scatter by factors of 2-4, from resampling the starts: ``exponent_err_bootstrap``).
 
 Results: ``OUT.json`` (self-describing: every start's R(t) too) and ``OUT.png`` (R
 against t / N for every run, and t_one against N with the fits). Runs are kept in
@@ -109,6 +110,22 @@ def power_law(N, t) -> dict | None:
             "range": [float(N[ok].min()), float(N[ok].max())], "points": int(ok.sum())}
 
 
+def bootstrap_exponent(levels: list[dict], th: str, draws: int = 2000) -> float:
+    """The standard deviation of the fitted exponent over ``draws`` resamplings of the
+    starts at each N (with replacement; fixed seed): the error the starts' own scatter
+    gives the medians, which the residuals of five medians estimate only roughly."""
+    rng = np.random.default_rng(0)
+    N = [lv["N"] for lv in levels]
+    vals = [np.array([st["t_one"][th] for st in lv["starts"]]) for lv in levels]
+    b = []
+    for _ in range(draws):
+        med = [censored_median(list(rng.choice(v, v.size))) for v in vals]
+        fit = power_law(N, med)
+        if fit:
+            b.append(fit["exponent"])
+    return float(np.std(b, ddof=1)) if len(b) > 1 else math.nan
+
+
 def jobs(args) -> list[dict]:
     runs_dir = Path(args.out).parent / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
@@ -158,6 +175,9 @@ def analyse(runs: list[dict]) -> dict:
         fits = {f"{th:g}": power_law([lv["N"] for lv in levels],
                                      [lv["median_t_one"][f"{th:g}"] for lv in levels])
                 for th in THRESHOLDS}
+        for th, fit in fits.items():
+            if fit:
+                fit["exponent_err_bootstrap"] = bootstrap_exponent(levels, th)
         out.append({"mu": mu, "nu": nu, "levels": levels, "fits": fits})
     return {"sites": out}
 
@@ -202,6 +222,7 @@ def plot(data: dict, out: str) -> None:
             ok = np.isfinite(med) & (med > 0)
             fit = s["fits"][f"{th:g}"]
             lab = f"R >= {th:g}" + (f": b = {fit['exponent']:.2f} ± {fit['exponent_err']:.2f}"
+                                    f" (bootstrap ± {fit['exponent_err_bootstrap']:.2f})"
                                     if fit else "")
             ax.plot(N[ok], med[ok], m, mfc="none", color=col, label=lab)
             for lv in s["levels"]:
@@ -214,6 +235,7 @@ def plot(data: dict, out: str) -> None:
         ax.plot(N, [lv["t_end"] for lv in s["levels"]], "k--", lw=0.6, label="t_end")
         ax.set_xscale("log")
         ax.set_yscale("log")
+        ax.xaxis.set_minor_formatter(plt.NullFormatter())
         ax.set_xlabel("N")
         ax.set_ylabel("t_one (median over starts; grey: each start)")
         ax.legend(fontsize=7)
