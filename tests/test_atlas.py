@@ -707,6 +707,20 @@ def test_a_lattice_called_asymptotic_at_large_n_must_last_to_the_late_check(
     assert res[(0.1, 0.6)]["pending_N"] == 400 and not res[(0.1, 0.6)]["converged"]
     assert "its late check to t = 1000" in res[(0.1, 0.6)]["reason"]
     assert res[(0.1, 0.6)]["last_late"] == {"N": 400, "pending": True}
+    # ... unless a store it shares sites with holds it: a report reads it there, as the
+    # run would adopt it (computing nothing and copying nothing)
+    from grainpipe import __version__
+    from grainpipe.store import point_key, save_result
+    other = tmp_path / "cuts"
+    pt = next(p for p in calls if "t_end" in p and p["mu"] == 0.1)
+    t = [100.0 * (k + 1) for k in range(10)]
+    (other / "late").mkdir(parents=True)
+    save_result(other / "late", pt, {"ok": True, "result": {"t": t, "flow": [5.0] * 10}})
+    assert __version__ in (other / "late" / f"{point_key(pt)}.json").read_text()
+    before = sorted(tmp_path.rglob("*"))
+    res = atlas_run.run_asymptotic(sites, tmp_path, compute=False, shared=(other,), **kw)
+    assert res[(0.1, 0.6)]["converged"] and res[(0.1, 0.6)]["last_late"]["lasts"] is True
+    assert sorted(tmp_path.rglob("*")) == before
 
 
 def test_slow_corner_lattices_at_large_n_are_flagged_as_possible_plateaus():

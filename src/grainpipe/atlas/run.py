@@ -436,6 +436,13 @@ def _last_late(levels: dict, verdict: dict, pending: dict, store: Path,
     entries = run_points(late_point, pts, Path(store) / "late",
                          desc=f"{desc} last late check",
                          cost=lambda p: p["N"] * _slowness(p["mu"], p["nu"]), **run)
+    if shared and not run["compute"]:  # what a run would adopt: read where it is
+        for i, pt in enumerate(pts):
+            for other in shared if entries[i].get("missing") else ():
+                got = load_result(Path(other) / "late", pt, accept_old=False)
+                if got is not None and got.get("ok"):
+                    entries[i] = got
+                    break
     out = {}
     for s_, pt, e in zip(sites, pts, entries, strict=True):
         N = pt["N"]
