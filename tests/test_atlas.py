@@ -697,6 +697,12 @@ def test_a_lattice_called_asymptotic_at_large_n_must_last_to_the_late_check(
     assert "last_late" not in res[(0.3, 0.6)]
     point = atlas_run._json_point(0.1, 0.6, lasts)
     assert point["last_late"]["late"] == pytest.approx(5.0, abs=0.01)
+    from grainpipe.atlas import output
+    open_ = "* Whether a lattice that kept its value to the late check is a state or a slow"
+    for pts, said in (([point], True), ([atlas_run._json_point(0.2, 0.3, climbs)], False)):
+        md = output.write_atlas_md({"cuts": [], "transition": [], "plane": pts},
+                                   tmp_path / "ATLAS.md", "tiny", {}).read_text()
+        assert (open_ in md.split("## Still open")[1]) is said
     # below from_N no check; without last_late none
     calls.clear()
     atlas_run.run_asymptotic(sites, tmp_path, **(kw | {"last_late": (1000.0, 100.0, 800)}))

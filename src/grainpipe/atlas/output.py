@@ -849,6 +849,13 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
              "the answer is the regularisation's\"). This report's points are the TC "
              "model's with the t_c each names, at the N in its tables."]
             if any(p.get("free_fall") for p in data.get("plane") or []) else []),
+          *(["* Whether a lattice that kept its value to the late check is a state or a "
+             "slow coarsening: in the slow corner the time to one shock grows as N^1 to "
+             "N^1.3, 10-20 N time units (validation/coarsening_time.py at three sites, "
+             "N <= 16000), past t = 1e6 from N = 4e4-1e5 on if that holds; docs/atlas.md, "
+             "\"How long the coarsening takes\"."]
+            if any((p.get("last_late") or {}).get("lasts") for p in data.get("plane") or [])
+            else []),
           *(["* The scatter rule (several starts where one is not enough) judges a site "
              "from its own ladder only, at the convergence rule's threshold: a site whose "
              "starts scatter but whose ladder happens to move the same way at every step "
