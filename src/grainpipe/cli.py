@@ -200,7 +200,7 @@ def _add_atlas(sub) -> None:
                     "DIR/atlas.json, DIR/ATLAS.md and DIR/REPORT.html; prints its estimated "
                     "cost first (resuming: from the stored points, the parts complete there "
                     "costing nothing, the cuts' and the plane's next level from their "
-                    "own wall times). "
+                    "own wall times, their late checks from the stored ones'). "
                     "Resumable: rerun the same command after an interruption.")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     _add_mode(p, "reduced cuts, one transition cut at N = 1e3 and 1e4, the regularisation "
