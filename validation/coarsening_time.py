@@ -40,10 +40,9 @@ from pathlib import Path
 
 import numpy as np
 from _study import pyplot, replot_or_run, run_all
-from free_fall import one
+from free_fall import job, one
 
-from grainpipe.atlas.run import MODES, RHO, G
-from grainpipe.store import point_seed
+from grainpipe.atlas.run import RHO, G
 
 THRESHOLDS = (0.8, 0.9, 0.95)
 
@@ -129,18 +128,11 @@ def bootstrap_exponent(levels: list[dict], th: str, draws: int = 2000) -> float:
 def jobs(args) -> list[dict]:
     runs_dir = Path(args.out).parent / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
-    out = []
-    for site in args.sites.split(","):
-        mu, nu = (float(a) for a in site.split(":"))
-        for N in (int(n) for n in args.grains.split(",")):
-            t_end = args.t_per_grain * N
-            for k in range(args.seeds):
-                seed = point_seed(MODES["full"].seed + k, mu, nu)  # free_fall.py's seeds
-                out.append({"mu": mu, "nu": nu, "N": N, "seed": seed, "start": k,
-                            "t_end": t_end, "window": t_end / args.points,
-                            "snap_every": t_end, "t_c": None, "mcnamara": None,
-                            "path": str(runs_dir / (f"mu{mu}_nu{nu}_N{N}_t{t_end:g}"
-                                                    + (f"_s{k}" if k else "") + ".json"))})
+    out = [job(runs_dir, mu, nu, N, k, args.t_per_grain * N, args.t_per_grain * N / args.points,
+               args.t_per_grain * N)  # one snapshot, at the end
+           for mu, nu in (map(float, site.split(":")) for site in args.sites.split(","))
+           for N in (int(n) for n in args.grains.split(","))
+           for k in range(args.seeds)]
     out.sort(key=lambda j: -j["N"])
     return out
 

@@ -160,25 +160,27 @@ def summary(plane: list[dict]) -> dict:
             "converged_among_free": sum(p["converged"] for p in free)}
 
 
+def job(runs_dir: Path, mu: float, nu: float, N: int, k: int, t_end: float, window: float,
+        snap_every: float, t_c: float | None = None, mcnamara: float | None = None) -> dict:
+    """One run's job for :func:`one`: start k of site (mu, nu) with the atlas's seed of
+    base seed + k, kept as ``runs_dir/mu{mu}_nu{nu}_N{N}_t{t_end}[_tc..][_mcnamara..][_sk]``
+    (the names every study of this folder shares)."""
+    tag = ("" if t_c is None else f"_tc{t_c:g}") + (
+        "" if mcnamara is None else f"_mcnamara{mcnamara:g}") + (f"_s{k}" if k else "")
+    return {"mu": mu, "nu": nu, "N": N, "seed": point_seed(MODES["full"].seed + k, mu, nu),
+            "start": k, "t_end": t_end, "window": window, "snap_every": snap_every,
+            "t_c": t_c, "mcnamara": mcnamara,
+            "path": str(Path(runs_dir) / f"mu{mu}_nu{nu}_N{N}_t{t_end:g}{tag}.json")}
+
+
 def run(args) -> dict:
     runs_dir = Path(args.out).parent / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
-    jobs = []
-    for site in args.sites.split(","):
-        mu, nu = (float(a) for a in site.split(":"))
-        for N in (int(n) for n in args.grains.split(",")):
-            for k in range(args.seeds):
-                # the atlas's seeds: start k of a site has the seed of base seed + k
-                seed = point_seed(MODES["full"].seed + k, mu, nu)
-                tag = ("" if args.t_c is None else f"_tc{args.t_c:g}") + (
-                    "" if args.mcnamara is None else f"_mcnamara{args.mcnamara:g}") + (
-                    f"_s{k}" if k else "")
-                jobs.append({"mu": mu, "nu": nu, "N": N, "seed": seed, "start": k,
-                             "t_end": args.t_end, "window": args.window,
-                             "snap_every": args.snap_every, "t_c": args.t_c,
-                             "mcnamara": args.mcnamara,
-                             "path": str(runs_dir
-                                         / f"mu{mu}_nu{nu}_N{N}_t{args.t_end:g}{tag}.json")})
+    jobs = [job(runs_dir, mu, nu, N, k, args.t_end, args.window, args.snap_every,
+                args.t_c, args.mcnamara)
+            for mu, nu in (map(float, site.split(":")) for site in args.sites.split(","))
+            for N in (int(n) for n in args.grains.split(","))
+            for k in range(args.seeds)]
     jobs.sort(key=lambda j: -j["N"])
     runs = run_all(one, jobs, args.workers)
     plane = plane_levels()
