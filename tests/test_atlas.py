@@ -1077,10 +1077,16 @@ def test_a_point_another_part_computed_is_copied_not_computed_again(tmp_path, mo
 
     computed = []
 
-    def fake_run_points(func, points, store, **kw):  # the executor's reading of a store
-        out = []
+    def fake_run_points(func, points, store, compute=True, tally=None, **kw):
+        out = []  # the executor's reading of a store
         for p in points:
             e = load_result(store, p)
+            if tally is not None:
+                key = "stored" if e is not None else "computed" if compute else "missing"
+                tally[key] = tally.get(key, 0) + 1
+            if e is None and not compute:
+                out.append({"point": p, "ok": False, "missing": True})
+                continue
             if e is None:
                 computed.append((Path(store).name, p["mu"], p["N"]))
                 state_path(store, point_key(p)).parent.mkdir(parents=True, exist_ok=True)
@@ -1108,6 +1114,14 @@ def test_a_point_another_part_computed_is_copied_not_computed_again(tmp_path, mo
     old.write_text(old.read_text().replace('"grainpipe_version": "',
                                            '"grainpipe_version": "0.0.1+'))
     computed.clear()
+    # computing nothing, a report reads there what the run would adopt, and copies nothing
+    tally: dict = {}
+    seen = atlas_run.run_asymptotic([a, b, c], cuts, warm={b}, shared=(plane,),
+                                    compute=False, tally=tally, **ladder)
+    assert seen[a]["levels"] == first[a]["levels"] and seen[a]["pending_N"] is None
+    assert seen[b]["pending_N"] == 100 and seen[c]["pending_N"] == 100
+    assert tally == {"missing": 2, "stored": 2} and not computed
+    assert not list(cuts.rglob("*"))
     res = atlas_run.run_asymptotic([a, b, c], cuts, warm={b}, shared=(plane,), **ladder)
     # a: both levels copied (with their states); b, warm: not without its state; c: old
     assert sorted(computed) == [("cuts", 0.2, 100), ("cuts", 0.2, 200), ("cuts", 0.3, 100)]

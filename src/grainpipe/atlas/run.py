@@ -317,6 +317,9 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                              desc=f"{desc} N={'/'.join(map(str, Ns))}", accept_old=accept_old,
                              cost=lambda p: _slowness(p["mu"], p["nu"]), compute=compute,
                              tally=tally)
+        if shared and not compute:
+            _read_shared(points, entries, store, shared,
+                         lambda p: warm_site((p["mu"], p["nu"])), tally)
         for budget in sorted(longer_t_therm):  # not steady within the budget: a longer one
             redo = [i for i, (pt, e) in enumerate(zip(points, entries, strict=True))
                     if e.get("ok") and not e["result"].get("steady")
@@ -337,6 +340,9 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                                 accept_old=accept_old,
                                 cost=lambda p: _slowness(p["mu"], p["nu"]),
                                 compute=compute, tally=tally)
+            if shared and not compute:
+                _read_shared(again, redone, store, shared,
+                             lambda p: warm_site((p["mu"], p["nu"])), tally)
             for i, q, e in zip(redo, again, redone, strict=True):
                 points[i], entries[i] = q, e
         of_site: dict[tuple[float, float], list] = {s: [] for s in active}
@@ -436,13 +442,10 @@ def _last_late(levels: dict, verdict: dict, pending: dict, store: Path,
     entries = run_points(late_point, pts, Path(store) / "late",
                          desc=f"{desc} last late check",
                          cost=lambda p: p["N"] * _slowness(p["mu"], p["nu"]), **run)
-    if shared and not run["compute"]:  # what a run would adopt: read where it is
-        for i, pt in enumerate(pts):
-            for other in shared if entries[i].get("missing") else ():
-                got = load_result(Path(other) / "late", pt, accept_old=False)
-                if got is not None and got.get("ok"):
-                    entries[i] = got
-                    break
+    if shared and not run["compute"]:
+        _read_shared(pts, entries, Path(store) / "late",
+                     tuple(Path(o) / "late" for o in shared), lambda p: False,
+                     run.get("tally"))
     out = {}
     for s_, pt, e in zip(sites, pts, entries, strict=True):
         N = pt["N"]
@@ -529,33 +532,61 @@ def _by_site(sites: list, store: Path, workers: int, progress: bool, tally: dict
     return {s: out[s] for s in sites}
 
 
+def _shared_entry(pt: dict, store: Path, shared: tuple[Path, ...], keeps_state):
+    """``(other, entry)``: the first store of ``shared`` (not ``store`` itself) that holds
+    ``pt`` computed successfully by this version, with its final state where
+    ``keeps_state(pt)`` asks for one; None if none does."""
+    for other in shared:
+        if Path(other).resolve() == Path(store).resolve():
+            continue
+        e = load_result(other, pt, accept_old=False)
+        if e is None or not e.get("ok"):
+            continue
+        if keeps_state(pt) and not state_path(other, point_key(pt)).exists():
+            continue
+        return other, e
+    return None
+
+
 def _adopt(points: list[dict], store: Path, shared: tuple[Path, ...], keeps_state) -> int:
-    """Copy into ``store`` the points that a store of ``shared`` already holds, computed
-    successfully by this version (with their final states where those exist; a point
-    for which ``keeps_state(point)`` is true only with its state). Returns how many."""
+    """Copy into ``store`` the points that a store of ``shared`` already holds
+    (:func:`_shared_entry`), with their final states where those exist. Returns how
+    many."""
     n = 0
     for pt in points:
         if load_result(store, pt) is not None:
             continue
+        found = _shared_entry(pt, store, shared, keeps_state)
+        if found is None:
+            continue
+        other, e = found
         key = point_key(pt)
-        for other in shared:
-            if Path(other).resolve() == Path(store).resolve():
-                continue
-            e = load_result(other, pt, accept_old=False)
-            if e is None or not e.get("ok"):
-                continue
-            src = state_path(other, key)
-            if keeps_state(pt) and not src.exists():
-                continue
-            if src.exists():
-                dst = state_path(store, key)
-                dst.parent.mkdir(parents=True, exist_ok=True)
-                shutil.copyfile(src, dst)
-            save_result(store, pt, {"ok": True, "result": e["result"],
-                                    "adopted_from": str(other)})
-            n += 1
-            break
+        src = state_path(other, key)
+        if src.exists():
+            dst = state_path(store, key)
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(src, dst)
+        save_result(store, pt, {"ok": True, "result": e["result"],
+                                "adopted_from": str(other)})
+        n += 1
     return n
+
+
+def _read_shared(points: list[dict], entries: list[dict], store: Path,
+                 shared: tuple[Path, ...], keeps_state, tally: dict | None) -> None:
+    """Computing nothing, what a run would adopt (:func:`_adopt`): each entry of
+    ``entries`` (:func:`grainpipe.executor.run_points`'s, for ``points``) still missing is
+    replaced by the one a store of ``shared`` holds, read there and copied nowhere, and
+    ``tally`` counts it as stored."""
+    for i, pt in enumerate(points):
+        if not entries[i].get("missing"):
+            continue
+        found = _shared_entry(pt, store, shared, keeps_state)
+        if found is not None:
+            entries[i] = found[1]
+            if tally is not None:
+                tally["missing"] -= 1
+                tally["stored"] = tally.get("stored", 0) + 1
 
 
 def _starting_later(physics, checks: dict):
