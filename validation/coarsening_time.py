@@ -42,6 +42,7 @@ import numpy as np
 from _study import pyplot, replot_or_run, run_all
 from free_fall import job, one
 
+from grainpipe.atlas.analysis import fit_power_law
 from grainpipe.atlas.run import RHO, G
 
 THRESHOLDS = (0.8, 0.9, 0.95)
@@ -69,24 +70,23 @@ def t_one(t, R, threshold: float) -> float:
 
 def censored_median(values: list[float]) -> float:
     """The median of ``values`` where inf marks a censored value (larger than any
-    measured): defined while fewer than half are censored, else inf.
+    measured): defined while fewer than half are censored, else inf (numpy's median
+    orders inf last); nan for no values.
 
     >>> censored_median([1.0, 3.0, math.inf])
     3.0
     >>> censored_median([1.0, math.inf, math.inf])
     inf
+    >>> censored_median([1.0, 2.0, 5.0, math.inf])
+    3.5
     """
-    v = np.sort(np.asarray(values, dtype=float))
-    n = v.size
-    if n == 0:
-        return math.nan
-    mid = (v[(n - 1) // 2] + v[n // 2]) / 2 if n % 2 == 0 else v[n // 2]
-    return float(mid)
+    return float(np.median(values)) if len(values) else math.nan
 
 
 def power_law(N, t) -> dict | None:
-    """Least squares of log t against log N over the finite positive medians: exponent b
-    with its standard error from the residuals, and the prefactor; None under 3 points.
+    """t_one = A N^b fitted to the finite positive medians by the atlas's own least squares
+    in log-log (:func:`grainpipe.atlas.analysis.fit_power_law`, unweighted: the error of
+    b from the residuals); None under 3 points.
 
     >>> f = power_law([1000, 2000, 4000, 8000], [3e3, 1.2e4, math.inf, 1.92e5])
     >>> round(f["exponent"], 12), f["exponent_err"] < 1e-9, f["points"], f["range"]
@@ -94,19 +94,11 @@ def power_law(N, t) -> dict | None:
     >>> power_law([1000, 2000], [1.0, 2.0]) is None
     True
     """
-    N, t = np.asarray(N, dtype=float), np.asarray(t, dtype=float)
-    ok = np.isfinite(t) & (t > 0)
-    if ok.sum() < 3:
+    fit = fit_power_law(N, t, law="t_one = A N^b")
+    if fit is None:
         return None
-    x, y = np.log(N[ok]), np.log(t[ok])
-    A = np.vstack([x, np.ones_like(x)]).T
-    coef, res, *_ = np.linalg.lstsq(A, y, rcond=None)
-    dof = ok.sum() - 2
-    s2 = float(res[0]) / dof if res.size and dof > 0 else 0.0
-    cov = s2 * np.linalg.inv(A.T @ A)
-    return {"law": "t_one = A N^b", "exponent": float(coef[0]),
-            "exponent_err": float(math.sqrt(cov[0, 0])), "prefactor": float(math.exp(coef[1])),
-            "range": [float(N[ok].min()), float(N[ok].max())], "points": int(ok.sum())}
+    return {k: v for k, v in fit.items() if k not in ("chi2_dof", "holds")} | {
+        "exponent": -fit["exponent"]}  # its law is x^-a
 
 
 def bootstrap_exponent(levels: list[dict], th: str, draws: int = 2000) -> float:
