@@ -69,6 +69,46 @@ def parser(doc: str, out: str, *, seeds: int = 3, t_run: float = 4000.0,
     return ap
 
 
+def sites_arg(text: str) -> list[tuple[float, float]]:
+    """``--sites mu:nu,mu:nu,...`` as an argparse type: the (mu, nu) pairs, each in (0, 1];
+    anything else is one line naming the value (argparse exits with status 2).
+
+    >>> sites_arg("0.1:0.3,0.05:0.2")
+    [(0.1, 0.3), (0.05, 0.2)]
+    """
+    import argparse
+
+    out = []
+    for site in text.split(","):
+        try:
+            mu, nu = (float(a) for a in site.split(":"))
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{site!r} is not mu:nu (two numbers, e.g. 0.1:0.3)") from None
+        if not (0 < mu <= 1 and 0 < nu <= 1):
+            raise argparse.ArgumentTypeError(f"{site!r}: mu and nu must be in (0, 1]")
+        out.append((mu, nu))
+    return out
+
+
+def grains_arg(text: str) -> list[int]:
+    """``--grains N,N,...`` as an argparse type: positive integers, else one line naming
+    the value.
+
+    >>> grains_arg("500,1000")
+    [500, 1000]
+    """
+    import argparse
+
+    try:
+        out = [int(n) for n in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not N,N,... (integers)") from None
+    if min(out) < 2:
+        raise argparse.ArgumentTypeError(f"{text!r}: every N must be at least 2")
+    return out
+
+
 def run_all(one, jobs: list, workers: int) -> list:
     """``[one(job) for job in jobs]`` on ``workers`` processes (one: in this process), in
     order, with a progress bar and an ETA on stderr."""

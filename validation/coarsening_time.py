@@ -39,7 +39,7 @@ import math
 from pathlib import Path
 
 import numpy as np
-from _study import pyplot, replot_or_run, run_all
+from _study import grains_arg, pyplot, replot_or_run, run_all, sites_arg
 from free_fall import job, one
 
 from grainpipe.atlas.analysis import fit_power_law
@@ -122,8 +122,7 @@ def jobs(args) -> list[dict]:
     runs_dir.mkdir(parents=True, exist_ok=True)
     out = [job(runs_dir, mu, nu, N, k, args.t_per_grain * N, args.t_per_grain * N / args.points,
                args.t_per_grain * N)  # one snapshot, at the end
-           for mu, nu in (map(float, site.split(":")) for site in args.sites.split(","))
-           for N in (int(n) for n in args.grains.split(","))
+           for mu, nu in args.sites for N in args.grains
            for k in range(args.seeds)]
     out.sort(key=lambda j: -j["N"])
     return out
@@ -230,8 +229,10 @@ def plot(data: dict, out: str) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--sites", default="0.05:0.2,0.1:0.3,0.15:0.35", help="mu:nu,mu:nu,...")
-    ap.add_argument("--grains", default="500,1000,2000,4000,8000", help="N,N,...")
+    ap.add_argument("--sites", default=[(0.05, 0.2), (0.1, 0.3), (0.15, 0.35)],
+                    type=sites_arg, help="mu:nu,mu:nu,...")
+    ap.add_argument("--grains", default=[500, 1000, 2000, 4000, 8000], type=grains_arg,
+                    help="N,N,...")
     ap.add_argument("--seeds", type=int, default=4, help="starts per site and N")
     ap.add_argument("--t-per-grain", type=float, default=100.0,
                     help="t_end = this times N (natural time units)")

@@ -42,7 +42,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _study import pyplot, replot_or_run, run_all
+from _study import grains_arg, pyplot, replot_or_run, run_all, sites_arg
 
 from grainpipe.atlas.run import MODES, RHO, G, compute_plane  # the plane's rho and g
 from grainpipe.files import write_text_atomic
@@ -178,8 +178,7 @@ def run(args) -> dict:
     runs_dir.mkdir(parents=True, exist_ok=True)
     jobs = [job(runs_dir, mu, nu, N, k, args.t_end, args.window, args.snap_every,
                 args.t_c, args.mcnamara)
-            for mu, nu in (map(float, site.split(":")) for site in args.sites.split(","))
-            for N in (int(n) for n in args.grains.split(","))
+            for mu, nu in args.sites for N in args.grains
             for k in range(args.seeds)]
     jobs.sort(key=lambda j: -j["N"])
     runs = run_all(one, jobs, args.workers)
@@ -257,7 +256,7 @@ def by_regularisation(args) -> dict:
     F = R rho sqrt(g L / 2) against N, grouped by regularisation; the collapses met on
     the way (the run then went on with a longer t_c) are listed with the t_c and time."""
     runs_dir = Path(args.out).parent / "runs"
-    sites = {tuple(float(a) for a in site.split(":")) for site in args.sites.split(",")}
+    sites = set(args.sites)
     rows = []
     for f in sorted(runs_dir.glob("*.json")):
         r = json.loads(f.read_text())
@@ -282,7 +281,8 @@ def by_regularisation(args) -> dict:
                                  if "elastic_events" in r else None),
             "wall_s": r.get("wall_s")})
     if not rows:
-        print(f"free_fall.py: no kept run at --sites {args.sites} in {runs_dir}/ (run them "
+        asked = ",".join(f"{m}:{n}" for m, n in args.sites)
+        print(f"free_fall.py: no kept run at --sites {asked} in {runs_dir}/ (run them "
               "first, with the same --out folder)", file=sys.stderr)
         raise SystemExit(2)
     rows.sort(key=lambda r: (r.get("regularisation", ""), r["N"], r["seed"]))
@@ -329,8 +329,10 @@ def plot_by_regularisation(data: dict, out: str) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--sites", default=SITES, help="mu:nu,mu:nu,...")
-    ap.add_argument("--grains", default="1000,4000,16000", help="N,N,...")
+    ap.add_argument("--sites", default=sites_arg(SITES), type=sites_arg,
+                    help="mu:nu,mu:nu,...")
+    ap.add_argument("--grains", default=[1000, 4000, 16000], type=grains_arg,
+                    help="N,N,...")
     ap.add_argument("--t-end", type=float, default=2e5)
     ap.add_argument("--window", type=float, default=2000.0)
     ap.add_argument("--snap-every", type=float, default=10000.0)
