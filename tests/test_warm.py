@@ -5,7 +5,7 @@ import pytest
 
 from grainpipe import ParameterError, Params, Simulation
 from grainpipe.experiment import run_experiment
-from grainpipe.warm import doubled, moved
+from grainpipe.warm import doubled, moved, tiled
 
 
 def test_from_state_continues_like_the_state_it_was_given():
@@ -32,6 +32,35 @@ def test_doubled_is_two_copies_end_to_end_slightly_perturbed():
     assert not np.array_equal(v2[:200], v2[200:])  # the symmetry is broken
     d.run(d.time + 200.0)
     assert np.all(np.diff(d.state[0]) >= 0)
+
+
+def test_doubled_is_bitwise_the_two_copies_it_always_was():
+    # doubled() is tiled(sim, 2): the same state to the last bit as its own formula
+    s = Simulation(Params(N=150, mu=0.2, nu=0.5, rho=100.0, seed=4)).run(200.0)
+    x, v = s.state
+    rng = np.random.default_rng(s.params.seed)
+    v_old = np.concatenate((v, v)) * (1.0 + 1e-6 * rng.standard_normal(300))
+    d = doubled(s)
+    np.testing.assert_array_equal(d.state[0], np.concatenate((x, x + s.params.L)))
+    np.testing.assert_array_equal(d.state[1], v_old)
+
+
+def test_tiled_is_a_lattice_of_copies_masses_and_all():
+    p = Params(N=120, mu=0.3, nu=0.85, rho=100.0, seed=3, masses="uniform:0.5,2")
+    s = Simulation(p).run(100.0)
+    t = tiled(s, 4, perturbation=1e-4, seed=9)
+    x, v = s.state
+    x4, v4 = t.state
+    assert t.params.N == 480 and t.params.L == pytest.approx(4 * p.L)
+    for i in range(4):
+        np.testing.assert_allclose(x4[i * 120:(i + 1) * 120] - x, i * p.L, atol=1e-9)
+    np.testing.assert_allclose(v4, np.tile(v, 4), rtol=1e-3)
+    np.testing.assert_array_equal(t.masses, np.tile(s.masses, 4))  # not drawn again
+    assert np.all(np.diff(t.run(50.0).state[0]) >= 0)
+    with pytest.raises(ParameterError, match="copies must be an integer >= 1, got 0"):
+        tiled(s, 0)
+    with pytest.raises(ParameterError, match="copies must be an integer"):
+        tiled(s, 2.5)
 
 
 def test_moved_keeps_the_state_and_changes_the_parameters():

@@ -3,7 +3,8 @@ thermalization, which diverges where N_w does, is not paid again.
 
 * :func:`doubled`: the ``2N`` system at the same density from two copies of the ``N``
   system placed end to end, the velocities perturbed by a small random factor (without
-  it the two halves would stay copies of each other for ever);
+  it the two halves would stay copies of each other for ever); :func:`tiled`: any
+  number of copies (a lattice of the state);
 * :func:`moved`: the same state under other parameters (a neighbouring grid point).
 
 The result is an ordinary :class:`~grainpipe.simulation.Simulation`, to be thermalized and
@@ -19,12 +20,51 @@ from .errors import ParameterError
 from .params import Params
 from .simulation import Simulation
 
-__all__ = ["doubled", "moved"]
+__all__ = ["doubled", "moved", "tiled"]
+
+
+def tiled(sim: Simulation, copies: int, *, perturbation: float = 1e-6,
+          seed: int | None = None) -> Simulation:
+    """The ``copies * N`` system (same density, pipe ``copies * L``) from ``copies``
+    copies of ``sim``'s state placed end to end: a lattice of whatever ``sim`` holds
+    (one shock in free fall: ``copies`` equally spaced shocks).
+
+    Parameters
+    ----------
+    copies : int
+        How many copies (at least 1).
+    perturbation : float
+        Relative size of the random factor ``1 + perturbation xi`` (``xi`` standard
+        normal) on every velocity (without it the copies would stay copies for ever).
+    seed : int, optional
+        Seed of ``xi``; default the parameters' seed.
+
+    Unequal masses are copied with their grains (not drawn again).
+
+    Examples
+    --------
+    >>> s = Simulation(Params(N=100, mu=0.3, nu=0.85, rho=100.0)).run(50.0)
+    >>> t = tiled(s, 3)
+    >>> t.params.N, t.params.L == 3 * s.params.L
+    (300, True)
+    """
+    p = sim.params
+    if isinstance(copies, bool) or not isinstance(copies, int | np.integer) or copies < 1:
+        raise ParameterError(f"copies must be an integer >= 1, got {copies!r}")
+    x, v = sim.state
+    rng = np.random.default_rng(p.seed if seed is None else seed)
+    xk = np.concatenate([x + i * p.L for i in range(copies)])
+    vk = np.tile(v, copies) * (1.0 + perturbation * rng.standard_normal(copies * p.N))
+    masses = {} if p.masses.equal else {"masses": np.tile(sim.masses, copies)}
+    params = p.replace(N=copies * p.N, positions="equidistant", velocities="uniform:0,1",
+                       **masses)
+    return Simulation.from_state(params, xk, vk)
 
 
 def doubled(sim: Simulation, *, perturbation: float = 1e-6, seed: int | None = None
             ) -> Simulation:
-    """The ``2N`` system (same density, pipe ``2L``) from two copies of ``sim``'s state.
+    """The ``2N`` system (same density, pipe ``2L``) from two copies of ``sim``'s state
+    (:func:`tiled` with two copies).
 
     Parameters
     ----------
@@ -34,13 +74,7 @@ def doubled(sim: Simulation, *, perturbation: float = 1e-6, seed: int | None = N
     seed : int, optional
         Seed of ``xi``; default the parameters' seed.
     """
-    p = sim.params
-    x, v = sim.state
-    rng = np.random.default_rng(p.seed if seed is None else seed)
-    x2 = np.concatenate((x, x + p.L))
-    v2 = np.concatenate((v, v)) * (1.0 + perturbation * rng.standard_normal(2 * p.N))
-    params = p.replace(N=2 * p.N, positions="equidistant", velocities="uniform:0,1")
-    return Simulation.from_state(params, x2, v2)
+    return tiled(sim, 2, perturbation=perturbation, seed=seed)
 
 
 def moved(sim: Simulation, **changes) -> Simulation:

@@ -1,0 +1,43 @@
+"""validation/lattice_stability.py: the time to one shock of a snapshot series, and a
+tiled lattice that starts as k equal shocks."""
+
+import importlib.util
+import math
+import sys
+from pathlib import Path
+
+import pytest
+
+_dir = Path(__file__).resolve().parents[1] / "validation"
+sys.path.insert(0, str(_dir))
+_spec = importlib.util.spec_from_file_location("lattice_stability",
+                                               _dir / "lattice_stability.py")
+LS = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(LS)
+
+
+def _snaps(counts):
+    return [{"t": 10.0 * i, "shocks": [c, c, c]} for i, c in enumerate(counts)]
+
+
+def test_t_merge_is_the_first_snapshot_after_the_last_with_several_shocks():
+    assert LS.t_merge(_snaps([4, 3, 2, 1, 1]), 1) == 30.0
+    assert LS.t_merge(_snaps([4, 2, 1, 2, 1]), 1) == 40.0  # a split and a merge again
+    assert LS.t_merge(_snaps([4, 1, 1]), 1) == 10.0  # merged before the first snapshot
+    assert math.isinf(LS.t_merge(_snaps([4, 3, 2, 2]), 1))  # censored
+    assert LS.t_merge(_snaps([1, 1]), 1) == 0.0
+
+
+def test_a_tiled_one_shock_state_starts_as_k_equal_shocks(tmp_path):
+    job = {"mu": 0.1, "nu": 0.3, "n": 300, "copies": 3, "eps": 1e-3, "noise": 0,
+           "t_end": 2000.0, "window": 500.0, "snap_every": 500.0, "t_prep": 50.0 * 300,
+           "path": str(tmp_path / "lattice.json")}
+    r = LS.one(job)
+    assert r["prep_counts"][-3:] == [1, 1, 1]  # the state tiled is one shock
+    assert r["N"] == 900 and r["snapshots"][0]["shocks"] == [3, 3, 3]
+    assert r["R"][0] == pytest.approx(1 / math.sqrt(3), rel=0.1)
+    assert len(r["R"]) == 4 and r["t"][-1] == 2000.0
+    assert LS.one(job) == r  # kept: read back, not run again
+    (row,) = LS.analyse([r])
+    assert row["lattice_R"] == pytest.approx(1 / math.sqrt(3))
+    assert row["shocks_start"] == [3, 3, 3]

@@ -1,0 +1,338 @@
+"""Is a lattice of shocks a state or a stage of the coarsening? Tile one shock and watch
+(issue #17; docs/atlas.md, "A lattice of shocks is not a state").
+
+In the slow corner a cold start breaks into shocks that merge until one is left
+(validation/coarsening_time.py), but at large N the atlas finds lattices whose flow rate
+lasted to its late check. Whether such a lattice is a state (it would then hold its
+spacing for ever, and an asymptotic N_w exists) or a slow stage of the coarsening cannot
+be told from a cold start, whose shocks differ in size and merge at random times. This
+study builds the lattice instead: a one-shock state of n grains (a cold start from the
+plane's seed run to ``--t-prep`` times n, kept only if one shock is left in each of its
+last three snapshots) is copied k times end to end (:func:`grainpipe.warm.tiled`), the
+velocities perturbed by the factor 1 + eps xi, into k equal, equally spaced shocks of n
+grains each: free-fall ratio R = 1 / sqrt(k) (R = -<v> / sqrt(g L / 2), 1 for one shock).
+That system (N = k n, rho = 100, g = 0.01, the default TC model) runs to ``--t-per-grain``
+times N with R in windows of ``--window`` and the shocks counted every ``--snap-every``
+(:class:`grainpipe.freefall.FreeFall` at min_gap = 0.002, 0.01 and 0.05 of L).
+
+Per run: t_merge = the time of the first snapshot after the last one with more than one
+shock (censored, "> t_end", where the last has more), at each min_gap; the shocks and R
+at the end; ``split`` where a snapshot counts more shocks than k (a shock broke up). A
+lattice that is a state keeps its k shocks (R stays at 1 / sqrt(k)); one that is not
+merges, and a perturbation eps smaller by 1000 only delays it by a few e-folding times
+(the lattice is linearly unstable) or not at all. A CollapseError is recorded and the run
+started again from the same lattice with the atlas's next longer TC duration.
+
+Results: ``OUT.json`` (self-describing, every run's R(t) and shock counts) and ``OUT.png``.
+Runs are kept in ``runs/`` beside OUT (``lattice_*``), so a rerun computes only what is
+missing.
+
+Usage::
+
+    python validation/lattice_stability.py [--sites 0.05:0.2,0.1:0.3] [--grains 2000,4000]
+        [--copies 2,4,8 | --total 32000] [--eps 1e-3] [--small-eps 1e-6] [--noise 2]
+        [--t-per-grain 20] [--t-c T] [--workers 1] [--out data/free-fall/lattice_stability]
+        [--replot]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+from _study import grains_arg, pyplot, replot_or_run, run_all, sites_arg
+
+from grainpipe.atlas.run import MODES, RHO, G
+from grainpipe.files import write_text_atomic
+from grainpipe.schema import by_key
+from grainpipe.store import point_seed
+
+DEFAULT_TC = by_key("t_c").default
+GAPS = (0.002, 0.01, 0.05)
+SITES = [(0.05, 0.2), (0.1, 0.3), (0.15, 0.35), (0.15, 0.3), (0.2, 0.45)]
+
+
+def _longer(t_c: float | None) -> float | None:
+    return next((t for t in MODES["full"].collapse_t_c if t > (t_c or DEFAULT_TC)), None)
+
+
+def _shocks(sim) -> list[int]:
+    from grainpipe.freefall import FreeFall
+
+    x, v = sim.state
+    p = sim.params
+    return [FreeFall(min_gap=m).compute(x, v, p.L, p.g).shocks for m in GAPS]
+
+
+def prepare(runs_dir: Path, mu: float, nu: float, n: int, t_prep: float) -> dict:
+    """The one-shock state of n grains at (mu, nu): a cold start (the plane's seed) run to
+    ``t_prep``, its shocks counted every ``t_prep / 20``; kept in ``runs_dir`` (state and
+    counts; ``one_shock`` says whether the last three snapshots had one shock each)."""
+    from grainpipe import CollapseError, Params, Simulation
+
+    path = runs_dir / f"lattice_prep_mu{mu}_nu{nu}_N{n}_t{t_prep:g}.npz"
+    if path.exists():
+        z = np.load(path)
+        return {"x": z["x"], "v": z["v"], "t_c": float(z["t_c"]),
+                "counts": z["counts"].tolist(), "one_shock": bool(z["one_shock"])}
+    t_c, collapses = None, 0
+    while True:
+        p = Params(N=n, mu=mu, nu=nu, rho=RHO, g=G,
+                   seed=point_seed(MODES["full"].seed, mu, nu),
+                   **({"t_c": t_c} if t_c else {}))
+        sim, counts = Simulation(p), []
+        try:
+            for j in range(20):
+                sim.run(t_prep * (j + 1) / 20)
+                counts.append(_shocks(sim)[1])
+            break
+        except CollapseError:
+            collapses += 1
+            t_c = _longer(t_c)
+            if t_c is None:
+                raise
+    x, v = sim.state
+    one_shock = all(c == 1 for c in counts[-3:])
+    np.savez(path, x=x, v=v, t_c=p.t_c, counts=np.array(counts), one_shock=one_shock)
+    return {"x": x, "v": v, "t_c": p.t_c, "counts": counts, "one_shock": one_shock}
+
+
+def one(job: dict) -> dict:
+    """One tiled run (:func:`prepare`'s state, k copies), or its kept result."""
+    path = Path(job["path"])
+    if path.exists():
+        return json.loads(path.read_text())
+    from grainpipe import CollapseError, Params, Simulation
+    from grainpipe.freefall import free_fall_ratio
+    from grainpipe.warm import tiled
+
+    mu, nu, n, k = job["mu"], job["nu"], job["n"], job["copies"]
+    prep = prepare(Path(job["path"]).parent, mu, nu, n, job["t_prep"])
+    head = {key: job.get(key) for key in ("mu", "nu", "n", "copies", "eps", "noise",
+                                          "t_end", "window", "snap_every", "t_prep", "t_c")}
+    if not prep["one_shock"]:
+        out = {**head, "skipped": "no single shock at the end of the preparation",
+               "prep_counts": prep["counts"]}
+        write_text_atomic(path, json.dumps(out))
+        return out
+    t_c, collapses = job.get("t_c") or prep["t_c"], []
+    t0 = time.perf_counter()
+    while True:
+        p = Params(N=n, mu=mu, nu=nu, rho=RHO, g=G, t_c=t_c,
+                   seed=point_seed(MODES["full"].seed, mu, nu))
+        sim = tiled(Simulation.from_state(p, prep["x"], prep["v"]), k,
+                    perturbation=job["eps"], seed=1000 + job["noise"])
+        N, L = sim.params.N, sim.params.L
+        window = job["window"]
+        per = max(1, round(window / 2.5))
+        every = max(1, round(job["snap_every"] / window))
+        t, R, snaps = [], [], [{"t": 0.0, "shocks": _shocks(sim)}]
+        try:
+            for w in range(round(job["t_end"] / window)):
+                s = sim.sample(window / per, per)
+                t.append(window * (w + 1))
+                R.append(free_fall_ratio(s.momentum.mean() / N, L, G))
+                if (w + 1) % every == 0:
+                    snaps.append({"t": t[-1], "shocks": _shocks(sim)})
+            break
+        except CollapseError as e:
+            collapses.append({"t": e.time, "t_c": t_c})
+            t_c = _longer(t_c)
+            if t_c is None:
+                out = {**head, "failed": True, "collapses": collapses}
+                write_text_atomic(path, json.dumps(out))
+                return out
+    out = {**head, "N": N, "t_c": t_c, "collapses": collapses, "prep_counts": prep["counts"],
+           "t": t, "R": R, "snapshots": snaps, "events": int(sim.events),
+           "wall_s": time.perf_counter() - t0}
+    write_text_atomic(path, json.dumps(out))
+    return out
+
+
+def t_merge(snaps: list[dict], gap: int) -> float:
+    """The time of the first snapshot after the last one with more than one shock
+    (min_gap ``GAPS[gap]``): one shock from there to t_end, merged at most that late; inf
+    where the last snapshot has more (censored); 0 where none has."""
+    many = [i for i, s in enumerate(snaps) if s["shocks"][gap] > 1]
+    if not many:
+        return 0.0
+    return math.inf if many[-1] == len(snaps) - 1 else float(snaps[many[-1] + 1]["t"])
+
+
+def jobs(args) -> list[dict]:
+    runs_dir = Path(args.out).parent / "runs"
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    copies = (lambda n: [args.total // n]) if args.total else (lambda n: args.copies)
+    plan = [(mu, nu, n, k, args.eps, s) for mu, nu in args.sites for n in args.grains
+            for k in copies(n) for s in range(args.noise)]
+    if args.small_eps:
+        plan += [(mu, nu, min(args.grains), k, args.small_eps, 0) for mu, nu in args.sites
+                 for k in (4,) if k in args.copies]
+    out = []
+    tag = "" if args.t_c is None else f"_tc{args.t_c:g}"
+    for mu, nu, n, k, eps, s in plan:
+        t_end = args.t_per_grain * n * k
+        out.append({"mu": mu, "nu": nu, "n": n, "copies": k, "eps": eps, "noise": s,
+                    "t_end": t_end, "window": args.window, "snap_every": args.snap_every,
+                    "t_prep": args.t_prep * n, "t_c": args.t_c,
+                    "path": str(runs_dir / (f"lattice_mu{mu}_nu{nu}_n{n}_k{k}_eps{eps:g}"
+                                            f"_s{s}_t{t_end:g}{tag}.json"))})
+    out.sort(key=lambda j: -j["n"] * j["copies"])
+    return out
+
+
+def analyse(runs: list[dict]) -> list[dict]:
+    rows = []
+    for r in runs:
+        row = {key: r[key] for key in ("mu", "nu", "n", "copies", "eps", "noise", "t_end")}
+        if r.get("skipped") or r.get("failed"):
+            rows.append({**row, "skipped": r.get("skipped") or "failed (CollapseError at "
+                                                                "every TC duration)"})
+            continue
+        late = np.asarray(r["R"][len(r["R"]) * 3 // 4:])
+        rows.append({**row, "N": r["N"], "t_c": r["t_c"], "collapses": len(r["collapses"]),
+                     "t_merge": {f"{g:g}": t_merge(r["snapshots"], i)
+                                 for i, g in enumerate(GAPS)},
+                     "shocks_start": r["snapshots"][0]["shocks"],
+                     "max_shocks": max(sn["shocks"][1] for sn in r["snapshots"]),
+                     "split": max(sn["shocks"][1] for sn in r["snapshots"]) > r["copies"],
+                     "shocks_end": r["snapshots"][-1]["shocks"],
+                     "R_start": r["R"][0], "R_end_quarter": float(late.mean()),
+                     "lattice_R": 1 / math.sqrt(r["copies"]), "wall_s": r["wall_s"],
+                     "t": r["t"], "R": r["R"],
+                     "t_snap": [s["t"] for s in r["snapshots"]],
+                     "shocks": [s["shocks"][1] for s in r["snapshots"]]})
+    return rows
+
+
+def run(args) -> dict:
+    rows = analyse(run_all(one, jobs(args), args.workers))
+    done = [r for r in rows if "t_merge" in r]
+    return {"what": "k copies of a one-shock state of n grains placed end to end (a lattice "
+                    "of k equal shocks), perturbed by 1 + eps xi, run on: does the lattice "
+                    "hold or merge into one shock?",
+            "definition": "t_merge: the first snapshot after the last one with more than "
+                          "one shock (FreeFall at each min_gap; inf: censored); R: free-fall "
+                          "ratio "
+                          "in windows (1 / sqrt(k) for k equal shocks)",
+            "rho": RHO, "g": G,
+            "t_c": (f"{args.t_c:g} in the tiled runs" if args.t_c else "the default TC model")
+            + " (longer after a collapse: each run's t_c)",
+            "min_gaps": list(GAPS), "t_per_grain": args.t_per_grain, "t_prep_per_grain":
+            args.t_prep, "runs": rows,
+            "summary": {"runs": len(rows), "measured": len(done),
+                        "merged": sum(math.isfinite(r["t_merge"]["0.01"]) for r in done),
+                        "held": sum(math.isinf(r["t_merge"]["0.01"]) for r in done),
+                        "split": sum(r["split"] for r in done),
+                        "skipped": len(rows) - len(done)}}
+
+
+def plot(data: dict, out: str) -> None:
+    plt = pyplot()
+    rows = [r for r in data["runs"] if "t_merge" in r]
+    sites = sorted({(r["mu"], r["nu"]) for r in rows})
+    fig, axes = plt.subplots(2, max(len(sites), 1), figsize=(4.2 * max(len(sites), 1), 7.5),
+                             layout="constrained", squeeze=False)
+    ks = sorted({r["copies"] for r in rows})
+    colour = {k: plt.cm.viridis(i / max(len(ks) - 1, 1) * 0.9) for i, k in enumerate(ks)}
+    for j, site in enumerate(sites):
+        mine = [r for r in rows if (r["mu"], r["nu"]) == site]
+        ax = axes[0, j]
+        for r in mine:
+            ls = "-" if r["n"] == min(x["n"] for x in mine) else "--"
+            lw = 0.5 if r["eps"] < data["runs"][0]["eps"] else 0.9
+            ax.plot(np.asarray(r["t"]) / r["N"], r["R"], ls, color=colour[r["copies"]],
+                    lw=lw)
+        for k in ks:
+            ax.axhline(1 / math.sqrt(k), color=colour[k], lw=0.6, ls=":")
+            ax.plot([], [], color=colour[k], label=f"k = {k} (dotted: 1/sqrt(k))")
+        ax.plot([], [], "k-", label=f"n = {min(x['n'] for x in mine)}")
+        ax.plot([], [], "k--", label="larger n")
+        ax.set_ylim(0, 1.5)
+        ax.set_xlabel("t / N")
+        ax.set_ylabel("free-fall ratio R")
+        ax.set_title(f"({site[0]}, {site[1]}): k shocks of n grains")
+        ax.legend(fontsize=6)
+        ax = axes[1, j]
+        for r in mine:
+            tm = r["t_merge"]["0.01"]
+            y = r["t_end"] * 1.5 if math.isinf(tm) else max(tm, 1.0)
+            ax.plot(r["N"], y, "^" if math.isinf(tm) else ("o" if r["n"] == min(
+                x["n"] for x in mine) else "s"), color=colour[r["copies"]],
+                mfc="none" if r["eps"] < 1e-4 else colour[r["copies"]], ms=5)
+        Ns = sorted({r["N"] for r in mine})
+        ax.plot(Ns, [data["t_per_grain"] * N for N in Ns], "k:", lw=0.7, label="t_end")
+        ax.plot([], [], "ko", label="n smallest")
+        ax.plot([], [], "ks", label="larger n")
+        ax.plot([], [], "ko", mfc="none", label="small eps")
+        ax.plot([], [], "k^", label="held to t_end")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("N = k n")
+        ax.set_ylabel("t_merge (to one shock)")
+        ax.legend(fontsize=6)
+    fig.suptitle("Lattices of k equal shocks, tiled from one shock and perturbed "
+                 "(rho = 100, g = 0.01, TC model)")
+    fig.savefig(out + ".png", dpi=110)
+    plt.close(fig)
+
+
+def _ints(text: str) -> list[int]:
+    try:
+        out = [int(a) for a in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not k,k,... (integers)") from None
+    if min(out) < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: every k must be at least 1")
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--sites", default=SITES, type=sites_arg, help="mu:nu,mu:nu,...")
+    ap.add_argument("--grains", default=[2000, 4000], type=grains_arg,
+                    help="n, the grains of the one shock tiled: n,n,...")
+    ap.add_argument("--copies", default=[2, 4, 8], type=_ints, help="k,k,...")
+    ap.add_argument("--total", type=int, default=None,
+                    help="instead of --copies: one system of this many grains from shocks "
+                         "of each n (k = total / n; every n must divide it)")
+    ap.add_argument("--eps", type=float, default=1e-3, help="the velocity perturbation")
+    ap.add_argument("--small-eps", type=float, default=1e-6,
+                    help="also k = 4 at the smallest n with this perturbation (0: not)")
+    ap.add_argument("--noise", type=int, default=2, help="perturbations per lattice")
+    ap.add_argument("--t-prep", type=float, default=50.0,
+                    help="the one-shock state's cold start runs to this times n")
+    ap.add_argument("--t-per-grain", type=float, default=20.0,
+                    help="t_end = this times N = k n")
+    ap.add_argument("--t-c", type=float, default=None,
+                    help="the tiled runs' TC duration (default: the preparation's, the "
+                         "default TC model unless it collapsed)")
+    ap.add_argument("--window", type=float, default=1000.0)
+    ap.add_argument("--snap-every", type=float, default=5000.0)
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--out", default="data/free-fall/lattice_stability")
+    ap.add_argument("--replot", action="store_true", help="redraw OUT.png from OUT.json")
+    args = ap.parse_args()
+    for name in ("eps", "t_prep", "t_per_grain", "window", "snap_every"):
+        val = getattr(args, name)
+        if not (math.isfinite(val) and val > 0):
+            ap.error(f"--{name.replace('_', '-')} must be a positive number, got {val!r}")
+    if args.t_c is not None and not (math.isfinite(args.t_c) and args.t_c > 0):
+        ap.error(f"--t-c must be a positive number, got {args.t_c!r}")
+    if not (math.isfinite(args.small_eps) and args.small_eps >= 0):
+        ap.error(f"--small-eps must be >= 0, got {args.small_eps!r}")
+    if args.total is not None and (args.total < 2 or any(args.total % n or args.total == n
+                                                          for n in args.grains)):
+        ap.error(f"--total must be a multiple (at least twice) of every n in --grains, got "
+                 f"{args.total} for {','.join(map(str, args.grains))}")
+    if args.noise < 1:
+        ap.error(f"--noise must be at least 1, got {args.noise}")
+    replot_or_run(args, run, plot)
+
+
+if __name__ == "__main__":
+    main()
