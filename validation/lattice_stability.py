@@ -258,6 +258,18 @@ def plot(data: dict, out: str) -> None:
         ax.set_title(f"({site[0]}, {site[1]}): k shocks of n grains")
         ax.legend(fontsize=6)
         ax = axes[1, j]
+        if len({r["N"] for r in mine}) == 1:  # one N from several lattices: where they end
+            kk = np.array(sorted({r["copies"] for r in mine}), dtype=float)
+            ax.plot(kk, 1 / np.sqrt(kk), "k:", lw=0.7, label="1/sqrt(k): the lattice kept")
+            for r in mine:
+                ax.plot(r["copies"], r["R_end_quarter"], "o", color=colour[r["copies"]])
+            ax.plot([], [], "ko", label="R over the last quarter of the run")
+            ax.set_xscale("log", base=2)
+            ax.set_ylim(0, 1.2)
+            ax.set_xlabel(f"k shocks at the start (N = {mine[0]['N']})")
+            ax.set_ylabel("free-fall ratio R at the end")
+            ax.legend(fontsize=6)
+            continue
         for r in mine:
             tm = r["t_merge"]["0.01"]
             y = r["t_end"] * 1.5 if math.isinf(tm) else max(tm, 1.0)

@@ -850,10 +850,17 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
              "model's with the t_c each names, at the N in its tables."]
             if any(p.get("free_fall") for p in data.get("plane") or []) else []),
           *(["* Whether a lattice that kept its value to the late check is a state or a "
-             "slow coarsening: in the slow corner the time to one shock grows as N^1 to "
-             "N^1.3, 10-20 N time units (validation/coarsening_time.py at three sites, "
-             "N <= 16000), past t = 1e6 from N = 4e4-1e5 on if that holds; docs/atlas.md, "
-             "\"How long the coarsening takes\"."]
+             "slow coarsening: where the corner falls freely, lattices tiled from one "
+             "shock merge into one (validation/lattice_stability.py: 48 of 48 at "
+             "(0.05, 0.2), (0.1, 0.3), (0.15, 0.35) up to N = 16000), and a cold start's "
+             "time to one shock grows as N^1 to N^1.3, 10-20 N (validation/"
+             "coarsening_time.py), past t = 1e6 from N = 4e4-1e5 on; where shocks split as "
+             "fast as they merge (from N = 16000-32000 at (0.15, 0.3), (0.15, 0.35) and "
+             "(0.2, 0.45)) the spacing is selected (at (0.2, 0.45), N = 32000, lattices "
+             "of 4, 8 and 32 shocks all end at R = 0.19) and moves with t_c: a state of "
+             "the regularised model. Which sites split at the largest N is measured at "
+             "these five only (docs/atlas.md, \"A lattice of shocks, built and "
+             "watched\")."]
             if any((p.get("last_late") or {}).get("lasts") for p in data.get("plane") or [])
             else []),
           *(["* The scatter rule (several starts where one is not enough) judges a site "
