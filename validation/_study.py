@@ -91,22 +91,34 @@ def sites_arg(text: str) -> list[tuple[float, float]]:
     return out
 
 
-def grains_arg(text: str) -> list[int]:
-    """``--grains N,N,...`` as an argparse type: positive integers, else one line naming
-    the value.
+def int_list(text: str, minimum: int, name: str) -> list[int]:
+    """``NAME,NAME,...`` as integers of at least ``minimum`` (an argparse type's body):
+    else one line naming the value.
 
-    >>> grains_arg("500,1000")
-    [500, 1000]
+    >>> int_list("2,4", 1, "k")
+    [2, 4]
     """
     import argparse
 
     try:
         out = [int(n) for n in text.split(",")]
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not N,N,... (integers)") from None
-    if min(out) < 2:
-        raise argparse.ArgumentTypeError(f"{text!r}: every N must be at least 2")
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not {name},{name},... (integers)") from None
+    if min(out) < minimum:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: every {name} must be at least {minimum}")
     return out
+
+
+def grains_arg(text: str) -> list[int]:
+    """``--grains N,N,...`` as an argparse type: integers of at least 2, else one line
+    naming the value.
+
+    >>> grains_arg("500,1000")
+    [500, 1000]
+    """
+    return int_list(text, 2, "N")
 
 
 def run_all(one, jobs: list, workers: int) -> list:

@@ -44,7 +44,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _study import grains_arg, pyplot, replot_or_run, run_all, sites_arg
+from _study import grains_arg, int_list, pyplot, replot_or_run, run_all, sites_arg
 
 from grainpipe.atlas.run import MODES, RHO, G
 from grainpipe.files import write_text_atomic
@@ -293,14 +293,8 @@ def plot(data: dict, out: str) -> None:
     plt.close(fig)
 
 
-def _ints(text: str) -> list[int]:
-    try:
-        out = [int(a) for a in text.split(",")]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not k,k,... (integers)") from None
-    if min(out) < 1:
-        raise argparse.ArgumentTypeError(f"{text!r}: every k must be at least 1")
-    return out
+def _copies(text: str) -> list[int]:
+    return int_list(text, 1, "k")
 
 
 def main() -> None:
@@ -308,7 +302,7 @@ def main() -> None:
     ap.add_argument("--sites", default=SITES, type=sites_arg, help="mu:nu,mu:nu,...")
     ap.add_argument("--grains", default=[2000, 4000], type=grains_arg,
                     help="n, the grains of the one shock tiled: n,n,...")
-    ap.add_argument("--copies", default=[2, 4, 8], type=_ints, help="k,k,...")
+    ap.add_argument("--copies", default=[2, 4, 8], type=_copies, help="k,k,...")
     ap.add_argument("--total", type=int, default=None,
                     help="instead of --copies: one system of this many grains from shocks "
                          "of each n (k = total / n; every n must divide it)")
