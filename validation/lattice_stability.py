@@ -263,6 +263,8 @@ def plot(data: dict, out: str) -> None:
             ax.plot(kk, 1 / np.sqrt(kk), "k:", lw=0.7, label="1/sqrt(k): the lattice kept")
             for r in mine:
                 ax.plot(r["copies"], r["R_end_quarter"], "o", color=colour[r["copies"]])
+                ax.annotate(f"t_c {r['t_c']:g}", (r["copies"], r["R_end_quarter"]),
+                            xytext=(4, 4), textcoords="offset points", fontsize=6)
             ax.plot([], [], "ko", label="R over the last quarter of the run")
             ax.set_xscale("log", base=2)
             ax.set_ylim(0, 1.2)
