@@ -1206,13 +1206,19 @@ def test_the_plane_outlook_is_read_from_the_store(tmp_path, monkeypatch):
                         lambda m, s, **kw: {"plane": points} if not kw.get("compute", True)
                         else pytest.fail("the outlook computed"))
     line = plane_outlook(mode, store, 2)
-    # 1e-3 * 8000 + (mean of 1e-3, 1e-3) * 8000 * 4 + 2e-3 * 2000 * 8 = 8 + 32 + 32 s on 2
+    # 1e-3 * 8000 + (mean of 1e-3, 1e-3) * 8000 * 4 + 2e-3 * 2000 * 8 = 8 + 32 + 32 s on 2;
+    # at the last level's rate where higher: 1 * 8000 + 32 + 32 s, on 2 workers 1.1 hours
     assert line.startswith("1 of 6 plane sites asymptotic, 1 ended short of it, 3 still "
-                           "doubling: their next level (N = 2000-8000) about 1 minute on 2 "
-                           "worker(s)"), line
+                           "doubling: their next level (N = 2000-8000) about 1 minute to "
+                           "1.1 hours on 2 worker(s) (each site's median wall time per "
+                           "grain and start over its levels, or its last level's where "
+                           "higher"), line
     assert line.endswith("; 1 waits for the late check of its last level (a run to "
                          "t = 1e+06 each, not in this estimate)"), line
-    assert "under a minute" in plane_outlook(mode, store, 4)  # 72 s on 4 workers: 18 s
+    assert "under a minute to 34 minutes" in plane_outlook(mode, store, 4)  # 18 s, 2016 s
+    points[1]["levels"][-1]["wall_s"] = 4.0  # the last level no dearer: one value
+    assert "about 1 minute on 2 worker(s)" in plane_outlook(mode, store, 2)
+    points[1]["levels"][-1]["wall_s"] = 4000.0
     assert line in estimate_cost(mode, 2, ("plane",), store=store)
     assert f"plus the asymptotic plane ({line})" in estimate_cost(mode, 2, store=store)
     for p in points[1:4]:

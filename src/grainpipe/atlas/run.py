@@ -1059,7 +1059,7 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
     grain and time unit of a late check (:func:`_late_rate`), which prices the sites
     waiting for theirs (None: they are counted, not priced)."""
     done = sum(bool(p.get("converged")) for p in points)
-    pending, nexts, cost, unknown, late, late_grains = 0, [], 0.0, 0, 0, 0
+    pending, nexts, cost, cost_hi, unknown, late, late_grains = 0, [], 0.0, 0.0, 0, 0, 0
     for p in points:
         N = p.get("pending_N")
         if p.get("converged") or not N:
@@ -1081,6 +1081,9 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
             unknown += 1
             continue
         cost += float(np.median(per)) * N * starts(N)
+        # a slow site's last levels often cost more per grain than its median (longer
+        # thermalizations): the range's top takes the last level's rate where higher
+        cost_hi += max(float(np.median(per)), per[-1]) * N * starts(N)
     ended = len(points) - done - pending
     head = (f"{done} of {len(points)} {what} asymptotic"
             + (f", {ended} ended short of it" if ended else ""))
@@ -1105,11 +1108,13 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
     span = (f"N = {min(nexts)}" if min(nexts) == max(nexts)
             else f"N = {min(nexts)}-{max(nexts)}")
     took = fmt_duration(cost / max(workers, 1))
+    took_hi = fmt_duration(cost_hi / max(workers, 1))
+    took = took if took_hi == took else f"{took} to {took_hi}"
     return (f"{head}, {pending - late} still doubling: their next level ({span}) "
             f"{'' if took.startswith('under') else 'about '}{took} on {workers} worker(s)"
             + (f" ({unknown} of them without a stored wall time)" if unknown else "")
-            + f" (each site's median wall time per grain and start over its levels, times the "
-            f"next level's); each may double on to "
+            + f" (each site's median wall time per grain and start over its levels, or its "
+            f"last level's where higher, times the next level's); each may double on to "
             f"N_max = {mode.N_max}, each doubling about twice the cost of the last"
             + (f"; {waits}" if waits else ""))
 
