@@ -111,6 +111,21 @@ def int_list(text: str, minimum: int, name: str) -> list[int]:
     return out
 
 
+def longer_t_c(t_c: float | None) -> float | None:
+    """The atlas's next TC duration longer than ``t_c`` (None: the default one), the one a
+    run goes on with after a CollapseError (``AtlasMode.collapse_t_c``); None if none is
+    left.
+
+    >>> longer_t_c(None), longer_t_c(1e-8), longer_t_c(1e-7)
+    (1e-08, 1e-07, None)
+    """
+    from grainpipe.atlas.run import MODES
+    from grainpipe.schema import by_key
+
+    now = t_c or by_key("t_c").default
+    return next((t for t in MODES["full"].collapse_t_c if t > now), None)
+
+
 def grains_arg(text: str) -> list[int]:
     """``--grains N,N,...`` as an argparse type: integers of at least 2, else one line
     naming the value.

@@ -42,7 +42,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _study import grains_arg, pyplot, replot_or_run, run_all, sites_arg
+from _study import grains_arg, longer_t_c, pyplot, replot_or_run, run_all, sites_arg
 
 from grainpipe.atlas.run import MODES, RHO, G, compute_plane  # the plane's rho and g
 from grainpipe.files import write_text_atomic
@@ -64,7 +64,6 @@ def one(job: dict) -> dict:
         return json.loads(path.read_text())
     collapses = []
     t_c = job.get("t_c")
-    longer = list(MODES["full"].collapse_t_c)
     while True:
         try:
             out = _one(job, t_c)
@@ -73,7 +72,7 @@ def one(job: dict) -> dict:
             e = c.error
             collapses.append({"t": e.time, "t_c": t_c, "t_windows": c.partial["t"],
                               "R": c.partial["R"], "snapshots": c.partial["snapshots"]})
-            t_c = next((t for t in longer if t > (t_c or DEFAULT_TC)), None)
+            t_c = longer_t_c(t_c)
             if t_c is None:
                 out = {**{k: job[k] for k in ("mu", "nu", "N", "seed", "t_end")},
                        "failed": True}

@@ -44,20 +44,14 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _study import grains_arg, int_list, pyplot, replot_or_run, run_all, sites_arg
+from _study import grains_arg, int_list, longer_t_c, pyplot, replot_or_run, run_all, sites_arg
 
 from grainpipe.atlas.run import MODES, RHO, G
 from grainpipe.files import write_text_atomic
-from grainpipe.schema import by_key
 from grainpipe.store import point_seed
 
-DEFAULT_TC = by_key("t_c").default
 GAPS = (0.002, 0.01, 0.05)
 SITES = [(0.05, 0.2), (0.1, 0.3), (0.15, 0.35), (0.15, 0.3), (0.2, 0.45)]
-
-
-def _longer(t_c: float | None) -> float | None:
-    return next((t for t in MODES["full"].collapse_t_c if t > (t_c or DEFAULT_TC)), None)
 
 
 def _shocks(sim) -> list[int]:
@@ -79,7 +73,7 @@ def prepare(runs_dir: Path, mu: float, nu: float, n: int, t_prep: float) -> dict
         z = np.load(path)
         return {"x": z["x"], "v": z["v"], "t_c": float(z["t_c"]),
                 "counts": z["counts"].tolist(), "one_shock": bool(z["one_shock"])}
-    t_c, collapses = None, 0
+    t_c = None
     while True:
         p = Params(N=n, mu=mu, nu=nu, rho=RHO, g=G,
                    seed=point_seed(MODES["full"].seed, mu, nu),
@@ -91,13 +85,14 @@ def prepare(runs_dir: Path, mu: float, nu: float, n: int, t_prep: float) -> dict
                 counts.append(_shocks(sim)[1])
             break
         except CollapseError:
-            collapses += 1
-            t_c = _longer(t_c)
+            t_c = longer_t_c(t_c)
             if t_c is None:
                 raise
     x, v = sim.state
     one_shock = all(c == 1 for c in counts[-3:])
-    np.savez(path, x=x, v=v, t_c=p.t_c, counts=np.array(counts), one_shock=one_shock)
+    part = path.with_name(path.stem + ".part.npz")  # whole or not at all
+    np.savez(part, x=x, v=v, t_c=p.t_c, counts=np.array(counts), one_shock=one_shock)
+    part.replace(path)
     return {"x": x, "v": v, "t_c": p.t_c, "counts": counts, "one_shock": one_shock}
 
 
@@ -141,7 +136,7 @@ def one(job: dict) -> dict:
             break
         except CollapseError as e:
             collapses.append({"t": e.time, "t_c": t_c})
-            t_c = _longer(t_c)
+            t_c = longer_t_c(t_c)
             if t_c is None:
                 out = {**head, "failed": True, "collapses": collapses}
                 write_text_atomic(path, json.dumps(out))
@@ -170,8 +165,9 @@ def jobs(args) -> list[dict]:
     plan = [(mu, nu, n, k, args.eps, s) for mu, nu in args.sites for n in args.grains
             for k in copies(n) for s in range(args.noise)]
     if args.small_eps:
-        plan += [(mu, nu, min(args.grains), k, args.small_eps, 0) for mu, nu in args.sites
-                 for k in (4,) if k in args.copies]
+        n0 = min(args.grains)
+        plan += [(mu, nu, n0, 4, args.small_eps, 0) for mu, nu in args.sites
+                 if 4 in copies(n0)]
     out = []
     tag = "" if args.t_c is None else f"_tc{args.t_c:g}"
     for mu, nu, n, k, eps, s in plan:
@@ -239,18 +235,20 @@ def plot(data: dict, out: str) -> None:
                              layout="constrained", squeeze=False)
     ks = sorted({r["copies"] for r in rows})
     colour = {k: plt.cm.viridis(i / max(len(ks) - 1, 1) * 0.9) for i, k in enumerate(ks)}
+    eps = max((r["eps"] for r in rows), default=0.0)  # the study's; smaller: --small-eps
     for j, site in enumerate(sites):
         mine = [r for r in rows if (r["mu"], r["nu"]) == site]
+        n0 = min(x["n"] for x in mine)
         ax = axes[0, j]
         for r in mine:
-            ls = "-" if r["n"] == min(x["n"] for x in mine) else "--"
-            lw = 0.5 if r["eps"] < data["runs"][0]["eps"] else 0.9
+            ls = "-" if r["n"] == n0 else "--"
+            lw = 0.5 if r["eps"] < eps else 0.9
             ax.plot(np.asarray(r["t"]) / r["N"], r["R"], ls, color=colour[r["copies"]],
                     lw=lw)
         for k in ks:
             ax.axhline(1 / math.sqrt(k), color=colour[k], lw=0.6, ls=":")
             ax.plot([], [], color=colour[k], label=f"k = {k} (dotted: 1/sqrt(k))")
-        ax.plot([], [], "k-", label=f"n = {min(x['n'] for x in mine)}")
+        ax.plot([], [], "k-", label=f"n = {n0}")
         ax.plot([], [], "k--", label="larger n")
         ax.set_ylim(0, 1.5)
         ax.set_xlabel("t / N")
@@ -275,9 +273,9 @@ def plot(data: dict, out: str) -> None:
         for r in mine:
             tm = r["t_merge"]["0.01"]
             y = r["t_end"] * 1.5 if math.isinf(tm) else max(tm, 1.0)
-            ax.plot(r["N"], y, "^" if math.isinf(tm) else ("o" if r["n"] == min(
-                x["n"] for x in mine) else "s"), color=colour[r["copies"]],
-                mfc="none" if r["eps"] < 1e-4 else colour[r["copies"]], ms=5)
+            ax.plot(r["N"], y, "^" if math.isinf(tm) else ("o" if r["n"] == n0 else "s"),
+                    color=colour[r["copies"]],
+                    mfc="none" if r["eps"] < eps else colour[r["copies"]], ms=5)
         Ns = sorted({r["N"] for r in mine})
         ax.plot(Ns, [data["t_per_grain"] * N for N in Ns], "k:", lw=0.7, label="t_end")
         ax.plot([], [], "ko", label="n smallest")

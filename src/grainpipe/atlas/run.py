@@ -1080,10 +1080,11 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
         if not per:
             unknown += 1
             continue
-        cost += float(np.median(per)) * N * starts(N)
+        median = float(np.median(per))
+        cost += median * N * starts(N)
         # a slow site's last levels often cost more per grain than its median (longer
         # thermalizations): the range's top takes the last level's rate where higher
-        cost_hi += max(float(np.median(per)), per[-1]) * N * starts(N)
+        cost_hi += max(median, per[-1]) * N * starts(N)
     ended = len(points) - done - pending
     head = (f"{done} of {len(points)} {what} asymptotic"
             + (f", {ended} ended short of it" if ended else ""))
