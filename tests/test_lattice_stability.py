@@ -41,3 +41,31 @@ def test_a_tiled_one_shock_state_starts_as_k_equal_shocks(tmp_path):
     (row,) = LS.analyse([r])
     assert row["lattice_R"] == pytest.approx(1 / math.sqrt(3))
     assert row["shocks_start"] == [3, 3, 3]
+
+
+def test_watch_records_every_window_and_keeps_what_it_measured_before_a_collapse():
+    from _study import watch
+
+    from grainpipe import CollapseError, Params, Simulation
+
+    sim = Simulation(Params(N=200, mu=0.3, nu=0.85, rho=100, g=0.01, seed=3))
+    rec = watch(sim, 1000.0, 250.0, 500.0, lambda s: {"events": int(s.events)})
+    assert rec["t"] == [250.0, 500.0, 750.0, 1000.0] and len(rec["R"]) == 4
+    assert [s["t"] for s in rec["snapshots"]] == [500.0, 1000.0]
+    assert rec["snapshots"][0]["events"] < rec["snapshots"][1]["events"]
+    assert all(0 < r < 1 for r in rec["R"])  # a gas of waves falls slower than one shock
+
+    calls = []
+
+    def snapshot(s):
+        calls.append(s.time)
+        if len(calls) == 2:
+            raise CollapseError(time=s.time, events=int(s.events), grains=(0, 1), span=1e-7,
+                                typical_span=1.0, block=10000)  # stands in for a collapse
+        return {}
+
+    record = {"t": [], "R": [], "snapshots": []}
+    with pytest.raises(CollapseError):
+        watch(Simulation(Params(N=200, mu=0.3, nu=0.85, rho=100, g=0.01, seed=3)),
+              1000.0, 250.0, 250.0, snapshot, record)
+    assert record["t"] == [250.0, 500.0] and len(record["snapshots"]) == 1

@@ -126,6 +126,32 @@ def longer_t_c(t_c: float | None) -> float | None:
     return next((t for t in MODES["full"].collapse_t_c if t > now), None)
 
 
+def watch(sim, t_end: float, window: float, snap_every: float, snapshot,
+          record: dict | None = None) -> dict:
+    """Run ``sim`` on by ``t_end`` in windows of ``window`` time units: the free-fall
+    ratio R of each window (its mean momentum, sampled every ~2.5 time units; R = 1 for
+    one shock, :func:`grainpipe.freefall.free_fall_ratio`) and, every ``snap_every``,
+    the dict ``snapshot(sim)`` with the time first.
+
+    Returns ``{"t", "R", "snapshots"}``, the lists of ``record`` (fresh ones if None),
+    filled as the run goes: after a CollapseError the caller's ``record`` holds what was
+    measured before it.
+    """
+    from grainpipe.freefall import free_fall_ratio
+
+    rec = record if record is not None else {"t": [], "R": [], "snapshots": []}
+    p = sim.params
+    per = max(1, round(window / 2.5))
+    every = max(1, round(snap_every / window))
+    for w in range(round(t_end / window)):
+        s = sim.sample(window / per, per)
+        rec["t"].append(window * (w + 1))
+        rec["R"].append(free_fall_ratio(s.momentum.mean() / p.N, p.L, p.g))
+        if (w + 1) % every == 0:
+            rec["snapshots"].append({"t": rec["t"][-1], **snapshot(sim)})
+    return rec
+
+
 def grains_arg(text: str) -> list[int]:
     """``--grains N,N,...`` as an argparse type: integers of at least 2, else one line
     naming the value.

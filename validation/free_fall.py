@@ -42,7 +42,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _study import grains_arg, longer_t_c, pyplot, replot_or_run, run_all, sites_arg
+from _study import grains_arg, longer_t_c, pyplot, replot_or_run, run_all, sites_arg, watch
 
 from grainpipe.atlas.run import MODES, RHO, G, compute_plane  # the plane's rho and g
 from grainpipe.files import write_text_atomic
@@ -92,7 +92,7 @@ class _Collapsed(Exception):
 
 def _one(job: dict, t_c: float | None) -> dict:
     from grainpipe import CollapseError, Params, Simulation
-    from grainpipe.freefall import FreeFall, free_fall_ratio
+    from grainpipe.freefall import FreeFall
 
     mu, nu, N = job["mu"], job["nu"], job["N"]
     law = job.get("mcnamara")
@@ -101,24 +101,21 @@ def _one(job: dict, t_c: float | None) -> dict:
                **({"mu_law": f"mcnamara:{mu!r},{law * math.sqrt(G / RHO)!r}"} if law else {}))
     sim = Simulation(p)
     t0 = time.perf_counter()
-    window, per = job["window"], max(1, round(job["window"] / 2.5))
-    every = max(1, round(job["snap_every"] / window))
-    t, R, snaps = [], [], []
-    for k in range(round(job["t_end"] / window)):
-        try:
-            s = sim.sample(window / per, per)
-        except CollapseError as e:
-            raise _Collapsed(e, {"t": t, "R": R, "snapshots": snaps}) from None
-        t.append(window * (k + 1))
-        R.append(free_fall_ratio(s.momentum.mean() / N, p.L, p.g))
-        if (k + 1) % every == 0:
-            x, v = sim.state
-            ffs = [FreeFall(min_gap=m).compute(x, v, p.L, p.g) for m in GAPS]
-            snaps.append({"t": t[-1], "shocks": [f.shocks for f in ffs],
-                          "events": int(sim.events), "elastic_events": int(sim.elastic_events),
-                          "covered": ffs[1].covered, "ratio": ffs[1].ratio,
-                          "predicted_ratio": ffs[1].predicted_ratio,
-                          "positions": ffs[1].positions.tolist()})
+
+    def snapshot(sim) -> dict:
+        x, v = sim.state
+        ffs = [FreeFall(min_gap=m).compute(x, v, p.L, p.g) for m in GAPS]
+        return {"shocks": [f.shocks for f in ffs], "events": int(sim.events),
+                "elastic_events": int(sim.elastic_events), "covered": ffs[1].covered,
+                "ratio": ffs[1].ratio, "predicted_ratio": ffs[1].predicted_ratio,
+                "positions": ffs[1].positions.tolist()}
+
+    rec = {"t": [], "R": [], "snapshots": []}
+    try:
+        watch(sim, job["t_end"], job["window"], job["snap_every"], snapshot, rec)
+    except CollapseError as e:
+        raise _Collapsed(e, rec) from None
+    t, R, snaps = rec["t"], rec["R"], rec["snapshots"]
     x, v = sim.state
     keep = np.linspace(0, N - 1, min(N, 3000)).astype(int)
     late = np.array(R[len(R) // 2:])

@@ -1,5 +1,5 @@
 """Is a lattice of shocks a state or a stage of the coarsening? Tile one shock and watch
-(issue #17; docs/atlas.md, "A lattice of shocks is not a state").
+(issue #17; docs/atlas.md, "A lattice of shocks, built and watched").
 
 In the slow corner a cold start breaks into shocks that merge until one is left
 (validation/coarsening_time.py), but at large N the atlas finds lattices whose flow rate
@@ -44,7 +44,16 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _study import grains_arg, int_list, longer_t_c, pyplot, replot_or_run, run_all, sites_arg
+from _study import (
+    grains_arg,
+    int_list,
+    longer_t_c,
+    pyplot,
+    replot_or_run,
+    run_all,
+    sites_arg,
+    watch,
+)
 
 from grainpipe.atlas.run import MODES, RHO, G
 from grainpipe.files import write_text_atomic
@@ -102,7 +111,6 @@ def one(job: dict) -> dict:
     if path.exists():
         return json.loads(path.read_text())
     from grainpipe import CollapseError, Params, Simulation
-    from grainpipe.freefall import free_fall_ratio
     from grainpipe.warm import tiled
 
     mu, nu, n, k = job["mu"], job["nu"], job["n"], job["copies"]
@@ -121,18 +129,11 @@ def one(job: dict) -> dict:
                    seed=point_seed(MODES["full"].seed, mu, nu))
         sim = tiled(Simulation.from_state(p, prep["x"], prep["v"]), k,
                     perturbation=job["eps"], seed=1000 + job["noise"])
-        N, L = sim.params.N, sim.params.L
-        window = job["window"]
-        per = max(1, round(window / 2.5))
-        every = max(1, round(job["snap_every"] / window))
-        t, R, snaps = [], [], [{"t": 0.0, "shocks": _shocks(sim)}]
+        N = sim.params.N
         try:
-            for w in range(round(job["t_end"] / window)):
-                s = sim.sample(window / per, per)
-                t.append(window * (w + 1))
-                R.append(free_fall_ratio(s.momentum.mean() / N, L, G))
-                if (w + 1) % every == 0:
-                    snaps.append({"t": t[-1], "shocks": _shocks(sim)})
+            rec = watch(sim, job["t_end"], job["window"], job["snap_every"],
+                        lambda sim: {"shocks": _shocks(sim)},
+                        {"t": [], "R": [], "snapshots": [{"t": 0.0, "shocks": _shocks(sim)}]})
             break
         except CollapseError as e:
             collapses.append({"t": e.time, "t_c": t_c})
@@ -142,7 +143,7 @@ def one(job: dict) -> dict:
                 write_text_atomic(path, json.dumps(out))
                 return out
     out = {**head, "N": N, "t_c": t_c, "collapses": collapses, "prep_counts": prep["counts"],
-           "t": t, "R": R, "snapshots": snaps, "events": int(sim.events),
+           **rec, "events": int(sim.events),
            "wall_s": time.perf_counter() - t0}
     write_text_atomic(path, json.dumps(out))
     return out
