@@ -69,3 +69,39 @@ def test_watch_records_every_window_and_keeps_what_it_measured_before_a_collapse
         watch(Simulation(Params(N=200, mu=0.3, nu=0.85, rho=100, g=0.01, seed=3)),
               1000.0, 250.0, 250.0, snapshot, record)
     assert record["t"] == [250.0, 500.0] and len(record["snapshots"]) == 1
+
+
+def _kept(tmp_path, name, N, t_c, R, shocks, collapses=()):
+    import json
+
+    t = [1000.0 * (i + 1) for i in range(len(R))]
+    r = {"mu": 0.2, "nu": 0.45, "n": N // 4, "copies": 4, "eps": 1e-3, "noise": 0,
+         "t_end": t[-1], "N": N, "t_c": t_c, "collapses": list(collapses), "t": t, "R": R,
+         "snapshots": [{"t": 0.0, "shocks": [4, 4, 4]},
+                       {"t": t[-1], "shocks": [shocks] * 3}]}
+    (tmp_path / "runs").mkdir(exist_ok=True)
+    (tmp_path / "runs" / name).write_text(json.dumps(r))
+
+
+def test_by_t_c_reads_the_settled_flow_rate_of_every_kept_lattice(tmp_path):
+    import argparse
+
+    N = 400  # t > N / 4 = 100: every window of these runs counts
+    R = [0.2, 0.3] * 20  # 40 windows of 1000 > 20 N = 8000
+    _kept(tmp_path, "lattice_mu_a.json", N, 1e-8, R, 5)
+    # the same run asked for at 1e-9, collapsed, gone on at 1e-8: counted once
+    _kept(tmp_path, "lattice_mu_b.json", N, 1e-8, R, 5, [{"t": 10.0, "t_c": 1e-9}])
+    _kept(tmp_path, "lattice_mu_c.json", N, 1e-7, [1.0] * 40, 1)  # merged into one shock
+    _kept(tmp_path, "lattice_mu_d.json", 2 * N, 1e-7, R[:10], 3)  # to 12.5 N < 20 N: no mean
+    args = argparse.Namespace(sites=[(0.2, 0.45)], min_total=N, out=str(tmp_path / "o"))
+    d = LS.by_t_c(args)
+    assert len(d["runs"]) == 3
+    one = math.sqrt(0.01 * 100 * N / 2)
+    a = next(r for r in d["runs"] if r["t_c"] == 1e-8)
+    assert a["F"] == pytest.approx(0.25 * one) and a["F_halves"] == pytest.approx([0.25 * one] * 2)
+    assert a["F_err"] == pytest.approx(0.0, abs=1e-12) and not a["merged"]
+    c = next(r for r in d["runs"] if r["t_c"] == 1e-7 and r["N"] == N)
+    assert c["merged"] and c["F"] == pytest.approx(one)
+    assert [(g["N"], g["t_c"], g["lattices"]) for g in d["lattices"]] == [(N, 1e-8, 1)]
+    assert LS.by_t_c(argparse.Namespace(sites=[(0.2, 0.45)], min_total=N + 1,
+                                        out=str(tmp_path / "o")))["lattices"] == []

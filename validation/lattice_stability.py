@@ -40,6 +40,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -294,6 +295,108 @@ def plot(data: dict, out: str) -> None:
     plt.close(fig)
 
 
+def settled(r: dict, blocks: int = 10) -> dict:
+    """A kept run's flow rate after t = N / 4: F = R sqrt(g rho N / 2) (R = 1: one shock)
+    over those windows, its error from ``blocks`` consecutive blocks of them (the
+    windows are correlated; the blocks, a few N / 40 long, much less), the two halves'
+    means (a drift shows as a gap between them), and the min_gap = 0.01 L shock count
+    at the end."""
+    t, R = np.asarray(r["t"]), np.asarray(r["R"])
+    F = R[t > r["N"] / 4] * math.sqrt(G * RHO * r["N"] / 2)
+    means = np.array([b.mean() for b in np.array_split(F, blocks)])
+    half = F.size // 2
+    return {"F": float(F.mean()), "F_err": float(means.std(ddof=1) / math.sqrt(blocks)),
+            "F_halves": [float(F[:half].mean()), float(F[half:].mean())],
+            "F_one_shock": math.sqrt(G * RHO * r["N"] / 2),
+            "shocks_end": r["snapshots"][-1]["shocks"][1]}
+
+
+def by_t_c(args) -> dict:
+    """Every tiled run of at least ``--min-total`` grains kept in ``runs/`` at ``--sites``
+    (no computation): its settled flow rate (:func:`settled`) against the TC duration it
+    ran with, and whether it ended in one shock (merged: F is then the free fall's,
+    sqrt(g rho N / 2)) or a lattice. Per site, N and t_c, the mean over the lattices
+    that did not merge and their spread."""
+    runs_dir = Path(args.out).parent / "runs"
+    sites = set(args.sites)
+    rows = []
+    for f in sorted(runs_dir.glob("lattice_mu*.json")):
+        r = json.loads(f.read_text())
+        if (r["mu"], r["nu"]) not in sites or "R" not in r or r["N"] < args.min_total:
+            continue
+        rows.append({**{k: r[k] for k in ("mu", "nu", "n", "copies", "eps", "noise", "N",
+                                          "t_c")},
+                     "t_end_per_grain": r["t_end"] / r["N"],
+                     "collapsed_at": [c["t_c"] for c in r["collapses"]],
+                     "merged": math.isfinite(t_merge(r["snapshots"], 1)), **settled(r),
+                     "file": f.name})
+    if not rows:
+        asked = ",".join(f"{m}:{n}" for m, n in args.sites)
+        print(f"lattice_stability.py: no kept run at --sites {asked} in {runs_dir}/ (run "
+              "them first, with the same --out folder)", file=sys.stderr)
+        raise SystemExit(2)
+    # a run that collapsed and went on at a longer t_c is the same run as the one asked
+    # for at that t_c from the start: keep one of each
+    seen, unique = set(), []
+    for r in rows:
+        key = (r["mu"], r["nu"], r["n"], r["copies"], r["eps"], r["noise"], r["t_c"],
+               r["t_end_per_grain"], round(r["F"], 9))
+        if key not in seen:
+            seen.add(key)
+            unique.append(r)
+    groups = {}
+    for r in unique:
+        if not r["merged"] and r["t_end_per_grain"] >= 20:
+            groups.setdefault((r["mu"], r["nu"], r["N"], r["t_c"]), []).append(r["F"])
+    summary = [{"mu": mu, "nu": nu, "N": N, "t_c": t_c, "lattices": len(F),
+                "F_mean": float(np.mean(F)),
+                "F_spread": float(np.std(F, ddof=1)) if len(F) > 1 else None}
+               for (mu, nu, N, t_c), F in sorted(groups.items())]
+    return {"what": "the settled flow rate of tiled lattices of shocks against the TC "
+                    "duration they ran with",
+            "definition": "F = R sqrt(g rho N / 2) over the windows after t = N / 4, error "
+                          "from 10 blocks; merged: one shock at the end (min_gap 0.01 L); "
+                          "lattice means over runs to t >= 20 N that did not merge",
+            "rho": RHO, "g": G, "sites": sorted(sites), "min_total": args.min_total,
+            "runs": unique,
+            "lattices": summary}
+
+
+def plot_by_t_c(data: dict, out: str) -> None:
+    plt = pyplot()
+    sites = data["sites"]
+    fig, axes = plt.subplots(1, len(sites), figsize=(4.4 * len(sites), 4.2),
+                             layout="constrained", squeeze=False, sharex=True)
+    Ns = sorted({r["N"] for r in data["runs"]})
+    colour = {N: plt.cm.plasma(i / max(len(Ns) - 1, 1) * 0.85) for i, N in enumerate(Ns)}
+    for ax, (mu, nu) in zip(axes[0], sites, strict=True):
+        mine = [r for r in data["runs"] if (r["mu"], r["nu"]) == (mu, nu)]
+        for N in sorted({r["N"] for r in mine}):
+            rs = [r for r in mine if r["N"] == N]
+            tcs = np.array([r["t_c"] for r in rs]) * np.exp(
+                0.08 * (np.arange(len(rs)) - (len(rs) - 1) / 2) / max(len(rs), 1))
+            for x, r in zip(tcs, rs, strict=True):
+                ax.errorbar(x, r["F"], r["F_err"], fmt="s" if r["merged"] else "o",
+                            ms=4, color=colour[N], mfc="none" if r["merged"] else colour[N],
+                            capsize=2, lw=0.8)
+            ax.axhline(math.sqrt(G * RHO * N / 2), color=colour[N], ls=":", lw=0.7)
+            ax.plot([], [], "o", color=colour[N], label=f"N = {N}")
+        lat = [g for g in data["lattices"] if (g["mu"], g["nu"]) == (mu, nu)]
+        for N in sorted({g["N"] for g in lat}):
+            gs = sorted((g for g in lat if g["N"] == N), key=lambda g: g["t_c"])
+            ax.plot([g["t_c"] for g in gs], [g["F_mean"] for g in gs], "-",
+                    color=colour[N], lw=0.8)
+        ax.plot([], [], "ks", mfc="none", label="merged into one shock")
+        ax.plot([], [], "k:", label="one shock, sqrt(g rho N / 2)")
+        ax.set(xscale="log", yscale="log", xlabel="TC duration t_c (natural units)",
+               ylabel="settled flow rate F (t > N / 4)", title=f"({mu}, {nu})")
+        ax.legend(fontsize=6)
+    fig.suptitle("Tiled lattices of shocks: the flow rate they settle at against t_c "
+                 "(lines: mean of the lattices that held)")
+    fig.savefig(out + ".png", dpi=110)
+    plt.close(fig)
+
+
 def _copies(text: str) -> list[int]:
     return int_list(text, 1, "k")
 
@@ -323,6 +426,11 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--out", default="data/free-fall/lattice_stability")
     ap.add_argument("--replot", action="store_true", help="redraw OUT.png from OUT.json")
+    ap.add_argument("--by-t-c", action="store_true",
+                    help="no runs: the settled flow rate against t_c of every tiled run "
+                         "kept at --sites (OUT.json, OUT.png)")
+    ap.add_argument("--min-total", type=int, default=16000,
+                    help="with --by-t-c: only systems of at least this many grains")
     args = ap.parse_args()
     for name in ("eps", "t_prep", "t_per_grain", "window", "snap_every"):
         val = getattr(args, name)
@@ -338,7 +446,10 @@ def main() -> None:
                  f"{args.total} for {','.join(map(str, args.grains))}")
     if args.noise < 1:
         ap.error(f"--noise must be at least 1, got {args.noise}")
-    replot_or_run(args, run, plot)
+    if args.by_t_c:
+        replot_or_run(args, by_t_c, plot_by_t_c)
+    else:
+        replot_or_run(args, run, plot)
 
 
 if __name__ == "__main__":
