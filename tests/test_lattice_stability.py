@@ -103,5 +103,23 @@ def test_by_t_c_reads_the_settled_flow_rate_of_every_kept_lattice(tmp_path):
     c = next(r for r in d["runs"] if r["t_c"] == 1e-7 and r["N"] == N)
     assert c["merged"] and c["F"] == pytest.approx(one)
     assert [(g["N"], g["t_c"], g["lattices"]) for g in d["lattices"]] == [(N, 1e-8, 1)]
+    assert d["fits"] == []  # one t_c: nothing to fit
     assert LS.by_t_c(argparse.Namespace(sites=[(0.2, 0.45)], min_total=N + 1,
                                         out=str(tmp_path / "o")))["lattices"] == []
+
+
+def test_by_t_c_fits_the_power_law_of_lattices_at_three_t_c(tmp_path):
+    import argparse
+
+    N = 400
+    for i, t_c in enumerate((1e-8, 1e-7, 1e-6)):
+        base = 0.3 * (t_c / 1e-8) ** -0.2
+        _kept(tmp_path, f"lattice_mu_{i}.json", N, t_c,
+              [base * (1 + 0.01 * math.sin(w)) for w in range(40)], 6)
+    d = LS.by_t_c(argparse.Namespace(sites=[(0.2, 0.45)], min_total=N,
+                                     out=str(tmp_path / "o")))
+    (fit,) = d["fits"]
+    assert fit["N"] == N and fit["range"] == [1e-8, 1e-6]
+    assert fit["exponent"] == pytest.approx(0.2, abs=0.005)
+    assert [g["grains_per_shock"] for g in d["lattices"]] == pytest.approx(
+        [2 * g["F_mean"] ** 2 for g in d["lattices"]])  # g rho = 1 here

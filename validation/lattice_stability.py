@@ -56,6 +56,7 @@ from _study import (
     watch,
 )
 
+from grainpipe.atlas.analysis import fit_power_law
 from grainpipe.atlas.run import MODES, RHO, G
 from grainpipe.files import write_text_atomic
 from grainpipe.store import point_seed
@@ -344,22 +345,40 @@ def by_t_c(args) -> dict:
         if key not in seen:
             seen.add(key)
             unique.append(r)
-    groups = {}
+    groups: dict[tuple, list[dict]] = {}
     for r in unique:
         if not r["merged"] and r["t_end_per_grain"] >= 20:
-            groups.setdefault((r["mu"], r["nu"], r["N"], r["t_c"]), []).append(r["F"])
-    summary = [{"mu": mu, "nu": nu, "N": N, "t_c": t_c, "lattices": len(F),
-                "F_mean": float(np.mean(F)),
-                "F_spread": float(np.std(F, ddof=1)) if len(F) > 1 else None}
-               for (mu, nu, N, t_c), F in sorted(groups.items())]
+            groups.setdefault((r["mu"], r["nu"], r["N"], r["t_c"]), []).append(r)
+    summary = []
+    for (mu, nu, N, t_c), rs in sorted(groups.items()):
+        F = np.array([r["F"] for r in rs])
+        within = math.sqrt(np.mean([r["F_err"] ** 2 for r in rs]) / len(rs))
+        between = float(F.std(ddof=1) / math.sqrt(len(rs))) if len(rs) > 1 else 0.0
+        summary.append({"mu": mu, "nu": nu, "N": N, "t_c": t_c, "lattices": len(rs),
+                        "F_mean": float(F.mean()), "F_err": max(within, between),
+                        "F_spread": float(F.std(ddof=1)) if len(rs) > 1 else None,
+                        "grains_per_shock": float(2 * F.mean() ** 2 / (G * RHO))})
+    fits = []
+    for mu, nu, N in sorted({(g["mu"], g["nu"], g["N"]) for g in summary}):
+        gs = [g for g in summary if (g["mu"], g["nu"], g["N"]) == (mu, nu, N)]
+        fit = fit_power_law([g["t_c"] for g in gs], [g["F_mean"] for g in gs],
+                            [g["F_err"] for g in gs], law="F = A t_c^-a")
+        if fit:
+            fits.append({"mu": mu, "nu": nu, "N": N, **fit})
     return {"what": "the settled flow rate of tiled lattices of shocks against the TC "
                     "duration they ran with",
             "definition": "F = R sqrt(g rho N / 2) over the windows after t = N / 4, error "
                           "from 10 blocks; merged: one shock at the end (min_gap 0.01 L); "
-                          "lattice means over runs to t >= 20 N that did not merge",
+                          "lattices: the mean over the runs to t >= 20 N that did not "
+                          "merge, its error the larger of their spread's and their "
+                          "block errors' (over sqrt(runs)); grains_per_shock = N R^2 = "
+                          "2 F^2 / (g rho), the shock size of a lattice of equal shocks "
+                          "with that F; fits: F = A t_c^-a by weighted least squares in "
+                          "log (grainpipe.atlas.analysis.fit_power_law), per site and N "
+                          "with 3 t_c or more",
             "rho": RHO, "g": G, "sites": sorted(sites), "min_total": args.min_total,
             "runs": unique,
-            "lattices": summary}
+            "lattices": summary, "fits": fits}
 
 
 def plot_by_t_c(data: dict, out: str) -> None:
@@ -386,6 +405,13 @@ def plot_by_t_c(data: dict, out: str) -> None:
             gs = sorted((g for g in lat if g["N"] == N), key=lambda g: g["t_c"])
             ax.plot([g["t_c"] for g in gs], [g["F_mean"] for g in gs], "-",
                     color=colour[N], lw=0.8)
+        for fit in (f for f in data.get("fits", []) if (f["mu"], f["nu"]) == (mu, nu)):
+            x = np.geomspace(*fit["range"], 20)
+            ax.plot(x, fit["prefactor"] * x ** -fit["exponent"], "--", color=colour[fit["N"]],
+                    lw=1.2, label=f"N = {fit['N']}: F ~ t_c^-a, a = {fit['exponent']:.3f} "
+                                  f"± {fit['exponent_err']:.3f} (chi2/dof "
+                                  f"{fit['chi2_dof']:.2g}"
+                                  + ("" if fit["holds"] else ": not one power law") + ")")
         ax.plot([], [], "ks", mfc="none", label="merged into one shock")
         ax.plot([], [], "k:", label="one shock, sqrt(g rho N / 2)")
         ax.set(xscale="log", yscale="log", xlabel="TC duration t_c (natural units)",
