@@ -26,6 +26,8 @@ def test_t_merge_is_the_first_snapshot_after_the_last_with_several_shocks():
     assert LS.t_merge(_snaps([4, 1, 1]), 1) == 10.0  # merged before the first snapshot
     assert math.isinf(LS.t_merge(_snaps([4, 3, 2, 2]), 1))  # censored
     assert LS.t_merge(_snaps([1, 1]), 1) == 0.0
+    assert math.isinf(LS.t_merge(_snaps([4, 30, 0]), 1))  # no shock found is not one
+    assert LS.t_merge(_snaps([4, 0, 2, 1]), 1) == 30.0
 
 
 def test_a_tiled_one_shock_state_starts_as_k_equal_shocks(tmp_path):

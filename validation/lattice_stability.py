@@ -152,10 +152,12 @@ def one(job: dict) -> dict:
 
 
 def t_merge(snaps: list[dict], gap: int) -> float:
-    """The time of the first snapshot after the last one with more than one shock
-    (min_gap ``GAPS[gap]``): one shock from there to t_end, merged at most that late; inf
-    where the last snapshot has more (censored); 0 where none has."""
-    many = [i for i, s in enumerate(snaps) if s["shocks"][gap] > 1]
+    """The time of the first snapshot after the last one that does not count exactly one
+    shock (min_gap ``GAPS[gap]``): one shock from there to t_end, merged at most that
+    late; inf where the last snapshot has more, or none (censored; 0 shocks: the release
+    points cover more than half the pipe, :class:`grainpipe.freefall.FreeFall`, as in
+    the soft lattices of t_c = 1e-6); 0 where every snapshot has one."""
+    many = [i for i, s in enumerate(snaps) if s["shocks"][gap] != 1]
     if not many:
         return 0.0
     return math.inf if many[-1] == len(snaps) - 1 else float(snaps[many[-1] + 1]["t"])
@@ -329,7 +331,9 @@ def by_t_c(args) -> dict:
                                           "t_c")},
                      "t_end_per_grain": r["t_end"] / r["N"],
                      "collapsed_at": [c["t_c"] for c in r["collapses"]],
-                     "merged": math.isfinite(t_merge(r["snapshots"], 1)), **settled(r),
+                     "merged": math.isfinite(t_merge(r["snapshots"], 1)),
+                     "no_shock_snapshots": sum(sn["shocks"][1] == 0 for sn in r["snapshots"]),
+                     **settled(r),
                      "file": f.name})
     if not rows:
         asked = ",".join(f"{m}:{n}" for m, n in args.sites)
