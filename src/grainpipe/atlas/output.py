@@ -857,10 +857,13 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
              "coarsening_time.py), past t = 1e6 from N = 4e4-1e5 on; where shocks split as "
              "fast as they merge (from N = 16000-32000 at (0.15, 0.3), (0.15, 0.35) and "
              "(0.2, 0.45)) the spacing is selected (at (0.2, 0.45), N = 32000, lattices "
-             "of 4, 8 and 32 shocks all end at R = 0.19) and moves with t_c: a state of "
-             "the regularised model. Which sites split at the largest N is measured at "
-             "these five only (docs/atlas.md, \"A lattice of shocks, built and "
-             "watched\")."]
+             "of 4, 8 and 32 shocks all end at R = 0.19) and moves with t_c (at N = 32000 "
+             "the lattice's flow rate falls by 1.25-1.65 times per decade of t_c from "
+             "1e-8 to 1e-6, at (0.15, 0.35) 62, 45, 28 and 17 for t_c = 1e-9 ... 1e-6, "
+             "with no sign of a limit as t_c falls; validation/lattice_stability.py "
+             "--by-t-c): a state of the regularised model. Which sites split at the "
+             "largest N is measured at these five only (docs/atlas.md, \"A lattice of "
+             "shocks, built and watched\")."]
             if any((p.get("last_late") or {}).get("lasts") for p in data.get("plane") or [])
             else []),
           *(["* The scatter rule (several starts where one is not enough) judges a site "
