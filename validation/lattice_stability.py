@@ -420,7 +420,7 @@ def plot_by_t_c(data: dict, out: str) -> None:
         ax.plot([], [], "k:", label="one shock, sqrt(g rho N / 2)")
         ax.set(xscale="log", yscale="log", xlabel="TC duration t_c (natural units)",
                ylabel="settled flow rate F (t > N / 4)", title=f"({mu}, {nu})")
-        ax.legend(fontsize=6)
+        ax.legend(fontsize=6, loc="lower left")
     fig.suptitle("Tiled lattices of shocks: the flow rate they settle at against t_c "
                  "(lines: mean of the lattices that held)")
     fig.savefig(out + ".png", dpi=110)
