@@ -305,13 +305,13 @@ def settled(r: dict, blocks: int = 10) -> dict:
     means (a drift shows as a gap between them), and the min_gap = 0.01 L shock count
     at the end."""
     t, R = np.asarray(r["t"]), np.asarray(r["R"])
-    F = R[t > r["N"] / 4] * math.sqrt(G * RHO * r["N"] / 2)
+    one_shock = math.sqrt(G * RHO * r["N"] / 2)
+    F = R[t > r["N"] / 4] * one_shock
     means = np.array([b.mean() for b in np.array_split(F, blocks)])
     half = F.size // 2
     return {"F": float(F.mean()), "F_err": float(means.std(ddof=1) / math.sqrt(blocks)),
             "F_halves": [float(F[:half].mean()), float(F[half:].mean())],
-            "F_one_shock": math.sqrt(G * RHO * r["N"] / 2),
-            "shocks_end": r["snapshots"][-1]["shocks"][1]}
+            "F_one_shock": one_shock, "shocks_end": r["snapshots"][-1]["shocks"][1]}
 
 
 def by_t_c(args) -> dict:
