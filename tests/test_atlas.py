@@ -405,7 +405,7 @@ def test_a_partial_report_computes_nothing_and_says_what_is_missing(atlas, tmp_p
     data = json.loads((empty / "atlas.json").read_text())
     assert data["partial"]["stored"] == 0 and data["partial"]["missing"] > 0
     assert ("**Partial report**: computing nothing (`--stored-only`), it is written from "
-            "the points stored so far (0 in all)") in (empty / "ATLAS.md").read_text()
+            "the points stored so far (0 files in all)") in (empty / "ATLAS.md").read_text()
     assert not list((empty / "points").rglob("*.json"))  # nothing computed, nothing stored
     assert not (empty / "atlas_parts.json").exists()
     assert {p["converged"] for c in data["cuts"] for p in c["points"]} == {False}
@@ -440,6 +440,9 @@ def test_a_partial_report_computes_nothing_and_says_what_is_missing(atlas, tmp_p
     again = json.loads((tmp_path / "copy" / "atlas.json").read_text())
     assert again["partial"] == {"stored": again["partial"]["stored"], "missing": 0,
                                 "computed_parts": []}
+    # each stored file counted once, however many parts and levels read it
+    files = {f for f in (tmp_path / "copy" / "points").rglob("*.json")}
+    assert again["partial"]["stored"] == len(files), (again["partial"], len(files))
     assert again["transition"] == done["transition"]
     assert [c["points"] for c in again["cuts"]] == [c["points"] for c in done["cuts"]]
     assert {p["pending_N"] for c in again["cuts"] for p in c["points"]} == {None}
@@ -1120,7 +1123,10 @@ def test_a_point_another_part_computed_is_copied_not_computed_again(tmp_path, mo
                                     compute=False, tally=tally, **ladder)
     assert seen[a]["levels"] == first[a]["levels"] and seen[a]["pending_N"] is None
     assert seen[b]["pending_N"] == 100 and seen[c]["pending_N"] == 100
+    files = tally.pop("files")
     assert tally == {"missing": 2, "stored": 2} and not computed
+    # the adopted entries (a at both N) are counted by their files in the store holding them
+    assert len(files) == 2 and all(str(plane) in f for f in files)
     assert not list(cuts.rglob("*"))
     res = atlas_run.run_asymptotic([a, b, c], cuts, warm={b}, shared=(plane,), **ladder)
     # a: both levels copied (with their states); b, warm: not without its state; c: old

@@ -15,6 +15,7 @@ import warnings
 from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
 
 from tqdm import tqdm
 
@@ -22,7 +23,7 @@ from ._version import __version__
 from .errors import GrainpipeError, GrainpipeWarning, ParameterError
 from .interrupt import check as check_interrupt
 from .interrupt import requested as interrupt_requested
-from .store import Claims, load_result, make_dir, save_result
+from .store import Claims, load_result, make_dir, point_key, save_result
 
 __all__ = ["batch_size", "dask_client", "run_points", "warn_old_versions"]
 
@@ -146,7 +147,9 @@ def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | o
         entry ``{"point", "ok": False, "missing": True, "error": "not computed yet"}``
         (not saved). Safe beside another process working on the same store.
     tally : dict, optional
-        Incremented in place: ``"stored"`` (points read from the store), ``"computed"``
+        Incremented in place: ``"stored"`` (points read from the store; ``"files"``, a
+        set, their files, so that a point read by several callers is counted once),
+        ``"computed"``
         and ``"missing"`` (points left uncomputed because ``compute`` is False), and
         ``"old"`` (``{store: {version: count}}``, points stored by another version): with
         a tally the caller says that once (:func:`warn_old_versions`), without one each
@@ -193,6 +196,8 @@ def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | o
         warn_old_versions({str(store): old}, accept_old, stacklevel=3)
     if tally is not None:
         tally["stored"] = tally.get("stored", 0) + len(entries)
+        tally.setdefault("files", set()).update(
+            str(Path(store) / f"{point_key(points[i])}.json") for i in entries)
         key = "computed" if compute else "missing"
         tally[key] = tally.get(key, 0) + len(todo)
     if not compute:

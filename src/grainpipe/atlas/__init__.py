@@ -122,7 +122,9 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
             timings[part] = time.perf_counter() - t0
         warn_old_versions(tally.pop("old", {}), accept_old)
     if tally.get("missing") or not compute:
-        data["partial"] = {"stored": tally.get("stored", 0),
+        # distinct files: the cuts and the plane share points, levels reread theirs
+        files = tally.get("files")
+        data["partial"] = {"stored": len(files) if files else tally.get("stored", 0),
                            "missing": tally.get("missing", 0),
                            "computed_parts": [p for p in PARTS if compute and p in parts]}
     if not compute and not tally.get("stored"):

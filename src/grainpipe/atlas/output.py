@@ -628,7 +628,7 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
                f"{', '.join(done)} (`--part`), the others are" if done else
                "computing nothing (`--stored-only`), it is")
         L += [f"**Partial report**: {how} written from the points stored so far "
-              f"({partial['stored']} in all); {partial['missing']} points the run needs "
+              f"({partial['stored']} files in all); {partial['missing']} points the run needs "
               "next are not computed yet (a refinement or a larger N may ask for more "
               "once they are). Where a point is missing the tables say \"not computed "
               "yet\" or leave it out; nothing below is final.", ""]

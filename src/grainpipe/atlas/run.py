@@ -477,14 +477,16 @@ def _slowness(mu: float, nu: float) -> float:
 
 
 def _add_tally(into: dict, other: dict) -> None:
-    """Add a :func:`grainpipe.executor.run_points` tally (counts, and ``"old"``:
-    ``{store: {version: count}}``) into another."""
+    """Add a :func:`grainpipe.executor.run_points` tally (counts, ``"files"``: a set,
+    and ``"old"``: ``{store: {version: count}}``) into another."""
     for k, v in other.items():
         if k == "old":
             for st, versions in v.items():
                 mine = into.setdefault("old", {}).setdefault(st, {})
                 for ver, n in versions.items():
                     mine[ver] = mine.get(ver, 0) + n
+        elif k == "files":
+            into.setdefault("files", set()).update(v)
         else:
             into[k] = into.get(k, 0) + v
 
@@ -587,6 +589,8 @@ def _read_shared(points: list[dict], entries: list[dict], store: Path,
             if tally is not None:
                 tally["missing"] -= 1
                 tally["stored"] = tally.get("stored", 0) + 1
+                tally.setdefault("files", set()).add(
+                    str(Path(found[0]) / f"{point_key(pt)}.json"))
 
 
 def _starting_later(physics, checks: dict):
