@@ -819,6 +819,7 @@ def test_a_site_falling_freely_at_its_two_largest_n_is_said_to_have_no_limit(tmp
                         tmp_path / "ATLAS.md", "tiny", {}).read_text()
     assert "1 site falls freely through one shock per system at its two" in md
     assert "R = -<v> / sqrt(g L / 2) = 1.01-1.01 at N = 8000" in md
+    assert "Their ladders end at N_max as lower bounds" in md
     assert "whether it has an asymptotic regime at all" in md.split("## Still open")[1]
     md = write_atlas_md({"cuts": [], "transition": [], "plane": [point(0.3, 0.85, gas)]},
                         tmp_path / "ATLAS.md", "tiny", {}).read_text()

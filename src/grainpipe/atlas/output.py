@@ -448,7 +448,11 @@ def _free_fall_lines(points: list[dict]) -> list[str]:
             "sqrt(g rho N / 2) and grows as N^(1/2), so these sites have no asymptotic "
             "regime up to that N (their N_w a lower bound: one shock per system"
             + (f"; {conv} of them nevertheless passed the rule" if conv else "")
-            + "; docs/atlas.md, \"The slow corner falls freely\")."]
+            + "; docs/atlas.md, \"The slow corner falls freely\"). Their ladders end at "
+            "N_max as lower bounds: a larger N_max would find only the regularisation's "
+            "lattice, beyond a crossover N that grows as t_c falls, and a longer t_c would "
+            "be another model (docs/atlas.md, \"Why the free-fall sites end as lower "
+            "bounds\")."]
 
 
 #: the slow corner (docs/atlas.md): mu <= 0.25, mu < nu <= 0.7
