@@ -1220,7 +1220,10 @@ def test_the_plane_outlook_is_read_from_the_store(tmp_path, monkeypatch):
                            "1.1 hours on 2 worker(s) (each site's median wall time per "
                            "grain and start over its levels, or its last level's where "
                            "higher"), line
-    assert line.endswith("; 1 waits for the late check of its last level (a run to "
+    assert line.endswith("; the dearest next levels (on one worker each): (0.1, 0.5) at "
+                         "N = 8000 (2.2 hours), (0.8, 0.85) at N = 8000 from 4 starts "
+                         "(1 minute), (0.3, 0.3) at N = 2000 from 8 starts (1 minute); "
+                         "1 waits for the late check of its last level (a run to "
                          "t = 1e+06 each, not in this estimate)"), line
     assert "under a minute to 34 minutes" in plane_outlook(mode, store, 4)  # 18 s, 2016 s
     points[1]["levels"][-1]["wall_s"] = 4.0  # the last level no dearer: one value

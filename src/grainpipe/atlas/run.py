@@ -1061,9 +1061,12 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
     N and its wall time (:func:`plane_outlook`); ``seeds(mu, nu)``: a level's starts
     where the scatter rule did not switch the site; ``late_rate``: the wall time per
     grain and time unit of a late check (:func:`_late_rate`), which prices the sites
-    waiting for theirs (None: they are counted, not priced)."""
+    waiting for theirs (None: they are counted, not priced). The three dearest next
+    levels are named with their cost on one worker (where a site's ladder runs in one
+    worker, no number of workers finishes sooner)."""
     done = sum(bool(p.get("converged")) for p in points)
     pending, nexts, cost, cost_hi, unknown, late, late_grains = 0, [], 0.0, 0.0, 0, 0, 0
+    dearest: list[tuple[float, str]] = []
     for p in points:
         N = p.get("pending_N")
         if p.get("converged") or not N:
@@ -1088,7 +1091,12 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
         cost += median * N * starts(N)
         # a slow site's last levels often cost more per grain than its median (longer
         # thermalizations): the range's top takes the last level's rate where higher
-        cost_hi += max(median, per[-1]) * N * starts(N)
+        site_hi = max(median, per[-1]) * N * starts(N)
+        cost_hi += site_hi
+        n = starts(N)
+        dearest.append((site_hi, f"({p['mu']:g}, {p['nu']:g}) at N = {N}"
+                        + (f" from {n} starts" if n > 1 else "")
+                        + f" ({fmt_duration(site_hi)})"))
     ended = len(points) - done - pending
     head = (f"{done} of {len(points)} {what} asymptotic"
             + (f", {ended} ended short of it" if ended else ""))
@@ -1121,6 +1129,9 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
             + f" (each site's median wall time per grain and start over its levels, or its "
             f"last level's where higher, times the next level's); each may double on to "
             f"N_max = {mode.N_max}, each doubling about twice the cost of the last"
+            + ("; the dearest next levels (on one worker each): "
+               + ", ".join(t for _, t in sorted(dearest, reverse=True)[:3])
+               if len(dearest) > 1 else "")
             + (f"; {waits}" if waits else ""))
 
 
