@@ -17,8 +17,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
-from tqdm import tqdm
-
+from ._progress import bar as progress_bar
 from ._version import __version__
 from .errors import GrainpipeError, GrainpipeWarning, ParameterError
 from .interrupt import check as check_interrupt
@@ -208,8 +207,8 @@ def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | o
     if cost is not None:
         todo.sort(key=lambda i: -cost(points[i]))
     failed = sum(1 for e in entries.values() if not e.get("ok"))
-    bar = tqdm(total=len(points), initial=len(entries), desc=desc, unit="pt",
-               disable=None if progress else True, dynamic_ncols=True)
+    bar = progress_bar(total=len(points), initial=len(entries), desc=desc, unit="pt",
+                       progress=progress)
     claims = Claims(store)
     claims.clear_debris()
     theirs: list[int] = []  # claimed by another live process: wait for their results

@@ -13,8 +13,7 @@ import warnings
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from tqdm import tqdm
-
+from ._progress import bar as progress_bar
 from .errors import GrainpipeWarning, ParameterError
 from .freefall import free_fall_ratio
 from .observables import Measurement
@@ -349,9 +348,9 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
             recorder.discard()
             raise
     def bar(total, desc):
-        # disable=None: no bar when standard error is not a terminal
-        return tqdm(total=total, unit="t", desc=desc, disable=None if progress else True,
-                    dynamic_ncols=True, leave=False)
+        # a bar on a terminal, timed lines in a log (grainpipe._progress)
+        return progress_bar(total=total, unit="t", desc=desc, progress=bool(progress),
+                            leave=False)
 
     t_steady = None
     therm_ok = True

@@ -17,8 +17,8 @@ import math
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
+from ._progress import bar as progress_bar
 from ._version import __version__
 from .closed import DEFAULT_REST_HEIGHT, ClosedPipe
 from .errors import ParameterError
@@ -60,8 +60,8 @@ class Sedimentation:
         dt = self.sample_dt * unit
         n = max(1, math.ceil(self.t_max / self.sample_dt - 1e-9))
         parts = []
-        with tqdm(total=n, unit="sample", desc="sedimentation", disable=None if progress
-                  else True, leave=False) as bar:
+        with progress_bar(total=n, unit="sample", desc="sedimentation",
+                          progress=bool(progress), leave=False) as bar:
             for _ in range(n):
                 parts.append(pipe.sample(min(dt, self.t_max * unit - pipe.time), 1))
                 bar.update(1)

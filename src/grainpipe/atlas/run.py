@@ -504,8 +504,7 @@ def _by_site(sites: list, store: Path, workers: int, progress: bool, tally: dict
     """:func:`run_asymptotic` with each site's ladder in one worker of a local pool (the
     executor's), the sites expected to cost most (many starts, small mu, large nu)
     submitted first."""
-    from tqdm import tqdm
-
+    from .._progress import bar as progress_bar
     from ..errors import GrainpipeError
     from ..executor import _run_pool
 
@@ -516,8 +515,8 @@ def _by_site(sites: list, store: Path, workers: int, progress: bool, tally: dict
     jobs = [{"site": s, "store": store, "ladder": ladder} for s in sites]
     order = sorted(range(len(sites)), key=lambda i: -cost(sites[i]))
     out: dict = {}
-    bar = tqdm(total=len(sites), desc=f"{ladder['desc']} (sites)", unit="site",
-               disable=None if progress else True, dynamic_ncols=True)
+    bar = progress_bar(total=len(sites), desc=f"{ladder['desc']} (sites)", unit="site",
+                       progress=progress)
 
     def finish(i: int, outcome: dict) -> None:
         if not outcome.get("ok"):

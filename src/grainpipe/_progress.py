@@ -1,0 +1,88 @@
+"""Progress bars that also report into a log file.
+
+On a terminal a long loop shows a tqdm bar. When standard error is not a terminal (a job
+under ``nohup``, a batch queue, a CI log) tqdm would show nothing at all; a sweep or an
+atlas running for hours then says nothing until it ends. There :func:`bar` writes one
+plain line at most every ``GRAINPIPE_PROGRESS_INTERVAL`` seconds (default 60), the first
+only once that much time has passed (a short run stays silent, and its standard error
+holds only what it has to say), each with the count, the elapsed time and the ETA.
+"""
+from __future__ import annotations
+
+import os
+import sys
+from typing import Any
+
+from tqdm import tqdm
+
+__all__ = ["bar", "log_interval"]
+
+
+def log_interval() -> float:
+    """Seconds between two progress lines in a log (``GRAINPIPE_PROGRESS_INTERVAL``, > 0;
+    60 if unset or not a positive number)."""
+    try:
+        value = float(os.environ.get("GRAINPIPE_PROGRESS_INTERVAL", "60"))
+    except ValueError:
+        return 60.0
+    return value if value > 0 else 60.0
+
+
+class _Lines:
+    """A text stream that turns tqdm's carriage-return refreshes into whole lines,
+    dropping a line equal to the one before."""
+
+    def __init__(self, stream) -> None:
+        self.stream = stream
+        self.last = None
+
+    def write(self, text: str) -> None:
+        for part in text.replace("\r", "\n").split("\n"):
+            part = part.strip()
+            if part and part != self.last:
+                self.stream.write(part + "\n")
+                self.last = part
+
+    def flush(self) -> None:
+        self.stream.flush()
+
+
+class _LogBar(tqdm):
+    """tqdm whose postfix waits for the next timed refresh (in a log, each forced
+    refresh would be a line)."""
+
+    def set_postfix(self, ordered_dict=None, refresh=True, **kwargs):
+        super().set_postfix(ordered_dict, refresh=False, **kwargs)
+
+    def close(self):
+        if getattr(self, "last_print_n", None) == self.n:
+            self.leave = False  # its last line already has the final count
+        super().close()
+
+
+def bar(*, total: int | None, desc: str, unit: str, progress: bool = True,
+        stream=None, **kwargs: Any) -> tqdm:
+    """A progress bar for a long loop: a tqdm bar on a terminal, timed lines in a log.
+
+    Parameters
+    ----------
+    total, desc, unit
+        As tqdm's.
+    progress : bool
+        False: no output at all.
+    stream : text stream, optional
+        Where to write (default: standard error, looked up at the call).
+    **kwargs
+        Passed to tqdm (``initial``, ...).
+    """
+    stream = sys.stderr if stream is None else stream
+    if not progress:
+        return tqdm(total=total, desc=desc, unit=unit, disable=True, **kwargs)
+    isatty = getattr(stream, "isatty", None)
+    if callable(isatty) and isatty():
+        return tqdm(total=total, desc=desc, unit=unit, file=stream, dynamic_ncols=True,
+                    **kwargs)
+    every = log_interval()
+    return _LogBar(total=total, desc=desc, unit=unit, file=_Lines(stream), ascii=True,
+                   ncols=100, mininterval=every, maxinterval=max(every, 10.0), delay=every,
+                   **kwargs)

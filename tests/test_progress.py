@@ -1,0 +1,58 @@
+"""Progress in a log: timed whole lines where standard error is not a terminal."""
+import io
+import time
+
+from grainpipe._progress import bar, log_interval
+
+
+def test_a_log_gets_timed_whole_lines_with_the_count_and_eta(monkeypatch):
+    monkeypatch.setenv("GRAINPIPE_PROGRESS_INTERVAL", "0.05")
+    out = io.StringIO()
+    b = bar(total=4, desc="plane (sites)", unit="site", stream=out)
+    for _ in range(4):
+        time.sleep(0.08)
+        b.update(1)
+        b.set_postfix(failed=0)  # not a line of its own
+    b.close()
+    text = out.getvalue()
+    lines = text.splitlines()
+    assert "\r" not in text and text.endswith("\n")
+    assert lines and all(ln.startswith("plane (sites):") for ln in lines)
+    assert len(lines) == len(set(lines)) <= 4  # one per timed refresh, none repeated
+    assert "4/4" in lines[-1] and "failed=0" in lines[-1]
+    assert sum("4/4" in ln for ln in lines) == 1  # the last count once, not again at close
+    assert all("<" in ln for ln in lines)  # elapsed<remaining: the ETA
+
+
+def test_a_short_run_writes_nothing_to_a_log(monkeypatch):
+    monkeypatch.delenv("GRAINPIPE_PROGRESS_INTERVAL", raising=False)
+    out = io.StringIO()
+    with bar(total=100, desc="points", unit="pt", stream=out) as b:
+        for _ in range(100):
+            b.update(1)
+    assert out.getvalue() == ""
+    out = io.StringIO()
+    monkeypatch.setenv("GRAINPIPE_PROGRESS_INTERVAL", "0.01")
+    with bar(total=3, desc="points", unit="pt", stream=out, progress=False) as b:
+        for _ in range(3):
+            time.sleep(0.02)
+            b.update(1)
+    assert out.getvalue() == ""  # --quiet: nothing at all
+
+
+def test_a_terminal_gets_tqdm_bar():
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+    out = Tty()
+    with bar(total=2, desc="points", unit="pt", stream=out) as b:
+        b.update(2)
+    assert "\r" in out.getvalue() and "2/2" in out.getvalue()
+
+
+def test_the_interval_falls_back_to_a_minute(monkeypatch):
+    for bad in ("soon", "0", "-5", "nan"):
+        monkeypatch.setenv("GRAINPIPE_PROGRESS_INTERVAL", bad)
+        assert log_interval() == 60.0, bad
+    monkeypatch.setenv("GRAINPIPE_PROGRESS_INTERVAL", "2.5")
+    assert log_interval() == 2.5
