@@ -1,5 +1,6 @@
 """Progress in a log: timed whole lines where standard error is not a terminal."""
 import io
+import threading
 import time
 
 from grainpipe._progress import bar, log_interval
@@ -8,7 +9,11 @@ from grainpipe._progress import bar, log_interval
 def test_a_log_gets_timed_whole_lines_with_the_count_and_eta(monkeypatch):
     monkeypatch.setenv("GRAINPIPE_PROGRESS_INTERVAL", "0.05")
     out = io.StringIO()
+    before = set(threading.enumerate())
     b = bar(total=4, desc="plane (sites)", unit="site", stream=out)
+    # no thread of tqdm's own alive when the executor forks its workers
+    assert not [t for t in set(threading.enumerate()) - before
+                if type(t).__name__ == "TMonitor"]
     for _ in range(4):
         time.sleep(0.08)
         b.update(1)

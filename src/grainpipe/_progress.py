@@ -49,7 +49,10 @@ class _Lines:
 
 class _LogBar(tqdm):
     """tqdm whose postfix waits for the next timed refresh (in a log, each forced
-    refresh would be a line)."""
+    refresh would be a line), without tqdm's monitor thread (a thread alive when the
+    executor forks its workers; it only tunes ``miniters``)."""
+
+    monitor_interval = 0
 
     def set_postfix(self, ordered_dict=None, refresh=True, **kwargs):
         super().set_postfix(ordered_dict, refresh=False, **kwargs)
