@@ -15,14 +15,13 @@ import warnings
 from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from pathlib import Path
 
 from ._progress import bar as progress_bar
 from ._version import __version__
 from .errors import GrainpipeError, GrainpipeWarning, ParameterError
 from .interrupt import check as check_interrupt
 from .interrupt import requested as interrupt_requested
-from .store import Claims, load_result, make_dir, point_key, save_result
+from .store import Claims, load_result, make_dir, result_path, save_result
 
 __all__ = ["batch_size", "dask_client", "run_points", "warn_old_versions"]
 
@@ -196,7 +195,7 @@ def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | o
     if tally is not None:
         tally["stored"] = tally.get("stored", 0) + len(entries)
         tally.setdefault("files", set()).update(
-            str(Path(store) / f"{point_key(points[i])}.json") for i in entries)
+            str(result_path(store, points[i])) for i in entries)
         key = "computed" if compute else "missing"
         tally[key] = tally.get(key, 0) + len(todo)
     if not compute:

@@ -21,7 +21,8 @@ from typing import Any
 from ._version import __version__
 from .summary import decode_floats, encode_floats
 
-__all__ = ["Claims", "load_result", "make_dir", "point_key", "point_seed", "save_result"]
+__all__ = ["Claims", "load_result", "make_dir", "point_key", "point_seed", "result_path",
+           "save_result"]
 
 
 def make_dir(path: str | os.PathLike, what: str) -> Path:
@@ -77,13 +78,18 @@ def _json_default(v):
     return str(v)
 
 
+def result_path(store: str | os.PathLike, point: dict) -> Path:
+    """The file holding ``point``'s result in ``store``."""
+    return Path(store) / f"{point_key(point)}.json"
+
+
 def load_result(store: Path, point: dict, *, accept_old: bool = True) -> dict | None:
     """The stored result of ``point``, or None; a damaged entry is moved aside, not lost.
 
     With ``accept_old=False`` an entry written by another grainpipe version counts as
     missing (it is recomputed and overwritten).
     """
-    path = Path(store) / f"{point_key(point)}.json"
+    path = result_path(store, point)
     if not path.exists():
         return None
     try:
@@ -107,7 +113,7 @@ def save_result(store: Path, point: dict, outcome: dict) -> dict:
     entry = {"point": point, "grainpipe_version": __version__, **outcome}
     if outcome.get("ok"):
         entry["result"] = encode_floats(outcome["result"])
-    _write_json(Path(store) / f"{point_key(point)}.json", entry)
+    _write_json(result_path(store, point), entry)
     if outcome.get("ok"):
         entry["result"] = decode_floats(entry["result"])
     return entry

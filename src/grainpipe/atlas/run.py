@@ -23,7 +23,7 @@ import numpy as np
 from ..executor import run_points
 from ..laws import law_at
 from ..schema import by_key
-from ..store import load_result, make_dir, point_key, point_seed, save_result
+from ..store import load_result, make_dir, point_key, point_seed, result_path, save_result
 from . import analysis as A
 from .points import atlas_point, late_point, state_path
 
@@ -588,8 +588,7 @@ def _read_shared(points: list[dict], entries: list[dict], store: Path,
             if tally is not None:
                 tally["missing"] -= 1
                 tally["stored"] = tally.get("stored", 0) + 1
-                tally.setdefault("files", set()).add(
-                    str(Path(found[0]) / f"{point_key(pt)}.json"))
+                tally.setdefault("files", set()).add(str(result_path(found[0], pt)))
 
 
 def _starting_later(physics, checks: dict):
@@ -1087,12 +1086,12 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
             unknown += 1
             continue
         median = float(np.median(per))
-        cost += median * N * starts(N)
+        n = starts(N)
+        cost += median * N * n
         # a slow site's last levels often cost more per grain than its median (longer
         # thermalizations): the range's top takes the last level's rate where higher
-        site_hi = max(median, per[-1]) * N * starts(N)
+        site_hi = max(median, per[-1]) * N * n
         cost_hi += site_hi
-        n = starts(N)
         dearest.append((site_hi, f"({p['mu']:g}, {p['nu']:g}) at N = {N}"
                         + (f" from {n} starts" if n > 1 else "")
                         + f" ({fmt_duration(site_hi)})"))
