@@ -249,3 +249,23 @@ def test_a_system_that_cannot_fit_is_refused_with_its_estimate(capsys):
     with pytest.raises(ParameterError, match="snapshots of 1000 grains in memory"):
         sim.sample(0.1, 10**9, snapshots=True)
     assert sim.events == 0  # refused before running
+
+
+def _point_whose_worker_dies(i):
+    if i == 3:
+        os._exit(9)  # like a worker killed by the kernel's out-of-memory killer
+    return {"i": i}
+
+
+def test_a_worker_that_dies_stops_the_pool_with_one_line_and_keeps_the_finished_points(
+        tmp_path):
+    from grainpipe.errors import GrainpipeError
+    from grainpipe.executor import run_points
+
+    store = tmp_path / "points"
+    with pytest.raises(GrainpipeError, match=r"a worker process died .* rerun the same "
+                                              r"command to resume"):
+        run_points(_point_whose_worker_dies, [{"i": i} for i in range(8)], store,
+                   workers=2, progress=False)
+    kept = [json.loads(p.read_text())["result"]["i"] for p in store.glob("*.json")]
+    assert kept and 3 not in kept and len(kept) < 8

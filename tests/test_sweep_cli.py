@@ -140,12 +140,31 @@ def test_killed_sweep_resumes_to_the_same_dataset(tmp_path):
     assert not np.any([p.name.endswith(".tmp") for p in store.iterdir()])
 
 
+#: ``python -m grainpipe`` with a race of Python 3.11's process pool made wide: at exit,
+#: concurrent.futures wakes the pool's manager thread through a pipe that this thread
+#: closes as it ends (between the check and the write, "Bad file descriptor": a traceback,
+#: once, in a loaded run of the suite); an interrupted sweep must wait for that thread
+WIDE_EXIT_RACE = """
+import runpy, sys, time
+from concurrent.futures import process
+def late_wakeup(self):
+    if not self._closed:
+        if process._global_shutdown:
+            time.sleep(0.5)
+        self._writer.send_bytes(b"")
+if hasattr(process, "_ThreadWakeup") and hasattr(process, "_global_shutdown"):
+    process._ThreadWakeup.wakeup = late_wakeup
+sys.argv[0] = "grainpipe"
+runpy.run_module("grainpipe", run_name="__main__")
+"""
+
+
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_interrupted_sweep_stops_keeps_points_and_says_how_to_resume(tmp_path, sig):
     out = tmp_path / "i.nc"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "grainpipe", "sweep", "--mu", "0.2,0.4,0.6,0.8",
+        [sys.executable, "-c", WIDE_EXIT_RACE, "sweep", "--mu", "0.2,0.4,0.6,0.8",
          "--nu", "0.5,0.7,0.9", "--grains", "100", "--t-run", "400", "--workers", "2",
          "--quiet", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
         text=True, start_new_session=True)

@@ -296,31 +296,37 @@ def _run_pool(workers, func, points, todo, finish, claimed) -> None:
     queue = _batches(list(todo), points)
     pending: dict = {}
     try:
-        while queue or pending:
-            while queue and len(pending) < 2 * workers:
-                mine = [i for i in queue.pop(0) if claimed(i)]
-                if mine:
-                    fut = pool.submit(_call_batch, func, [points[i] for i in mine])
-                    pending[fut] = mine
-            if not pending:
-                break
-            done, _ = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
-            for fut in done:
-                try:
+        try:
+            while queue or pending:
+                while queue and len(pending) < 2 * workers:
+                    mine = [i for i in queue.pop(0) if claimed(i)]
+                    if mine:
+                        fut = pool.submit(_call_batch, func, [points[i] for i in mine])
+                        pending[fut] = mine
+                if not pending:
+                    break
+                done, _ = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+                for fut in done:
                     result = fut.result()
-                except BrokenProcessPool:
-                    if interrupt_requested():  # SIGTERM to the group reached the workers
-                        raise KeyboardInterrupt from None
-                    raise GrainpipeError(
-                        "a worker process died (killed, or out of memory?); the finished "
-                        "points are kept, rerun the same command to resume") from None
-                for i, outcome in zip(pending.pop(fut), result, strict=True):
-                    finish(i, outcome)
-            check_interrupt()
+                    for i, outcome in zip(pending.pop(fut), result, strict=True):
+                        finish(i, outcome)
+                check_interrupt()
+        except BrokenProcessPool:  # from a result, or from a submit after a worker died
+            if interrupt_requested():  # SIGTERM to the group reached the workers
+                raise KeyboardInterrupt from None
+            raise GrainpipeError(
+                "a worker process died (killed, or out of memory?); the finished "
+                "points are kept, rerun the same command to resume") from None
     except BaseException:
         for proc in list(getattr(pool, "_processes", {}).values()):
             proc.terminate()
+        # the pool's manager thread closes its pipes as it ends: waiting for it here keeps
+        # the interpreter's exit (concurrent.futures' atexit hook writes to one of those
+        # pipes) from racing it into a traceback (Python 3.11, seen under load)
+        manager = getattr(pool, "_executor_manager_thread", None)
         pool.shutdown(wait=False, cancel_futures=True)
+        if manager is not None:
+            manager.join(timeout=10)
         raise
     pool.shutdown()
 
