@@ -56,6 +56,12 @@ def test_free_running_event_sequence(regime, seed):
     np.testing.assert_allclose(log.v_upper, [e[2] for e in expected], rtol=1e-7, atol=1e-12)
 
 
+def _near(got: float, want: float, rel: float, abs_: float) -> bool:
+    """``got == pytest.approx(want, rel=rel, abs=abs_)``, without its cost per call (half
+    of a lock-step test's time went to the comparisons)."""
+    return abs(got - want) <= max(rel * abs(want), abs_)
+
+
 @pytest.mark.parametrize("seed,t_c,rule", [(s, 0.0, "elastic") for s in range(8)]
                          + [(s, 0.05, r) for s in (8, 10, 12) for r in ("elastic", "mu")])
 def test_lockstep_event_sequence(seed, t_c, rule):
@@ -78,12 +84,13 @@ def test_lockstep_event_sequence(seed, t_c, rule):
             break
         t, j, va, vb = expected
         assert got.pair[0] == j, f"collision {i}: pair {got.pair[0]} != reference {j}"
-        assert got.time[0] == pytest.approx(t, rel=1e-9, abs=1e-300)
-        assert got.v_upper[0] == pytest.approx(va, rel=1e-9, abs=1e-12)
-        assert got.v_lower[0] == pytest.approx(vb, rel=1e-9, abs=1e-12)
+        assert _near(got.time[0], t, 1e-9, 1e-300), (i, got.time[0], t)
+        assert _near(got.v_upper[0], va, 1e-9, 1e-12), (i, got.v_upper[0], va)
+        assert _near(got.v_lower[0], vb, 1e-9, 1e-12), (i, got.v_lower[0], vb)
         a = (j + 1) % p.N
-        np.testing.assert_allclose(sim.velocities[[a, j]], [ref.v[a], ref.v[j]],
-                                   rtol=1e-9, atol=1e-12)
+        v_now = sim.velocities
+        for k in (a, j):  # (numpy's assert_allclose rule)
+            assert abs(v_now[k] - ref.v[k]) <= 1e-12 + 1e-9 * abs(ref.v[k]), (i, k)
         elastic += ref.elastic
     assert sim.elastic_events == elastic
     if t_c > 0:
