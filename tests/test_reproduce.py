@@ -86,11 +86,8 @@ def test_plot_functions_return_their_axes(data):
     plt.close("all")
 
 
-def test_figures_and_report_are_written(data, tmp_path):
-    for name, fig in (("fig1", F.figure1(data["fig1"])), ("fig2", F.figure2(data["fig2"])),
-                      ("fig3", F.figure3(data["fig3"])), ("fig4", F.figure4(data["fig4"]))):
-        paths = F.save(fig, tmp_path / name)
-        assert all((tmp_path / p).stat().st_size > 1000 for p in paths)
+def test_the_claims_table_is_well_formed(data):
+    # (the figures' files: test_report_html_is_self_contained_and_every_figure_renders)
     rows = claims(data["fig1"], data["fig2"], data["fig3"], data["fig4"], data["conclusion"])
     assert len(rows) >= 10
     for claim, paper, measured, holds in rows:
@@ -287,6 +284,10 @@ def test_report_html_is_self_contained_and_every_figure_renders(tmp_path, monkey
     monkeypatch.setitem(R.MODES, "quick", TINY)
     out = tmp_path / "out"
     written = reproduce(out, "quick", workers=1, log=lambda m: None)
+    for fig in ("fig1", "fig2", "fig3", "fig4"):  # each figure drawn and saved
+        for ext in ("png", "pdf"):
+            assert str(out / f"{fig}.{ext}") in written[fig]
+            assert (out / f"{fig}.{ext}").stat().st_size > 1000
     page = out / "REPORT.html"
     assert str(page) in written["report"]
     text, n = _check_html_offline(page)
