@@ -1321,6 +1321,46 @@ def test_ladders_by_site_on_a_pool_are_the_ladders_of_rounds(tmp_path):
     assert _without_wall(again) == _without_wall(rounds) and not t3.get("missing")
 
 
+def test_ladders_by_site_start_with_the_dearest_by_their_stored_wall_times(tmp_path,
+                                                                           monkeypatch):
+    from grainpipe.atlas import run as atlas_run
+
+    # a: two stored levels, next 8000 (rate 1e-3 s per grain and start, the last 2e-3);
+    # b: ended; c: nothing stored, slow by the model; d: scatter-switched to 4 starts
+    stored = {
+        (0.3, 0.5): {"levels": [{"grains": 1000, "wall_s": 1.0},
+                                {"grains": 2000, "wall_s": 4.0}],
+                     "pending_N": 8000, "converged": False},
+        (0.1, 0.9): {"levels": [{"N": 1000, "wall_s": 50.0}], "pending_N": None,
+                     "converged": True},
+        (0.05, 0.9): {"levels": [], "pending_N": 1000, "converged": False},
+        (0.5, 0.6): {"levels": [{"N": 1000, "wall_s": 1.0}], "pending_N": 2000,
+                     "converged": False, "scatter": {"seeds": 4, "from_N": 2000}},
+    }
+    read = []
+
+    def fake(sites, store, **kw):
+        read.append(kw["compute"])
+        return {s: stored[s] for s in sites}
+    monkeypatch.setattr(atlas_run, "run_asymptotic", fake)
+    ladder = {"seeds": lambda mu, nu: 1, "desc": "plane", "N0": 1000}
+    cost = atlas_run._ladder_costs(list(stored), tmp_path, ladder)
+    assert read == [False]  # it reads the store, computes nothing
+    assert cost[(0.3, 0.5)] == pytest.approx(2e-3 * 8000)
+    assert cost[(0.1, 0.9)] == 0.0
+    assert cost[(0.5, 0.6)] == pytest.approx(1e-3 * 2000 * 4)
+    # the unknown site in seconds by the median ratio of cost to the model over the others
+    ratio = np.median([16.0 / atlas_run._slowness(0.3, 0.5),
+                       8.0 / atlas_run._slowness(0.5, 0.6)])
+    assert cost[(0.05, 0.9)] == pytest.approx(atlas_run._slowness(0.05, 0.9) * ratio)
+    # where nothing is stored, the model's order (its starts times its slowness)
+    for s in stored:
+        stored[s] = {"levels": [], "pending_N": 1000, "converged": False}
+    many = {"seeds": lambda mu, nu: 4 if mu == 0.5 else 1, "desc": "plane"}
+    cost = atlas_run._ladder_costs(list(stored), tmp_path, many)
+    assert cost == {s: (4 if s[0] == 0.5 else 1) * atlas_run._slowness(*s) for s in stored}
+
+
 def test_ladders_by_site_fall_back_to_rounds_for_arguments_a_worker_cannot_get(
         tmp_path, monkeypatch):
     from grainpipe.atlas import run as atlas_run

@@ -232,7 +232,8 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
     Every active site's next point runs in one batch (in parallel, resumable): a round
     lasts as long as its slowest point. ``by_site`` (computing on a local pool of more
     than one worker, no ``client``): each site's whole ladder runs in one worker instead,
-    the sites expected to cost most first, so that no worker waits for another's point
+    the sites expected to cost most first (by their stored wall times where they have
+    levels), so that no worker waits for another's point
     (a site's starts then run one after another); the same points, the same results.
     By rounds all the same where an argument cannot be pickled (a lambda).
 
@@ -502,18 +503,16 @@ def _one_ladder(site: tuple[float, float], store: Path, ladder: dict) -> dict:
 def _by_site(sites: list, store: Path, workers: int, progress: bool, tally: dict | None,
              ladder: dict) -> dict:
     """:func:`run_asymptotic` with each site's ladder in one worker of a local pool (the
-    executor's), the sites expected to cost most (many starts, small mu, large nu)
-    submitted first."""
+    executor's), the sites expected to cost most submitted first (:func:`_ladder_costs`:
+    by their stored levels' wall times, else many starts, small mu, large nu), so that a
+    resumed run does not start its longest ladder last."""
     from .._progress import bar as progress_bar
     from ..errors import GrainpipeError
     from ..executor import _run_pool
 
-    seeds = ladder["seeds"]
-
-    def cost(s):
-        return (max(1, int(seeds(*s))) if seeds else 1) * _slowness(*s)
+    cost = _ladder_costs(sites, store, ladder)
     jobs = [{"site": s, "store": store, "ladder": ladder} for s in sites]
-    order = sorted(range(len(sites)), key=lambda i: -cost(sites[i]))
+    order = sorted(range(len(sites)), key=lambda i: -cost[sites[i]])
     out: dict = {}
     bar = progress_bar(total=len(sites), desc=f"{ladder['desc']} (sites)", unit="site",
                        progress=progress)
@@ -531,6 +530,52 @@ def _by_site(sites: list, store: Path, workers: int, progress: bool, tally: dict
     finally:
         bar.close()
     return {s: out[s] for s in sites}
+
+
+def _ladder_costs(sites: list, store: Path, ladder: dict) -> dict:
+    """Each site's expected cost, in seconds, to submit the dearest ladder first: from what
+    ``store`` holds, the wall time of its next level
+    (:func:`_next_level_cost`; 0 where its ladder has ended); for a site without stored
+    levels, :func:`_slowness` times its starts, in seconds by the median ratio of the two
+    over the sites that have both (only their order matters where none has)."""
+    seeds = ladder["seeds"]
+
+    def model(s):
+        return (max(1, int(seeds(*s))) if seeds else 1) * _slowness(*s)
+    read = {k: v for k, v in ladder.items() if k != "desc"}
+    stored = run_asymptotic(sites, store, workers=1, compute=False, desc="costs", **read)
+    known: dict = {}
+    for s in sites:
+        r = stored.get(s) or {}
+        if not r.get("pending_N"):
+            known[s] = 0.0 if r.get("levels") else None
+            continue
+        c = _next_level_cost({**r, "mu": s[0], "nu": s[1]}, seeds or (lambda mu, nu: 1))
+        known[s] = c[1] if c else None
+    ratios = [known[s] / model(s) for s in sites if known[s]]
+    scale = float(np.median(ratios)) if ratios else 1.0
+    return {s: model(s) * scale if known[s] is None else known[s] for s in sites}
+
+
+def _next_level_cost(p: dict, seeds) -> tuple[float, float] | None:
+    """The wall time (s) of the next level of a site's ladder (``p``: its result, with
+    ``mu``, ``nu``, ``levels`` and ``pending_N``; ``seeds(mu, nu)``: a level's starts
+    where the scatter rule did not switch it): its levels' median wall time per grain and
+    start times the next level's grains and starts, and the same from its last level's
+    rate where that is higher (a slow site's last levels often cost more per grain: longer
+    thermalizations). None without a stored wall time."""
+    N = p["pending_N"]
+
+    def starts(n: int) -> int:  # how many starts measure its level n
+        return (p["scatter"]["seeds"] if "scatter" in p and n >= p["scatter"]["from_N"]
+                else seeds(p["mu"], p["nu"]))
+    # (a level's grains: ``N`` in atlas.json, ``grains`` in a ladder's own results)
+    per = [lv["wall_s"] / n / starts(n) for lv in p.get("levels", [])
+           if lv.get("wall_s") for n in [lv.get("N") or lv["grains"]]]
+    if not per:
+        return None
+    median = float(np.median(per))
+    return median * N * starts(N), max(median, per[-1]) * N * starts(N)
 
 
 def _shared_entry(pt: dict, store: Path, shared: tuple[Path, ...], keeps_state):
@@ -1075,23 +1120,15 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
             late_grains += int(p["last_late"].get("N") or N)
             continue
         nexts.append(N)
-
-        def starts(n: int, p: dict = p) -> int:  # how many starts measure its level n
-            return (p["scatter"]["seeds"] if "scatter" in p and n >= p["scatter"]["from_N"]
-                    else seeds(p["mu"], p["nu"]))
-        # a level's wall time over its grains and starts (an ensemble's is their sum)
-        per = [lv["wall_s"] / lv["N"] / starts(lv["N"]) for lv in p.get("levels", [])
-               if lv.get("wall_s")]
-        if not per:
+        c = _next_level_cost(p, seeds)
+        if c is None:
             unknown += 1
             continue
-        median = float(np.median(per))
-        n = starts(N)
-        cost += median * N * n
-        # a slow site's last levels often cost more per grain than its median (longer
-        # thermalizations): the range's top takes the last level's rate where higher
-        site_hi = max(median, per[-1]) * N * n
+        cost += c[0]
+        site_hi = c[1]
         cost_hi += site_hi
+        n = (p["scatter"]["seeds"] if "scatter" in p and N >= p["scatter"]["from_N"]
+             else seeds(p["mu"], p["nu"]))
         dearest.append((site_hi, f"({p['mu']:g}, {p['nu']:g}) at N = {N}"
                         + (f" from {n} starts" if n > 1 else "")
                         + f" ({fmt_duration(site_hi)})"))
