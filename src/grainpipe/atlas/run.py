@@ -538,10 +538,10 @@ def _ladder_costs(sites: list, store: Path, ladder: dict) -> dict:
     (:func:`_next_level_cost`; 0 where its ladder has ended); for a site without stored
     levels, :func:`_slowness` times its starts, in seconds by the median ratio of the two
     over the sites that have both (only their order matters where none has)."""
-    seeds = ladder["seeds"]
+    seeds = ladder["seeds"] or (lambda mu, nu: 1)
 
     def model(s):
-        return (max(1, int(seeds(*s))) if seeds else 1) * _slowness(*s)
+        return max(1, int(seeds(*s))) * _slowness(*s)
     read = {k: v for k, v in ladder.items() if k != "desc"}
     stored = run_asymptotic(sites, store, workers=1, compute=False, desc="costs", **read)
     known: dict = {}
@@ -550,7 +550,7 @@ def _ladder_costs(sites: list, store: Path, ladder: dict) -> dict:
         if not r.get("pending_N"):
             known[s] = 0.0 if r.get("levels") else None
             continue
-        c = _next_level_cost({**r, "mu": s[0], "nu": s[1]}, seeds or (lambda mu, nu: 1))
+        c = _next_level_cost({**r, "mu": s[0], "nu": s[1]}, seeds)
         known[s] = c[1] if c else None
     ratios = [known[s] / model(s) for s in sites if known[s]]
     scale = float(np.median(ratios)) if ratios else 1.0
@@ -565,17 +565,21 @@ def _next_level_cost(p: dict, seeds) -> tuple[float, float] | None:
     rate where that is higher (a slow site's last levels often cost more per grain: longer
     thermalizations). None without a stored wall time."""
     N = p["pending_N"]
-
-    def starts(n: int) -> int:  # how many starts measure its level n
-        return (p["scatter"]["seeds"] if "scatter" in p and n >= p["scatter"]["from_N"]
-                else seeds(p["mu"], p["nu"]))
     # (a level's grains: ``N`` in atlas.json, ``grains`` in a ladder's own results)
-    per = [lv["wall_s"] / n / starts(n) for lv in p.get("levels", [])
+    per = [lv["wall_s"] / n / _level_starts(p, n, seeds) for lv in p.get("levels", [])
            if lv.get("wall_s") for n in [lv.get("N") or lv["grains"]]]
     if not per:
         return None
     median = float(np.median(per))
-    return median * N * starts(N), max(median, per[-1]) * N * starts(N)
+    n = _level_starts(p, N, seeds)
+    return median * N * n, max(median, per[-1]) * N * n
+
+
+def _level_starts(p: dict, n: int, seeds) -> int:
+    """How many starts measure level ``n`` of a site's ladder (``p``: its result): the
+    scatter rule's from the N it names on, else ``seeds(mu, nu)``."""
+    return (p["scatter"]["seeds"] if "scatter" in p and n >= p["scatter"]["from_N"]
+            else seeds(p["mu"], p["nu"]))
 
 
 def _shared_entry(pt: dict, store: Path, shared: tuple[Path, ...], keeps_state):
@@ -1127,8 +1131,7 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
         cost += c[0]
         site_hi = c[1]
         cost_hi += site_hi
-        n = (p["scatter"]["seeds"] if "scatter" in p and N >= p["scatter"]["from_N"]
-             else seeds(p["mu"], p["nu"]))
+        n = _level_starts(p, N, seeds)
         dearest.append((site_hi, f"({p['mu']:g}, {p['nu']:g}) at N = {N}"
                         + (f" from {n} starts" if n > 1 else "")
                         + f" ({fmt_duration(site_hi)})"))
