@@ -34,6 +34,19 @@ def test_a_periodic_array_of_clusters_has_the_known_fano(c, K):
     assert S[K - 1] == pytest.approx(c * K, rel=1e-6)
 
 
+def test_fano_factor_counts_each_row_as_a_histogram_does():
+    # grains at the window edges and at x just below L (the last window) included
+    rng = np.random.default_rng(3)
+    L, M = 7.0, 9
+    X = rng.uniform(0, L, (5, 300))
+    X[:, :3] = [0.0, L / M * 4, np.nextafter(L, 0)]
+    for row, f in zip(X, fano_factor(X, L, M), strict=True):
+        counts = np.histogram(row, bins=M, range=(0, L))[0].astype(float)
+        assert counts.sum() == row.size
+        assert f == counts.var() / counts.mean()
+        assert fano_factor(row, L, M) == f
+
+
 def test_a_lattice_is_more_regular_than_random():
     x = (np.arange(1000) + 0.5) * 0.01
     assert fano_factor(x, 10.0, 10) == 0.0

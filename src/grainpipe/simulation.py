@@ -49,7 +49,7 @@ _refresh_kernel_cache([K, _layout, _physics, _queue])
 #: collisions per kernel call; between calls Python can react to Ctrl-C
 _CHUNK = 1 << 22
 _NO_LIMIT = np.int64(2**62)
-_SNAPSHOT_CHUNK_BYTES = 1 << 19  # snapshot arrays per kernel call (17 bytes a grain)
+_SNAPSHOT_CHUNK_BYTES = 1 << 21  # snapshot arrays per kernel call (17 bytes a grain)
 _EMPTY_F = np.zeros(0)
 _EMPTY_I = np.zeros(0, dtype=np.int64)
 
@@ -502,11 +502,13 @@ class Simulation(EngineState):
             last collision was with the grain below, with the grain above.
         chunk : int, optional
             Samples per kernel call (memory per chunk, responsiveness to Ctrl-C). Default,
-            from measurements: with snapshots as many as fill about 512 KiB (fresh arrays
-            of several MB per chunk cost page faults: snapshots of N = 100 in chunks of
-            4096 took 1.3x the time of chunks of 256); without, 16384 for N <= 1000 (the
-            per-chunk Python work of a consumer was 10 % of the run at N = 100 with chunks
-            of 4096) and 4096 above (progress and Ctrl-C stay responsive at large N).
+            from measurements: with snapshots as many as fill about 2 MiB, at most 4096
+            (an atlas window with waves and the density field took 0.75x, 0.76x and 0.63x
+            the time of 512 KiB chunks at N = 100, 4000 and 16000: the consumers' work per
+            chunk dominated, and at N = 16000 such a chunk held one sample; 8 MiB was no
+            faster); without, 16384 for N <= 1000 (the per-chunk Python work of a consumer
+            was 10 % of the run at N = 100 with chunks of 4096) and 4096 above (progress
+            and Ctrl-C stay responsive at large N).
         """
         p = self._params
         dt = _time("dt", dt)

@@ -1,0 +1,88 @@
+"""Same-run comparison of two source trees of grainpipe: the wall time of one atlas
+measurement window (waves and the density field tracked), alternating processes.
+
+Usage::
+
+    git worktree add /tmp/base <commit>
+    python benchmarks/bench_measurement.py --base /tmp/base/src --new src \\
+        [--sizes 1000,4000,16000] [--t-run 300] [--repeat 5]
+
+Each run is a fresh process (``PYTHONPATH`` set to the tree's ``src``) that runs a
+flocculent state of the slow corner (mu 0.25, nu 0.4, rho 100, seed 1, t_c 1e-8) to t =
+5000 (not timed), then times one measurement window of ``--t-run`` as
+``run_experiment(..., waves=True, density=True)`` measures it: what an atlas point pays
+for every window it measures (samples every 0.1 time units, the waves every 0.25, the
+density field and the cold flow every 1). The table gives the medians, their ratio and
+whether the results of both trees agree (bitwise; the structure factor to rounding).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+
+CHILD = """
+import json, sys, time
+from grainpipe import Params, Simulation
+from grainpipe.experiment import _measure_window
+N, W = int(sys.argv[1]), float(sys.argv[2])
+class Bar:  # the progress bar _measure_window expects, silent
+    def __enter__(self):
+        return self
+    def __exit__(self, *exc):
+        return False
+    def update(self, dt):
+        pass
+small = Simulation(Params(N=50, mu=0.25, nu=0.4, rho=100.0, seed=1))
+_measure_window(small, 20.0, None, True, None, Bar(), True)  # compile before timing
+sim = Simulation(Params(N=N, mu=0.25, nu=0.4, rho=100.0, seed=1, t_c=1e-8)).run(5000.0)
+t0 = time.perf_counter()
+m, waves, extras = _measure_window(sim, W, None, True, None, Bar(), True)
+wall = time.perf_counter() - t0
+d = m.results() | waves.results()
+for a in extras:
+    d |= a.results()
+print(json.dumps({"wall": wall, **{k: d[k] for k in ("flow_rate", "grains_per_wave", "fano",
+                                                    "structure_low_k", "cold_ratio")}}))
+"""
+
+
+def run(src: str, N: int, t_run: float) -> dict:
+    env = dict(os.environ, PYTHONPATH=os.path.abspath(src))
+    out = subprocess.run([sys.executable, "-c", CHILD, str(N), str(t_run)], env=env,
+                         capture_output=True, text=True)
+    if out.returncode:
+        sys.exit(f"bench_measurement: the run in {src} failed:\n{out.stderr}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--base", required=True, help="src directory of the baseline tree")
+    ap.add_argument("--new", required=True, help="src directory of the new tree")
+    ap.add_argument("--sizes", default="1000,4000,16000")
+    ap.add_argument("--t-run", type=float, default=300.0)
+    ap.add_argument("--repeat", type=int, default=5)
+    a = ap.parse_args()
+    print(f"{'N':>7} {'base s':>8} {'new s':>8} {'new/base':>9}  results agree")
+    for N in (int(s) for s in a.sizes.split(",")):
+        base, new = [], []
+        for _ in range(a.repeat):
+            base.append(run(a.base, N, a.t_run))
+            new.append(run(a.new, N, a.t_run))
+        tb = statistics.median(r["wall"] for r in base)
+        tn = statistics.median(r["wall"] for r in new)
+        same = all(b[k] == n[k] for b, n in zip(base, new, strict=True)
+                   for k in ("flow_rate", "grains_per_wave", "fano", "cold_ratio"))
+        rel = max(abs(b["structure_low_k"] / n["structure_low_k"] - 1)
+                  for b, n in zip(base, new, strict=True))
+        print(f"{N:>7} {tb:>8.2f} {tn:>8.2f} {tn / tb:>9.2f}  "
+              f"{'bitwise' if same else 'NO'} (S(k1) to {rel:.0e})", flush=True)
+
+
+if __name__ == "__main__":
+    main()
