@@ -53,6 +53,10 @@ SPECS = {"paper": {}, "masses": {"masses": "uniform:0.5,2"},
                   "nu_law": "viscoelastic:0.9,0.1"},
          "drag": {"drag": "0.05"}}
 for name in sys.argv[1:]:
+    if name == "density":  # the structure factor's numba pass
+        from grainpipe.density import structure_factor
+        structure_factor([0.1, 0.2], 1.0, 2)
+        continue
     sim = Simulation(Params(**{"N": 9, "mu": 0.5, "nu": 0.9, "seed": 1, "t_c": 1e-9,
                                **SPECS[name]}))
     sim.step(200)
@@ -68,7 +72,7 @@ def pytest_configure(config):
     import time
 
     procs = [subprocess.Popen([sys.executable, "-c", WARM_UP, *names])
-             for names in (("paper", "masses"), ("mcnamara", "laws", "drag"))]
+             for names in (("paper", "masses", "density"), ("mcnamara", "laws", "drag"))]
     config.stash[WARM_UP_PROCS] = (time.perf_counter(), procs)
 
 
