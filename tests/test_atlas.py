@@ -839,6 +839,9 @@ def test_an_ensemble_level_is_the_mean_over_starts_with_the_error_of_the_mean():
     assert e["run_err"] == 1e-4 and e["seeds"] == [1, 2, 3, 4]
     assert e["grains_per_wave"] == math.inf and e["steady"] and e["t_therm"] == 1000.0
     assert e["fano"] == pytest.approx(0.6) and e["wall_s"] == 8.0
+    assert "events_total" not in e  # not every run says
+    counted = A.ensemble([dict(r, events_total=10 ** k) for k, r in enumerate(rs)])
+    assert counted["events_total"] == 1111
     assert A.ensemble(rs[:1]) == rs[0]
     # one run unsteady: the level is not; some runs with waves, some without: no N_w
     mixed = [dict(rs[0], grains_per_wave=40.0, steady=False), *rs[1:]]
@@ -1219,7 +1222,8 @@ def test_the_plane_outlook_is_read_from_the_store(tmp_path, monkeypatch):
                            "doubling: their next level (N = 2000-8000) about 1 minute to "
                            "1.1 hours on 2 worker(s) (each site's median wall time per "
                            "grain and start over its levels, or its last level's where "
-                           "higher"), line
+                           "higher, from its collisions at the site's median wall time "
+                           "per collision where they are stored, times"), line
     assert line.endswith("; the dearest next levels (on one worker each): (0.1, 0.5) at "
                          "N = 8000 (2.2 hours), (0.8, 0.85) at N = 8000 from 4 starts "
                          "(1 minute), (0.3, 0.3) at N = 2000 from 8 starts (1 minute); "
@@ -1359,6 +1363,31 @@ def test_ladders_by_site_start_with_the_dearest_by_their_stored_wall_times(tmp_p
     many = {"seeds": lambda mu, nu: 4 if mu == 0.5 else 1, "desc": "plane"}
     cost = atlas_run._ladder_costs(list(stored), tmp_path, many)
     assert cost == {s: (4 if s[0] == 0.5 else 1) * atlas_run._slowness(*s) for s in stored}
+
+
+def test_the_next_level_is_priced_by_its_collisions_not_a_paused_wall_time():
+    from grainpipe.atlas import run as atlas_run
+
+    one = lambda mu, nu: 1  # noqa: E731
+    # the last level's wall time is 50 times its collisions at the site's rate per
+    # collision (a pause): its collisions price it, at the site's median 1e-6 s each
+    levels = [{"N": 1000, "wall_s": 1.0, "events": 10 ** 6},
+              {"N": 2000, "wall_s": 2.0, "events": 2 * 10 ** 6},
+              {"N": 4000, "wall_s": 400.0, "events": 8 * 10 ** 6}]
+    p = {"mu": 0.25, "nu": 0.4, "levels": levels, "pending_N": 8000}
+    median, last = atlas_run._next_level_cost(p, one)
+    assert median == pytest.approx(1e-3 * 8000)  # the median of 1e-3, 1e-3, 0.1 s/grain
+    assert last == pytest.approx(8e6 * 1e-6 / 4000 * 8000)  # 2e-3 s a grain: longer runs
+    # without collisions stored, the wall time as before
+    bare = [{k: v for k, v in lv.items() if k != "events"} for lv in levels]
+    assert atlas_run._next_level_cost(dict(p, levels=bare), one)[1] == pytest.approx(
+        0.1 * 8000)
+    # from several starts: per start, and the next level's starts
+    four = {"mu": 0.25, "nu": 0.4, "levels": levels, "pending_N": 8000,
+            "scatter": {"seeds": 4, "from_N": 4000}}
+    median4, last4 = atlas_run._next_level_cost(four, one)
+    # 4 starts measured N = 4000: 5e-4 s a grain and start, below the median 1e-3
+    assert median4 == last4 == pytest.approx(1e-3 * 8000 * 4)
 
 
 def test_ladders_by_site_fall_back_to_rounds_for_arguments_a_worker_cannot_get(

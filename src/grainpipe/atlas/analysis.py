@@ -177,7 +177,8 @@ def ensemble(results: Sequence[dict]) -> dict:
     it knows its own value, not the model's; the spread over starts is the error of the
     asymptotic value. The rule of :func:`asymptotic` then applies to the means. N_w is
     infinite when every run has no waves, undefined (nan, never asymptotic) when only
-    some have. Steady only if every run is; ``t_therm`` the longest, ``wall_s`` the sum;
+    some have. Steady only if every run is; ``t_therm`` the longest, ``wall_s`` and
+    ``events_total`` the sums;
     ``seeds``, ``seed_flow_rates``, ``seed_spread`` (the flow rate's standard deviation
     over starts) and ``run_err`` (the median of the runs' own errors) record the ensemble.
     """
@@ -216,6 +217,8 @@ def ensemble(results: Sequence[dict]) -> dict:
     out["errors_reliable"] = all(bool(r.get("errors_reliable")) for r in rs)
     out["t_therm"] = float(np.nanmax(values("t_therm")))
     out["wall_s"] = float(np.nansum(values("wall_s")))
+    if all(r.get("events_total") is not None for r in rs):
+        out["events_total"] = int(sum(int(r["events_total"]) for r in rs))
     out["seeds"] = [r.get("seed") for r in rs]
     out["seed_flow_rates"] = [float(x) for x in q]
     out["seed_flow_rate_errs"] = [float(x) for x in values("flow_rate_err")]

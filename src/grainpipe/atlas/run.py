@@ -563,16 +563,26 @@ def _next_level_cost(p: dict, seeds) -> tuple[float, float] | None:
     where the scatter rule did not switch it): its levels' median wall time per grain and
     start times the next level's grains and starts, and the same from its last level's
     rate where that is higher (a slow site's last levels often cost more per grain: longer
-    thermalizations). None without a stored wall time."""
+    thermalizations). The last level's rate is its collisions (``events``) times the
+    site's median wall time per collision over its levels, where they are stored: a
+    level's own wall time can hold a machine's pause or overload (one took 5830 s for
+    7.4e7 collisions at (0.25, 0.4), N = 4000, 79 us each against the site's median 1.6;
+    its next level's starts then took 80 s each). None without a stored wall time."""
     N = p["pending_N"]
-    # (a level's grains: ``N`` in atlas.json, ``grains`` in a ladder's own results)
-    per = [lv["wall_s"] / n / _level_starts(p, n, seeds) for lv in p.get("levels", [])
-           if lv.get("wall_s") for n in [lv.get("N") or lv["grains"]]]
-    if not per:
+    levels = [lv for lv in p.get("levels", []) if lv.get("wall_s")]
+    if not levels:
         return None
+    # (a level's grains: ``N`` in atlas.json, ``grains`` in a ladder's own results)
+    grains = [lv.get("N") or lv["grains"] for lv in levels]
+    starts = [_level_starts(p, n, seeds) for n in grains]
+    per = [lv["wall_s"] / n / k for lv, n, k in zip(levels, grains, starts, strict=True)]
     median = float(np.median(per))
+    last = per[-1]
+    per_event = [lv["wall_s"] / lv["events"] for lv in levels if lv.get("events")]
+    if per_event and levels[-1].get("events"):
+        last = levels[-1]["events"] * float(np.median(per_event)) / grains[-1] / starts[-1]
     n = _level_starts(p, N, seeds)
-    return median * N * n, max(median, per[-1]) * N * n
+    return median * N * n, max(median, last) * N * n
 
 
 def _level_starts(p: dict, n: int, seeds) -> int:
@@ -747,6 +757,7 @@ def _json_point(mu: float, nu: float, site: dict) -> dict:
                                                    r["grains"], RHO, G),
                     "t_therm": r.get("t_therm"), "t_therm_max": r.get("t_therm_max"),
                     "start": r.get("start"), "wall_s": r.get("wall_s"),
+                    "events": r.get("events_total"),
                     **({"seed_flow_rates": r["seed_flow_rates"],
                         "seed_free_fall_ratios": [A.free_fall(q, r["grains"], RHO, G)
                                                   for q in r["seed_flow_rates"]]}
@@ -1165,7 +1176,9 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
             f"{'' if took.startswith('under') else 'about '}{took} on {workers} worker(s)"
             + (f" ({unknown} of them without a stored wall time)" if unknown else "")
             + f" (each site's median wall time per grain and start over its levels, or its "
-            f"last level's where higher, times the next level's); each may double on to "
+            f"last level's where higher, from its collisions at the site's median wall "
+            f"time per collision where they are stored, times the next level's); each may "
+            f"double on to "
             f"N_max = {mode.N_max}, each doubling about twice the cost of the last"
             + ("; the dearest next levels (on one worker each): "
                + ", ".join(t for _, t in sorted(dearest, reverse=True)[:3])
