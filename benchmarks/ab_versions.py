@@ -45,24 +45,43 @@ def rate(src: str, N: int, events: int) -> float:
     return float(out.stdout.strip().splitlines()[-1])
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+def tree_parser(description: str, sizes: str) -> argparse.ArgumentParser:
+    """The arguments of a two-tree comparison: ``--base``, ``--new``, ``--sizes``,
+    ``--repeat`` (bench_measurement.py uses it too)."""
+    ap = argparse.ArgumentParser(description=description)
     ap.add_argument("--base", required=True, help="src directory of the baseline tree")
     ap.add_argument("--new", required=True, help="src directory of the tree to compare")
-    ap.add_argument("--sizes", default="1000,100000,1000000")
-    ap.add_argument("--events", type=int, default=5_000_000)
+    ap.add_argument("--sizes", default=sizes)
     ap.add_argument("--repeat", type=int, default=5)
-    args = ap.parse_args()
+    return ap
+
+
+def check_trees(ap: argparse.ArgumentParser, args) -> None:
     for src in (args.base, args.new):
         if not os.path.isdir(os.path.join(src, "grainpipe")):
             ap.error(f"{src!r} has no grainpipe package (give a tree's src directory)")
+
+
+def alternate(args, run, *rest) -> tuple[list, list]:
+    """``run(tree, *rest)`` for the base and the new tree in turn, ``--repeat`` times
+    each, so that both see the same machine load."""
+    base, new = [], []
+    for _ in range(args.repeat):
+        base.append(run(args.base, *rest))
+        new.append(run(args.new, *rest))
+    return base, new
+
+
+def main() -> None:
+    ap = tree_parser(__doc__.split("\n\n")[0], "1000,100000,1000000")
+    ap.add_argument("--events", type=int, default=5_000_000)
+    args = ap.parse_args()
+    check_trees(ap, args)
+    for src in (args.base, args.new):
         rate(src, 100, 1000)  # compile or load the cache first
     print(f"{'N':>9} {'base ev/s':>12} {'new ev/s':>12} {'ratio':>7}")
     for N in (int(x) for x in args.sizes.split(",")):
-        base, new = [], []
-        for _ in range(args.repeat):
-            base.append(rate(args.base, N, args.events))
-            new.append(rate(args.new, N, args.events))
+        base, new = alternate(args, rate, N, args.events)
         b, n = statistics.median(base), statistics.median(new)
         print(f"{N:>9} {b:>12.3e} {n:>12.3e} {n / b:>7.2f}", flush=True)
 

@@ -18,12 +18,13 @@ whether the results of both trees agree (bitwise; the structure factor to roundi
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import statistics
 import subprocess
 import sys
+
+from ab_versions import alternate, check_trees, tree_parser
 
 CHILD = """
 import json, sys, time
@@ -61,19 +62,13 @@ def run(src: str, N: int, t_run: float) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--base", required=True, help="src directory of the baseline tree")
-    ap.add_argument("--new", required=True, help="src directory of the new tree")
-    ap.add_argument("--sizes", default="1000,4000,16000")
+    ap = tree_parser(__doc__.split("\n\n")[0], "1000,4000,16000")
     ap.add_argument("--t-run", type=float, default=300.0)
-    ap.add_argument("--repeat", type=int, default=5)
     a = ap.parse_args()
+    check_trees(ap, a)
     print(f"{'N':>7} {'base s':>8} {'new s':>8} {'new/base':>9}  results agree")
     for N in (int(s) for s in a.sizes.split(",")):
-        base, new = [], []
-        for _ in range(a.repeat):
-            base.append(run(a.base, N, a.t_run))
-            new.append(run(a.new, N, a.t_run))
+        base, new = alternate(a, run, N, a.t_run)
         tb = statistics.median(r["wall"] for r in base)
         tn = statistics.median(r["wall"] for r in new)
         same = all(b[k] == n[k] for b, n in zip(base, new, strict=True)
