@@ -842,6 +842,8 @@ def test_an_ensemble_level_is_the_mean_over_starts_with_the_error_of_the_mean():
     assert "events_total" not in e  # not every run says
     counted = A.ensemble([dict(r, events_total=10 ** k) for k, r in enumerate(rs)])
     assert counted["events_total"] == 1111
+    some = A.ensemble([dict(rs[0], events_total=5), *rs[1:]])
+    assert "events_total" not in some  # the first run's count is not the level's
     assert A.ensemble(rs[:1]) == rs[0]
     # one run unsteady: the level is not; some runs with waves, some without: no N_w
     mixed = [dict(rs[0], grains_per_wave=40.0, steady=False), *rs[1:]]

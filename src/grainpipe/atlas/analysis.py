@@ -219,6 +219,8 @@ def ensemble(results: Sequence[dict]) -> dict:
     out["wall_s"] = float(np.nansum(values("wall_s")))
     if all(r.get("events_total") is not None for r in rs):
         out["events_total"] = int(sum(int(r["events_total"]) for r in rs))
+    else:  # not the first run's alone beside the sum of every run's wall time
+        out.pop("events_total", None)
     out["seeds"] = [r.get("seed") for r in rs]
     out["seed_flow_rates"] = [float(x) for x in q]
     out["seed_flow_rate_errs"] = [float(x) for x in values("flow_rate_err")]
