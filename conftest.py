@@ -43,7 +43,10 @@ def pytest_collection_modifyitems(config, items):
 #: by side: otherwise each worker (and the first subprocesses they start) compiles the
 #: paper's loop at the same time (19 s each here, three times in a cold run: measured
 #: 198 s cold against 162 s with that loop cached). Waiting in pytest_configure instead,
-#: before the workers started, cost 191-212 s against 179 s (twenty-first session, cold)
+#: before the workers started, cost 191-212 s against 179 s (twenty-first session, cold).
+#: The wave detector too: both workers compiled it at once (5 s of CPU each for
+#: clusters_batch and link_batch, measured with numba's compile events); the lanes stay
+#: about even (two kernel variants and the waves against three variants)
 WARM_UP = r"""
 import sys
 from grainpipe import Params, Simulation
@@ -56,6 +59,11 @@ for name in sys.argv[1:]:
     if name == "density":  # the structure factor's numba pass
         from grainpipe.density import structure_factor
         structure_factor([0.1, 0.2], 1.0, 2)
+        continue
+    if name == "waves":  # the wave detector's compiled search and links (10 s)
+        from grainpipe.waves import WaveAnalysis
+        sim = Simulation(Params(N=60, mu=0.5, nu=0.9, seed=1, t_c=1e-9)).run(5.0)
+        WaveAnalysis().compute(sim, duration=5.0)
         continue
     sim = Simulation(Params(**{"N": 9, "mu": 0.5, "nu": 0.9, "seed": 1, "t_c": 1e-9,
                                **SPECS[name]}))
@@ -72,7 +80,8 @@ def pytest_configure(config):
     import time
 
     procs = [subprocess.Popen([sys.executable, "-c", WARM_UP, *names])
-             for names in (("paper", "masses", "density"), ("mcnamara", "laws", "drag"))]
+             for names in (("paper", "waves", "masses", "density"),
+                           ("mcnamara", "laws", "drag"))]
     config.stash[WARM_UP_PROCS] = (time.perf_counter(), procs)
 
 

@@ -666,8 +666,10 @@ def _floor_sum_near(z, t, x, v, tc, g, L, y0, hints, slot, variant, gam, u):
     """
     N = x.shape[0]
     m = math.floor((y0 - z) / L)
-    return np.int64(N * (m + 1)) - _below_near(z + (m + 1) * L, t, x, v, tc, g, hints, slot,
-                                               variant, gam, u)
+    # the slot as an int64, not the literal of its call site: one compile of _below_near
+    # per variant, not one per slot (0.5-0.7 s each, measured)
+    return np.int64(N * (m + 1)) - _below_near(z + (m + 1) * L, t, x, v, tc, g, hints,
+                                               np.int64(slot), variant, gam, u)
 
 
 @njit(cache=True)

@@ -224,7 +224,9 @@ class WaveTracker:
         row, start, size, centre = clusters_batch(
             np.ascontiguousarray(X, dtype=np.float64), float(self.L), float(self.threshold),
             int(self.min_size), float(self.d), int(self.window))
-        self._link(np.asarray(times, dtype=np.float64), row, start, size, centre)
+        # contiguous: a strided view of the chunk's times would be a second compiled
+        # signature of link_batch (5-7 s of compiling, measured)
+        self._link(np.ascontiguousarray(times, dtype=np.float64), row, start, size, centre)
 
     def _link(self, times, row, start, size, centre) -> None:
         from ._wave_kernel import link_batch
