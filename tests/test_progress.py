@@ -3,7 +3,7 @@ import io
 import threading
 import time
 
-from grainpipe._progress import bar, log_interval
+from grainpipe._progress import bar, log_interval, tick
 
 
 def test_a_log_gets_timed_whole_lines_with_the_count_and_eta(monkeypatch):
@@ -61,3 +61,63 @@ def test_the_interval_falls_back_to_a_minute(monkeypatch):
         assert log_interval() == 60.0, bad
     monkeypatch.setenv("GRAINPIPE_PROGRESS_INTERVAL", "2.5")
     assert log_interval() == 2.5
+
+
+def test_a_tick_between_updates_writes_a_timed_line(monkeypatch):
+    monkeypatch.setenv("GRAINPIPE_PROGRESS_INTERVAL", "0.05")
+    out = io.StringIO()
+    b = bar(total=3, desc="plane", unit="pt", stream=out)
+    calls = []
+    refresh = b.refresh
+    b.refresh = lambda **kw: calls.append(kw) or refresh(**kw)
+    tick(b)
+    assert out.getvalue() == "" and not calls  # not before the first interval
+    time.sleep(0.08)
+    tick(b)
+    assert out.getvalue().startswith("plane:") and "0/3" in out.getvalue()
+    tick(b)
+    assert len(calls) == 1  # not again within the interval
+    time.sleep(0.08)
+    tick(b)
+    assert len(calls) == 2
+    b.close()
+    quiet = bar(total=3, desc="plane", unit="pt", stream=out, progress=False)
+    tick(quiet)  # --quiet: still nothing
+
+
+def test_a_long_point_shows_in_the_log_before_it_ends(monkeypatch, tmp_path, capsys):
+    from grainpipe.executor import run_points
+    from grainpipe.store import Claims
+
+    monkeypatch.setenv("GRAINPIPE_PROGRESS_INTERVAL", "0.1")
+    monkeypatch.setattr(Claims, "HEARTBEAT", 0.05)
+    seen = []
+
+    def slow(x):
+        time.sleep(0.6)
+        seen.append(capsys.readouterr().err)  # what the log held while it ran
+        return {"y": x}
+
+    out = run_points(slow, [{"x": 1.0}], tmp_path / "store", workers=1, desc="slow")
+    assert out[0]["ok"]
+    assert "slow:" in seen[0] and "0/1" in seen[0]
+
+
+def _slow_ladder(site, store, ladder):
+    time.sleep(0.6)
+    return {"site": {"mu": site[0]}, "tally": {}}
+
+
+def test_ladders_by_site_show_in_the_log_while_they_run(monkeypatch, tmp_path, capsys):
+    from grainpipe.atlas import run
+    from grainpipe.store import Claims
+
+    monkeypatch.setenv("GRAINPIPE_PROGRESS_INTERVAL", "0.1")
+    monkeypatch.setattr(Claims, "HEARTBEAT", 0.05)
+    monkeypatch.setattr(run, "_one_ladder", _slow_ladder)  # (the forked worker's too)
+    monkeypatch.setattr(run, "_ladder_costs", lambda sites, store, ladder: {
+        s: 1.0 for s in sites})
+    out = run._by_site([(0.3, 0.5)], tmp_path, 1, True, None, {"desc": "plane"})
+    assert out == {(0.3, 0.5): {"mu": 0.3}}
+    err = capsys.readouterr().err
+    assert "plane (sites):" in err and "0/1" in err  # a line before the ladder ended

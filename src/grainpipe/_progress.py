@@ -6,6 +6,9 @@ atlas running for hours then says nothing until it ends. There :func:`bar` write
 plain line at most every ``GRAINPIPE_PROGRESS_INTERVAL`` seconds (default 60), the first
 only once that much time has passed (a short run stays silent, and its standard error
 holds only what it has to say), each with the count, the elapsed time and the ETA.
+Between two updates (one point of an atlas ladder can run for an hour) :func:`tick`,
+called from a thread that wakes up now and then, refreshes the bar: the log still gets a
+line every interval, with the time elapsed so far.
 """
 from __future__ import annotations
 
@@ -15,7 +18,7 @@ from typing import Any
 
 from tqdm import tqdm
 
-__all__ = ["bar", "log_interval"]
+__all__ = ["bar", "log_interval", "tick"]
 
 
 def log_interval() -> float:
@@ -89,3 +92,19 @@ def bar(*, total: int | None, desc: str, unit: str, progress: bool = True,
     return _LogBar(total=total, desc=desc, unit=unit, file=_Lines(stream), ascii=True,
                    ncols=100, mininterval=every, maxinterval=max(every, 10.0), delay=every,
                    **kwargs)
+
+
+def tick(b: tqdm) -> None:
+    """Refresh the bar ``b`` between its updates (its elapsed time and ETA move on), for a
+    thread that calls this now and then while one long item runs.
+
+    In a log, a line at most every :func:`log_interval` seconds and none before the first
+    interval (as the bar's own refreshes); on a terminal, each call."""
+    if b.disable:
+        return
+    now = b._time()
+    if isinstance(b, _LogBar) and (now - b.start_t < (b.delay or 0.0)
+                                   or now - b.last_print_t < b.mininterval):
+        return
+    b.refresh()  # (tqdm's write lock: not within another refresh)
+    b.last_print_t = now

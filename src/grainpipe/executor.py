@@ -17,6 +17,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 
 from ._progress import bar as progress_bar
+from ._progress import tick
 from ._version import __version__
 from .errors import GrainpipeError, GrainpipeWarning, ParameterError
 from .interrupt import check as check_interrupt
@@ -239,9 +240,10 @@ def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | o
 
     stop = threading.Event()
 
-    def beat():
+    def beat():  # the claims' heartbeat, and the bar's while a long point runs
         while not stop.wait(Claims.HEARTBEAT):
             claims.heartbeat()
+            tick(bar)
 
     threading.Thread(target=beat, daemon=True).start()
     try:

@@ -506,9 +506,13 @@ def _by_site(sites: list, store: Path, workers: int, progress: bool, tally: dict
     executor's), the sites expected to cost most submitted first (:func:`_ladder_costs`:
     by their stored levels' wall times, else many starts, small mu, large nu), so that a
     resumed run does not start its longest ladder last."""
+    import threading
+
     from .._progress import bar as progress_bar
+    from .._progress import tick
     from ..errors import GrainpipeError
     from ..executor import _run_pool
+    from ..store import Claims
 
     cost = _ladder_costs(sites, store, ladder)
     jobs = [{"site": s, "store": store, "ladder": ladder} for s in sites]
@@ -525,9 +529,18 @@ def _by_site(sites: list, store: Path, workers: int, progress: bool, tally: dict
         if tally is not None:
             _add_tally(tally, outcome["result"]["tally"])
         bar.update(1)
+
+    stop = threading.Event()
+
+    def beat():  # a line in a log while the ladders run (one can take hours)
+        while not stop.wait(Claims.HEARTBEAT):
+            tick(bar)
+
+    threading.Thread(target=beat, daemon=True).start()
     try:
         _run_pool(workers, _one_ladder, jobs, order, finish, lambda i: True)
     finally:
+        stop.set()
         bar.close()
     return {s: out[s] for s in sites}
 
