@@ -94,7 +94,7 @@ def test_a_long_point_shows_in_the_log_before_it_ends(monkeypatch, tmp_path, cap
     seen = []
 
     def slow(x):
-        time.sleep(0.6)
+        time.sleep(0.4)
         seen.append(capsys.readouterr().err)  # what the log held while it ran
         return {"y": x}
 
@@ -104,7 +104,7 @@ def test_a_long_point_shows_in_the_log_before_it_ends(monkeypatch, tmp_path, cap
 
 
 def _slow_ladder(site, store, ladder):
-    time.sleep(0.6)
+    time.sleep(0.4)
     return {"site": {"mu": site[0]}, "tally": {}}
 
 
