@@ -240,7 +240,10 @@ def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | o
 
     stop = threading.Event()
 
-    def beat():  # the claims' heartbeat, and the bar's while a long point runs
+    # the claims' heartbeat, and the bar's while a long point runs (a tick holds tqdm's
+    # lock for a moment: the pool forks all its workers at its first submit, within
+    # the first heartbeat, so no child inherits it held)
+    def beat():
         while not stop.wait(Claims.HEARTBEAT):
             claims.heartbeat()
             tick(bar)
