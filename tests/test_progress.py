@@ -81,8 +81,11 @@ def test_a_tick_between_updates_writes_a_timed_line(monkeypatch):
     tick(b)
     assert len(calls) == 2
     b.close()
+    written = out.getvalue()
     quiet = bar(total=3, desc="plane", unit="pt", stream=out, progress=False)
-    tick(quiet)  # --quiet: still nothing
+    time.sleep(0.08)
+    tick(quiet)
+    assert out.getvalue() == written  # --quiet: still nothing
 
 
 def test_a_long_point_shows_in_the_log_before_it_ends(monkeypatch, tmp_path, capsys):
