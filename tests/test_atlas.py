@@ -10,6 +10,7 @@ import pytest
 
 from grainpipe.atlas import AtlasMode, run_atlas
 from grainpipe.atlas import analysis as A
+from grainpipe.errors import ParameterError
 
 TINY = AtlasMode(
     "tiny", cuts={"nu_to_1": (0.3, (0.85, 0.9, 0.95)), "mu_to_0": (0.85, (0.3, 0.2)),
@@ -511,17 +512,61 @@ def test_atlas_physics_reaches_every_point_under_its_own_key(tmp_path, monkeypat
     assert r["masses"] == "uniform:2.0,2.0" and math.isfinite(r["flow_rate"])
 
 
+def test_n_max_lets_the_ladders_go_on_from_the_stored_points(atlas, tmp_path, monkeypatch):
+    import shutil
+
+    import grainpipe.atlas.run as R
+
+    def fail(**kw):
+        raise AssertionError("a report from the stored points computed a point")
+
+    out, _ = atlas
+    monkeypatch.setattr(R, "atlas_point", fail)
+    _no_figures(monkeypatch)
+    before = json.loads((out / "atlas.json").read_text())
+    capped = [p for c in before["cuts"] for p in c["points"]
+              if p["reason"].startswith(f"N_max = {TINY.N_max} reached")]
+    assert before["N_max"] == TINY.N_max and capped  # (the tiny ladders end at its N_max)
+    here = tmp_path / "again"
+    shutil.copytree(out / "points", here / "points")
+    for n_max, expect in ((2 * TINY.N_max, "on"), (TINY.N0, "back")):
+        run_atlas(here, TINY, workers=1, log=lambda m: None, compute=False, N_max=n_max)
+        data = json.loads((here / "atlas.json").read_text())
+        assert data["N_max"] == n_max
+        assert f"up to N_max = {n_max} (`--n-max`" in (here / "ATLAS.md").read_text()
+        points = {(p["mu"], p["nu"]): p for c in data["cuts"] for p in c["points"]}
+        if expect == "on":  # the sites that ended at the old N_max now wait for 2 N_max
+            for p in capped:
+                q = points[(p["mu"], p["nu"])]
+                assert q["pending_N"] == n_max and not q["converged"], q
+                assert q["N"] == p["N"] and q["grains_per_wave"] == p["grains_per_wave"]
+        else:  # only the first level is read, and the ladders end there
+            assert {p["N"] for p in points.values()} == {TINY.N0}
+            assert {p["pending_N"] for p in points.values()} == {None}
+            assert all(p["converged"] or p["reason"].startswith(f"N_max = {n_max} reached")
+                       or "not steady" in p["reason"] for p in points.values()), points
+    assert not (here / "atlas_parts.json").exists()
+    with pytest.raises(ParameterError, match=r"N_max \(--n-max\) must be an integer >= 100 "
+                       r"\(the tiny mode's first N\), got 99"):
+        run_atlas(here, TINY, workers=1, log=lambda m: None, compute=False, N_max=99)
+
+
 def test_cli_atlas_bad_input(capsys):
     from grainpipe.cli import main
 
     for argv in (["atlas", "--out", "x", "--workers", "0"],
                  ["atlas", "--out", "x", "--part", "nothing"],
                  ["atlas", "--out", "x", "--drag", "-1"],
-                 ["atlas", "--out", "x", "--mu-law", "mcnamara:0.3,0.1"]):
+                 ["atlas", "--out", "x", "--mu-law", "mcnamara:0.3,0.1"],
+                 ["atlas", "--out", "x", "--n-max", "499"],
+                 ["atlas", "--out", "x", "--full", "--n-max", "0"]):
         with pytest.raises(SystemExit) as info:
             main(argv)
         assert info.value.code == 2
-    assert "Traceback" not in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert "N_max (--n-max) must be an integer >= 500 (the quick mode's first N), got 499" in err
+    assert "N_max (--n-max) must be an integer >= 1000 (the full mode's first N), got 0" in err
 
 
 def test_the_estimate_covers_the_parts_asked_for():

@@ -225,6 +225,11 @@ def _add_atlas(sub) -> None:
                    help="compute nothing: write the figures, atlas.json and ATLAS.md from "
                         "the points stored so far (a partial report of a long run, safe "
                         "beside it; ATLAS.md says how many points are missing)")
+    p.add_argument("--n-max", type=int, default=None, metavar="N",
+                   help="the largest N a ladder doubles to (default: the mode's, 8000 "
+                        "quick, 131072 full): the sites that ended at a smaller one, their "
+                        "N_w a lower bound, double on from their stored levels (for a "
+                        "cluster); the stored points serve any N_max")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     phys = p.add_argument_group("physics beyond the paper's model, at every point "
                                 "(docs/physics.md; default: the paper's)")
@@ -380,7 +385,7 @@ def _cmd_reproduce(args: argparse.Namespace, only=None) -> int:
 
 
 def _cmd_atlas(args: argparse.Namespace) -> int:
-    from .atlas import MODES, PARTS, check_physics, estimate_cost, point_store, run_atlas
+    from .atlas import PARTS, atlas_mode, check_physics, estimate_cost, point_store, run_atlas
     from .executor import dask_client
 
     for name in ("workers", "dask_local"):
@@ -390,16 +395,16 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
     workers = args.workers or args.dask_local or os.cpu_count() or 1
     physics = {k: getattr(args, k) for k in ("mu_law", "nu_law", "drag", "masses")}
     check_physics(physics)  # (bad input before the estimate)
+    mode = atlas_mode(args.mode, N_max=args.n_max)
     if args.stored_only:
         sys.stderr.write("grainpipe: atlas: the report from the points stored so far "
                          "(computing nothing)\n")
     else:
-        sys.stderr.write(estimate_cost(MODES[args.mode], workers,
-                                       tuple(args.parts or PARTS),
-                                       store=point_store(args.out, MODES[args.mode])) + "\n")
+        sys.stderr.write(estimate_cost(mode, workers, tuple(args.parts or PARTS),
+                                       store=point_store(args.out, mode)) + "\n")
     try:
         with dask_client(args.scheduler, args.dask_local) as client:
-            written = run_atlas(args.out, args.mode, parts=tuple(args.parts or PARTS),
+            written = run_atlas(args.out, mode, parts=tuple(args.parts or PARTS),
                                 workers=args.workers, client=client,
                                 progress=not args.quiet,
                                 log=lambda m: sys.stderr.write(f"grainpipe: {m}\n"),

@@ -38,8 +38,28 @@ from .run import (
     point_store,
 )
 
-__all__ = ["MODES", "PARTS", "AtlasMode", "check_physics", "estimate_cost", "plane_outlook",
-           "point_store", "run_atlas"]
+__all__ = ["MODES", "PARTS", "AtlasMode", "atlas_mode", "check_physics", "estimate_cost",
+           "plane_outlook", "point_store", "run_atlas"]
+
+
+def atlas_mode(mode: str | AtlasMode, *, N_max: int | None = None) -> AtlasMode:
+    """A mode by name (or as given), with its largest N replaced by ``N_max`` if given.
+
+    The ladders double N from the mode's first N until asymptotic or until the next N
+    would exceed ``N_max``; a larger ``N_max`` lets the sites that ended at the mode's
+    own N_max (their N_w a lower bound) double on from their stored levels (a cluster's
+    run), a smaller one reports the store as it stood at that N. The stored points are
+    the same either way: N_max is not part of a point's key.
+    """
+    m = MODES.get(mode) if isinstance(mode, str) else mode
+    if m is None:
+        raise ParameterError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
+    if N_max is None:
+        return m
+    if isinstance(N_max, bool) or not isinstance(N_max, int) or N_max < m.N0:
+        raise ParameterError(f"N_max (--n-max) must be an integer >= {m.N0} (the {m.name} mode's "
+                             f"first N), got {N_max!r}")
+    return replace(m, N_max=N_max)
 
 
 def check_physics(physics: dict | None) -> tuple[tuple[str, str], ...]:
@@ -73,8 +93,12 @@ def check_physics(physics: dict | None) -> tuple[tuple[str, str], ...]:
 def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
               parts: tuple[str, ...] = PARTS, workers: int | None = None, client=None,
               progress: bool = False, log=print, accept_old: bool = False,
-              physics: dict | None = None, compute: bool = True) -> dict:
+              physics: dict | None = None, compute: bool = True,
+              N_max: int | None = None) -> dict:
     """Compute (or resume) the atlas into ``out``; returns the paths written by part.
+
+    ``N_max`` replaces the mode's largest N (:func:`atlas_mode`): the sites that ended
+    at the mode's own N_max double on from their stored levels.
 
     ``compute=False`` computes nothing: the figures, data, ``atlas.json`` and
     ``ATLAS.md`` are written from the points stored so far (a partial report of a long
@@ -90,9 +114,7 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
     """
     from . import output
 
-    m = MODES.get(mode) if isinstance(mode, str) else mode
-    if m is None:
-        raise ParameterError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
+    m = atlas_mode(mode, N_max=N_max)
     bad = set(parts) - set(PARTS)
     if bad:
         raise ParameterError(f"unknown atlas part(s) {', '.join(sorted(bad))}; allowed: "
@@ -145,6 +167,7 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
         nc.append(str(path))
     written["data"] = nc
     data["mode"] = m.name
+    data["N_max"] = m.N_max
     data["physics"] = dict(m.physics)
     data["grainpipe_version"] = __version__
     data["timings_s"] = timings

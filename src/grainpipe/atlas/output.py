@@ -624,7 +624,9 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
          "Every point: the paper's model with rho = 100, g = 0.01, the paper's uniform "
          "[0, 1] start (or a warm start from it), TC model t_c = 1e-9 natural time units "
          "unless stated, thermalization detected and every window tested for drift "
-         "(docs/measurement.md). Definitions and the convergence rule: docs/atlas.md.", ""]
+         "(docs/measurement.md). Definitions and the convergence rule: docs/atlas.md."
+         + (f" The ladders double N up to N_max = {data['N_max']} (`--n-max` lets them go "
+            "on from the stored points)." if data.get("N_max") else ""), ""]
     partial = data.get("partial")
     if partial and partial.get("missing"):
         done = partial.get("computed_parts") or []
@@ -779,7 +781,9 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
         L += ["## The asymptotic plane", ""]
         P = [f"{len(conv)} of {len(pl)} grid points asymptotic"
               + (f", {len(pend)} not computed to the end yet" if pend else "")
-              + (f"; {rest} with N_w only a lower bound at the mode's N_max (or failed), "
+              + (f"; {rest} with N_w only a lower bound at "
+                 f"{'N_max = ' + str(data['N_max']) if data.get('N_max') else 'N_max'} "
+                 "or ended short of the rule (as below), "
                  "marked in the figure" if rest else "") + "."]
         ens = [p for p in pl if len(p.get("seeds") or ()) > 1 and "scatter" not in p]
         if ens:
