@@ -1053,6 +1053,32 @@ def test_a_site_whose_starts_scatter_is_measured_from_several_from_then_on(tmp_p
     assert "seeds" not in res["levels"][0] and len(res["levels"][1]["seeds"]) == 4
 
 
+def test_the_scatter_table_tells_a_pending_site_from_an_ended_one():
+    from grainpipe.atlas.output import _scatter_lines
+
+    def site(mu, N, converged, reason="", pending_N=None, R=(0.2, 0.3)):
+        return {"mu": mu, "nu": 0.5, "N": N, "converged": converged, "reason": reason,
+                "pending_N": pending_N, "flow_rate": 20.0, "flow_rate_err": 0.5,
+                "grains_per_wave": 300.0, "grains_per_wave_err": 9.0,
+                "scatter": {"trigger_N": 16000, "from_N": 16000, "seeds": 4},
+                "levels": [{"seed_free_fall_ratios": list(R)}]}
+
+    rows = _scatter_lines([
+        site(0.1, 32000, True),
+        site(0.2, 8000, False, "not computed yet at N = 16000", 16000, R=()),
+        site(0.3, 32000, False, "did not last: F = 20 at N = 32000, 22 ± 0.1 after ..."),
+        site(0.4, 16000, False, "N_max = 16384 reached: N_w changed between N / 2 and N")])
+    table = rows[1].splitlines()[2:]
+    assert table[0] == "| (0.1, 0.5) | 16000 | 32000 | 20 ± 0.5 | 300 ± 9 | 0.20, 0.30 |"
+    # a site whose several starts are not computed yet: no last N from several starts
+    assert table[1] == "| (0.2, 0.5) | 16000 | - | not computed yet at N = 16000 |  |  |"
+    assert table[2] == "| (0.3, 0.5) | 16000 | 32000 | not asymptotic: did not last |  | " \
+        "0.20, 0.30 |"
+    assert table[3].startswith("| (0.4, 0.5) | 16000 | 16000 | not asymptotic: N_max = "
+                               "16384 reached |")
+    assert "; 1 of them asymptotic." in rows[0]
+
+
 def test_the_late_check_tells_a_lasting_value_from_a_slow_climb():
     t = [5000.0 * (k + 1) for k in range(20)]
     rng = np.random.default_rng(1)

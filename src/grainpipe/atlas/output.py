@@ -375,10 +375,18 @@ def _scatter_lines(pl: list[dict]) -> list[str]:
 
     def row(p: dict) -> str:
         R = (p.get("levels") or [{}])[-1].get("seed_free_fall_ratios") or []
-        cells = ([_f(p["flow_rate"], p["flow_rate_err"]),
-                  _f(p["grains_per_wave"], p["grains_per_wave_err"])]
-                 if p["converged"] else ["not asymptotic yet", ""])
-        return (f"| ({p['mu']}, {p['nu']}) | {p['scatter']['from_N']} | {p['N']} | "
+        from_N = p["scatter"]["from_N"]
+        if p["converged"]:
+            cells = [_f(p["flow_rate"], p["flow_rate_err"]),
+                     _f(p["grains_per_wave"], p["grains_per_wave_err"])]
+        elif _pending(p):
+            cells = [f"not computed yet at N = {p['pending_N']}", ""]
+        else:  # ended: the reason's first clause (the whole one is in atlas.json)
+            cells = [f"not asymptotic: {p['reason'].split(':')[0]}", ""]
+        last = p["N"] if p["N"] >= from_N else "-"
+        if last == "-":
+            R = []  # (no level from several starts yet)
+        return (f"| ({p['mu']}, {p['nu']}) | {from_N} | {last} | "
                 + " | ".join(cells) + " | " + ", ".join(f"{r:.2f}" for r in R) + " |")
 
     ratio = _seed_ratios(sc)
