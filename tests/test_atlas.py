@@ -512,6 +512,30 @@ def test_atlas_physics_reaches_every_point_under_its_own_key(tmp_path, monkeypat
     assert r["masses"] == "uniform:2.0,2.0" and math.isfinite(r["flow_rate"])
 
 
+def test_a_point_from_t_from_is_a_fresh_run_from_the_state_there(tmp_path):
+    from grainpipe import Params, Simulation
+    from grainpipe.atlas.points import atlas_point
+    from grainpipe.experiment import run_experiment
+
+    kw = {"t_run": 200.0, "t_therm_max": 2000.0, "waves": False, "density": False}
+    r = atlas_point(0.3, 0.85, 60, seed=3, t_from=3000.0, **kw)
+    # by hand: the paper's start run to t = 3000, then a new run from the state there
+    params = Params(N=60, mu=0.3, nu=0.85, rho=100.0, g=0.01, seed=3)
+    sim = Simulation(params).run(3000.0)
+    sim = Simulation.from_state(params, *sim.state)
+    ref = run_experiment(params, "auto", 200.0, sim=sim, t_therm_max=2000.0, waves=False,
+                         density=False, start="cold").to_dict()
+    assert ref["steady"]
+    assert r["t_from"] == 3000.0 and "t_from" not in atlas_point(0.3, 0.85, 60, seed=3, **kw)
+    for k in ("flow_rate", "flow_rate_err", "events", "events_total", "t_therm", "steady"):
+        assert r[k] == ref[k], k
+    # its clock starts at t_from, so its budget (2000) counts from there
+    assert r["t_therm"] <= 2000.0
+    with pytest.raises(ParameterError, match="t_from is for cold starts"):
+        atlas_point(0.3, 0.85, 60, seed=3, t_from=3000.0, warm=True,
+                    warm_from=str(tmp_path / "none.npz"), **kw)
+
+
 def test_n_max_lets_the_ladders_go_on_from_the_stored_points(atlas, tmp_path, monkeypatch):
     import shutil
 
@@ -775,6 +799,107 @@ def test_a_lattice_called_asymptotic_at_large_n_must_last_to_the_late_check(
     res = atlas_run.run_asymptotic(sites, tmp_path, compute=False, shared=(other,), **kw)
     assert res[(0.1, 0.6)]["converged"] and res[(0.1, 0.6)]["last_late"]["lasts"] is True
     assert sorted(tmp_path.rglob("*")) == before
+
+
+def test_a_value_that_did_not_last_is_measured_again_from_the_late_state(tmp_path,
+                                                                          monkeypatch):
+    from grainpipe.atlas import run as atlas_run
+    from grainpipe.store import point_seed
+
+    calls, missing = [], set()
+    # each site's flow: 5 early, then its late value (a lattice: R = F / sqrt(N / 2) < 0.9)
+    late_of = {(0.2, 0.3): 7.0, (0.25, 0.3): 7.0, (0.15, 0.3): 7.0, (0.1, 0.3): 5.0}
+
+    def fake_run_points(func, points, store, compute=True, **kw):
+        out = []
+        for p in points:
+            calls.append(p)
+            site = (p["mu"], p["nu"])
+            if not compute and site in missing and "t_from" in p:
+                out.append({"point": p, "ok": False, "missing": True})
+                continue
+            late = late_of[site]
+            if "t_end" in p:  # the late run; (0.25, 0.3)'s late windows still climb
+                t = [100.0 * (k + 1) for k in range(10)]
+                tail = ([late - 1.0, late - 0.5, late, late + 0.5, late + 1.0]
+                        if site == (0.25, 0.3) else
+                        [late + 0.01 * (-1) ** k for k in range(5)])
+                out.append({"point": p, "ok": True,
+                            "result": {"t": t, "flow": [5.0] * 5 + tail}})
+                continue
+            F = 5.0 * (1.2 if p["N"] == 100 else 1)
+            if "t_from" in p:  # from the late state: (0.15, 0.3) still moves with N
+                F = late + (0.5 if site == (0.15, 0.3) and p["N"] == 400 else 0.0)
+                F += 0.02 * (p["seed"] == point_seed(2, *site))  # the second start
+            out.append({"point": p, "ok": True, "result": {
+                "grains": p["N"], "steady": True, "grains_per_wave": 10.0,
+                "grains_per_wave_err": 0.1, "flow_rate": F, "flow_rate_err": 0.05,
+                "t_c": 1e-9, "t_therm": 50.0}})
+        return out
+
+    monkeypatch.setattr(atlas_run, "run_points", fake_run_points)
+    sites = list(late_of)
+    kw = {"N0": 100, "N_max": 800, "t_run": 10.0, "t_therm_max": 500.0,
+          "target_rel_err": None, "warm": False, "last_late": (1000.0, 100.0, 400),
+          "seeds": lambda mu, nu: 2 if mu == 0.2 else 1}
+    before = atlas_run.run_asymptotic(sites, tmp_path, **kw)
+    assert not [p for p in calls if "t_from" in p]  # no retry unless asked for
+    assert before[(0.2, 0.3)]["reason"].startswith("did not last")
+    calls.clear()
+    res = atlas_run.run_asymptotic(sites, tmp_path, late_retry=True, **kw)
+    again = [p for p in calls if "t_from" in p]
+    # the last two levels of each site that did not last, every start, from t_end / 2,
+    # with the level's t_c and the ladder's own settings; not (0.1, 0.3), which lasted
+    assert sorted((p["mu"], p["N"]) for p in again) == [
+        (0.15, 200), (0.15, 400), (0.2, 200), (0.2, 200), (0.2, 400), (0.2, 400),
+        (0.25, 200), (0.25, 400)]
+    assert {p["t_from"] for p in again} == {500.0} and {p["t_c"] for p in again} == {1e-9}
+    assert {p["seed"] for p in again if p["mu"] == 0.2} == {
+        point_seed(1, 0.2, 0.3), point_seed(2, 0.2, 0.3)}
+    assert {p["t_therm_max"] for p in again} == {500.0}
+    ok = res[(0.2, 0.3)]
+    assert ok["converged"] and ok["reason"] == ""
+    assert [r["grains"] for r in ok["levels"]] == [100, 200, 400]
+    assert ok["levels"][-1]["flow_rate"] == pytest.approx(7.01)
+    r = ok["late_retry"]
+    assert r["lasts"] and r["rule"] and r["t_from"] == 500.0
+    assert r["before"].startswith("did not last: F = 5 at N = 400")
+    assert [b["flow_rate"] for b in r["before_levels"]] == [5.0, 5.0]
+    moving = res[(0.25, 0.3)]
+    assert not moving["converged"] and moving["late_retry"]["rule"]
+    assert "; measured again from t = 500 at N = 400: still moving (its late windows' " \
+           "halves" in moving["reason"]
+    assert moving["levels"][-1]["flow_rate"] == 7.0  # the better estimate, not a value
+    with_n = res[(0.15, 0.3)]
+    assert not with_n["converged"] and not with_n["late_retry"]["rule"]
+    assert "; measured again from t = 500: " in with_n["reason"]
+    assert res[(0.1, 0.3)]["converged"] and "late_retry" not in res[(0.1, 0.3)]
+    point = atlas_run._json_point(0.2, 0.3, ok)
+    assert point["late_retry"]["lasts"] and point["flow_rate"] == pytest.approx(7.01)
+    from grainpipe.atlas import output
+    md = output.write_atlas_md(
+        {"cuts": [], "transition": [],
+         "plane": [atlas_run._json_point(*s_, res[s_]) for s_ in sites]},
+        tmp_path / "ATLAS.md", "tiny", {}).read_text()
+    assert "Measured again from the late state (3 of them: their last two levels, every " \
+           "start, each a fresh run from its own state at t = 500;" in md
+    assert "1 asymptotic ((0.2, 0.3) F = 7.01 ± 0.01, N_w = 10 ± 0" in md
+    assert "2 not ((0.25, 0.3): measured again from t = 500 at N = 400: still moving" in md
+    # a report before the retry is computed: the site waits for it, and the outlook says so
+    missing.add((0.2, 0.3))
+    res = atlas_run.run_asymptotic(sites, tmp_path, late_retry=True, compute=False, **kw)
+    wait = res[(0.2, 0.3)]
+    assert wait["pending_N"] == 200 and not wait["converged"]
+    assert wait["reason"].startswith("not computed yet at N = 200 (measured again from "
+                                     "t = 500: did not last")
+    assert [r["flow_rate"] for r in wait["levels"]] == [6.0, 5.0, 5.0]  # as before
+    mode = AtlasMode("tiny", last_late_check=(1000.0, 100.0, 400), late_retry=True)
+    text = atlas_run._outlook([atlas_run._json_point(*s_, res[s_]) for s_ in sites],
+                              lambda mu, nu: 1, mode, 2, "sites", late_rate=1e-3)
+    # 2 levels of 2 starts, 200 and 400 grains, each run to t = 500 at 1 ms per grain and
+    # time unit, on 2 workers: 300 s
+    assert ("1 to be measured again from the late state (the last two levels, every start "
+            "from t = 500; the runs there about 5 minutes on 2 worker(s)") in text
 
 
 def test_slow_corner_lattices_at_large_n_are_flagged_as_possible_plateaus():
@@ -1098,6 +1223,20 @@ def test_the_late_check_tells_a_lasting_value_from_a_slow_climb():
     assert c["lasts"] is None and c["t_min"] == 0.0
     with pytest.raises(ValueError, match="2 or more windows"):
         A.late_check(8.87, 0.001, t[:2], flat[:2], 1e4)
+    # whether the late value itself still moves: its windows' two halves
+    a, b = np.array(flat[10:15]), np.array(flat[15:])
+    c = A.late_check(8.87, 0.001, t, flat, 1e5)
+    assert c["halves_z"] == pytest.approx(abs(a.mean() - b.mean()) / math.hypot(
+        a.std(ddof=1) / math.sqrt(5), b.std(ddof=1) / math.sqrt(5)))
+    still = flat[:10] + [8.87 + 0.01 * k for k in range(10)]
+    assert A.late_check(8.87, 0.001, t, still, 1e5)["halves_z"] > 3
+    assert math.isnan(A.late_check(8.87, 0.001, t[:13], flat[:13], 1e5)["halves_z"])
+    # a value measured again from there lasts if it is the late one and that one is still
+    late = A.late_check(8.0, 0.001, t, flat, 1e5)
+    assert A.retry_lasts(8.871, 0.002, late)["lasts"]
+    assert not A.retry_lasts(8.9, 0.002, late)["lasts"]  # another value
+    assert not A.retry_lasts(8.871, math.nan, late)["lasts"]  # not steady
+    assert not A.retry_lasts(8.92, 0.01, A.late_check(8.0, 0.001, t, still, 1e5))["lasts"]
 
 
 def test_a_site_whose_first_value_does_not_last_is_measured_from_later(tmp_path, monkeypatch):

@@ -15,7 +15,8 @@ from ..freefall import ONE_SHOCK, free_fall_ratio
 
 __all__ = ["FREE_FALL", "Z_LATE", "Z_SAME", "above_diagonal", "asymptotic",
            "depends_on_regularisation", "ensemble", "fit_power_law", "free_fall",
-           "in_free_fall", "late_check", "mixed_states", "same_within_errors", "transition"]
+           "in_free_fall", "late_check", "mixed_states", "retry_lasts", "same_within_errors",
+           "transition"]
 
 #: two measurements agree "within their errors" when they differ by at most this many
 #: combined standard errors
@@ -241,8 +242,9 @@ def late_check(early: float, early_err: float, t: Sequence[float], flow: Sequenc
     which the ladder measures the site again (before it, the late windows were still on
     their way). An early value without an error bar (its window drifted: not claimed
     steady) is not judged: ``lasts`` None, ``t_min`` 0. ``late_halves``
-    are the means of the late windows' two halves: whether the late value itself still
-    moves.
+    are the means of the late windows' two halves, ``halves_z`` their difference in
+    combined errors (each half's windows' scatter over the square root of their number;
+    nan with fewer than 2 windows in a half): whether the late value itself still moves.
     """
     t, f = np.asarray(t, float), np.asarray(flow, float)
     w = f[t > t_end / 2]
@@ -253,10 +255,34 @@ def late_check(early: float, early_err: float, t: Sequence[float], flow: Sequenc
     z = abs(late - early) / math.hypot(early_err, late_err) if ok_err else math.nan
     lasts = bool(z <= Z_LATE) if ok_err else None
     h = w.size // 2
+    a, b = w[:h], w[h:]
+    halves_z = math.nan
+    if a.size > 1 and b.size > 1:
+        d = abs(a.mean() - b.mean())
+        e = math.hypot(a.std(ddof=1) / math.sqrt(a.size), b.std(ddof=1) / math.sqrt(b.size))
+        halves_z = d / e if e > 0 else (0.0 if d == 0 else math.inf)
     return {"early": float(early), "early_err": float(early_err) if ok_err else math.nan,
             "late": late, "late_err": late_err, "z": z, "rel": (late - early) / early,
             "lasts": lasts, "t_min": float(t_end / 2) if lasts is False else 0.0,
-            "t_end": float(t_end), "late_halves": [float(w[:h].mean()), float(w[h:].mean())]}
+            "t_end": float(t_end), "late_halves": [float(a.mean()), float(b.mean())],
+            "halves_z": float(halves_z)}
+
+
+def retry_lasts(value: float, value_err: float, check: dict) -> dict:
+    """Whether a site's value measured again from the late check's ``t_end / 2``
+    (:func:`grainpipe.atlas.run.run_asymptotic`, ``late_retry``) is the late value that
+    lasts: within :data:`Z_LATE` combined errors of the late windows' mean (``check``:
+    :func:`late_check` of its first value), and the late windows' two halves within
+    :data:`Z_LATE` of each other (``halves_z``: the late value no longer moves). A
+    value without an error bar (not steady) does not last."""
+    late, late_err = check["late"], check["late_err"]
+    ok_err = value_err is not None and math.isfinite(value_err)
+    z = abs(value - late) / math.hypot(value_err, late_err) if ok_err else math.nan
+    hz = check.get("halves_z", math.nan)
+    moves = not (math.isfinite(hz) and hz <= Z_LATE)
+    return {"value": float(value), "value_err": float(value_err) if ok_err else math.nan,
+            "late": float(late), "late_err": float(late_err), "z": float(z),
+            "halves_z": float(hz), "lasts": bool(ok_err and z <= Z_LATE and not moves)}
 
 
 def _fit(lx, ly, w, weighted):

@@ -463,6 +463,36 @@ def _free_fall_lines(points: list[dict]) -> list[str]:
             "bounds\")."]
 
 
+def _retry_lines(failed: list[dict]) -> list[str]:
+    """ATLAS.md on the sites whose value did not last, measured again from the late state
+    (:func:`grainpipe.atlas.run.run_asymptotic`, ``late_retry``)."""
+    from .analysis import Z_LATE
+
+    tried = [p for p in failed if "late_retry" in p]
+    if not tried:
+        return []
+    t_from = tried[0]["late_retry"]["t_from"]
+    ok = [p for p in tried if p["converged"]]
+    wait = [p for p in tried if p["late_retry"].get("pending")]
+    rest = [p for p in tried if p not in ok and p not in wait]
+    S = [f"Measured again from the late state ({len(tried)} of them: their last two levels, "
+         f"every start, each a fresh run from its own state at t = {t_from:g}; asymptotic "
+         f"if they pass the rule and the first start's value is the late one, within "
+         f"{Z_LATE:g} combined errors, whose two halves agree within as many):"]
+    if ok:
+        S.append(f"{len(ok)} asymptotic (" + ", ".join(
+            f"({p['mu']}, {p['nu']}) F = {_f(p['flow_rate'], p['flow_rate_err'])}, "
+            f"N_w = {_f(p['grains_per_wave'], p['grains_per_wave_err'])} at N = {p['N']}"
+            for p in ok) + ")")
+    if rest:
+        S.append(f"{len(rest)} not (" + ", ".join(
+            f"({p['mu']}, {p['nu']}): {p['reason'].split('; ')[-1]}" for p in rest) + ")")
+    if wait:
+        S.append(f"{len(wait)} not computed yet (" + ", ".join(
+            f"({p['mu']}, {p['nu']}) at N = {p['pending_N']}" for p in wait) + ")")
+    return ["", S[0] + " " + "; ".join(S[1:]) + "."]
+
+
 #: the slow corner (docs/atlas.md): mu <= 0.25, mu < nu <= 0.7
 SLOW_CORNER = (0.25, 0.7)
 #: from this N on a lattice of the slow corner was seen to coarsen over 1e5-1e6 time units
@@ -503,6 +533,7 @@ def _plateau_lines(points: list[dict]) -> list[str]:
               + ", ".join(f"({p['mu']}, {p['nu']}) at N = {p['last_late']['N']}: "
                           f"{_f(p['last_late']['early'])} -> {_f(p['last_late']['late'])}"
                           for p in failed) + "."]
+        L += _retry_lines(failed)
     mu_max, nu_max = SLOW_CORNER
     named = [p for p in points if p.get("converged") and "last_late" not in p
              and p["mu"] <= mu_max and p["mu"] < p["nu"] <= nu_max and lattice(p)]

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import ParameterError
 from ..schema import by_key
 
 __all__ = ["atlas_point", "late_point", "state_path"]
@@ -55,7 +56,7 @@ def atlas_point(mu: float, nu: float, N: int, rho: float = by_key("density").def
                 density: bool = True, warm: bool = False, warm_from: str | None = None,
                 save_state: str | None = None, mu_law: str = "constant",
                 nu_law: str = "constant", drag: str = "0", masses: str = "equal",
-                t_min: float = 0.0) -> dict:
+                t_min: float = 0.0, t_from: float = 0.0) -> dict:
     """One measurement of the atlas.
 
     Parameters
@@ -83,6 +84,13 @@ def atlas_point(mu: float, nu: float, N: int, rho: float = by_key("density").def
         Run at least until this time (natural units) before the detection of the steady
         state starts: for a site whose early steady value did not last (the plane's late
         check, :func:`grainpipe.atlas.run.compute_plane`). Given only where nonzero.
+    t_from : float
+        Run to this time (natural units) first, then measure as a fresh run started from
+        the state reached there (its clock, and so its thermalization budget and
+        ``t_therm``, counted from ``t_from``): the measurement again of a site whose
+        value did not last to the late check of its last level
+        (:func:`grainpipe.atlas.run.run_asymptotic`, ``late_retry``). The result has
+        ``t_from``. Given only where nonzero; not with ``warm``.
 
     Returns
     -------
@@ -111,6 +119,11 @@ def atlas_point(mu: float, nu: float, N: int, rho: float = by_key("density").def
             sim = Simulation.from_state(params, *sim.state)
     if sim is None:
         sim = Simulation(params)
+    if t_from > 0:
+        if warm:
+            raise ParameterError("atlas_point: t_from is for cold starts, not with warm")
+        sim.run(t_from)
+        sim = Simulation.from_state(params, *sim.state)
     if t_min > sim.time:
         sim.run(t_min)
     r = run_experiment(params, "auto", t_run, waves=waves, density=density, sim=sim,
@@ -124,6 +137,8 @@ def atlas_point(mu: float, nu: float, N: int, rho: float = by_key("density").def
     steady_at = d["t_steady"] if d["windows"] == 1 and d["t_steady"] is not None \
         else d["t_therm"]
     out["t_transient"] = steady_at
+    if t_from > 0:
+        out["t_from"] = float(t_from)
     return out
 
 

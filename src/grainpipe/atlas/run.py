@@ -101,6 +101,10 @@ class AtlasMode:
     #: a value that does not last is no asymptotic value (:func:`run_asymptotic`,
     #: ``last_late``). None: none
     last_late_check: tuple[float, float, int] | None = None
+    #: a cold site whose value did not last to ``last_late_check`` is measured again at
+    #: its last two levels from the late check's half-way time (:func:`run_asymptotic`,
+    #: ``late_retry``)
+    late_retry: bool = False
     #: the late check of every cut and plane site, ``(t_end, window)``
     #: (:func:`run_asymptotic`, ``late``); None: none
     late_check: tuple[float, float] | None = None
@@ -152,7 +156,7 @@ MODES = {
         plane_grid=tuple(np.round(np.arange(0.05, 0.951, 0.05), 2)),
         collapse_t_c=(1e-8, 1e-7), diagonal_seeds=8, scatter_seeds=4,
         late_check=(1e5, 5000.0), longer_t_therm=(8e5,),
-        last_late_check=(1e6, 1e4, 16000)),
+        last_late_check=(1e6, 1e4, 16000), late_retry=True),
 }
 
 
@@ -177,7 +181,8 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                    shared: tuple[Path, ...] = (), scatter_seeds: int = 0,
                    scatter_z: float = A.Z_SAME, by_site: bool = False,
                    longer_t_therm: tuple[float, ...] = (),
-                   last_late: tuple[float, float, int] | None = None) -> dict:
+                   last_late: tuple[float, float, int] | None = None,
+                   late_retry: bool = False) -> dict:
     """The asymptotic limit at each ``(mu, nu)`` site: N doubles from ``N0`` at fixed
     density, each doubling warm-started from two copies of the previous steady state
     (sites in ``warm``, or all if it is True; the others start from the paper's start),
@@ -204,6 +209,15 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
     (:func:`grainpipe.atlas.points.late_point`, in ``store/late``); where the value
     does not last (:func:`grainpipe.atlas.analysis.late_check`) the site is not
     asymptotic (``reason`` says so, ``last_late`` has the check).
+
+    ``late_retry`` (with ``last_late``): such a site, started cold, is then measured
+    again at its last two levels, every start of each, from ``t_end / 2`` on (each a
+    fresh run from its own start's state there, its budgets counted from there:
+    :func:`grainpipe.atlas.points.atlas_point`, ``t_from``), where the late check found
+    the value it kept. It is asymptotic if those two levels pass the rule and their
+    first start's value is the late check's, which no longer moves
+    (:func:`grainpipe.atlas.analysis.retry_lasts`); otherwise ``reason`` says why. Its
+    levels are the new ones; ``late_retry`` has the judgement and the values before.
 
     ``seeds(mu, nu)``, if given, is how many independent starts a site is measured from
     at each N (the first keeps the single run's seed and store key; replica k the seed
@@ -259,7 +273,8 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                   "extra": extra, "warm": warm, "physics": physics,
                   "collapse_t_c": collapse_t_c, "seeds": seeds, "late": late,
                   "shared": shared, "scatter_seeds": scatter_seeds, "scatter_z": scatter_z,
-                  "desc": desc, "longer_t_therm": longer_t_therm, "last_late": last_late}
+                  "desc": desc, "longer_t_therm": longer_t_therm, "last_late": last_late,
+                  "late_retry": late_retry}
         try:  # (a lambda among the arguments cannot reach a worker: then by rounds)
             pickle.dumps(ladder)
         except (pickle.PicklingError, AttributeError, TypeError):
@@ -291,6 +306,8 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
         return n_seeds[s] == 1 and (warm is True or (warm is not False and s in warm))
 
     default_tc = by_key("t_c").default
+    run = {"workers": workers, "client": client, "progress": progress,
+           "accept_old": accept_old, "compute": compute, "tally": tally}
     active = list(sites)
     common = {"t_run": t_run, "t_therm_max": t_therm_max, "target_rel_err": target_rel_err,
               **(extra or {})}
@@ -310,42 +327,11 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                     pt["warm_from"] = str(state_path(store, last_key[(mu, nu)]))
                 points.append(pt)
                 owner.append((mu, nu))
-        if compute and shared:
-            _adopt(points, store, shared, lambda p: warm_site((p["mu"], p["nu"])))
         Ns = sorted({p["N"] for p in points})
-        entries = run_points(atlas_point, points, store, workers=workers, client=client,
-                             progress=progress,
-                             desc=f"{desc} N={'/'.join(map(str, Ns))}", accept_old=accept_old,
-                             cost=lambda p: _slowness(p["mu"], p["nu"]), compute=compute,
-                             tally=tally)
-        if shared and not compute:
-            _read_shared(points, entries, store, shared,
-                         lambda p: warm_site((p["mu"], p["nu"])), tally)
-        for budget in sorted(longer_t_therm):  # not steady within the budget: a longer one
-            redo = [i for i, (pt, e) in enumerate(zip(points, entries, strict=True))
-                    if e.get("ok") and not e["result"].get("steady")
-                    and pt.get("t_therm_max") is not None and pt["t_therm_max"] < budget]
-            if not redo:
-                break
-            again = []
-            for i in redo:
-                q = {k: v for k, v in points[i].items() if k != "save_state"}
-                q["t_therm_max"] = budget
-                q["save_state"] = str(state_path(store, point_key(q)))
-                again.append(q)
-            if compute and shared:
-                _adopt(again, store, shared, lambda p: warm_site((p["mu"], p["nu"])))
-            redone = run_points(atlas_point, again, store, workers=workers, client=client,
-                                progress=progress,
-                                desc=f"{desc}: longer thermalization ({budget:g})",
-                                accept_old=accept_old,
-                                cost=lambda p: _slowness(p["mu"], p["nu"]),
-                                compute=compute, tally=tally)
-            if shared and not compute:
-                _read_shared(again, redone, store, shared,
-                             lambda p: warm_site((p["mu"], p["nu"])), tally)
-            for i, q, e in zip(redo, again, redone, strict=True):
-                points[i], entries[i] = q, e
+        entries = _measure(points, store, desc=f"{desc} N={'/'.join(map(str, Ns))}",
+                           longer_t_therm=longer_t_therm, shared=shared,
+                           warm_of=lambda p: warm_site((p["mu"], p["nu"])), desc_of=desc,
+                           run=run)
         of_site: dict[tuple[float, float], list] = {s: [] for s in active}
         for s_, pt, e in zip(owner, points, entries, strict=True):
             of_site[s_].append((pt, e))
@@ -402,9 +388,14 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                            "accept_old": accept_old, "compute": compute, "tally": tally},
                           shared)
                if last_late else {})
+    retried = (_late_retry(levels, verdict, pending, lasting, store, last_late[0] / 2,
+                           physics, seed, desc, common, longer_t_therm, shared,
+                           {s for s in sites if warm_site(s)}, run)
+               if last_late and late_retry else {})
     out = {s: {"levels": levels[s], "converged": verdict[s][0], "reason": verdict[s][1],
                "pending_N": pending.get(s),
                **({"last_late": lasting[s]} if s in lasting else {}),
+               **({"late_retry": retried[s]} if s in retried else {}),
                **({"scatter": scattered[s]} if s in scattered else {})} for s in sites}
     for s_, c in checks.items():
         if c.get("t_min") and levels[s_]:  # the value measured from t_min
@@ -413,6 +404,44 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
             c["after"] = A.late_check(early, err, c["t"], c["flow"], c["t_end"])
         out[s_]["late"] = {k: v for k, v in c.items() if k not in ("t", "flow")}
     return out
+
+
+def _measure(points: list[dict], store: Path, *, desc: str, longer_t_therm, shared, warm_of,
+             desc_of: str, run: dict) -> list[dict]:
+    """The entries of ``points`` (:func:`atlas_point`; copied from the ``shared`` stores
+    where they hold them, ``warm_of(point)``: whether it needs its final state too), each
+    not steady within its budget measured again with the next budget of
+    ``longer_t_therm`` in turn: ``points`` is updated in place to the points finally
+    measured (:func:`run_asymptotic`)."""
+    compute, tally = run["compute"], run.get("tally")
+    if compute and shared:
+        _adopt(points, store, shared, warm_of)
+    entries = run_points(atlas_point, points, store, desc=desc,
+                         cost=lambda p: _slowness(p["mu"], p["nu"]), **run)
+    if shared and not compute:
+        _read_shared(points, entries, store, shared, warm_of, tally)
+    for budget in sorted(longer_t_therm):  # not steady within the budget: a longer one
+        redo = [i for i, (pt, e) in enumerate(zip(points, entries, strict=True))
+                if e.get("ok") and not e["result"].get("steady")
+                and pt.get("t_therm_max") is not None and pt["t_therm_max"] < budget]
+        if not redo:
+            break
+        again = []
+        for i in redo:
+            q = {k: v for k, v in points[i].items() if k != "save_state"}
+            q["t_therm_max"] = budget
+            q["save_state"] = str(state_path(store, point_key(q)))
+            again.append(q)
+        if compute and shared:
+            _adopt(again, store, shared, warm_of)
+        redone = run_points(atlas_point, again, store,
+                            desc=f"{desc_of}: longer thermalization ({budget:g})",
+                            cost=lambda p: _slowness(p["mu"], p["nu"]), **run)
+        if shared and not compute:
+            _read_shared(again, redone, store, shared, warm_of, tally)
+        for i, q, e in zip(redo, again, redone, strict=True):
+            points[i], entries[i] = q, e
+    return entries
 
 
 def _last_late(levels: dict, verdict: dict, pending: dict, store: Path,
@@ -468,6 +497,83 @@ def _last_late(levels: dict, verdict: dict, pending: dict, store: Path,
             verdict[s_] = (False, f"did not last: F = {early:.3g} at N = {N}, "
                                   f"{c['late']:.3g} ± {c['late_err']:.2g} after "
                                   f"t = {t_end / 2:g} (late check to t = {t_end:g})")
+    return out
+
+
+def _late_retry(levels: dict, verdict: dict, pending: dict, lasting: dict, store: Path,
+                t_from: float, physics, seed: int, desc: str, common: dict,
+                longer_t_therm, shared: tuple[Path, ...], warm: set, run: dict) -> dict:
+    """The sites whose last value did not last (:func:`_last_late`) measured again from
+    ``t_from`` (:func:`run_asymptotic`, ``late_retry``): their last two levels, every
+    start, each a fresh run from its own start's state at ``t_from``; the rule on those,
+    and the first start's value against the late check's (:func:`A.retry_lasts`).
+    Updates ``levels``, ``verdict`` and ``pending``; returns the retries by site."""
+    sites = [s_ for s_, c in lasting.items() if c.get("lasts") is False and s_ not in warm
+             and len(levels[s_]) >= 2]
+    if not sites:
+        return {}
+    points, owner = [], []
+    for s_ in sites:
+        phys = {k: v for k, v in (physics(*s_) if physics else {}).items() if k != "t_min"}
+        for i, r in enumerate(levels[s_][-2:]):
+            tc = r.get("t_c")
+            for k in range(len(r.get("seed_flow_rates") or [None])):
+                pt = {"mu": s_[0], "nu": s_[1], "N": r["grains"],
+                      "seed": point_seed(seed + k, *s_), **common, **phys,
+                      **({"t_c": float(tc)} if tc is not None else {}), "t_from": t_from}
+                pt["save_state"] = str(state_path(store, point_key(pt)))
+                points.append(pt)
+                owner.append((s_, i))
+    entries = _measure(points, store, desc=f"{desc} measured again from t = {t_from:g}",
+                       longer_t_therm=longer_t_therm, shared=shared, warm_of=lambda p: False,
+                       desc_of=f"{desc} from t = {t_from:g}", run=run)
+    out = {}
+    for s_ in sites:
+        before = verdict[s_][1]
+        mine = [(i, pt, e) for (o, i), pt, e in zip(owner, points, entries, strict=True)
+                if o == s_]
+        info = {"t_from": t_from, "before": before,
+                "before_levels": [{"N": r["grains"], "flow_rate": r.get("flow_rate"),
+                                   "grains_per_wave": r.get("grains_per_wave")}
+                                  for r in levels[s_][-2:]]}
+        out[s_] = info
+        missing = next((pt for _, pt, e in mine if e.get("missing")), None)
+        if missing is not None:
+            verdict[s_] = (False, f"not computed yet at N = {missing['N']} (measured again "
+                                  f"from t = {t_from:g}: {before})")
+            pending[s_] = missing["N"]
+            info["pending"] = True
+            continue
+        bad = next(((pt, e) for _, pt, e in mine if not e.get("ok")), None)
+        if bad is not None:
+            verdict[s_] = (False, f"{before}; measured again from t = {t_from:g}, failed at "
+                                  f"N = {bad[0]['N']}: {bad[1].get('error')}")
+            info["error"] = str(bad[1].get("error"))
+            continue
+        new = []
+        for i in (0, 1):
+            r = A.ensemble([e["result"] for j, _, e in mine if j == i])
+            r["t_therm_max"] = max((pt["t_therm_max"] for j, pt, _ in mine
+                                    if j == i and pt.get("t_therm_max") is not None),
+                                   default=None)
+            new.append(r)
+        levels[s_] = levels[s_][:-2] + new
+        ok, why = A.asymptotic(new[0], new[1], rho=RHO, g=G)
+        value, err = _first_start(new[1])
+        c = A.retry_lasts(value, err, lasting[s_])
+        info |= {"rule": ok, "why": why, **{k: v for k, v in c.items()}}
+        N = new[1]["grains"]
+        if ok and c["lasts"]:
+            verdict[s_] = (True, "")
+        elif not ok:
+            verdict[s_] = (False, f"{before}; measured again from t = {t_from:g}: {why}")
+        else:
+            moved = (f"its late windows' halves {c['halves_z']:.1f} errors apart"
+                     if not c["halves_z"] <= A.Z_LATE else
+                     f"F = {c['value']:.3g} ± {c['value_err']:.2g} against the late "
+                     f"{c['late']:.3g} ± {c['late_err']:.2g}")
+            verdict[s_] = (False, f"{before}; measured again from t = {t_from:g} at N = {N}: "
+                                  f"still moving ({moved})")
     return out
 
 
@@ -763,7 +869,9 @@ def _json_point(mu: float, nu: float, site: dict) -> dict:
         **({"late": site["late"]} if "late" in site else {}),
         **({"scatter": site["scatter"]} if "scatter" in site else {}),
         **({"last_late": site["last_late"]} if "last_late" in site else {}),
+        **({"late_retry": site["late_retry"]} if "late_retry" in site else {}),
         "levels": [{"N": r["grains"], "t_c": r.get("t_c"),
+                    **({"t_from": r["t_from"]} if r.get("t_from") else {}),
                     "grains_per_wave": r.get("grains_per_wave"),
                     "flow_rate": r.get("flow_rate"), "steady": bool(r.get("steady")),
                     "free_fall_ratio": A.free_fall(r.get("flow_rate", math.nan),
@@ -791,7 +899,8 @@ def compute_cuts(mode: AtlasMode, store: Path, **run) -> dict:
                          late=mode.late_check, shared=(Path(store).parent / "plane",),
                          scatter_seeds=mode.scatter_seeds, by_site=True,
                          longer_t_therm=mode.longer_t_therm,
-                         last_late=mode.last_late_check, **run)
+                         last_late=mode.last_late_check, late_retry=mode.late_retry,
+                         **run)
     reg = _cut_regularisation(mode, store, res, **run)
     cuts = []
     for cut, (fixed, _values) in mode.cuts.items():
@@ -881,7 +990,8 @@ def compute_plane(mode: AtlasMode, store: Path, **run) -> dict:
                          late=mode.late_check, shared=(Path(store).parent / "cuts",),
                          scatter_seeds=mode.scatter_seeds, by_site=True,
                          longer_t_therm=mode.longer_t_therm,
-                         last_late=mode.last_late_check, **run)
+                         last_late=mode.last_late_check, late_retry=mode.late_retry,
+                         **run)
     return {"plane": [_json_point(mu, nu, res[(mu, nu)]) for mu, nu in sites]}
 
 
@@ -1137,6 +1247,7 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
     worker, no number of workers finishes sooner)."""
     done = sum(bool(p.get("converged")) for p in points)
     pending, nexts, cost, cost_hi, unknown, late, late_grains = 0, [], 0.0, 0.0, 0, 0, 0
+    retry, retry_work = 0, 0.0
     dearest: list[tuple[float, str]] = []
     for p in points:
         N = p.get("pending_N")
@@ -1146,6 +1257,12 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
         if (p.get("last_late") or {}).get("pending"):
             late += 1  # a run to t_end from one start, not a level
             late_grains += int(p["last_late"].get("N") or N)
+            continue
+        if (p.get("late_retry") or {}).get("pending"):
+            retry += 1  # its last two levels again, each start first run to t_from
+            t_from = p["late_retry"]["t_from"]
+            retry_work += sum(lv["N"] * len(lv.get("seed_flow_rates") or [None]) * t_from
+                              for lv in (p.get("levels") or [])[-2:])
             continue
         nexts.append(N)
         c = _next_level_cost(p, seeds)
@@ -1178,6 +1295,14 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
         waits = (f"{late} wait{'s' if one else ''} for the late check of "
                  f"{'its' if one else 'their'} last level (a run to t = {t_end:g} each, "
                  f"{priced})")
+    if retry:
+        priced = (f"the runs there about {fmt_duration(late_rate * retry_work / max(workers, 1))}"
+                  f" on {workers} worker(s) at the stored late checks' wall time per grain "
+                  "and time unit" if late_rate else "not in this estimate")
+        waits = ("; ".join(filter(None, [waits, (
+            f"{retry} to be measured again from the late state (the last two levels, "
+            f"every start from t = {mode.last_late_check[0] / 2:g}; {priced})")])))
+        late += retry
     if not nexts:
         return f"{head}, {waits}"
     span = (f"N = {min(nexts)}" if min(nexts) == max(nexts)
