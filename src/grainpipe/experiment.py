@@ -20,7 +20,7 @@ from .observables import Measurement
 from .params import Params
 from .schema import SPECS
 from .simulation import Simulation
-from .steady import Z_MAX, measurement_drifts, thermalize
+from .steady import Z_MAX, SteadyState, measurement_drifts, thermalize
 
 __all__ = ["RunResult", "run_experiment"]
 
@@ -246,7 +246,8 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
                    t_therm_max: float | None = None, waves: bool = True,
                    density: bool = False, sim: Simulation | None = None,
                    target_rel_err: float | None = None, start: str = "params",
-                   space_check: bool = True) -> RunResult:
+                   space_check: bool = True, checkpoints=None,
+                   resume: tuple[dict, dict] | None = None) -> RunResult:
     """Thermalize, then measure over ``t_run``, and test the window for drift.
 
     With ``t_therm="auto"`` a window whose flow rate, collision rate or number of waves
@@ -298,6 +299,14 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
     space_check : bool
         Refuse a recording, before anything is computed, whose first window clearly does
         not fit on its disk (snapshots x grains x 17 bytes, against the free space).
+    checkpoints : grainpipe.resume.Checkpoints, optional
+        Save the automatic thermalization every few minutes, and once it has ended
+        (phases ``"thermalize"`` and ``"thermalized"``), so that an interrupted run can
+        go on (``resume``) instead of starting again.
+    resume : (state, arrays), optional
+        What ``checkpoints.load()`` returned (with ``sim`` the simulation it loaded): the
+        thermalization goes on from there, or is skipped where it had ended; the result
+        is the uninterrupted run's, ``wall_s`` included the time before.
 
     Returns
     -------
@@ -318,7 +327,12 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
         sim = Simulation(params)
     elif sim.params != params:
         raise ParameterError("run_experiment(params, sim=...): params must be sim.params")
-    e_start = sim.events
+    saved = resume[0] if resume is not None else {}
+    if saved.get("phase") not in (None, "thermalize", "thermalized"):
+        raise ParameterError(f"run_experiment cannot resume a run in phase "
+                             f"{saved.get('phase')!r}")
+    e_start = saved.get("e_start", sim.events)
+    wall0 -= saved.get("wall_s", 0.0)
     unit = params.time_unit
     budget = DEFAULT_BUDGET * unit if t_therm_max is None else t_therm_max
     never = not math.isfinite(sim.next_collision_time)
@@ -354,10 +368,29 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
 
     t_steady = None
     therm_ok = True
+    def phase(name: str, **more) -> dict:
+        return {"phase": name, "e_start": e_start, "start": start,
+                "wall_s": _time.perf_counter() - wall0, **more}
+
     try:
-        if auto and not never:
+        if auto and not never and saved.get("phase") == "thermalized":
+            state = SteadyState(**saved["steady"])
+            t_steady, therm_ok = state.t_steady, state.converged
+        elif auto and not never:
+            offer = None
+            if checkpoints is not None:
+                def offer(make):
+                    def wrapped():
+                        st, arrays = make()
+                        return phase("thermalize", thermalize=st), arrays
+                    checkpoints.offer(sim, wrapped)
+            again = ((saved["thermalize"], resume[1]) if saved.get("phase") == "thermalize"
+                     else None)
             with bar(None, "thermalizing") as b:
-                state = thermalize(sim, t_max=budget, progress=b.update)
+                state = thermalize(sim, t_max=budget, progress=b.update, resume=again,
+                                   checkpoint=offer)
+            if checkpoints is not None:
+                checkpoints.save(sim, phase("thermalized", steady=asdict(state)))
             t_steady, therm_ok = state.t_steady, state.converged
         elif not auto:
             with bar(t_therm, "thermalizing") as b:

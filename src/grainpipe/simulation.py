@@ -478,7 +478,7 @@ class Simulation(EngineState):
                      cross_section: float = 0.0, snapshots: bool = False,
                      histogram: np.ndarray | None = None,
                      histogram_range: tuple[float, float] = (0.0, 1.0),
-                     chunk: int | None = None):
+                     chunk: int | None = None, origin: tuple[float, int] | None = None):
         """Run through ``n`` sample times ``t0 + dt, t0 + 2 dt, ...`` (``t0`` = current time),
         yielding :class:`Samples` in chunks of at most ``chunk``.
 
@@ -509,6 +509,11 @@ class Simulation(EngineState):
             faster); without, 16384 for N <= 1000 (the per-chunk Python work of a consumer
             was 10 % of the run at N = 100 with chunks of 4096) and 4096 above (progress
             and Ctrl-C stay responsive at large N).
+        origin : (t0, k), optional
+            Go on with a sampling that started at ``t0`` and has yielded ``k`` of its
+            ``n`` samples (the simulation at its ``k``-th sample time, e.g. loaded from a
+            checkpoint saved there): the samples ``k + 1 ... n``, at bitwise the times
+            the uninterrupted sampling would have used.
         """
         p = self._params
         dt = _time("dt", dt)
@@ -532,7 +537,12 @@ class Simulation(EngineState):
             if not h_hi > h_lo:
                 raise ParameterError(f"histogram range must be increasing, got "
                                      f"{histogram_range!r}")
-        t0 = self.time
+        t0, done = self.time, 0
+        if origin is not None:
+            t0, done = _time("origin time", origin[0]), int(origin[1])
+            if not 0 <= done <= n:
+                raise ParameterError(f"origin's sample count must be in [0, n={n}], got "
+                                     f"{done}")
         N = self.N
         if chunk is None:
             if snapshots:
@@ -540,7 +550,6 @@ class Simulation(EngineState):
             else:
                 chunk = 1 << 14 if N <= 1000 else 4096
         chunk = _positive_int("chunk", chunk)
-        done = 0
         while done < n:
             m = min(chunk, n - done)
             out = (np.empty(m), np.empty(m), np.empty(m), np.empty(m, dtype=np.int64),

@@ -310,3 +310,22 @@ class BlockedSeries:
     def estimate(self) -> MeanEstimate:
         """Mean of the complete blocks with its correlation-aware error."""
         return mean_with_error(self.values)
+
+    def state(self) -> dict:
+        """Everything the series holds, as arrays and numbers (:meth:`from_state` makes
+        the same series again: the same values, and the same future ones)."""
+        return {"capacity": self.capacity, "block": self.block,
+                "points": self._join().copy(), "pending_sum": self._pending_sum,
+                "pending_n": self._pending_n, "n_raw": self.n_raw}
+
+    @classmethod
+    def from_state(cls, state: dict) -> BlockedSeries:
+        """The series :meth:`state` described."""
+        s = cls(int(state["capacity"]))
+        s.block = int(state["block"])
+        s._points = np.array(state["points"], dtype=float)
+        s._size = s._points.size
+        s._pending_sum = float(state["pending_sum"])
+        s._pending_n = int(state["pending_n"])
+        s.n_raw = int(state["n_raw"])
+        return s

@@ -64,7 +64,8 @@ class SteadyState:
 
 def thermalize(sim: Simulation, *, t_min: float | None = None, t_max: float | None = None,
                samples_per_window: int = 250, progress=None,
-               z_max: float = Z_MAX) -> SteadyState:
+               z_max: float = Z_MAX, resume: tuple[dict, dict] | None = None,
+               checkpoint=None, chunk: int | None = None) -> SteadyState:
     """Run ``sim`` until its transient is over (see the module docstring).
 
     Parameters
@@ -84,6 +85,18 @@ def thermalize(sim: Simulation, *, t_min: float | None = None, t_max: float | No
         Called with the simulated time advanced after every chunk.
     z_max : float
         Largest trend, in standard errors, allowed after the truncation point.
+    checkpoint : callable, optional
+        Called after every chunk with ``make``, a function returning ``(state, arrays)``
+        (a dict of numbers and a dict of float arrays): the search's whole state at
+        that moment, which ``resume`` takes (:class:`grainpipe.resume.Checkpoints`
+        offers it to be saved every few minutes).
+    resume : (state, arrays), optional
+        Go on with a search whose ``make()`` gave these, ``sim`` being the simulation
+        of that moment (loaded from its exact checkpoint): the same samples, checks and
+        result as the uninterrupted search.
+    chunk : int, optional
+        Samples per kernel call (:meth:`grainpipe.simulation.Simulation.iter_samples`;
+        the result does not depend on it).
     """
     ts = sim.params.time_scale
     ts = ts if math.isfinite(ts) else 1.0
@@ -97,21 +110,44 @@ def thermalize(sim: Simulation, *, t_min: float | None = None, t_max: float | No
         raise ParameterError(f"t_max must be finite and >= t_min={t_min!r}, got {t_max!r}")
     dt = t_min / samples_per_window
     N = sim.N
-    start = sim.time
-    v_series = BlockedSeries(4096)
-    rate_series = BlockedSeries(4096)
-    events = sim.events
-    window = t_min
-    checks = 0
+    per_call = chunk
+    if resume is None:
+        start = sim.time
+        v_series = BlockedSeries(4096)
+        rate_series = BlockedSeries(4096)
+        events = sim.events
+        window = t_min
+        checks = 0
+        origin = None
+    else:
+        st, arrays = resume
+        start, events, window, checks = st["start"], st["events"], st["window"], st["checks"]
+        v_series = BlockedSeries.from_state(st["v"] | {"points": arrays["v"]})
+        rate_series = BlockedSeries.from_state(st["rate"] | {"points": arrays["rate"]})
+        origin = (st["window_t0"], st["window_done"])
+
+    def make(t0: float, done: int) -> tuple[dict, dict]:
+        v, r = v_series.state(), rate_series.state()
+        return ({"start": start, "events": events, "window": window, "checks": checks,
+                 "window_t0": t0, "window_done": done,
+                 "v": {k: x for k, x in v.items() if k != "points"},
+                 "rate": {k: x for k, x in r.items() if k != "points"}},
+                {"v": v["points"], "rate": r["points"]})
+
     while True:
         n = round(window / dt)
-        for chunk in sim.iter_samples(dt, n):
+        t0, done = (sim.time, 0) if origin is None else origin
+        for chunk in sim.iter_samples(dt, n, origin=origin, chunk=per_call):
             v_series.extend(chunk.momentum / N)
             ev = np.concatenate(([events], chunk.events))
             rate_series.extend(2.0 * np.diff(ev) / (N * dt))
             events = int(chunk.events[-1])
+            done += len(chunk)
             if progress is not None:
                 progress(len(chunk) * dt)
+            if checkpoint is not None:
+                checkpoint(lambda t0=t0, done=done: make(t0, done))
+        origin = None
         checks += 1
         elapsed = sim.time - start
         cut = []

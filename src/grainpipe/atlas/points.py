@@ -100,10 +100,67 @@ def atlas_point(mu: float, nu: float, N: int, rho: float = by_key("density").def
     from ..experiment import run_experiment
     from ..params import Params
     from ..simulation import Simulation
-    from ..warm import doubled
 
     params = Params(N=N, mu=mu, nu=nu, rho=rho, g=g, seed=seed, t_c=t_c, tc_rule=tc_rule,
                     mu_law=mu_law, nu_law=nu_law, drag=drag, masses=masses)
+    if t_from > 0 and warm:
+        raise ParameterError("atlas_point: t_from is for cold starts, not with warm")
+    checkpoints = loaded = None
+    if save_state is not None:  # the long parts resume after an interruption
+        from ..resume import Checkpoints
+
+        checkpoints = Checkpoints(
+            Path(save_state).with_suffix(""),
+            {"mu": mu, "nu": nu, "N": N, "rho": rho, "g": g, "seed": seed, "t_run": t_run,
+             "t_c": t_c, "tc_rule": tc_rule, "t_therm_max": t_therm_max,
+             "target_rel_err": target_rel_err, "waves": waves, "density": density,
+             "warm": warm, "mu_law": mu_law, "nu_law": nu_law, "drag": drag,
+             "masses": masses, "t_min": t_min, "t_from": t_from})
+        loaded = checkpoints.load()
+    if loaded is not None:
+        sim, saved, arrays = loaded
+        start = saved["start"]
+        resume = None if saved["phase"] == "pre" else (saved, arrays)
+    else:
+        sim, start = _start(params, N, seed, warm, warm_from)
+        resume = None
+    if resume is None:  # the run to t_from or t_min, saved on the way
+        target = t_from if t_from > 0 else t_min
+        while sim.time < target:
+            sim.run(min(sim.time + 0.05 * target, target))
+            if checkpoints is not None:
+                checkpoints.offer(sim, lambda: ({"phase": "pre", "start": start}, {}))
+        if t_from > 0:
+            sim = Simulation.from_state(params, *sim.state)
+    try:
+        r = run_experiment(params, "auto", t_run, waves=waves, density=density, sim=sim,
+                           t_therm_max=t_therm_max, target_rel_err=target_rel_err,
+                           start=start, checkpoints=checkpoints, resume=resume)
+    except Exception:  # a CollapseError would only come again: nothing to resume
+        if checkpoints is not None:
+            checkpoints.discard()
+        raise
+    if save_state is not None:
+        _save_state(Path(save_state), sim)
+    if checkpoints is not None:
+        checkpoints.discard()
+    d = r.to_dict()
+    out = {k: d[k] for k in KEEP if d.get(k) is not None}
+    # the end of the transient: MSER's cut when the first window passed, else the start of
+    # the first window that passed (an upper bound, at the resolution of the windows)
+    steady_at = d["t_steady"] if d["windows"] == 1 and d["t_steady"] is not None \
+        else d["t_therm"]
+    out["t_transient"] = steady_at
+    if t_from > 0:
+        out["t_from"] = float(t_from)
+    return out
+
+
+def _start(params, N: int, seed: int, warm: bool, warm_from: str | None):
+    """The simulation an atlas point starts from, and how it was made."""
+    from ..simulation import Simulation
+    from ..warm import doubled
+
     sim, start = None, "cold"
     if warm and warm_from is not None:
         path = Path(warm_from)
@@ -119,27 +176,7 @@ def atlas_point(mu: float, nu: float, N: int, rho: float = by_key("density").def
             sim = Simulation.from_state(params, *sim.state)
     if sim is None:
         sim = Simulation(params)
-    if t_from > 0:
-        if warm:
-            raise ParameterError("atlas_point: t_from is for cold starts, not with warm")
-        sim.run(t_from)
-        sim = Simulation.from_state(params, *sim.state)
-    if t_min > sim.time:
-        sim.run(t_min)
-    r = run_experiment(params, "auto", t_run, waves=waves, density=density, sim=sim,
-                       t_therm_max=t_therm_max, target_rel_err=target_rel_err, start=start)
-    if save_state is not None:
-        _save_state(Path(save_state), sim)
-    d = r.to_dict()
-    out = {k: d[k] for k in KEEP if d.get(k) is not None}
-    # the end of the transient: MSER's cut when the first window passed, else the start of
-    # the first window that passed (an upper bound, at the resolution of the windows)
-    steady_at = d["t_steady"] if d["windows"] == 1 and d["t_steady"] is not None \
-        else d["t_therm"]
-    out["t_transient"] = steady_at
-    if t_from > 0:
-        out["t_from"] = float(t_from)
-    return out
+    return sim, start
 
 
 def late_point(mu: float, nu: float, N: int, seed: int, t_end: float, window: float,
