@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import os
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -95,7 +96,9 @@ def atlas_point(mu: float, nu: float, N: int, rho: float = by_key("density").def
     Returns
     -------
     dict
-        The kept result keys (``KEEP``) of the run.
+        The kept result keys (``KEEP``) of the run; ``wall_s`` includes the run to
+        ``t_from`` or ``t_min`` (in this process: after a resume, the part before it is
+        left out) and the thermalization before a resume.
     """
     from ..experiment import run_experiment
     from ..params import Params
@@ -124,6 +127,7 @@ def atlas_point(mu: float, nu: float, N: int, rho: float = by_key("density").def
     else:
         sim, start = _start(params, N, seed, warm, warm_from)
         resume = None
+    wall0 = time.perf_counter()
     if resume is None:  # the run to t_from or t_min, saved on the way
         target = t_from if t_from > 0 else t_min
         while sim.time < target:
@@ -132,6 +136,7 @@ def atlas_point(mu: float, nu: float, N: int, rho: float = by_key("density").def
                 checkpoints.offer(sim, lambda: ({"phase": "pre", "start": start}, {}))
         if t_from > 0:
             sim = Simulation.from_state(params, *sim.state)
+    wall_pre = time.perf_counter() - wall0
     try:
         r = run_experiment(params, "auto", t_run, waves=waves, density=density, sim=sim,
                            t_therm_max=t_therm_max, target_rel_err=target_rel_err,
@@ -145,6 +150,7 @@ def atlas_point(mu: float, nu: float, N: int, rho: float = by_key("density").def
     if checkpoints is not None:
         checkpoints.discard()
     d = r.to_dict()
+    d["wall_s"] += wall_pre  # (the run to t_from or t_min in this process included)
     out = {k: d[k] for k in KEEP if d.get(k) is not None}
     # the end of the transient: MSER's cut when the first window passed, else the start of
     # the first window that passed (an upper bound, at the resolution of the windows)
