@@ -128,16 +128,16 @@ def atlas_point(mu: float, nu: float, N: int, rho: float = by_key("density").def
         sim, start = _start(params, N, seed, warm, warm_from)
         resume = None
     wall0 = time.perf_counter()
-    if resume is None:  # the run to t_from or t_min, saved on the way
-        target = t_from if t_from > 0 else t_min
-        while sim.time < target:
-            sim.run(min(sim.time + 0.05 * target, target))
-            if checkpoints is not None:
-                checkpoints.offer(sim, lambda: ({"phase": "pre", "start": start}, {}))
-        if t_from > 0:
-            sim = Simulation.from_state(params, *sim.state)
-    wall_pre = time.perf_counter() - wall0
     try:
+        if resume is None:  # the run to t_from or t_min, saved on the way
+            target = t_from if t_from > 0 else t_min
+            while sim.time < target:
+                sim.run(min(sim.time + 0.05 * target, target))
+                if checkpoints is not None:
+                    checkpoints.offer(sim, lambda: ({"phase": "pre", "start": start}, {}))
+            if t_from > 0:
+                sim = Simulation.from_state(params, *sim.state)
+        wall_pre = time.perf_counter() - wall0
         r = run_experiment(params, "auto", t_run, waves=waves, density=density, sim=sim,
                            t_therm_max=t_therm_max, target_rel_err=target_rel_err,
                            start=start, checkpoints=checkpoints, resume=resume)
