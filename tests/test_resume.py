@@ -167,3 +167,50 @@ def test_a_point_that_fails_leaves_no_checkpoint(tmp_path, monkeypatch):
     with pytest.raises(RuntimeError):
         atlas_point(**KW, save_state=str(tmp_path / "states" / "p.npz"))
     assert (tmp_path / "states").is_dir() and not list((tmp_path / "states").iterdir())
+
+
+KILLED = """
+import sys
+from grainpipe import resume
+resume.INTERVAL_S = 0.0
+from grainpipe.atlas.points import atlas_point
+atlas_point(0.25, 0.4, 400, seed=3, t_run=100.0, t_therm_max=6e4, waves=True,
+            density=False, save_state=sys.argv[1])
+"""
+
+
+def test_a_point_killed_with_sigkill_resumes_to_the_same_result(tmp_path, monkeypatch):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    kw = {"mu": 0.25, "nu": 0.4, "N": 400, "seed": 3, "t_run": 100.0, "t_therm_max": 6e4,
+          "waves": True, "density": False}
+    path = tmp_path / "p.npz"
+    proc = subprocess.Popen([sys.executable, "-c", KILLED, str(path)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    state = tmp_path / "p.state.npz"
+    deadline = time.time() + 120
+    phase = None
+    while time.time() < deadline and proc.poll() is None:
+        try:
+            phase = json.loads(str(np.load(state)["meta"]))["state"]["phase"]
+        except (OSError, ValueError, KeyError):
+            phase = None
+        if phase == "thermalize":
+            break
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert phase == "thermalize", "the run ended before it could be killed in its search"
+    ref = atlas_point(**kw)
+    loads = []
+    real_load = Simulation.load
+    monkeypatch.setattr(Simulation, "load",
+                        classmethod(lambda cls, p: loads.append(p) or real_load(p)))
+    again = atlas_point(**kw, save_state=str(path))
+    assert loads == [tmp_path / "p.sim.npz"]  # it went on from the killed run's checkpoint
+    _same(ref, again)
+    assert not list(tmp_path.glob("p.*.npz"))
