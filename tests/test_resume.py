@@ -214,3 +214,28 @@ def test_a_point_killed_with_sigkill_resumes_to_the_same_result(tmp_path, monkey
     assert loads == [tmp_path / "p.sim.npz"]  # it went on from the killed run's checkpoint
     _same(ref, again)
     assert not list(tmp_path.glob("p.*.npz"))
+
+
+def test_an_interrupted_late_run_resumes_to_the_same_windows(tmp_path, monkeypatch):
+    from grainpipe.atlas.points import late_point
+
+    kw = {"mu": 0.25, "nu": 0.4, "N": 100, "seed": 3, "t_end": 2000.0, "window": 100.0}
+    ref = late_point(**kw)
+    _interrupted(monkeypatch, lambda k, s: k == 7)
+    stem = str(tmp_path / "late")
+    with pytest.raises(Stop):
+        late_point(**kw, checkpoint=stem)
+    saved = json.loads(str(np.load(tmp_path / "late.state.npz")["meta"]))["state"]
+    assert len(saved["flows"]) == 7
+    monkeypatch.undo()
+    again = late_point(**kw, checkpoint=stem)
+    assert again["t"] == ref["t"] and again["flow"] == ref["flow"]
+    assert again["events"] == ref["events"]
+    assert not list(tmp_path.glob("late.*"))
+
+
+def test_a_late_point_s_checkpoint_is_no_part_of_its_key():
+    from grainpipe.store import point_key
+
+    pt = {"mu": 0.2, "nu": 0.4, "N": 100, "seed": 1, "t_end": 1e5, "window": 5000.0}
+    assert point_key(pt | {"checkpoint": "/somewhere/states/x"}) == point_key(pt)

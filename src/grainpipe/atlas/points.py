@@ -189,12 +189,18 @@ def late_point(mu: float, nu: float, N: int, seed: int, t_end: float, window: fl
                rho: float = by_key("density").default_for("sweep"),
                g: float = by_key("gravity").default, t_c: float = by_key("t_c").default,
                tc_rule: str = "elastic", mu_law: str = "constant",
-               nu_law: str = "constant", drag: str = "0", masses: str = "equal") -> dict:
+               nu_law: str = "constant", drag: str = "0", masses: str = "equal",
+               checkpoint: str | None = None) -> dict:
     """The atlas's late check of a site: the run of one of its points continued from the
     same start to ``t_end``, its flow rate -<v> / sqrt(g / rho) averaged over consecutive
     windows of ``window`` time units (sampled every 2.5), so that the value measured
     early can be compared with what the flow does late
     (:func:`grainpipe.atlas.analysis.late_check`).
+
+    ``checkpoint``: the stem of its checkpoints (:class:`grainpipe.resume.Checkpoints`,
+    saved between windows every 10 minutes, removed at the end; not part of the point's
+    store key): interrupted and run again, it goes on from the last one, to the same
+    windows.
 
     Returns
     -------
@@ -202,20 +208,40 @@ def late_point(mu: float, nu: float, N: int, seed: int, t_end: float, window: fl
         ``t`` (the windows' ends) and ``flow`` (their mean flow rates), lists of floats;
         ``events``, ``wall_s``.
     """
-    import time
-
     from ..params import Params
+    from ..resume import Checkpoints
     from ..simulation import Simulation
 
     p = Params(N=N, mu=mu, nu=nu, rho=rho, g=g, seed=seed, t_c=t_c, tc_rule=tc_rule,
                mu_law=mu_law, nu_law=nu_law, drag=drag, masses=masses)
-    sim = Simulation(p)
+    ck = loaded = None
+    if checkpoint is not None:
+        ck = Checkpoints(checkpoint, {
+            "late": True, "mu": mu, "nu": nu, "N": N, "seed": seed, "t_end": t_end,
+            "window": window, "rho": rho, "g": g, "t_c": t_c, "tc_rule": tc_rule,
+            "mu_law": mu_law, "nu_law": nu_law, "drag": drag, "masses": masses})
+        loaded = ck.load()
+    t0 = time.perf_counter()
+    if loaded is not None:
+        sim, saved, _ = loaded
+        flows = list(saved["flows"])
+        t0 -= saved["wall_s"]
+    else:
+        sim, flows = Simulation(p), []
     unit = math.sqrt(p.g / p.rho)
     per = max(1, round(window / 2.5))
-    flows = []
-    t0 = time.perf_counter()
-    for _ in range(round(t_end / window)):
-        s = sim.sample(window / per, per)
-        flows.append(float(-s.momentum.mean() / N / unit))
+    try:
+        for _ in range(len(flows), round(t_end / window)):
+            s = sim.sample(window / per, per)
+            flows.append(float(-s.momentum.mean() / N / unit))
+            if ck is not None:
+                ck.offer(sim, lambda: ({"phase": "late", "flows": flows,
+                                        "wall_s": time.perf_counter() - t0}, {}))
+    except Exception:
+        if ck is not None:
+            ck.discard()
+        raise
+    if ck is not None:
+        ck.discard()
     return {"t": [window * (k + 1) for k in range(len(flows))], "flow": flows,
             "events": int(sim.events), "wall_s": time.perf_counter() - t0}

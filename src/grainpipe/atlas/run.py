@@ -466,6 +466,7 @@ def _last_late(levels: dict, verdict: dict, pending: dict, store: Path,
                     **({"t_c": float(tc)} if tc is not None else {}), **phys})
     if not pts:
         return {}
+    _late_checkpoints(pts, Path(store) / "late")
     if run["compute"] and shared:  # the cuts and the plane share sites
         _adopt(pts, make_dir(Path(store) / "late", "the atlas point store"),
                tuple(Path(o) / "late" for o in shared), lambda p: False)
@@ -575,6 +576,13 @@ def _late_retry(levels: dict, verdict: dict, pending: dict, lasting: dict, store
             verdict[s_] = (False, f"{before}; measured again from t = {t_from:g} at N = {N}: "
                                   f"still moving ({moved})")
     return out
+
+
+def _late_checkpoints(points: list[dict], folder: Path) -> None:
+    """Give each late point the stem of its checkpoints, in ``folder/states``
+    (:func:`grainpipe.atlas.points.late_point`; a location, not part of its key)."""
+    for pt in points:
+        pt["checkpoint"] = str(state_path(folder, point_key(pt)).with_suffix(""))
 
 
 def _slowness(mu: float, nu: float) -> float:
@@ -804,6 +812,7 @@ def _late_checks(sites, store: Path, late: tuple[float, float], physics, desc: s
                     **({"t_c": float(tc)} if tc is not None else {}),
                     **(physics(*s_) if physics else {})})
         owner.append(s_)
+    _late_checkpoints(pts, Path(store) / "late")
 
     def run(batch):
         return run_points(late_point, batch, Path(store) / "late", workers=args["workers"],
@@ -822,6 +831,7 @@ def _late_checks(sites, store: Path, late: tuple[float, float], physics, desc: s
         for i in again:
             pts[i] = {**pts[i], "t_c": min(t for t in args["collapse_t_c"]
                                            if t > pts[i].get("t_c", 0.0))}
+        _late_checkpoints([pts[i] for i in again], Path(store) / "late")
         for i, e in zip(again, run([pts[i] for i in again]), strict=True):
             entries[i] = e
     checks = {}
