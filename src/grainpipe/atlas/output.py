@@ -383,9 +383,9 @@ def _scatter_lines(pl: list[dict]) -> list[str]:
             cells = [f"not computed yet at N = {p['pending_N']}", ""]
         else:  # ended: the reason's first clause (the whole one is in atlas.json)
             cells = [f"not asymptotic: {p['reason'].split(':')[0]}", ""]
-        last = p["N"] if p["N"] >= from_N else "-"
-        if last == "-":
-            R = []  # (no level from several starts yet)
+        last = p["N"]
+        if last < from_N:  # no level from several starts yet
+            last, R = "-", []
         return (f"| ({p['mu']}, {p['nu']}) | {from_N} | {last} | "
                 + " | ".join(cells) + " | " + ", ".join(f"{r:.2f}" for r in R) + " |")
 

@@ -355,9 +355,7 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                                      + (f" (t_c = {tc:g})" if "t_c" in pt else "")
                                      + f": {bad.get('error')}")
                 continue
-            r = A.ensemble([e["result"] for e in es])
-            r["t_therm_max"] = max((q["t_therm_max"] for q in pts  # (longer where needed)
-                                    if q.get("t_therm_max") is not None), default=None)
+            r = _level(pts, es)
             levels[(mu, nu)].append(r)
             last_key[(mu, nu)] = point_key(pt)
             if scatter_seeds > 1 and n_seeds[(mu, nu)] == 1 and not warm_site((mu, nu)):
@@ -384,9 +382,7 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                 still.append((mu, nu))
         active = still
     lasting = (_last_late(levels, verdict, pending, store, last_late, physics, seed, desc,
-                          {"workers": workers, "client": client, "progress": progress,
-                           "accept_old": accept_old, "compute": compute, "tally": tally},
-                          shared)
+                          run, shared)
                if last_late else {})
     retried = (_late_retry(levels, verdict, pending, lasting, store, last_late[0] / 2,
                            physics, seed, desc, common, longer_t_therm, shared,
@@ -404,6 +400,16 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
             c["after"] = A.late_check(early, err, c["t"], c["flow"], c["t_end"])
         out[s_]["late"] = {k: v for k, v in c.items() if k not in ("t", "flow")}
     return out
+
+
+def _level(points: list[dict], entries: list[dict]) -> dict:
+    """One level of a site from its starts' points and (successful) entries: their
+    :func:`grainpipe.atlas.analysis.ensemble`, with the longest thermalization budget
+    any of them needed."""
+    r = A.ensemble([e["result"] for e in entries])
+    r["t_therm_max"] = max((q["t_therm_max"] for q in points
+                            if q.get("t_therm_max") is not None), default=None)
+    return r
 
 
 def _measure(points: list[dict], store: Path, *, desc: str, longer_t_therm, shared, warm_of,
@@ -551,18 +557,13 @@ def _late_retry(levels: dict, verdict: dict, pending: dict, lasting: dict, store
                                   f"N = {bad[0]['N']}: {bad[1].get('error')}")
             info["error"] = str(bad[1].get("error"))
             continue
-        new = []
-        for i in (0, 1):
-            r = A.ensemble([e["result"] for j, _, e in mine if j == i])
-            r["t_therm_max"] = max((pt["t_therm_max"] for j, pt, _ in mine
-                                    if j == i and pt.get("t_therm_max") is not None),
-                                   default=None)
-            new.append(r)
+        new = [_level([pt for j, pt, _ in mine if j == i], [e for j, _, e in mine if j == i])
+               for i in (0, 1)]
         levels[s_] = levels[s_][:-2] + new
         ok, why = A.asymptotic(new[0], new[1], rho=RHO, g=G)
         value, err = _first_start(new[1])
         c = A.retry_lasts(value, err, lasting[s_])
-        info |= {"rule": ok, "why": why, **{k: v for k, v in c.items()}}
+        info |= {"rule": ok, "why": why, **c}
         N = new[1]["grains"]
         if ok and c["lasts"]:
             verdict[s_] = (True, "")
