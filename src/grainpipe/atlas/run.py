@@ -1313,7 +1313,6 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
         waits = ("; ".join(filter(None, [waits, (
             f"{retry} to be measured again from the late state (the last two levels, "
             f"every start from t = {mode.last_late_check[0] / 2:g}; {priced})")])))
-        late += retry
     if not nexts:
         return f"{head}, {waits}"
     span = (f"N = {min(nexts)}" if min(nexts) == max(nexts)
@@ -1321,7 +1320,7 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
     took = fmt_duration(cost / max(workers, 1))
     took_hi = fmt_duration(cost_hi / max(workers, 1))
     took = took if took_hi == took else f"{took} to {took_hi}"
-    return (f"{head}, {pending - late} still doubling: their next level ({span}) "
+    return (f"{head}, {pending - late - retry} still doubling: their next level ({span}) "
             f"{'' if took.startswith('under') else 'about '}{took} on {workers} worker(s)"
             + (f" ({unknown} of them without a stored wall time)" if unknown else "")
             + f" (each site's median wall time per grain and start over its levels, or its "
