@@ -49,13 +49,19 @@ def _interrupted(monkeypatch, when):
 
 @pytest.mark.parametrize(("extra", "stop"), [
     (extra, stop) for extra in ({}, {"t_from": 700.0}, {"t_min": 700.0})
-    for stop in ("first", "third", "thermalized", "pre") if extra or stop != "pre"])
+    for stop in ("first", "third", "thermalized", "pre") if extra or stop != "pre"] + [
+    # stopped in a later measurement window (an error target too strict for the first)
+    ({"target_rel_err": 0.002}, "window"), ({"t_from": 700.0, "target_rel_err": 0.002},
+                                            "window")])
 def test_an_interrupted_point_resumes_to_the_same_result(tmp_path, monkeypatch, extra, stop):
     ref = atlas_point(**KW, **extra, save_state=str(tmp_path / "ref.npz"))
     assert not list(tmp_path.glob("ref.*.npz"))  # its checkpoints are gone
+    assert stop != "window" or ref["windows"] >= 2
     when = {"first": lambda k, s: k == 1, "third": lambda k, s: k == 3,
             "thermalized": lambda k, s: s["phase"] == "thermalized",
-            "pre": lambda k, s: s["phase"] == "pre"}[stop]
+            "pre": lambda k, s: s["phase"] == "pre",
+            "window": lambda k, s: s["phase"] == "window" and s["windows"] == ref["windows"]
+            }[stop]
     count = _interrupted(monkeypatch, when)
     path = str(tmp_path / "point.npz")
     with pytest.raises(Stop):
@@ -63,7 +69,8 @@ def test_an_interrupted_point_resumes_to_the_same_result(tmp_path, monkeypatch, 
     saved = json.loads(str(np.load(tmp_path / "point.state.npz")["meta"]))
     assert saved["state"]["phase"] == {"first": "pre" if extra else "thermalize",
                                        "third": saved["state"]["phase"],
-                                       "thermalized": "thermalized", "pre": "pre"}[stop]
+                                       "thermalized": "thermalized", "pre": "pre",
+                                       "window": "window"}[stop]
     monkeypatch.setattr(R.Checkpoints, "save", lambda self, *a, **k: None)  # no more stops
     loads = []
     real_load = Simulation.load

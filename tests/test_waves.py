@@ -1,12 +1,13 @@
 """Density waves: synthetic planted clusters, gases without waves, and the paper's claims."""
 
 import math
+import pickle
 
 import numpy as np
 import pytest
 
 from grainpipe import ParameterError, Params, Simulation
-from grainpipe._wave_kernel import clusters_batch
+from grainpipe._wave_kernel import clusters_batch, clusters_into, workspace_size
 from grainpipe.waves import WaveAnalysis, WaveTracker, find_clusters
 
 L, N = 1.0, 300
@@ -66,6 +67,31 @@ def test_compiled_and_reference_cluster_search_agree():
         np.testing.assert_array_equal(start[row == r], s)
         np.testing.assert_array_equal(size[row == r], n)
         np.testing.assert_allclose(centre[row == r], c)
+
+
+def test_cluster_search_in_reused_work_arrays_matches_fresh_ones():
+    # the tracker keeps one workspace across chunks of different sizes: left-overs of an
+    # earlier call (here garbage) must not leak into the next one
+    rng = np.random.default_rng(5)
+    X = np.array([planted(t, rng) for t in np.arange(0, 8, 0.5)])
+    thr = 0.5 * L / N
+    need = workspace_size(X.shape[0], N, 5)
+    work = (rng.uniform(-1, 1, need[0]), rng.integers(-9, 9, need[1]),
+            rng.integers(0, 2, need[2]).astype(bool))
+    for lo, hi in ((0, 1), (1, 9), (9, 16), (3, 4)):
+        got = clusters_into(X[lo:hi], L, thr, 5, 0.0, 5, *work)
+        for a, b in zip(got, clusters_batch(X[lo:hi], L, thr, 5, 0.0, 5), strict=True):
+            np.testing.assert_array_equal(a, b)
+    assert sum(g.size for g in got) > 0
+    tr = _tracker()
+    times = np.arange(0.0, 8.0, 0.5)
+    for lo, hi in ((0, 1), (1, 9), (9, 16)):
+        tr.update_many(times[lo:hi], X[lo:hi])
+    ref = _tracker()
+    ref.update_many(times, X)
+    assert tr.tracks() == ref.tracks()
+    copy = pickle.loads(pickle.dumps(tr))  # the scratch arrays stay behind
+    assert copy._work is None and copy.tracks() == tr.tracks()
 
 
 def test_uniform_random_gas_has_no_waves():

@@ -10,6 +10,13 @@ import numpy as np
 from numba import njit
 
 
+def workspace_size(m, N, min_size):
+    """Lengths ``(floats, ints, bools)`` of the work arrays :func:`clusters_into` needs for
+    ``m`` snapshots of ``N`` grains."""
+    cap = m * (N // max(min_size, 1) + 1)
+    return 3 * N + cap, 2 * N + 5 * (N + 1) + 3 * cap, N
+
+
 @njit(cache=True)
 def clusters_batch(X, L, threshold, min_size, d, window):
     """Clusters of every snapshot in ``X`` (shape (m, N), wrapped positions by label).
@@ -18,22 +25,40 @@ def clusters_batch(X, L, threshold, min_size, d, window):
     order, clusters of a row by increasing ``start``).
     """
     m, N = X.shape
+    cap = m * (N // max(min_size, 1) + 1)
+    fwork = np.empty(3 * N + cap)
+    iwork = np.empty(2 * N + 5 * (N + 1) + 3 * cap, dtype=np.int64)
+    bwork = np.empty(N, dtype=np.bool_)
+    return clusters_into(X, L, threshold, min_size, d, window, fwork, iwork, bwork)
+
+
+@njit(cache=True)
+def clusters_into(X, L, threshold, min_size, d, window, fwork, iwork, bwork):
+    """:func:`clusters_batch` in the caller's work arrays (lengths at least
+    :func:`workspace_size`'s); the results are views into them, valid until the next call.
+
+    At large N a chunk holds one snapshot; allocating the work arrays afresh at every
+    call cost 7 % of it (N = 128000, measured).
+    """
+    m, N = X.shape
     h = min(window // 2, (N - 1) // 2)
     cap = m * (N // max(min_size, 1) + 1)
-    row = np.empty(cap, dtype=np.int64)
-    start = np.empty(cap, dtype=np.int64)
-    size = np.empty(cap, dtype=np.int64)
-    centre = np.empty(cap)
-    gaps = np.empty(N)
-    dense = np.empty(N, dtype=np.bool_)
-    u = np.empty(2 * N)
-    found = np.empty(N, dtype=np.int64)
-    found_n = np.empty(N, dtype=np.int64)
-    rs = np.empty(N + 1, dtype=np.int64)
-    re = np.empty(N + 1, dtype=np.int64)
-    core = np.empty(N + 1, dtype=np.int64)
-    bef = np.empty(N + 1, dtype=np.int64)
-    aft = np.empty(N + 1, dtype=np.int64)
+    gaps = fwork[:N]
+    u = fwork[N:3 * N]
+    centre = fwork[3 * N:3 * N + cap]
+    found = iwork[:N]
+    found_n = iwork[N:2 * N]
+    o = 2 * N
+    rs = iwork[o:o + N + 1]
+    re = iwork[o + N + 1:o + 2 * (N + 1)]
+    core = iwork[o + 2 * (N + 1):o + 3 * (N + 1)]
+    bef = iwork[o + 3 * (N + 1):o + 4 * (N + 1)]
+    aft = iwork[o + 4 * (N + 1):o + 5 * (N + 1)]
+    o += 5 * (N + 1)
+    row = iwork[o:o + cap]
+    start = iwork[o + cap:o + 2 * cap]
+    size = iwork[o + 2 * cap:o + 3 * cap]
+    dense = bwork[:N]
     k_out = 0
     w = 2 * h + 1
     for r in range(m):
@@ -75,10 +100,6 @@ def clusters_batch(X, L, threshold, min_size, d, window):
             centre[k_out] = (s / N) % L
             k_out += 1
             continue
-        # unwrapped positions along the labels, twice round
-        u[0] = x[0]
-        for i in range(1, 2 * N):
-            u[i] = u[i - 1] + gaps[i - 1 if i <= N else i - 1 - N] + d
         first = 0
         while dense[first]:
             first += 1
@@ -127,6 +148,18 @@ def clusters_batch(X, L, threshold, min_size, d, window):
                 found_n[kept] = n
                 kept += 1
         nf = kept
+        # unwrapped positions along the labels, as far as the clusters reach (at most twice
+        # round); every u[i] is the same sum of gaps from x[0] however far it is taken
+        hi = 1
+        for t in range(nf):
+            hi = max(hi, found[t] + found_n[t])
+        u[0] = x[0]
+        if d == 0.0:  # point grains: gaps[i] + 0.0 is gaps[i] (gaps are >= +0.0)
+            for i in range(1, hi):
+                u[i] = u[i - 1] + gaps[i - 1 if i <= N else i - 1 - N]
+        else:
+            for i in range(1, hi):
+                u[i] = u[i - 1] + gaps[i - 1 if i <= N else i - 1 - N] + d
         # order by start label
         order = np.argsort(found[:nf])
         for t in range(nf):

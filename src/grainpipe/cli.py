@@ -203,7 +203,8 @@ def _add_atlas(sub) -> None:
                     "own wall times, their late checks from the stored ones'). "
                     "Resumable: rerun the same command after an interruption (finished "
                     "points are kept; a point in flight goes on from its last checkpoint, "
-                    "saved every 10 minutes while it thermalizes and once it has).")
+                    "saved every 10 minutes while it thermalizes, once it has, and at the "
+                    "start of a measurement window 10 minutes after the last save).")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     _add_mode(p, "reduced cuts, one transition cut at N = 1e3 and 1e4, the regularisation "
                  "study at a few points (default; <= 20 minutes on 2 cores)",

@@ -301,12 +301,15 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
         not fit on its disk (snapshots x grains x 17 bytes, against the free space).
     checkpoints : grainpipe.resume.Checkpoints, optional
         Save the automatic thermalization every few minutes, and once it has ended
-        (phases ``"thermalize"`` and ``"thermalized"``), so that an interrupted run can
-        go on (``resume``) instead of starting again.
+        (phases ``"thermalize"`` and ``"thermalized"``), and (without ``record``) the
+        start of a measurement window if the last save is a few minutes old (phase
+        ``"window"``), so that an interrupted run can go on (``resume``) instead of
+        starting again.
     resume : (state, arrays), optional
         What ``checkpoints.load()`` returned (with ``sim`` the simulation it loaded): the
-        thermalization goes on from there, or is skipped where it had ended; the result
-        is the uninterrupted run's, ``wall_s`` included the time before.
+        thermalization goes on from there, or is skipped where it had ended, or the
+        measurement starts again at the window it was in; the result is the
+        uninterrupted run's, ``wall_s`` included the time before.
 
     Returns
     -------
@@ -328,7 +331,7 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
     elif sim.params != params:
         raise ParameterError("run_experiment(params, sim=...): params must be sim.params")
     saved = resume[0] if resume is not None else {}
-    if saved.get("phase") not in (None, "thermalize", "thermalized"):
+    if saved.get("phase") not in (None, "thermalize", "thermalized", "window"):
         raise ParameterError(f"run_experiment cannot resume a run in phase "
                              f"{saved.get('phase')!r}")
     e_start = saved.get("e_start", sim.events)
@@ -373,7 +376,9 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
                 "wall_s": _time.perf_counter() - wall0, **more}
 
     try:
-        if auto and not never and saved.get("phase") == "thermalized":
+        if saved.get("phase") == "window":
+            t_steady, therm_ok = saved["t_steady"], saved["therm_ok"]
+        elif auto and not never and saved.get("phase") == "thermalized":
             state = SteadyState(**saved["steady"])
             t_steady, therm_ok = state.t_steady, state.converged
         elif auto and not never:
@@ -406,9 +411,15 @@ def run_experiment(params: Params, t_therm: float | str = "auto", t_run: float =
     windows = 0
     window = t_run
     precise = False
+    if saved.get("phase") == "window":  # the windows before it are not part of the result
+        windows, window, precise = saved["windows"] - 1, saved["window"], saved["precise"]
     try:
         while True:
             windows += 1
+            if checkpoints is not None and recorder is None:
+                checkpoints.offer(sim, lambda n=windows, w=window, p=precise: (phase(
+                    "window", windows=n, window=w, precise=p, t_steady=t_steady,
+                    therm_ok=therm_ok), {}))
             t_start, e0 = sim.time, sim.events
             label = "measuring" if windows == 1 else f"measuring (window {windows}, the " \
                 "last one drifted)"

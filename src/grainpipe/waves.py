@@ -185,6 +185,12 @@ class WaveTracker:
         self._fst = np.array([math.inf, math.nan])  # smallest interval, last time
         self._cap = 0
         self._grow(256)
+        self._work: tuple[np.ndarray, ...] | None = None  # clusters_into's, reused
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["_work"] = None  # scratch (MBs at large N), not state
+        return state
 
     _FIELDS = (("start", np.int64), ("size", np.int64), ("centre", np.float64),
                ("birth", np.float64), ("birth_index", np.int64), ("last", np.float64),
@@ -217,13 +223,18 @@ class WaveTracker:
 
     def update_many(self, times: np.ndarray, X: np.ndarray) -> None:
         """Add the snapshots ``X`` (shape (m, N)) at ``times`` (compiled search and links)."""
-        from ._wave_kernel import clusters_batch
+        from ._wave_kernel import clusters_into, workspace_size
 
         if len(times) == 0:
             return
-        row, start, size, centre = clusters_batch(
-            np.ascontiguousarray(X, dtype=np.float64), float(self.L), float(self.threshold),
-            int(self.min_size), float(self.d), int(self.window))
+        X = np.ascontiguousarray(X, dtype=np.float64)
+        need = workspace_size(X.shape[0], X.shape[1], self.min_size)
+        if self._work is None or any(a.size < n for a, n in zip(self._work, need, strict=True)):
+            self._work = (np.empty(need[0]), np.empty(need[1], dtype=np.int64),
+                          np.empty(need[2], dtype=np.bool_))
+        row, start, size, centre = clusters_into(
+            X, float(self.L), float(self.threshold), int(self.min_size), float(self.d),
+            int(self.window), *self._work)
         # contiguous: a strided view of the chunk's times would be a second compiled
         # signature of link_batch (5-7 s of compiling, measured)
         self._link(np.ascontiguousarray(times, dtype=np.float64), row, start, size, centre)
