@@ -1239,6 +1239,20 @@ def test_the_late_check_tells_a_lasting_value_from_a_slow_climb():
     assert not A.retry_lasts(8.92, 0.01, A.late_check(8.0, 0.001, t, still, 1e5))["lasts"]
 
 
+def test_the_late_checks_read_their_threshold_when_called(monkeypatch):
+    # validation/late_rule.py replays the store with other thresholds by setting Z_LATE:
+    # a check that bound it at definition would replay the atlas's own silently
+    t = [5000.0 * (k + 1) for k in range(20)]
+    flat = list(8.87 + 0.002 * np.random.default_rng(1).standard_normal(20))
+    late = A.late_check(8.87, 0.001, t, flat, 1e5)
+    early = late["late"] + 2.7 * math.hypot(0.001, late["late_err"])  # z = 2.7
+    assert A.late_check(early, 0.001, t, flat, 1e5)["lasts"]
+    assert A.retry_lasts(early, 0.001, late)["lasts"]
+    monkeypatch.setattr(A, "Z_LATE", 2.5)
+    assert not A.late_check(early, 0.001, t, flat, 1e5)["lasts"]
+    assert not A.retry_lasts(early, 0.001, late)["lasts"]
+
+
 def test_a_site_whose_first_value_does_not_last_is_measured_from_later(tmp_path, monkeypatch):
     from grainpipe.atlas import output
     from grainpipe.atlas import run as atlas_run
