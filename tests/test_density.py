@@ -76,6 +76,7 @@ def test_density_field_fed_in_chunks_is_the_field_fed_at_once_and_joins_only_whe
     import types
 
     from grainpipe import density as D
+    from grainpipe.simulation import Samples
 
     class Chunk:
         def __init__(self, x):
@@ -83,6 +84,11 @@ def test_density_field_fed_in_chunks_is_the_field_fed_at_once_and_joins_only_whe
 
         def __len__(self):
             return len(self.positions)
+
+        def snapshot_rows(self, stride, fed):  # a snapshot at every sample
+            return Samples.snapshot_rows(self, stride, fed)
+
+        snapshot_every, snapshot_offset = 1, 0
 
     rng = np.random.default_rng(3)
     x = rng.uniform(0, 2.0, size=(60, 500))

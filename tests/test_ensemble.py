@@ -42,7 +42,10 @@ def _script(sim: Simulation):
     log = sim.record_events(500)
     sim.step(777)
     s2 = sim.sample(0.3, 25, window=(0.1, 0.4), cross_section=0.5)
-    return s, hist, log, s2
+    # snapshots at every 3rd sample only (a measurement window's): a call continued after
+    # its partner stopped goes on in its rows
+    s3 = sim.sample(0.05, 40, snapshots=True, snapshot_every=3, chunk=11)
+    return s, hist, log, s2, s3
 
 
 def test_replicas_are_bitwise_their_own_runs():
@@ -58,12 +61,15 @@ def test_replicas_are_bitwise_their_own_runs():
         _same_state(a, b)
         assert a.time == b.time and a.events == b.events
     for x, y in zip(alone, together, strict=True):
-        for ra, rb in ((x[0], y[0]), (x[2], y[2]), (x[3], y[3])):
-            for f in dataclasses.fields(ra):
-                va, vb = getattr(ra, f.name), getattr(rb, f.name)
-                assert (va is None) == (vb is None), f.name
-                if va is not None:
-                    assert va.tobytes() == vb.tobytes(), f.name
+        for ra, rb in ((x[0], y[0]), (x[2], y[2]), (x[3], y[3]), (x[4], y[4])):
+            names = [f.name for f in dataclasses.fields(ra)]
+            for name in names:
+                va, vb = getattr(ra, name), getattr(rb, name)
+                assert (va is None) == (vb is None), name
+                if isinstance(va, np.ndarray):
+                    assert va.tobytes() == vb.tobytes(), name
+                else:
+                    assert va == vb, name
         assert x[1].tobytes() == y[1].tobytes()
         assert x[0].positions is not None and len(x[2].time) == 500
 
@@ -150,11 +156,21 @@ def test_continued_calls_take_up_where_they_stopped():
     args = [None] * len(I._PARAMS)
     args[I._IX["n_samples"]] = np.int64(5)
     args[I._IX["k0"]] = np.int64(1)
+    args[I._IX["snap_every"]], args[I._IX["snap_phase"]] = np.int64(1), np.int64(0)
     for name, arr in zip(I._SAMPLE_OUT, out + snap, strict=True):
         args[I._IX[name]] = arr
     rest = I._continued(tuple(args), 100, 2)
     assert rest[I._IX["k0"]] == 3 and rest[I._IX["n_samples"]] == 3
     assert rest[I._IX["out_t"]].base is out[0] and len(rest[I._IX["out_t"]]) == 3
+    # snapshots every 3rd sample, at samples 1, 4, 7, ... (phase 1): of samples 1 ... 5,
+    # stopped after 2 (1 and 2 taken), one row is filled; after 4 (1 ... 4), two
+    args[I._IX["snap_every"]], args[I._IX["snap_phase"]] = np.int64(3), np.int64(1)
+    for name in I._SAMPLE_OUT[6:]:
+        args[I._IX[name]] = np.zeros((2, 3))
+    for ks, rows in ((2, 1), (4, 2), (0, 0)):
+        rest = I._continued(tuple(args), 100, ks)
+        assert rest[I._IX["snap_x"]].shape[0] == 2 - rows
+        assert rest[I._IX["out_t"]].shape[0] == 5 - ks
 
 
 def test_batches_group_points_by_size(monkeypatch):

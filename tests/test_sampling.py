@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from grainpipe import Params, Simulation
+from grainpipe import ParameterError, Params, Simulation
 
 P = Params(N=100, mu=0.3, nu=0.85, seed=1, t_c=1e-9)
 
@@ -83,6 +83,48 @@ def test_histogram_populations_add_up():
     assert hist[1].sum() + hist[2].sum() == hist[0].sum()  # every grain collided by now
 
 
+@pytest.mark.parametrize("every", [1, 2, 3, 10])
+def test_snapshots_every_kth_sample_are_those_rows_of_every_sample(every):
+    # a measurement window takes snapshots only at the samples its analyses use: the
+    # rows must be exactly those of a sampling with every snapshot, the dynamics and the
+    # other observations untouched, for any chunking and from a resumed origin
+    ref = Simulation(P).run(20.0)
+    full = ref.sample(0.1, 47, snapshots=True, chunk=5)
+    for chunk in (None, 1, 4, 7, 47):
+        sim = Simulation(P).run(20.0)
+        t0 = sim.time
+        parts = list(sim.iter_samples(0.1, 47, snapshots=True, snapshot_every=every,
+                                      chunk=chunk))
+        assert sim.events == ref.events
+        s = type(full).concatenate(parts)
+        np.testing.assert_array_equal(s.time, full.time)
+        np.testing.assert_array_equal(s.events, full.events)
+        for name in ("positions", "velocities", "side"):
+            np.testing.assert_array_equal(getattr(s, name), getattr(full, name)[::every])
+        # each chunk's rows, picked by a consumer of every 2 * every samples
+        fed, picked_t, picked_x = 0, [], []
+        for part in parts:
+            samples, rows = part.snapshot_rows(2 * every, fed)
+            fed += len(part)
+            assert part.time[samples].size == part.positions[rows].shape[0]
+            picked_t.append(part.time[samples])
+            picked_x.append(part.positions[rows])
+        np.testing.assert_array_equal(np.concatenate(picked_t), full.time[::2 * every])
+        np.testing.assert_array_equal(np.concatenate(picked_x),
+                                      full.positions[::2 * every])
+        # going on from an origin inside the sampling: the same rows
+        again = Simulation(P).run(20.0)
+        head = next(again.iter_samples(0.1, 47, snapshots=True, snapshot_every=every,
+                                       chunk=13))
+        rest = list(again.iter_samples(0.1, 47, snapshots=True, snapshot_every=every,
+                                       origin=(t0, 13)))
+        np.testing.assert_array_equal(
+            type(full).concatenate([head, *rest]).positions, full.positions[::every])
+    odd = type(full)(*[getattr(full, f) for f in full.SERIES], snapshot_every=2)
+    with pytest.raises(ParameterError, match="stride of 3 samples"):
+        odd.snapshot_rows(3, 0)
+
+
 def test_sampling_arguments_are_checked():
     from grainpipe import ParameterError
 
@@ -111,3 +153,40 @@ def test_hinted_search_equals_the_binary_search_for_every_hint(N):
             hints[0] = h
             assert K._below_near(z, 0.0, x, v, tc, 0.0, hints, 0, 0, 0.0, 0.0) == want
             assert hints[0] == want
+
+
+def test_a_window_with_snapshots_at_its_analyses_samples_only_is_bitwise_the_full_one():
+    from grainpipe.experiment import _measure_window
+
+    class Bar:
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+        def update(self, dt):
+            pass
+
+    class Sink:  # a recording's place: it forces a snapshot at every sample
+        def __init__(self):
+            self.every = set()
+
+        def append(self, chunk):
+            self.every.add(chunk.snapshot_every)
+
+    p = Params(N=300, mu=0.3, nu=0.85, rho=100.0, seed=2)
+    results = []
+    for sink in (None, Sink()):
+        sim = Simulation(p).run(300.0)
+        m, w, extras = _measure_window(sim, 150.0, None, True, sink, Bar(), density=True)
+        d = m.results() | w.results()
+        for a in extras:
+            d |= a.results()
+        results.append((d, sim.events))
+    assert sink.every == {1}
+    (a, ea), (b, eb) = results
+    assert ea == eb and a.keys() == b.keys()
+    for k in a:
+        assert a[k] == b[k] or (a[k] != a[k] and b[k] != b[k]), k
+    assert a["n_waves"] > 0 and a["fano"] > 0

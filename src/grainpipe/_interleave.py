@@ -217,10 +217,13 @@ def _continued(args: tuple, n: int, ks: int) -> tuple:
     after ``n`` collisions and ``ks`` samples."""
     a = list(args)
     if a[_IX["n_samples"]] > 0:
-        a[_IX["k0"]] = np.int64(a[_IX["k0"]] + ks)
+        k0, every, phase = (int(a[_IX[k]]) for k in ("k0", "snap_every", "snap_phase"))
+        # the snapshot rows filled: the samples k0 ... k0 + ks - 1 that are phase mod every
+        rows = (k0 + ks - 1 - phase) // every - (k0 - 1 - phase) // every
+        a[_IX["k0"]] = np.int64(k0 + ks)
         a[_IX["n_samples"]] = np.int64(a[_IX["n_samples"]] - ks)
         for name in _SAMPLE_OUT:
-            a[_IX[name]] = a[_IX[name]][ks:]
+            a[_IX[name]] = a[_IX[name]][rows if name.startswith("snap") else ks:]
     else:
         a[_IX["max_events"]] = np.int64(a[_IX["max_events"]] - n)
         for name in _LOG:

@@ -233,7 +233,8 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
           t_until, max_events, log_t, log_k, log_va, log_vb,
           t_start, dt, k0, n_samples, win_lo, win_len, x_cross,
           out_t, out_p, out_s2, out_ev, out_cnt, out_cross,
-          snap_x, snap_v, snap_side, hist, hist_lo, hist_hi, m, variant):
+          snap_x, snap_v, snap_side, snap_every, snap_phase, hist, hist_lo, hist_hi, m,
+          variant):
     """The event loop of :func:`advance` and :func:`sample` (see those).
 
     ``m`` holds the grains' masses in the variants with unequal masses (empty
@@ -276,6 +277,7 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
     sampling = n_samples > 0
     hints = np.full(3, N // 2, dtype=np.int64)  # the searches' previous answers
     nsnap = snap_x.shape[0]
+    rs = 0  # snapshot rows filled
     nbins = hist.shape[1]
     width = (hist_hi - hist_lo) / nbins if nbins > 0 else 1.0
     ks = 0
@@ -309,10 +311,11 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
                 s_lo = _floor_sum_near(x_cross, t, x, v, tc, g, L, y0, hints, 2, variant,
                                        gam, u)
             out_cross[ki] = s_lo - N * ic[I_SHIFTS]
-            if ks < nsnap:
-                sx = snap_x[ki]
-                sv = snap_v[ki]
-                ss = snap_side[ki]
+            if rs < nsnap and (k0 + ks) % snap_every == snap_phase:
+                sx = snap_x[rs]
+                sv = snap_v[rs]
+                ss = snap_side[rs]
+                rs += 1
                 for i in range(N):
                     ddt = t - tc[i]
                     xi = fly_x(variant, x[i], v[i], ddt, g, gam, u)
@@ -486,7 +489,7 @@ _EMPTY_I = np.zeros(0, dtype=np.int64)
 # the sampling arguments of the event loop when it only advances: no outputs, snapshots or
 # histogram bins, histogram range (0, 1)
 _NO_SAMPLES = (_EMPTY_F, _EMPTY_F, _EMPTY_F, _EMPTY_I, _EMPTY_I, _EMPTY_I, np.zeros((0, 0)),
-               np.zeros((0, 0)), np.zeros((0, 0), dtype=np.int8),
+               np.zeros((0, 0)), np.zeros((0, 0), dtype=np.int8), np.int64(1), np.int64(0),
                np.zeros((3, 0), dtype=np.int64), 0.0, 1.0)
 
 
@@ -702,7 +705,7 @@ def sample(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
            t_start, dt, k0, n, win_lo, win_len, x_cross,
            out_t, out_p, out_s2, out_ev, out_cnt, out_cross,
            snap_x, snap_v, snap_side, hist, hist_lo, hist_hi, physics=0, masses=None,
-           runner=None):
+           runner=None, snap_every=1, snap_phase=0):
     """Run to the sample times ``t_start + (k0 + k) dt`` (absolute, ``0 <= k < n``),
     observing at each.
 
@@ -714,7 +717,9 @@ def sample(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
     the event loop reads). Per sample, O(log N): time, total momentum ``sum v``,
     ``sum v**2``, collisions so far, the grain count in the window ``[win_lo, win_lo +
     win_len)`` and :func:`crossing_count` at ``x_cross``. If ``snap_x`` has rows, O(N):
-    wrapped positions, velocities and last-collision sides of all grains. If ``hist`` has
+    wrapped positions, velocities and last-collision sides of all grains, at the samples
+    whose index ``k0 + k`` is ``snap_phase`` modulo ``snap_every``, one row each in
+    order while rows are left. If ``hist`` has
     bins, O(N): velocities binned on ``[hist_lo, hist_hi)`` into ``hist[0]`` (all),
     ``hist[1]`` (last collision with the grain below), ``hist[2]`` (with the grain above);
     the first and last bins also take the values beyond the range.
@@ -732,7 +737,8 @@ def sample(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
                        _EMPTY_F, float(t_start), float(dt), np.int64(k0), np.int64(n),
                        float(win_lo), float(win_len), float(x_cross),
                        out_t, out_p, out_s2, out_ev, out_cnt, out_cross,
-                       snap_x, snap_v, snap_side, hist, float(hist_lo),
+                       snap_x, snap_v, snap_side, np.int64(snap_every),
+                       np.int64(snap_phase), hist, float(hist_lo),
                        float(hist_hi), _EMPTY_F if masses is None else masses),
               physics)
     return status, k

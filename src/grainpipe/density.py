@@ -138,9 +138,9 @@ class DensityField:
 
     def feed(self, chunk) -> None:
         """Add a chunk of :class:`~grainpipe.simulation.Samples` with snapshots."""
-        first = (-self._fed) % self._stride
+        _, rows = chunk.snapshot_rows(self._stride, self._fed)
         self._fed += len(chunk)
-        x = chunk.positions[first::self._stride]
+        x = chunk.positions[rows]
         if len(x):
             self._fparts.append(fano_factor(x, self._L, self._windows))
             self._sparts.append(structure_factor(x, self._L, self.modes))
@@ -308,9 +308,9 @@ class ColdFlow:
         self._mu = sim.params.mu
 
     def feed(self, chunk) -> None:
-        first = (-self._fed) % self._stride
+        _, rows = chunk.snapshot_rows(self._stride, self._fed)
         self._fed += len(chunk)
-        v = chunk.velocities[first::self._stride]
+        v = chunk.velocities[rows]
         if len(v):
             # per snapshot (memory O(snapshots), not O(N snapshots))
             self._rel.append(np.median(np.abs(np.diff(v, axis=1, append=v[:, :1])), axis=1))

@@ -512,12 +512,14 @@ def _measure_window(sim: Simulation, duration: float, sample_dt, waves: bool, re
     if recorder is not None:
         sinks.append(recorder.append)
     wave_analysis = None
+    strides = []  # of the analyses that take snapshots
     if waves:
         from .waves import WaveAnalysis
 
         wave_analysis = WaveAnalysis()
         # waves are tracked on every k-th sample, about every 0.25 natural time units
-        wave_analysis.start(sim, dt, stride=max(1, round(0.25 * sim.params.time_unit / dt)))
+        strides.append(max(1, round(0.25 * sim.params.time_unit / dt)))
+        wave_analysis.start(sim, dt, stride=strides[-1])
         sinks.append(wave_analysis.feed)
     extras = []
     if density:
@@ -528,9 +530,11 @@ def _measure_window(sim: Simulation, duration: float, sample_dt, waves: bool, re
         if cold is None:
             cold = ColdFlow()
             extras.append(cold)
+        stride = max(1, round(sim.params.time_unit / dt))
         for analysis in extras:  # about once per natural time unit
-            analysis.start(sim, dt, stride=max(1, round(sim.params.time_unit / dt)))
+            analysis.start(sim, dt, stride=stride)
             sinks.append(analysis.feed)
+        strides.append(stride)
         if cold not in extras:  # fed by the wave analysis, with the same stride
             extras.append(cold)
 
@@ -538,7 +542,10 @@ def _measure_window(sim: Simulation, duration: float, sample_dt, waves: bool, re
         for sink in sinks:
             sink(chunk)
 
+    # snapshots at the samples the analyses use (a recording takes every one): at N =
+    # 128000 each cost 0.55 ms, and the rest of a sample 0.05 ms
+    every = 1 if recorder is not None or not strides else math.gcd(*strides)
     with progress_bar as b:
         measurement.compute(sim, duration, progress=b.update,
-                            on_chunk=on_chunk if sinks else None)
+                            on_chunk=on_chunk if sinks else None, snapshot_every=every)
     return measurement, wave_analysis, extras

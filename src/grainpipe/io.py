@@ -143,6 +143,9 @@ class SnapshotRecorder:
         """Add a chunk; parts are written as they fill."""
         if samples.positions is None:
             raise RecordingError("samples without snapshots cannot be recorded")
+        if samples.snapshot_every != 1:
+            raise RecordingError("a recording needs a snapshot at every sample, got one "
+                                 f"every {samples.snapshot_every}")
         self._buffer.append(samples)
         self._buffered += len(samples)
         while self._buffered >= self.rows_per_part:
@@ -151,9 +154,9 @@ class SnapshotRecorder:
     def _write_part(self, rows: int) -> None:
         joined = Samples.concatenate(self._buffer)
         part = Samples(*(None if a is None else a[:rows] for a in
-                         (getattr(joined, f) for f in Samples.__dataclass_fields__)))
+                         (getattr(joined, f) for f in Samples.SERIES)))
         rest = Samples(*(None if a is None else a[rows:] for a in
-                         (getattr(joined, f) for f in Samples.__dataclass_fields__)))
+                         (getattr(joined, f) for f in Samples.SERIES)))
         self._buffer = [rest] if len(rest) else []
         self._buffered = len(rest)
         from .files import WriteError

@@ -96,7 +96,7 @@ class Measurement:
 
     # ------------------------------------------------------------------ compute
     def compute(self, sim: Simulation, duration: float, *, progress=None,
-                on_chunk=None) -> Measurement:
+                on_chunk=None, snapshot_every: int = 1) -> Measurement:
         """Run ``sim`` for ``duration`` while measuring; returns ``self``.
 
         Parameters
@@ -106,6 +106,9 @@ class Measurement:
         on_chunk : callable, optional
             Called with every :class:`~grainpipe.simulation.Samples` chunk (snapshots are
             then recorded too), e.g. to stream them to a file.
+        snapshot_every : int
+            With ``on_chunk``, a snapshot at every ``snapshot_every``-th sample only
+            (:meth:`Simulation.iter_samples`), for consumers that use no others.
         """
         if not isinstance(duration, int | float) or not math.isfinite(duration) \
                 or duration <= 0:
@@ -145,6 +148,7 @@ class Measurement:
         events0 = sim.events
         for chunk in sim.iter_samples(dt, n, window=window, cross_section=self.cross_section,
                                       snapshots=on_chunk is not None, histogram=hist,
+                                      snapshot_every=snapshot_every,
                                       histogram_range=getattr(self, "_hist_range", (0, 1))):
             self._accumulate(chunk, prev)
             if self.keep_series:

@@ -12,7 +12,7 @@ import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Self
+from typing import ClassVar, Self
 
 import numpy as np
 
@@ -96,10 +96,16 @@ class Samples:
     crossings : ndarray of int, shape (n,)
         ``sum_i floor((u_i - x0) / L)`` over unwrapped positions ``u_i``; its decrease is
         the net number of downward crossings of the cross-section ``x0``.
-    positions, velocities : ndarray, shape (n, N), or None
-        Snapshots (positions wrapped into ``[0, L)``), if requested.
-    side : ndarray of int8, shape (n, N), or None
+    positions, velocities : ndarray, shape (rows, N), or None
+        Snapshots (positions wrapped into ``[0, L)``), if requested: one row per sample
+        (``rows = n``), or with ``snapshot_every = e > 1`` one per sample of the
+        sampling's ``0th, e-th, 2e-th ...`` (rows from sample ``snapshot_offset`` of the
+        chunk on, every ``e``-th; :meth:`snapshot_rows` picks them).
+    side : ndarray of int8, shape (rows, N), or None
         Side of each grain's last collision (-1 below, +1 above, 0 none), with snapshots.
+    snapshot_every, snapshot_offset : int
+        The snapshots' spacing in samples and the index in this chunk of the first sample
+        with one.
     """
 
     time: np.ndarray
@@ -111,6 +117,13 @@ class Samples:
     positions: np.ndarray | None = None
     velocities: np.ndarray | None = None
     side: np.ndarray | None = None
+    snapshot_every: int = 1
+    snapshot_offset: int = 0
+
+    #: the fields that are arrays, one entry (or snapshot row) per sample
+    SERIES: ClassVar[tuple[str, ...]] = ("time", "momentum", "sum_v2", "events",
+                                         "window_count", "crossings", "positions",
+                                         "velocities", "side")
 
     def __len__(self) -> int:
         return int(self.time.shape[0])
@@ -120,13 +133,35 @@ class Samples:
         return Samples(self.time, self.momentum, self.sum_v2, self.events, self.window_count,
                        self.crossings)
 
+    def snapshot_rows(self, stride: int, fed: int) -> tuple[slice, slice]:
+        """``(samples, rows)``: the slices of this chunk's samples (``time[samples]``) and
+        of its snapshot rows (``positions[rows]``) of the samples whose index, counted
+        from a consumer's start, is a multiple of ``stride``, where the consumer had
+        ``fed`` samples before this chunk and started with the sampling (the two slices
+        select the same samples, in order).
+
+        Raises
+        ------
+        ParameterError
+            If ``stride`` is not a multiple of :attr:`snapshot_every` (some of those
+            samples have no snapshot).
+        """
+        e = self.snapshot_every
+        if stride % e:
+            raise ParameterError(f"a stride of {stride} samples needs snapshots every "
+                                 f"sample or every divisor of {stride}, not every {e}")
+        first = (-fed) % stride
+        return slice(first, None, stride), slice((first - self.snapshot_offset) // e, None,
+                                                 stride // e)
+
     @classmethod
     def concatenate(cls, parts: list[Samples]) -> Samples:
         """Join consecutive chunks."""
         def cat(name):
             arrays = [getattr(p, name) for p in parts]
             return None if arrays[0] is None else np.concatenate(arrays)
-        return cls(*(cat(f) for f in cls.__dataclass_fields__))
+        return cls(*(cat(f) for f in cls.SERIES), snapshot_every=parts[0].snapshot_every,
+                   snapshot_offset=parts[0].snapshot_offset)
 
 
 class EngineState:
@@ -478,7 +513,8 @@ class Simulation(EngineState):
                      cross_section: float = 0.0, snapshots: bool = False,
                      histogram: np.ndarray | None = None,
                      histogram_range: tuple[float, float] = (0.0, 1.0),
-                     chunk: int | None = None, origin: tuple[float, int] | None = None):
+                     chunk: int | None = None, origin: tuple[float, int] | None = None,
+                     snapshot_every: int = 1):
         """Run through ``n`` sample times ``t0 + dt, t0 + 2 dt, ...`` (``t0`` = current time),
         yielding :class:`Samples` in chunks of at most ``chunk``.
 
@@ -514,6 +550,13 @@ class Simulation(EngineState):
             ``n`` samples (the simulation at its ``k``-th sample time, e.g. loaded from a
             checkpoint saved there): the samples ``k + 1 ... n``, at bitwise the times
             the uninterrupted sampling would have used.
+        snapshot_every : int
+            With snapshots, take one at the sampling's first sample and every
+            ``snapshot_every``-th after it only (:attr:`Samples.snapshot_every`; the
+            other observations stay at every sample): for consumers that use every
+            k-th snapshot (a measurement window's waves and density field), a snapshot
+            costs O(N) and the rest of a sample O(log N). Chunks then hold as many
+            samples as their snapshots fill ``chunk``'s bytes.
         """
         p = self._params
         dt = _time("dt", dt)
@@ -543,27 +586,38 @@ class Simulation(EngineState):
             if not 0 <= done <= n:
                 raise ParameterError(f"origin's sample count must be in [0, n={n}], got "
                                      f"{done}")
+        every = _positive_int("snapshot_every", snapshot_every)
         N = self.N
         if chunk is None:
             if snapshots:
-                chunk = max(1, min(4096, _SNAPSHOT_CHUNK_BYTES // (17 * N)))
+                chunk = every * max(1, min(4096, _SNAPSHOT_CHUNK_BYTES // (17 * N)))
             else:
                 chunk = 1 << 14 if N <= 1000 else 4096
         chunk = _positive_int("chunk", chunk)
+
+        def rows_in(j0, m):  # samples j0 ... j0 + m - 1 (from 0) with a snapshot
+            return (j0 + m - 1) // every - (j0 - 1) // every if snapshots else 0
+
         while done < n:
             m = min(chunk, n - done)
             out = (np.empty(m), np.empty(m), np.empty(m), np.empty(m, dtype=np.int64),
                    np.empty(m, dtype=np.int64), np.empty(m, dtype=np.int64))
-            rows = m if snapshots else 0
+            rows = rows_in(done, m)
             snap = (np.empty((rows, N)), np.empty((rows, N)),
                     np.empty((rows, N), dtype=np.int8))
+            # the kernel counts samples from 1 (k0 = done + 1): index j + 1, phase 1
             status, k = K.sample(*self._state, t0, dt, done + 1, m, lo, length, x0, *out, *snap,
                                  hist, h_lo, h_hi, physics=self._physics, masses=self.m,
-                                 runner=_interleave.current())
+                                 runner=_interleave.current(), snap_every=every,
+                                 snap_phase=1 % every)
             self._check(status, k)  # with a finite target only a collapse stops early
+            taken = rows_in(done, k)
+            offset = (-done) % every
             done += k
-            parts = [a[:k] for a in out] + ([a[:k] for a in snap] if snapshots else [None] * 3)
-            yield Samples(*parts)
+            parts = [a[:k] for a in out] + ([a[:taken] for a in snap] if snapshots
+                                            else [None] * 3)
+            yield Samples(*parts, snapshot_every=every if snapshots else 1,
+                          snapshot_offset=offset if snapshots else 0)
             _check_interrupt()
 
     def sample(self, dt: float, n: int, **kwargs) -> Samples:

@@ -378,10 +378,9 @@ class WaveAnalysis:
 
     def feed(self, chunk) -> None:
         """Add a chunk of :class:`~grainpipe.simulation.Samples` with snapshots."""
-        first = (-self._fed) % self._stride
+        samples, rows = chunk.snapshot_rows(self._stride, self._fed)
         self._fed += len(chunk)
-        self._tracker.update_many(chunk.time[first::self._stride],
-                                  chunk.positions[first::self._stride])
+        self._tracker.update_many(chunk.time[samples], chunk.positions[rows])
         if self._cold is not None:
             self._cold.feed(chunk)
 
