@@ -360,6 +360,9 @@ def test_atlas_writes_its_figures_data_and_report(atlas):
     for head in ("## Divergence cuts", "## The transition at mu = nu",
                  "## Dependence on the regularisation", "## Warm starts", "## Still open"):
         assert head in text
+    plane = json.loads((out / "atlas.json").read_text())["plane"]
+    late = any(p.get("late") for p in plane)
+    assert ("validation/late_rule.py" in text) == late, late
 
 
 def _no_figures(monkeypatch):

@@ -659,6 +659,8 @@ def write_atlas_json(data: dict, path: Path) -> Path:
 
 def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
     """``ATLAS.md``: each finding in plain words with its numbers, and what is open."""
+    from .analysis import Z_LATE
+
     L = [f"# grainpipe atlas ({mode} mode)", "",
          "Every point: the paper's model with rho = 100, g = 0.01, the paper's uniform "
          "[0, 1] start (or a warm start from it), TC model t_c = 1e-9 natural time units "
@@ -919,6 +921,11 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
              "is not switched and goes on doubling; validation/scatter_rule.py replays the "
              "store at other thresholds (docs/atlas.md, \"The scatter rule\")."]
             if any("scatter" in p for p in data.get("plane") or []) else []),
+          *([f"* The late checks judge a value by one threshold ({Z_LATE:g} combined "
+             "errors): a smaller one makes more sites wait or end, a larger one accepts "
+             "more; validation/late_rule.py replays the store at other thresholds "
+             "(docs/atlas.md, \"Does the result move with the late threshold?\")."]
+            if any(p.get("late") for p in data.get("plane") or []) else []),
           "* The wave count's cold-flow condition (cold ratio below min(0.19, max(0.038, "
           "1.3 mu))) was fitted on runs of the corner mu = 0.01 ... 0.1 at N <= 4000; at "
           "mu = 0.01 the gas and the flocculent flow are only 1.15 apart in that ratio, so "
