@@ -111,6 +111,34 @@ def int_list(text: str, minimum: int, name: str) -> list[int]:
     return out
 
 
+def thresholds(text: str) -> list[float]:
+    """``Z,Z,...``: positive thresholds in combined errors (``inf``: the rule off), an
+    argparse type (else one line naming the value).
+
+    >>> thresholds("2,inf")
+    [2.0, inf]
+    """
+    import argparse
+
+    try:
+        zs = [float(v) for v in text.split(",")]
+    except ValueError:
+        zs = []
+    if not zs or any(not z > 0 for z in zs):
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: give positive thresholds separated by ',', e.g. '1.5,2,3'")
+    return zs
+
+
+def apart(p: dict, q: dict, key: str) -> float:
+    """``|p - q|`` of two atlas sites' ``key`` in combined errors (its ``KEY_err``; nan
+    where an error is missing)."""
+    import math
+
+    e = math.hypot(p.get(f"{key}_err") or math.nan, q.get(f"{key}_err") or math.nan)
+    return abs(p[key] - q[key]) / e if e > 0 else math.nan
+
+
 def longer_t_c(t_c: float | None) -> float | None:
     """The atlas's next TC duration longer than ``t_c`` (None: the default one), the one a
     run goes on with after a CollapseError (``AtlasMode.collapse_t_c``); None if none is

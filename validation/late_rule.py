@@ -45,24 +45,6 @@ CHECKS = (("late", "first value vs late check to 1e5"),
           ("late_retry", "measured again from 5e5 vs late value"))
 
 
-def _zs(text: str) -> list[float]:
-    """``--z``: positive thresholds separated by commas (``inf``: every value lasts)."""
-    try:
-        zs = [float(v) for v in text.split(",")]
-    except ValueError:
-        zs = []
-    if not zs or any(not z > 0 for z in zs):
-        raise argparse.ArgumentTypeError(
-            f"{text!r}: give positive thresholds separated by ',', e.g. '2,3,4'")
-    return zs
-
-
-def _apart(p: dict, q: dict, key: str) -> float:
-    """``|p - q|`` in combined errors of ``key`` (nan where an error is missing)."""
-    e = math.hypot(p.get(f"{key}_err") or math.nan, q.get(f"{key}_err") or math.nan)
-    return abs(p[key] - q[key]) / e if e > 0 else math.nan
-
-
 def _state(p: dict) -> str:
     if p["converged"]:
         return "asymptotic"
@@ -100,8 +82,8 @@ def run(args) -> dict:
                     "reason": pl[s]["reason"]}
                    for s in pl if states[s] != _state(ref[s])]
         both = [s for s in pl if pl[s]["converged"] and ref[s]["converged"]]
-        moved = [(s, _apart(pl[s], ref[s], "flow_rate"),
-                  _apart(pl[s], ref[s], "grains_per_wave")) for s in both
+        moved = [(s, _study.apart(pl[s], ref[s], "flow_rate"),
+                  _study.apart(pl[s], ref[s], "grains_per_wave")) for s in both
                  if pl[s]["flow_rate"] != ref[s]["flow_rate"]]
         rows.append({
             "z": str(z), **{k: sum(v == k for v in states.values())
@@ -161,7 +143,7 @@ def plot(data: dict, out: str) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--z", type=_zs, default=[2.0, 2.5, 3.0, 4.0, math.inf],
+    ap.add_argument("--z", type=_study.thresholds, default=[2.0, 2.5, 3.0, 4.0, math.inf],
                     help="thresholds in combined errors, e.g. 2,2.5,3,4,inf (default)")
     ap.add_argument("--store", default="data/atlas-full",
                     help="the atlas's output directory (default data/atlas-full)")

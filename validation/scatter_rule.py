@@ -36,24 +36,6 @@ from grainpipe import __version__
 from grainpipe.atlas.run import MODES, compute_plane
 
 
-def _zs(text: str) -> list[float]:
-    """``--z``: positive thresholds separated by commas (``inf``: the rule off)."""
-    try:
-        zs = [float(v) for v in text.split(",")]
-    except ValueError:
-        zs = []
-    if not zs or any(not z > 0 for z in zs):
-        raise argparse.ArgumentTypeError(
-            f"{text!r}: give positive thresholds separated by ',', e.g. '1.5,2,3'")
-    return zs
-
-
-def _apart(p: dict, q: dict, key: str) -> float:
-    """``|p - q|`` in combined errors of ``key`` (nan where an error is missing)."""
-    e = math.hypot(p.get(f"{key}_err") or math.nan, q.get(f"{key}_err") or math.nan)
-    return abs(p[key] - q[key]) / e if e > 0 else math.nan
-
-
 def run(args) -> dict:
     mode = MODES["full"]
     store = Path(args.store) / "points" / "full" / "plane"
@@ -84,8 +66,8 @@ def run(args) -> dict:
         for b in zs[i + 1:]:
             both = [s for s in planes[a] if planes[a][s]["converged"]
                     and planes[b][s]["converged"]]
-            d = [(s, _apart(planes[a][s], planes[b][s], "flow_rate"),
-                  _apart(planes[a][s], planes[b][s], "grains_per_wave")) for s in both]
+            d = [(s, _study.apart(planes[a][s], planes[b][s], "flow_rate"),
+                  _study.apart(planes[a][s], planes[b][s], "grains_per_wave")) for s in both]
             moved = [(s, f, w) for s, f, w in d
                      if planes[a][s]["flow_rate"] != planes[b][s]["flow_rate"]]
             pairs.append({"z": [a, b], "both_asymptotic": len(both),
@@ -162,7 +144,7 @@ def plot(data: dict, out: str) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--z", type=_zs, default=[1.5, 2.0, 3.0],
+    ap.add_argument("--z", type=_study.thresholds, default=[1.5, 2.0, 3.0],
                     help="thresholds in combined errors, e.g. 1.5,2,3 (default)")
     ap.add_argument("--store", default="data/atlas-full",
                     help="the atlas's output directory (default data/atlas-full)")
