@@ -139,6 +139,29 @@ def apart(p: dict, q: dict, key: str) -> float:
     return abs(p[key] - q[key]) / e if e > 0 else math.nan
 
 
+def replay_args(doc: str, zs: list[float], out: str):
+    """The arguments of a replay of the full plane's store at other thresholds
+    (``--z --store --out --replot``; scatter_rule.py, late_rule.py), parsed and checked:
+    ``doc`` is the script's docstring, ``zs`` and ``out`` the defaults."""
+    import argparse
+    from pathlib import Path
+
+    ap = argparse.ArgumentParser(description=doc.split("\n\n")[0])
+    spelled = ",".join(f"{z:g}" for z in zs)
+    ap.add_argument("--z", type=thresholds, default=zs,
+                    help=f"thresholds in combined errors, e.g. {spelled} (default)")
+    ap.add_argument("--store", default="data/atlas-full",
+                    help="the atlas's output directory (default data/atlas-full)")
+    ap.add_argument("--out", default=out)
+    ap.add_argument("--replot", action="store_true", help="redraw OUT.png from OUT.json")
+    args = ap.parse_args()
+    if not args.replot and not (Path(args.store) / "points" / "full" / "plane").is_dir():
+        ap.error(f"--store {args.store}: no full-mode plane store there "
+                 "(points/full/plane)")
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    return args
+
+
 def longer_t_c(t_c: float | None) -> float | None:
     """The atlas's next TC duration longer than ``t_c`` (None: the default one), the one a
     run goes on with after a CollapseError (``AtlasMode.collapse_t_c``); None if none is

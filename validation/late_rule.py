@@ -1,7 +1,7 @@
 """Does the full plane move with the late rule's threshold? The atlas's plane measured
 again from its store (computing nothing) with the threshold of its late checks,
 :data:`grainpipe.atlas.analysis.Z_LATE` (3 combined errors), set to other values ``z``
-(docs/atlas.md, "Does the value last?").
+(docs/atlas.md, "Does the result move with the late threshold?").
 
 The threshold decides three things: whether a site's first value lasts to its first late
 check (t = 1e5; if not, the ladder measures from t_min = 5e4), whether its last level's
@@ -25,7 +25,6 @@ Writes ``OUT.json`` and ``OUT.png``.
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 from pathlib import Path
@@ -142,18 +141,7 @@ def plot(data: dict, out: str) -> None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--z", type=_study.thresholds, default=[2.0, 2.5, 3.0, 4.0, math.inf],
-                    help="thresholds in combined errors, e.g. 2,2.5,3,4,inf (default)")
-    ap.add_argument("--store", default="data/atlas-full",
-                    help="the atlas's output directory (default data/atlas-full)")
-    ap.add_argument("--out", default="data/late-rule/late_rule")
-    ap.add_argument("--replot", action="store_true", help="redraw OUT.png from OUT.json")
-    args = ap.parse_args()
-    if not args.replot and not (Path(args.store) / "points" / "full" / "plane").is_dir():
-        ap.error(f"--store {args.store}: no full-mode plane store there "
-                 "(points/full/plane)")
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    args = _study.replay_args(__doc__, [2.0, 2.5, 3.0, 4.0, math.inf], "data/late-rule/late_rule")
     _study.replot_or_run(args, run, plot)
     if not args.replot:
         data = _study.load(args.out)

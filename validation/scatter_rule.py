@@ -21,7 +21,6 @@ Writes ``OUT.json`` and ``OUT.png``.
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 from dataclasses import replace
@@ -143,18 +142,7 @@ def plot(data: dict, out: str) -> None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--z", type=_study.thresholds, default=[1.5, 2.0, 3.0],
-                    help="thresholds in combined errors, e.g. 1.5,2,3 (default)")
-    ap.add_argument("--store", default="data/atlas-full",
-                    help="the atlas's output directory (default data/atlas-full)")
-    ap.add_argument("--out", default="data/scatter-rule/scatter_rule")
-    ap.add_argument("--replot", action="store_true", help="redraw OUT.png from OUT.json")
-    args = ap.parse_args()
-    if not args.replot and not (Path(args.store) / "points" / "full" / "plane").is_dir():
-        ap.error(f"--store {args.store}: no full-mode plane store there "
-                 "(points/full/plane)")
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    args = _study.replay_args(__doc__, [1.5, 2.0, 3.0], "data/scatter-rule/scatter_rule")
     _study.replot_or_run(args, run, plot)
     if not args.replot:
         data = _study.load(args.out)
