@@ -45,3 +45,19 @@ def test_benchmark_script_prints_its_table(script, args, expect):
     assert r.returncode == 0, r.stderr
     for text in expect:
         assert text in r.stdout, r.stdout
+
+
+def test_the_window_benchmark_runs_from_a_stored_state(tmp_path):
+    import numpy as np
+
+    from grainpipe import Params, Simulation
+
+    x, v = Simulation(Params(N=150, mu=0.3, nu=0.85, rho=100.0, seed=2)).run(200.0).state
+    np.savez(tmp_path / "state.npz", x=x, v=v, N=150, L=1.5)
+    src = str(BENCH.parent / "src")
+    r = subprocess.run([sys.executable, str(BENCH / "bench_measurement.py"), "--base", src,
+                        "--new", src, "--state", str(tmp_path / "state.npz"),
+                        "--site", "0.3,0.85", "--t-run", "20", "--repeat", "1"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "\n    150 " in r.stdout and "bitwise" in r.stdout, r.stdout
