@@ -804,6 +804,47 @@ def test_a_lattice_called_asymptotic_at_large_n_must_last_to_the_late_check(
     assert sorted(tmp_path.rglob("*")) == before
 
 
+def test_a_last_late_check_that_collapses_is_run_again_with_a_longer_t_c(tmp_path,
+                                                                         monkeypatch):
+    from grainpipe.atlas import run as atlas_run
+
+    late = []
+
+    def fake_run_points(func, points, store, compute=True, **kw):
+        out = []
+        for p in points:
+            if "t_end" in p:  # the default t_c collapses, 1e-8 does at (0.2, 0.3) too
+                late.append((p["mu"], p.get("t_c")))
+                if p.get("t_c") is None or (p["mu"] == 0.2 and p["t_c"] < 1e-7):
+                    out.append({"point": p, "ok": False,
+                                "error": "CollapseError: inelastic collapse at t=700"})
+                    continue
+                t = [100.0 * (k + 1) for k in range(10)]
+                out.append({"point": p, "ok": True, "result": {"t": t, "flow": [5.0] * 10}})
+                continue
+            out.append({"point": p, "ok": True, "result": {
+                "grains": p["N"], "steady": True, "grains_per_wave": 10.0,
+                "grains_per_wave_err": 0.1, "flow_rate": 5.0 * (1.2 if p["N"] == 100 else 1),
+                "flow_rate_err": 0.25}})
+        return out
+
+    monkeypatch.setattr(atlas_run, "run_points", fake_run_points)
+    kw = {"N0": 100, "N_max": 800, "t_run": 10.0, "t_therm_max": 500.0,
+          "target_rel_err": None, "warm": False, "last_late": (1000.0, 100.0, 400)}
+    sites = [(0.2, 0.3), (0.1, 0.6)]
+    res = atlas_run.run_asymptotic(sites, tmp_path, collapse_t_c=(1e-8, 1e-7), **kw)
+    assert late == [(0.2, None), (0.1, None), (0.2, 1e-8), (0.1, 1e-8), (0.2, 1e-7)]
+    for s_, tc in (((0.1, 0.6), 1e-8), ((0.2, 0.3), 1e-7)):
+        assert res[s_]["converged"] and res[s_]["last_late"]["lasts"] is True
+        assert res[s_]["last_late"]["t_c"] == tc  # the check's, not the level's
+    # without longer durations the collapse ends the site, as before
+    late.clear()
+    res = atlas_run.run_asymptotic(sites, tmp_path, **kw)
+    assert late == [(0.2, None), (0.1, None)]
+    assert res[(0.1, 0.6)]["reason"].startswith("the late check at N = 400 failed: "
+                                                "CollapseError")
+
+
 def test_a_value_that_did_not_last_is_measured_again_from_the_late_state(tmp_path,
                                                                           monkeypatch):
     from grainpipe.atlas import run as atlas_run

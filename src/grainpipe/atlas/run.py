@@ -382,7 +382,7 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                 still.append((mu, nu))
         active = still
     lasting = (_last_late(levels, verdict, pending, store, last_late, physics, seed, desc,
-                          run, shared)
+                          run, shared, collapse_t_c)
                if last_late else {})
     retried = (_late_retry(levels, verdict, pending, lasting, store, last_late[0] / 2,
                            physics, seed, desc, common, longer_t_therm, shared,
@@ -452,10 +452,15 @@ def _measure(points: list[dict], store: Path, *, desc: str, longer_t_therm, shar
 
 def _last_late(levels: dict, verdict: dict, pending: dict, store: Path,
                last_late: tuple[float, float, int], physics, seed: int, desc: str,
-               run: dict, shared: tuple[Path, ...] = ()) -> dict:
+               run: dict, shared: tuple[Path, ...] = (),
+               collapse_t_c: tuple[float, ...] = ()) -> dict:
     """The late check of the sites found asymptotic in a lattice at large N
     (:func:`run_asymptotic`, ``last_late``); updates ``verdict`` and ``pending`` where the
-    value does not last or the check is not computed yet. Returns the checks by site."""
+    value does not last or the check is not computed yet. Returns the checks by site.
+
+    A check whose run ends in a CollapseError is run again with the next longer TC
+    duration of ``collapse_t_c`` (as the first late check and the points are), its
+    ``t_c`` in the check; the value it judges keeps the level's."""
     t_end, window, from_N = last_late
     sites, pts = [], []
     for s_, (ok, _) in verdict.items():
@@ -476,13 +481,30 @@ def _last_late(levels: dict, verdict: dict, pending: dict, store: Path,
     if run["compute"] and shared:  # the cuts and the plane share sites
         _adopt(pts, make_dir(Path(store) / "late", "the atlas point store"),
                tuple(Path(o) / "late" for o in shared), lambda p: False)
-    entries = run_points(late_point, pts, Path(store) / "late",
-                         desc=f"{desc} last late check",
-                         cost=lambda p: p["N"] * _slowness(p["mu"], p["nu"]), **run)
-    if shared and not run["compute"]:
-        _read_shared(pts, entries, Path(store) / "late",
-                     tuple(Path(o) / "late" for o in shared), lambda p: False,
-                     run.get("tally"))
+
+    def checks(batch):
+        entries = run_points(late_point, batch, Path(store) / "late",
+                             desc=f"{desc} last late check",
+                             cost=lambda p: p["N"] * _slowness(p["mu"], p["nu"]), **run)
+        if shared and not run["compute"]:
+            _read_shared(batch, entries, Path(store) / "late",
+                         tuple(Path(o) / "late" for o in shared), lambda p: False,
+                         run.get("tally"))
+        return entries
+
+    entries = checks(pts)
+    for _ in collapse_t_c:  # a late run that collapses: the next longer t_c
+        again = [i for i, e in enumerate(entries)
+                 if str(e.get("error", "")).startswith("CollapseError")
+                 and any(t > pts[i].get("t_c", 0.0) for t in collapse_t_c)]
+        if not again:
+            break
+        for i in again:
+            pts[i] = {**pts[i], "t_c": min(t for t in collapse_t_c
+                                           if t > pts[i].get("t_c", 0.0))}
+        _late_checkpoints([pts[i] for i in again], Path(store) / "late")
+        for i, e in zip(again, checks([pts[i] for i in again]), strict=True):
+            entries[i] = e
     out = {}
     for s_, pt, e in zip(sites, pts, entries, strict=True):
         N = pt["N"]
@@ -499,7 +521,9 @@ def _last_late(levels: dict, verdict: dict, pending: dict, store: Path,
         early, err = _first_start(levels[s_][-1])
         res = e["result"]
         c = A.late_check(early, err, res["t"], res["flow"], t_end)
-        out[s_] = {"N": N, **{k: v for k, v in c.items() if k != "t_min"}}
+        out[s_] = {"N": N, **{k: v for k, v in c.items() if k != "t_min"},
+                   **({"t_c": pt["t_c"]} if pt.get("t_c") != levels[s_][-1].get("t_c")
+                      else {})}
         if c["lasts"] is False:
             verdict[s_] = (False, f"did not last: F = {early:.3g} at N = {N}, "
                                   f"{c['late']:.3g} ± {c['late_err']:.2g} after "
