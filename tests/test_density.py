@@ -125,32 +125,34 @@ def test_structure_factor_by_powers_of_the_first_mode_is_the_direct_sum(N, L):
         assert structure_factor(x[0], L, 8).shape == (8,)
 
 
-@pytest.mark.parametrize("N", [401, 400, 1])
-def test_structure_factor_two_grains_at_a_time_is_bitwise_the_sequential_sum(N):
+def _sequential(X, L, modes):
+    """The structure factor one grain at a time (the kernel's sums in label order)."""
+    m, n_grains = X.shape
+    s = np.empty((m, modes))
+    k1 = 2.0 * math.pi / L
+    for r in range(m):
+        re = np.zeros(modes)
+        im = np.zeros(modes)
+        for j in range(n_grains):
+            c, sn = math.cos(k1 * X[r, j]), math.sin(k1 * X[r, j])
+            zr, zi = c, sn
+            re[0] += zr
+            im[0] += zi
+            for n in range(1, modes):
+                zr, zi = zr * c - zi * sn, zr * sn + zi * c
+                re[n] += zr
+                im[n] += zi
+        for n in range(modes):
+            s[r, n] = (re[n] * re[n] + im[n] * im[n]) / n_grains
+    return s
+
+
+def test_structure_factor_two_grains_at_a_time_is_bitwise_the_sequential_sum():
     # the kernel interleaves two grains' chains of products; every sum must still add
     # the grains one after another in label order (odd N: the last grain alone)
     from numba import njit
 
-    @njit
-    def sequential(X, L, modes):
-        m, n_grains = X.shape
-        s = np.empty((m, modes))
-        k1 = 2.0 * math.pi / L
-        for r in range(m):
-            re = np.zeros(modes)
-            im = np.zeros(modes)
-            for j in range(n_grains):
-                c, sn = math.cos(k1 * X[r, j]), math.sin(k1 * X[r, j])
-                zr, zi = c, sn
-                re[0] += zr
-                im[0] += zi
-                for n in range(1, modes):
-                    zr, zi = zr * c - zi * sn, zr * sn + zi * c
-                    re[n] += zr
-                    im[n] += zi
-            for n in range(modes):
-                s[r, n] = (re[n] * re[n] + im[n] * im[n]) / n_grains
-        return s
-
-    x = np.random.default_rng(N).uniform(0, 3.0, (3, N))
-    assert np.array_equal(structure_factor(x, 3.0, 8), sequential(x, 3.0, 8))
+    sequential = njit(_sequential)
+    for N in (401, 400, 1):
+        x = np.random.default_rng(N).uniform(0, 3.0, (3, N))
+        assert np.array_equal(structure_factor(x, 3.0, 8), sequential(x, 3.0, 8)), N
