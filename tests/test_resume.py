@@ -246,3 +246,29 @@ def test_a_late_point_s_checkpoint_is_no_part_of_its_key():
 
     pt = {"mu": 0.2, "nu": 0.4, "N": 100, "seed": 1, "t_end": 1e5, "window": 5000.0}
     assert point_key(pt | {"checkpoint": "/somewhere/states/x"}) == point_key(pt)
+
+
+def test_the_checkpoints_in_flight_are_listed_and_said(tmp_path):
+    from grainpipe.atlas import _say_in_flight
+
+    sim = Simulation(Params(N=20, mu=0.5, nu=0.8, seed=1)).run(10.0)
+    R.Checkpoints(tmp_path / "plane" / "states" / "a", {"mu": 0.2, "nu": 0.3, "N": 20}).save(
+        sim, {"phase": "window", "windows": 2})
+    R.Checkpoints(tmp_path / "plane" / "late" / "states" / "b",
+                  {"late": True, "mu": 0.1, "nu": 0.6, "N": 20}).save(sim, {"phase": "late"})
+    (tmp_path / "plane" / "states" / "c.state.npz").write_bytes(b"damaged")
+    import os
+
+    os.utime(tmp_path / "plane" / "states" / "a.state.npz", (1e9, 1e9))  # the older one
+    runs = R.in_flight(tmp_path)
+    assert [(r["identity"]["mu"], r["phase"], r["time"]) for r in runs] == [
+        (0.2, "window", sim.time), (0.1, "late", sim.time)]
+    assert runs[0]["path"] == tmp_path / "plane" / "states" / "a"
+    said = []
+    _say_in_flight(tmp_path, said.append)
+    assert len(said) == 1 and said[0].startswith("atlas: 2 point(s) have checkpoints")
+    assert "(0.2, 0.3) N = 20 point (window, saved " in said[0]
+    assert "(0.1, 0.6) N = 20 late check (late, saved " in said[0]
+    said.clear()
+    _say_in_flight(tmp_path / "nothing", said.append)
+    assert said == []

@@ -7,8 +7,10 @@ driving it (which phase, and for the thermalization its sampled series and where
 window it stood), saved at most every ``interval_s`` seconds of wall time. A run resumed
 from them continues with bitwise the same collisions and samples, so its result is the
 uninterrupted run's (but its wall time). :func:`grainpipe.atlas.points.atlas_point` uses
-them for the run to ``t_from`` or ``t_min`` and the thermalization; the measurement
-windows after it are short beside them and start again from the thermalized state.
+them for the run to ``t_from`` or ``t_min``, the thermalization and the start of each
+measurement window (an interrupted window is measured again from its start: at N =
+128000 one can take 15 minutes); :func:`grainpipe.atlas.points.late_point` between its
+windows. :func:`in_flight` lists the checkpoints a directory holds.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from .errors import CheckpointError
 from .files import write_bytes_atomic
 from .simulation import Simulation
 
-__all__ = ["INTERVAL_S", "Checkpoints"]
+__all__ = ["INTERVAL_S", "Checkpoints", "in_flight"]
 
 #: the least wall time between two saves of a run's checkpoint, seconds (a save at
 #: N = 64000 writes about 3 MB)
@@ -115,3 +117,23 @@ class Checkpoints:
                 p.unlink()
             except FileNotFoundError:
                 pass
+
+
+def in_flight(root: str | os.PathLike) -> list[dict]:
+    """The runs with a checkpoint anywhere under ``root``: for each (oldest first) its
+    ``identity``, ``phase``, simulated ``time``, ``wall_s`` of work it keeps (where its
+    state records it), the ``saved`` time (seconds since the epoch) and ``path`` (the
+    stem). Files that cannot be read are left out; nothing is checked against a run."""
+    out = []
+    for f in sorted(Path(root).rglob("*.state.npz")):
+        try:
+            with np.load(f, allow_pickle=False) as z:
+                meta = json.loads(str(z["meta"]))
+            state = meta["state"]
+            out.append({"identity": meta["identity"], "phase": state.get("phase"),
+                        "time": float(meta["time"]), "wall_s": state.get("wall_s"),
+                        "saved": f.stat().st_mtime,
+                        "path": f.with_name(f.name[:-len(".state.npz")])})
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+    return sorted(out, key=lambda r: r["saved"])

@@ -90,6 +90,25 @@ def check_physics(physics: dict | None) -> tuple[tuple[str, str], ...]:
     return tuple(out)
 
 
+def _say_in_flight(store: Path, log) -> None:
+    """One line on the points an earlier run left in flight, which resume from their
+    checkpoints (:func:`grainpipe.resume.in_flight`)."""
+    from ..resume import in_flight
+
+    runs = [r for r in in_flight(store) if "mu" in r["identity"]]
+    if not runs:
+        return
+
+    def one(r):
+        i = r["identity"]
+        kind = "late check" if i.get("late") else "point"
+        saved = time.strftime("%Y-%m-%d %H:%M", time.localtime(r["saved"]))
+        return f"({i['mu']:g}, {i['nu']:g}) N = {i['N']} {kind} ({r['phase']}, saved {saved})"
+
+    log(f"atlas: {len(runs)} point(s) have checkpoints and go on from them: "
+        + "; ".join(one(r) for r in runs))
+
+
 def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
               parts: tuple[str, ...] = PARTS, workers: int | None = None, client=None,
               progress: bool = False, log=print, accept_old: bool = False,
@@ -129,6 +148,8 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
         return {"workers": workers, "client": client, "progress": progress and here,
                 "accept_old": accept_old, "compute": here, "tally": tally}
 
+    if compute:
+        _say_in_flight(store, log)
     builders = part_builders(m, store)
     data: dict = {}
     timings: dict[str, float] = {}
