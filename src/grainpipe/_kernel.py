@@ -277,7 +277,6 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
     sampling = n_samples > 0
     hints = np.full(3, N // 2, dtype=np.int64)  # the searches' previous answers
     nsnap = snap_x.shape[0]
-    rs = 0  # snapshot rows filled
     nbins = hist.shape[1]
     width = (hist_hi - hist_lo) / nbins if nbins > 0 else 1.0
     ks = 0
@@ -311,11 +310,16 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
                 s_lo = _floor_sum_near(x_cross, t, x, v, tc, g, L, y0, hints, 2, variant,
                                        gam, u)
             out_cross[ki] = s_lo - N * ic[I_SHIFTS]
-            if rs < nsnap and (k0 + ks) % snap_every == snap_phase:
+            # its row: the snapshot samples of this call before it (no counter carried
+            # through the event loop: one cost 3-6 % of its speed at N = 1000, measured)
+            rs = nsnap
+            if nsnap > 0 and (k0 + ks) % snap_every == snap_phase:
+                rs = (k0 + ks - snap_phase) // snap_every \
+                    - (k0 - snap_phase + snap_every - 1) // snap_every
+            if rs < nsnap:
                 sx = snap_x[rs]
                 sv = snap_v[rs]
                 ss = snap_side[rs]
-                rs += 1
                 for i in range(N):
                     ddt = t - tc[i]
                     xi = fly_x(variant, x[i], v[i], ddt, g, gam, u)
