@@ -59,6 +59,14 @@ def test_parts_are_bounded_and_merged_in_order(tmp_path):
     assert not rec.parts_dir.exists()
     ds = open_recording(path)
     np.testing.assert_allclose(ds["time"].values, 10.0 + 0.1 * np.arange(1, 1051))
+    # samples with a snapshot at every 2nd sample only cannot be a recording's rows
+    from grainpipe.io import RecordingError
+
+    other = SnapshotRecorder(tmp_path / "strided.nc", P.N, metadata(P))
+    strided = next(sim.iter_samples(0.1, 10, snapshots=True, snapshot_every=2))
+    with pytest.raises(RecordingError, match="every sample, got one every 2"):
+        other.append(strided)
+    other.discard()
 
 
 def test_refuses_to_overwrite_and_reports_bad_paths(tmp_path):
