@@ -492,19 +492,7 @@ def _last_late(levels: dict, verdict: dict, pending: dict, store: Path,
                          run.get("tally"))
         return entries
 
-    entries = checks(pts)
-    for _ in collapse_t_c:  # a late run that collapses: the next longer t_c
-        again = [i for i, e in enumerate(entries)
-                 if str(e.get("error", "")).startswith("CollapseError")
-                 and any(t > pts[i].get("t_c", 0.0) for t in collapse_t_c)]
-        if not again:
-            break
-        for i in again:
-            pts[i] = {**pts[i], "t_c": min(t for t in collapse_t_c
-                                           if t > pts[i].get("t_c", 0.0))}
-        _late_checkpoints([pts[i] for i in again], Path(store) / "late")
-        for i, e in zip(again, checks([pts[i] for i in again]), strict=True):
-            entries[i] = e
+    entries = _late_with_longer_t_c(pts, checks, collapse_t_c, Path(store) / "late")
     out = {}
     for s_, pt, e in zip(sites, pts, entries, strict=True):
         N = pt["N"]
@@ -601,6 +589,27 @@ def _late_retry(levels: dict, verdict: dict, pending: dict, lasting: dict, store
             verdict[s_] = (False, f"{before}; measured again from t = {t_from:g} at N = {N}: "
                                   f"still moving ({moved})")
     return out
+
+
+def _late_with_longer_t_c(pts: list[dict], run, collapse_t_c: tuple[float, ...],
+                          folder: Path) -> list[dict]:
+    """The entries of the late points ``pts`` (``run(batch)``), a run that ends in a
+    CollapseError run again with the next longer TC duration of ``collapse_t_c`` while
+    there is one (``pts`` updated in place with the ``t_c`` each was run with)."""
+    entries = run(pts)
+    for _ in collapse_t_c:
+        again = [i for i, e in enumerate(entries)
+                 if str(e.get("error", "")).startswith("CollapseError")
+                 and any(t > pts[i].get("t_c", 0.0) for t in collapse_t_c)]
+        if not again:
+            break
+        for i in again:
+            pts[i] = {**pts[i], "t_c": min(t for t in collapse_t_c
+                                           if t > pts[i].get("t_c", 0.0))}
+        _late_checkpoints([pts[i] for i in again], folder)
+        for i, e in zip(again, run([pts[i] for i in again]), strict=True):
+            entries[i] = e
+    return entries
 
 
 def _late_checkpoints(points: list[dict], folder: Path) -> None:
@@ -846,19 +855,7 @@ def _late_checks(sites, store: Path, late: tuple[float, float], physics, desc: s
                           cost=lambda p: _slowness(p["mu"], p["nu"]),
                           compute=args["compute"], tally=args["tally"])
 
-    entries = run(pts)
-    for _ in args["collapse_t_c"]:  # a late run that collapses: the next longer t_c
-        again = [i for i, e in enumerate(entries)
-                 if str(e.get("error", "")).startswith("CollapseError")
-                 and any(t > pts[i].get("t_c", 0.0) for t in args["collapse_t_c"])]
-        if not again:
-            break
-        for i in again:
-            pts[i] = {**pts[i], "t_c": min(t for t in args["collapse_t_c"]
-                                           if t > pts[i].get("t_c", 0.0))}
-        _late_checkpoints([pts[i] for i in again], Path(store) / "late")
-        for i, e in zip(again, run([pts[i] for i in again]), strict=True):
-            entries[i] = e
+    entries = _late_with_longer_t_c(pts, run, args["collapse_t_c"], Path(store) / "late")
     checks = {}
     for s_, e, pt in zip(owner, entries, pts, strict=True):
         if not e.get("ok"):
