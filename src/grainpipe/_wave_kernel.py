@@ -10,6 +10,7 @@ import numpy as np
 from numba import njit
 
 
+@njit(cache=True)
 def workspace_size(m, N, min_size):
     """Lengths ``(floats, ints, bools)`` of the work arrays :func:`clusters_into` needs for
     ``m`` snapshots of ``N`` grains."""
@@ -24,11 +25,10 @@ def clusters_batch(X, L, threshold, min_size, d, window):
     Returns flat arrays ``row, start, size, centre`` (one entry per cluster, rows in
     order, clusters of a row by increasing ``start``).
     """
-    m, N = X.shape
-    cap = m * (N // max(min_size, 1) + 1)
-    fwork = np.empty(3 * N + cap)
-    iwork = np.empty(2 * N + 5 * (N + 1) + 3 * cap, dtype=np.int64)
-    bwork = np.empty(N, dtype=np.bool_)
+    nf, ni, nb = workspace_size(X.shape[0], X.shape[1], min_size)
+    fwork = np.empty(nf)
+    iwork = np.empty(ni, dtype=np.int64)
+    bwork = np.empty(nb, dtype=np.bool_)
     return clusters_into(X, L, threshold, min_size, d, window, fwork, iwork, bwork)
 
 
