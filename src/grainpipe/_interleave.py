@@ -218,8 +218,7 @@ def _continued(args: tuple, n: int, ks: int) -> tuple:
     a = list(args)
     if a[_IX["n_samples"]] > 0:
         k0, every, phase = (int(a[_IX[k]]) for k in ("k0", "snap_every", "snap_phase"))
-        # the snapshot rows filled: the samples k0 ... k0 + ks - 1 that are phase mod every
-        rows = (k0 + ks - 1 - phase) // every - (k0 - 1 - phase) // every
+        rows = K.snapshot_rows_before.py_func(k0, ks, every, phase)  # the rows filled
         a[_IX["k0"]] = np.int64(k0 + ks)
         a[_IX["n_samples"]] = np.int64(a[_IX["n_samples"]] - ks)
         for name in _SAMPLE_OUT:

@@ -228,6 +228,14 @@ def _rebase_impl(te, x, v, tc, tlast, qt, fs, ic, N, L, g, variant, gam, u):
     ic[I_REBASES] += 1
 
 
+@njit(cache=True, inline="always")
+def snapshot_rows_before(k0, n, every, phase):
+    """How many of the samples ``k0 ... k0 + n - 1`` take a snapshot (those whose index is
+    ``phase`` modulo ``every``): the row of sample ``k0 + n`` in a call that started at
+    ``k0``, and the rows a call of ``n`` samples fills."""
+    return (k0 + n - 1 - phase) // every - (k0 - 1 - phase) // every
+
+
 @njit(cache=True)
 def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
           t_until, max_events, log_t, log_k, log_va, log_vb,
@@ -314,8 +322,7 @@ def _loop(x, v, tc, tlast, side, qt, qk, qo, fs, ic, recent, pf, pi,
             # through the event loop: one cost 3-6 % of its speed at N = 1000, measured)
             rs = nsnap
             if nsnap > 0 and (k0 + ks) % snap_every == snap_phase:
-                rs = (k0 + ks - snap_phase) // snap_every \
-                    - (k0 - snap_phase + snap_every - 1) // snap_every
+                rs = snapshot_rows_before(k0, ks, snap_every, snap_phase)
             if rs < nsnap:
                 sx = snap_x[rs]
                 sv = snap_v[rs]

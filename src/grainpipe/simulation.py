@@ -596,7 +596,8 @@ class Simulation(EngineState):
         chunk = _positive_int("chunk", chunk)
 
         def rows_in(j0, m):  # samples j0 ... j0 + m - 1 (from 0) with a snapshot
-            return (j0 + m - 1) // every - (j0 - 1) // every if snapshots else 0
+            return K.snapshot_rows_before.py_func(j0 + 1, m, every, 1 % every) \
+                if snapshots else 0
 
         while done < n:
             m = min(chunk, n - done)
