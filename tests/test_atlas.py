@@ -852,14 +852,16 @@ def test_a_value_that_did_not_last_is_measured_again_from_the_late_state(tmp_pat
 
     calls, missing = [], set()
     # each site's flow: 5 early, then its late value (a lattice: R = F / sqrt(N / 2) < 0.9)
-    late_of = {(0.2, 0.3): 7.0, (0.25, 0.3): 7.0, (0.15, 0.3): 7.0, (0.1, 0.3): 5.0}
+    late_of = {(0.2, 0.3): 7.0, (0.25, 0.3): 7.0, (0.15, 0.3): 7.0, (0.05, 0.3): 7.0,
+               (0.1, 0.3): 5.0}
 
     def fake_run_points(func, points, store, compute=True, **kw):
         out = []
         for p in points:
             calls.append(p)
             site = (p["mu"], p["nu"])
-            if not compute and site in missing and "t_from" in p:
+            if not compute and ((site in missing and "t_from" in p) or (
+                    (site, p["N"]) in missing and ("t_from" in p or "t_end" in p))):
                 out.append({"point": p, "ok": False, "missing": True})
                 continue
             late = late_of[site]
@@ -872,8 +874,9 @@ def test_a_value_that_did_not_last_is_measured_again_from_the_late_state(tmp_pat
                             "result": {"t": t, "flow": [5.0] * 5 + tail}})
                 continue
             F = 5.0 * (1.2 if p["N"] == 100 else 1)
-            if "t_from" in p:  # from the late state: (0.15, 0.3) still moves with N
-                F = late + (0.5 if site == (0.15, 0.3) and p["N"] == 400 else 0.0)
+            if "t_from" in p:  # from the late state: (0.15, 0.3) moves from 200 to 400
+                # and then no more, (0.05, 0.3) from 200 to 400 and back at 800
+                F = late + 0.5 * ((site, p["N"]) in (((0.15, 0.3), 200), ((0.05, 0.3), 400)))
                 F += 0.02 * (p["seed"] == point_seed(2, *site))  # the second start
             out.append({"point": p, "ok": True, "result": {
                 "grains": p["N"], "steady": True, "grains_per_wave": 10.0,
@@ -894,9 +897,13 @@ def test_a_value_that_did_not_last_is_measured_again_from_the_late_state(tmp_pat
     again = [p for p in calls if "t_from" in p]
     # the last two levels of each site that did not last, every start, from t_end / 2,
     # with the level's t_c and the ladder's own settings; not (0.1, 0.3), which lasted
+    # where the rule fails there, N doubles on from t_end / 2 to N_max, each new level with
+    # its own late check
     assert sorted((p["mu"], p["N"]) for p in again) == [
-        (0.15, 200), (0.15, 400), (0.2, 200), (0.2, 200), (0.2, 400), (0.2, 400),
-        (0.25, 200), (0.25, 400)]
+        (0.05, 200), (0.05, 400), (0.05, 800), (0.15, 200), (0.15, 400), (0.15, 800),
+        (0.2, 200), (0.2, 200), (0.2, 400), (0.2, 400), (0.25, 200), (0.25, 400)]
+    assert sorted((p["mu"], p["N"]) for p in calls if "t_end" in p and p["N"] == 800) == [
+        (0.05, 800), (0.15, 800)]
     assert {p["t_from"] for p in again} == {500.0} and {p["t_c"] for p in again} == {1e-9}
     assert {p["seed"] for p in again if p["mu"] == 0.2} == {
         point_seed(1, 0.2, 0.3), point_seed(2, 0.2, 0.3)}
@@ -914,9 +921,17 @@ def test_a_value_that_did_not_last_is_measured_again_from_the_late_state(tmp_pat
     assert "; measured again from t = 500 at N = 400: still moving (its late windows' " \
            "halves" in moving["reason"]
     assert moving["levels"][-1]["flow_rate"] == 7.0  # the better estimate, not a value
-    with_n = res[(0.15, 0.3)]
+    doubled = res[(0.15, 0.3)]
+    assert doubled["converged"] and doubled["late_retry"]["rule"]
+    assert [r["grains"] for r in doubled["levels"]] == [100, 200, 400, 800]
+    assert [r["flow_rate"] for r in doubled["levels"][1:]] == [7.5, 7.0, 7.0]
+    d = doubled["late_retry"]["doubled"]
+    assert [x["N"] for x in d] == [800] and d[0]["late"] == pytest.approx(7.002)
+    with_n = res[(0.05, 0.3)]
     assert not with_n["converged"] and not with_n["late_retry"]["rule"]
-    assert "; measured again from t = 500: " in with_n["reason"]
+    assert with_n["reason"].endswith("; measured again from t = 500: N_max = 800 reached: "
+                                     "the flow rate changed between N / 2 and N")
+    assert [x["N"] for x in with_n["late_retry"]["doubled"]] == [800]
     assert res[(0.1, 0.3)]["converged"] and "late_retry" not in res[(0.1, 0.3)]
     point = atlas_run._json_point(0.2, 0.3, ok)
     assert point["late_retry"]["lasts"] and point["flow_rate"] == pytest.approx(7.01)
@@ -925,25 +940,38 @@ def test_a_value_that_did_not_last_is_measured_again_from_the_late_state(tmp_pat
         {"cuts": [], "transition": [],
          "plane": [atlas_run._json_point(*s_, res[s_]) for s_ in sites]},
         tmp_path / "ATLAS.md", "tiny", {}).read_text()
-    assert "Measured again from the late state (3 of them: their last two levels, every " \
-           "start, each a fresh run from its own state at t = 500;" in md
-    assert "1 asymptotic ((0.2, 0.3) F = 7.01 ± 0.01, N_w = 10 ± 0" in md
+    assert "Measured again from the late state (4 of them: their last two levels, every " \
+           "start, each a fresh run from its own state at t = 500, N doubling on from " \
+           "there where the rule fails, each new level judged against its own late " \
+           "check;" in md
+    assert "2 asymptotic ((0.2, 0.3) F = 7.01 ± 0.01, N_w = 10 ± 0" in md
+    assert "(0.15, 0.3) F = 7 ± 0.05, N_w = 10 ± 0.1 at N = 800)" in md
     assert "2 not ((0.25, 0.3): measured again from t = 500 at N = 400: still moving" in md
+    assert "(0.05, 0.3): measured again from t = 500: N_max = 800 reached: the flow " in md
     # a report before the retry is computed: the site waits for it, and the outlook says so
-    missing.add((0.2, 0.3))
+    missing |= {(0.2, 0.3), ((0.15, 0.3), 800)}
     res = atlas_run.run_asymptotic(sites, tmp_path, late_retry=True, compute=False, **kw)
     wait = res[(0.2, 0.3)]
     assert wait["pending_N"] == 200 and not wait["converged"]
     assert wait["reason"].startswith("not computed yet at N = 200 (measured again from "
                                      "t = 500: did not last")
     assert [r["flow_rate"] for r in wait["levels"]] == [6.0, 5.0, 5.0]  # as before
+    wait = res[(0.15, 0.3)]  # its level 800 and that level's late check
+    assert wait["pending_N"] == 800 and not wait["converged"]
+    assert wait["reason"].startswith("not computed yet at N = 800 (measured again from "
+                                     "t = 500: did not last")
+    assert [r["grains"] for r in wait["levels"]] == [100, 200, 400]
+    assert wait["late_retry"]["pending_runs"] == [{"N": 800, "starts": 1}]
+    assert wait["late_retry"]["pending_late_N"] == 800
     mode = AtlasMode("tiny", last_late_check=(1000.0, 100.0, 400), late_retry=True)
     text = atlas_run._outlook([atlas_run._json_point(*s_, res[s_]) for s_ in sites],
                               lambda mu, nu: 1, mode, 2, "sites", late_rate=1e-3)
-    # 2 levels of 2 starts, 200 and 400 grains, each run to t = 500 at 1 ms per grain and
-    # time unit, on 2 workers: 300 s
-    assert ("1 to be measured again from the late state (the last two levels, every start "
-            "from t = 500; the runs there about 5 minutes on 2 worker(s)") in text
+    # at 1 ms per grain and time unit, on 2 workers: (0.2, 0.3)'s 2 levels of 2 starts, 200
+    # and 400 grains, each run to t = 500 (600 s), and (0.15, 0.3)'s 800 grains run to
+    # t = 500 and its late check to t = 1000 (1200 s): 900 s
+    assert ("2 to be measured again from the late state (the last two levels, or the next "
+            "one and its late check where the rule failed there, every start from "
+            "t = 500; the runs there about 15 minutes on 2 worker(s)") in text
 
 
 def test_slow_corner_lattices_at_large_n_are_flagged_as_possible_plateaus():

@@ -476,9 +476,11 @@ def _retry_lines(failed: list[dict]) -> list[str]:
     wait = [p for p in tried if p["late_retry"].get("pending")]
     rest = [p for p in tried if p not in ok and p not in wait]
     S = [f"Measured again from the late state ({len(tried)} of them: their last two levels, "
-         f"every start, each a fresh run from its own state at t = {t_from:g}; asymptotic "
-         f"if they pass the rule and the first start's value is the late one, within "
-         f"{Z_LATE:g} combined errors, whose two halves agree within as many):"]
+         f"every start, each a fresh run from its own state at t = {t_from:g}, N doubling "
+         f"on from there where the rule fails, each new level judged against its own late "
+         f"check; asymptotic if they pass the rule and the first start's value is the "
+         f"late one, within {Z_LATE:g} combined errors, whose two halves agree within as "
+         f"many):"]
     if ok:
         S.append(f"{len(ok)} asymptotic (" + ", ".join(
             f"({p['mu']}, {p['nu']}) F = {_f(p['flow_rate'], p['flow_rate_err'])}, "

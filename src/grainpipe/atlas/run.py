@@ -216,8 +216,11 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
     :func:`grainpipe.atlas.points.atlas_point`, ``t_from``), where the late check found
     the value it kept. It is asymptotic if those two levels pass the rule and their
     first start's value is the late check's, which no longer moves
-    (:func:`grainpipe.atlas.analysis.retry_lasts`); otherwise ``reason`` says why. Its
-    levels are the new ones; ``late_retry`` has the judgement and the values before.
+    (:func:`grainpipe.atlas.analysis.retry_lasts`). Where the rule fails, N doubles on
+    from ``t_end / 2`` up to ``N_max`` (every start; each new level has its own late
+    check, against which its first start's value is judged). Otherwise ``reason`` says
+    why. Its levels are the new ones; ``late_retry`` has the judgement, the values
+    before and (``doubled``) the late checks of the levels added.
 
     ``seeds(mu, nu)``, if given, is how many independent starts a site is measured from
     at each N (the first keeps the single run's seed and store key; replica k the seed
@@ -384,9 +387,9 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
     lasting = (_last_late(levels, verdict, pending, store, last_late, physics, seed, desc,
                           run, shared, collapse_t_c)
                if last_late else {})
-    retried = (_late_retry(levels, verdict, pending, lasting, store, last_late[0] / 2,
-                           physics, seed, desc, common, longer_t_therm, shared,
-                           {s for s in sites if warm_site(s)}, run)
+    retried = (_late_retry(levels, verdict, pending, lasting, store, last_late, physics,
+                           seed, desc, common, longer_t_therm, shared,
+                           {s for s in sites if warm_site(s)}, run, N_max, collapse_t_c)
                if last_late and late_retry else {})
     out = {s: {"levels": levels[s], "converged": verdict[s][0], "reason": verdict[s][1],
                "pending_N": pending.get(s),
@@ -461,38 +464,19 @@ def _last_late(levels: dict, verdict: dict, pending: dict, store: Path,
     A check whose run ends in a CollapseError is run again with the next longer TC
     duration of ``collapse_t_c`` (as the first late check and the points are), its
     ``t_c`` in the check; the value it judges keeps the level's."""
-    t_end, window, from_N = last_late
-    sites, pts = [], []
+    t_end, _, from_N = last_late
+    sites = []
     for s_, (ok, _) in verdict.items():
         r = levels[s_][-1] if levels[s_] else None
         if not ok or r is None or r["grains"] < from_N:
             continue
         if not A.free_fall(r.get("flow_rate"), r["grains"], RHO, G) < A.FREE_FALL:
             continue
-        phys = {k: v for k, v in (physics(*s_) if physics else {}).items() if k != "t_min"}
-        tc = r.get("t_c")
         sites.append(s_)
-        pts.append({"mu": s_[0], "nu": s_[1], "N": r["grains"],
-                    "seed": point_seed(seed, *s_), "t_end": t_end, "window": window,
-                    **({"t_c": float(tc)} if tc is not None else {}), **phys})
-    if not pts:
+    if not sites:
         return {}
-    _late_checkpoints(pts, Path(store) / "late")
-    if run["compute"] and shared:  # the cuts and the plane share sites
-        _adopt(pts, make_dir(Path(store) / "late", "the atlas point store"),
-               tuple(Path(o) / "late" for o in shared), lambda p: False)
-
-    def checks(batch):
-        entries = run_points(late_point, batch, Path(store) / "late",
-                             desc=f"{desc} last late check",
-                             cost=lambda p: p["N"] * _slowness(p["mu"], p["nu"]), **run)
-        if shared and not run["compute"]:
-            _read_shared(batch, entries, Path(store) / "late",
-                         tuple(Path(o) / "late" for o in shared), lambda p: False,
-                         run.get("tally"))
-        return entries
-
-    entries = _late_with_longer_t_c(pts, checks, collapse_t_c, Path(store) / "late")
+    pts = [_late_point(s_, levels[s_][-1], last_late, physics, seed) for s_ in sites]
+    entries = _late_runs(pts, store, desc, run, shared, collapse_t_c)
     out = {}
     for s_, pt, e in zip(sites, pts, entries, strict=True):
         N = pt["N"]
@@ -519,75 +503,143 @@ def _last_late(levels: dict, verdict: dict, pending: dict, store: Path,
     return out
 
 
+def _late_point(site: tuple[float, float], level: dict, last_late: tuple[float, float, int],
+                physics, seed: int) -> dict:
+    """The late point (:func:`grainpipe.atlas.points.late_point`) of a level (``grains``,
+    ``t_c``) of ``site``: its first start run to ``last_late``'s t_end."""
+    t_end, window, _ = last_late
+    phys = {k: v for k, v in (physics(*site) if physics else {}).items() if k != "t_min"}
+    tc = level.get("t_c")
+    return {"mu": site[0], "nu": site[1], "N": level["grains"],
+            "seed": point_seed(seed, *site), "t_end": t_end, "window": window,
+            **({"t_c": float(tc)} if tc is not None else {}), **phys}
+
+
+def _late_runs(pts: list[dict], store: Path, desc: str, run: dict,
+               shared: tuple[Path, ...], collapse_t_c: tuple[float, ...]) -> list[dict]:
+    """The entries of the late points ``pts`` in ``store/late`` (copied from the
+    ``shared`` stores' where they hold them), a CollapseError run again with a longer
+    t_c (:func:`_late_with_longer_t_c`; ``pts`` updated in place)."""
+    folder = Path(store) / "late"
+    _late_checkpoints(pts, folder)
+    if run["compute"] and shared:  # the cuts and the plane share sites
+        _adopt(pts, make_dir(folder, "the atlas point store"),
+               tuple(Path(o) / "late" for o in shared), lambda p: False)
+
+    def checks(batch):
+        entries = run_points(late_point, batch, folder, desc=f"{desc} last late check",
+                             cost=lambda p: p["N"] * _slowness(p["mu"], p["nu"]), **run)
+        if shared and not run["compute"]:
+            _read_shared(batch, entries, folder, tuple(Path(o) / "late" for o in shared),
+                         lambda p: False, run.get("tally"))
+        return entries
+
+    return _late_with_longer_t_c(pts, checks, collapse_t_c, folder)
+
+
 def _late_retry(levels: dict, verdict: dict, pending: dict, lasting: dict, store: Path,
-                t_from: float, physics, seed: int, desc: str, common: dict,
-                longer_t_therm, shared: tuple[Path, ...], warm: set, run: dict) -> dict:
+                last_late: tuple[float, float, int], physics, seed: int, desc: str,
+                common: dict, longer_t_therm, shared: tuple[Path, ...], warm: set, run: dict,
+                N_max: float = math.inf, collapse_t_c: tuple[float, ...] = ()) -> dict:
     """The sites whose last value did not last (:func:`_last_late`) measured again from
-    ``t_from`` (:func:`run_asymptotic`, ``late_retry``): their last two levels, every
-    start, each a fresh run from its own start's state at ``t_from``; the rule on those,
-    and the first start's value against the late check's (:func:`A.retry_lasts`).
-    Updates ``levels``, ``verdict`` and ``pending``; returns the retries by site."""
+    ``t_from = t_end / 2`` (:func:`run_asymptotic`, ``late_retry``): their last two
+    levels, every start, each a fresh run from its own start's state at ``t_from``; the
+    rule on those, and the first start's value against the late check's
+    (:func:`A.retry_lasts`). Where the rule fails, N doubles on from ``t_from`` (every
+    start, and the new level's own late check, against which its first start's value is
+    judged) up to ``N_max``. Updates ``levels``, ``verdict`` and ``pending``; returns the
+    retries by site (``doubled``: the levels added beyond the last two)."""
+    t_end = last_late[0]
+    t_from = t_end / 2
     sites = [s_ for s_, c in lasting.items() if c.get("lasts") is False and s_ not in warm
              and len(levels[s_]) >= 2]
-    if not sites:
-        return {}
-    points, owner = [], []
-    for s_ in sites:
-        phys = {k: v for k, v in (physics(*s_) if physics else {}).items() if k != "t_min"}
-        for i, r in enumerate(levels[s_][-2:]):
-            tc = r.get("t_c")
-            for k in range(len(r.get("seed_flow_rates") or [None])):
-                pt = {"mu": s_[0], "nu": s_[1], "N": r["grains"],
-                      "seed": point_seed(seed + k, *s_), **common, **phys,
-                      **({"t_c": float(tc)} if tc is not None else {}), "t_from": t_from}
-                pt["save_state"] = str(state_path(store, point_key(pt)))
-                points.append(pt)
-                owner.append((s_, i))
-    entries = _measure(points, store, desc=f"{desc} measured again from t = {t_from:g}",
-                       longer_t_therm=longer_t_therm, shared=shared, warm_of=lambda p: False,
-                       desc_of=f"{desc} from t = {t_from:g}", run=run)
-    out = {}
-    for s_ in sites:
-        before = verdict[s_][1]
-        mine = [(i, pt, e) for (o, i), pt, e in zip(owner, points, entries, strict=True)
-                if o == s_]
-        info = {"t_from": t_from, "before": before,
+    out: dict = {}
+    # per site, the levels to measure from t_from in this round: (grains, t_c, starts)
+    step = {s_: [(r["grains"], r.get("t_c"), len(r.get("seed_flow_rates") or [None]))
+                 for r in levels[s_][-2:]] for s_ in sites}
+    while step:
+        points, owner = [], []
+        for s_, specs in step.items():
+            phys = {k: v for k, v in (physics(*s_) if physics else {}).items() if k != "t_min"}
+            for i, (N, tc, starts) in enumerate(specs):
+                for k in range(starts):
+                    pt = {"mu": s_[0], "nu": s_[1], "N": N, "seed": point_seed(seed + k, *s_),
+                          **common, **phys, **({"t_c": float(tc)} if tc is not None else {}),
+                          "t_from": t_from}
+                    pt["save_state"] = str(state_path(store, point_key(pt)))
+                    points.append(pt)
+                    owner.append((s_, i))
+        entries = _measure(points, store, desc=f"{desc} measured again from t = {t_from:g}",
+                           longer_t_therm=longer_t_therm, shared=shared,
+                           warm_of=lambda p: False, desc_of=f"{desc} from t = {t_from:g}",
+                           run=run)
+        on = [s_ for s_ in step if s_ in out]  # doubling on: each new level's late check
+        late_pts = [_late_point(s_, {"grains": step[s_][0][0], "t_c": step[s_][0][1]},
+                                last_late, physics, seed) for s_ in on]
+        late_of = dict(zip(on, _late_runs(late_pts, store, desc, run, shared, collapse_t_c)
+                           if on else [], strict=True))
+        nxt = {}
+        for s_ in step:
+            first = s_ not in out
+            info = out.setdefault(s_, {
+                "t_from": t_from, "before": verdict[s_][1],
                 "before_levels": [{"N": r["grains"], "flow_rate": r.get("flow_rate"),
                                    "grains_per_wave": r.get("grains_per_wave")}
-                                  for r in levels[s_][-2:]]}
-        out[s_] = info
-        missing = next((pt for _, pt, e in mine if e.get("missing")), None)
-        if missing is not None:
-            verdict[s_] = (False, f"not computed yet at N = {missing['N']} (measured again "
-                                  f"from t = {t_from:g}: {before})")
-            pending[s_] = missing["N"]
-            info["pending"] = True
-            continue
-        bad = next(((pt, e) for _, pt, e in mine if not e.get("ok")), None)
-        if bad is not None:
-            verdict[s_] = (False, f"{before}; measured again from t = {t_from:g}, failed at "
-                                  f"N = {bad[0]['N']}: {bad[1].get('error')}")
-            info["error"] = str(bad[1].get("error"))
-            continue
-        new = [_level([pt for j, pt, _ in mine if j == i], [e for j, _, e in mine if j == i])
-               for i in (0, 1)]
-        levels[s_] = levels[s_][:-2] + new
-        ok, why = A.asymptotic(new[0], new[1], rho=RHO, g=G)
-        value, err = _first_start(new[1])
-        c = A.retry_lasts(value, err, lasting[s_])
-        info |= {"rule": ok, "why": why, **c}
-        N = new[1]["grains"]
-        if ok and c["lasts"]:
-            verdict[s_] = (True, "")
-        elif not ok:
-            verdict[s_] = (False, f"{before}; measured again from t = {t_from:g}: {why}")
-        else:
-            moved = (f"its late windows' halves {c['halves_z']:.1f} errors apart"
-                     if not c["halves_z"] <= A.Z_LATE else
-                     f"F = {c['value']:.3g} ± {c['value_err']:.2g} against the late "
-                     f"{c['late']:.3g} ± {c['late_err']:.2g}")
-            verdict[s_] = (False, f"{before}; measured again from t = {t_from:g} at N = {N}: "
-                                  f"still moving ({moved})")
+                                  for r in levels[s_][-2:]]})
+            before = info["before"]
+            mine = [(i, pt, e) for (o, i), pt, e in zip(owner, points, entries, strict=True)
+                    if o == s_]
+            missing = next((pt["N"] for _, pt, e in mine if e.get("missing")), None)
+            if missing is None and not first and late_of[s_].get("missing"):
+                missing = step[s_][0][0]
+            if missing is not None:
+                verdict[s_] = (False, f"not computed yet at N = {missing} (measured again "
+                                      f"from t = {t_from:g}: {before})")
+                pending[s_] = missing
+                info["pending"] = True  # and what is left: the runs to t_from, a late run
+                info["pending_runs"] = [{"N": N, "starts": n} for N, _, n in step[s_]]
+                info["pending_late_N"] = None if first else step[s_][0][0]
+                continue
+            bad = next(((pt["N"], e) for _, pt, e in mine if not e.get("ok")), None)
+            if bad is None and not first and not late_of[s_].get("ok"):
+                bad = (step[s_][0][0], {"error": f"its late check: "
+                                                 f"{late_of[s_].get('error')}"})
+            if bad is not None:
+                verdict[s_] = (False, f"{before}; measured again from t = {t_from:g}, failed "
+                                      f"at N = {bad[0]}: {bad[1].get('error')}")
+                info["error"] = str(bad[1].get("error"))
+                continue
+            new = [_level([pt for j, pt, _ in mine if j == i], [e for j, _, e in mine if j == i])
+                   for i in range(len(step[s_]))]
+            levels[s_] = (levels[s_][:-2] if first else levels[s_]) + new
+            prev, cur = levels[s_][-2], levels[s_][-1]
+            value, err = _first_start(cur)
+            if first:
+                check = lasting[s_]
+            else:
+                res = late_of[s_]["result"]
+                check = A.late_check(value, err, res["t"], res["flow"], t_end)
+                info.setdefault("doubled", []).append(
+                    {"N": cur["grains"], **{k: v for k, v in check.items() if k != "t_min"}})
+            ok, why = A.asymptotic(prev, cur, rho=RHO, g=G)
+            c = A.retry_lasts(value, err, check)
+            info |= {"rule": ok, "why": why, **c}
+            N = cur["grains"]
+            if ok and c["lasts"]:
+                verdict[s_] = (True, "")
+            elif not ok and 2 * N <= N_max:
+                nxt[s_] = [(2 * N, cur.get("t_c"), step[s_][-1][2])]
+            elif not ok:
+                verdict[s_] = (False, f"{before}; measured again from t = {t_from:g}: "
+                                      f"N_max = {N_max:g} reached: {why}")
+            else:
+                moved = (f"its late windows' halves {c['halves_z']:.1f} errors apart"
+                         if not c["halves_z"] <= A.Z_LATE else
+                         f"F = {c['value']:.3g} ± {c['value_err']:.2g} against the late "
+                         f"{c['late']:.3g} ± {c['late_err']:.2g}")
+                verdict[s_] = (False, f"{before}; measured again from t = {t_from:g} at "
+                                      f"N = {N}: still moving ({moved})")
+        step = nxt
     return out
 
 
@@ -1291,10 +1343,13 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
             late_grains += int(p["last_late"].get("N") or N)
             continue
         if (p.get("late_retry") or {}).get("pending"):
-            retry += 1  # its last two levels again, each start first run to t_from
-            t_from = p["late_retry"]["t_from"]
-            retry_work += sum(lv["N"] * len(lv.get("seed_flow_rates") or [None]) * t_from
-                              for lv in (p.get("levels") or [])[-2:])
+            retry += 1  # levels again, each start first run to t_from, and a late run
+            lr = p["late_retry"]
+            runs = lr.get("pending_runs") or [
+                {"N": lv["N"], "starts": len(lv.get("seed_flow_rates") or [None])}
+                for lv in (p.get("levels") or [])[-2:]]
+            retry_work += sum(r["N"] * r["starts"] * lr["t_from"] for r in runs)
+            retry_work += (lr.get("pending_late_N") or 0) * 2 * lr["t_from"]
             continue
         nexts.append(N)
         c = _next_level_cost(p, seeds)
@@ -1332,8 +1387,9 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
                   f" on {workers} worker(s) at the stored late checks' wall time per grain "
                   "and time unit" if late_rate else "not in this estimate")
         waits = ("; ".join(filter(None, [waits, (
-            f"{retry} to be measured again from the late state (the last two levels, "
-            f"every start from t = {mode.last_late_check[0] / 2:g}; {priced})")])))
+            f"{retry} to be measured again from the late state (the last two levels, or "
+            f"the next one and its late check where the rule failed there, every start "
+            f"from t = {mode.last_late_check[0] / 2:g}; {priced})")])))
     if not nexts:
         return f"{head}, {waits}"
     span = (f"N = {min(nexts)}" if min(nexts) == max(nexts)
