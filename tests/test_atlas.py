@@ -539,6 +539,39 @@ def test_a_point_from_t_from_is_a_fresh_run_from_the_state_there(tmp_path):
                     warm_from=str(tmp_path / "none.npz"), **kw)
 
 
+def test_a_late_check_keeps_its_state_at_t_from_for_the_measurement_from_there(tmp_path):
+    from grainpipe import Params, Simulation
+    from grainpipe.atlas.points import atlas_point, late_point, load_waypoint
+
+    kw = {"t_run": 200.0, "t_therm_max": 2000.0, "waves": False, "density": False}
+    ref = atlas_point(0.3, 0.85, 60, seed=3, t_from=3000.0, **kw)
+    assert "from_waypoint" not in ref
+    wp = tmp_path / "late.waypoint.npz"
+    late = late_point(0.3, 0.85, 60, seed=3, t_end=6000.0, window=100.0, waypoint=str(wp))
+    assert late == {**late_point(0.3, 0.85, 60, seed=3, t_end=6000.0, window=100.0),
+                    "wall_s": late["wall_s"]}  # keeping it changes nothing
+    # the late run's state at t_end / 2 is the state the run to t_from reaches, bitwise
+    params = Params(N=60, mu=0.3, nu=0.85, rho=100.0, g=0.01, seed=3)
+    x, v = load_waypoint(wp, params, 3000.0)
+    x0, v0 = Simulation(params).run(3000.0).state
+    assert np.array_equal(x, x0) and np.array_equal(v, v0)
+    assert load_waypoint(wp, params, 2000.0) is None  # another time
+    assert load_waypoint(wp, params.replace(seed=4), 3000.0) is None  # another run
+    r = atlas_point(0.3, 0.85, 60, seed=3, t_from=3000.0, waypoint=str(wp), **kw)
+    assert r.pop("from_waypoint") is True
+    for k in ("flow_rate", "flow_rate_err", "events", "events_total", "t_therm", "steady",
+              "grains_per_wave"):
+        assert r.get(k) == ref.get(k), k
+    # another run's waypoint is not used; a measurement from t_from keeps its own there
+    other = tmp_path / "other.waypoint.npz"
+    late_point(0.3, 0.85, 60, seed=4, t_end=6000.0, window=100.0, waypoint=str(other))
+    r = atlas_point(0.3, 0.85, 60, seed=3, t_from=3000.0, waypoint=str(other), **kw)
+    assert "from_waypoint" not in r and r["flow_rate"] == ref["flow_rate"]
+    assert load_waypoint(other, params, 3000.0) is not None
+    again = atlas_point(0.3, 0.85, 60, seed=3, t_from=3000.0, waypoint=str(other), **kw)
+    assert again["from_waypoint"] and again["flow_rate"] == ref["flow_rate"]
+
+
 def test_n_max_lets_the_ladders_go_on_from_the_stored_points(atlas, tmp_path, monkeypatch):
     import shutil
 
@@ -904,6 +937,20 @@ def test_a_value_that_did_not_last_is_measured_again_from_the_late_state(tmp_pat
         (0.2, 200), (0.2, 200), (0.2, 400), (0.2, 400), (0.25, 200), (0.25, 400)]
     assert sorted((p["mu"], p["N"]) for p in calls if "t_end" in p and p["N"] == 800) == [
         (0.05, 800), (0.15, 800)]
+    # each first start starts from its late check's state at t_from (a location, not a
+    # parameter), and a new level's late check runs before the level
+    late_wp = {(p["mu"], p["N"]): p["waypoint"] for p in calls if "t_end" in p}
+    firsts = [p for p in again if p["seed"] == point_seed(1, p["mu"], p["nu"])]
+    assert all("waypoint" in p for p in firsts)
+    assert {(p["mu"], p["N"]) for p in firsts} & late_wp.keys() == {
+        (0.2, 400), (0.25, 400), (0.15, 400), (0.05, 400), (0.15, 800), (0.05, 800)}
+    assert all(late_wp[(p["mu"], p["N"])] == p["waypoint"] for p in firsts
+               if (p["mu"], p["N"]) in late_wp)
+    assert not [p for p in again if "waypoint" in p and p["seed"] != point_seed(1, p["mu"],
+                                                                               p["nu"])]
+    assert all(p["waypoint"].endswith(".waypoint.npz") for p in again if "waypoint" in p)
+    order = [(p["mu"], p["N"], "t_end" in p) for p in calls if p["N"] == 800]
+    assert order.index((0.15, 800, True)) < order.index((0.15, 800, False))
     assert {p["t_from"] for p in again} == {500.0} and {p["t_c"] for p in again} == {1e-9}
     assert {p["seed"] for p in again if p["mu"] == 0.2} == {
         point_seed(1, 0.2, 0.3), point_seed(2, 0.2, 0.3)}
@@ -967,11 +1014,11 @@ def test_a_value_that_did_not_last_is_measured_again_from_the_late_state(tmp_pat
     text = atlas_run._outlook([atlas_run._json_point(*s_, res[s_]) for s_ in sites],
                               lambda mu, nu: 1, mode, 2, "sites", late_rate=1e-3)
     # at 1 ms per grain and time unit, on 2 workers: (0.2, 0.3)'s 2 levels of 2 starts, 200
-    # and 400 grains, each run to t = 500 (600 s), and (0.15, 0.3)'s 800 grains run to
-    # t = 500 and its late check to t = 1000 (1200 s): 900 s
+    # and 400 grains, each run to t = 500 (600 s), and (0.15, 0.3)'s late check of 800
+    # grains to t = 1000, whose state at 500 serves its one start (800 s): 700 s
     assert ("2 to be measured again from the late state (the last two levels, or the next "
             "one and its late check where the rule failed there, every start from "
-            "t = 500; the runs there about 15 minutes on 2 worker(s)") in text
+            "t = 500; the runs there about 12 minutes on 2 worker(s)") in text
 
 
 def test_slow_corner_lattices_at_large_n_are_flagged_as_possible_plateaus():

@@ -6,6 +6,7 @@ and the point store keys it.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import tempfile
@@ -37,16 +38,48 @@ def state_path(store: str | os.PathLike, key: str) -> Path:
 
 
 def _save_state(path: Path, sim) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
     x, v = sim.state
+    _savez(path, x=x, v=v, N=sim.params.N, L=sim.params.L)
+
+
+def save_waypoint(path: Path, sim) -> None:
+    """Keep the state of ``sim`` (run from the paper's start) at its present time in
+    ``path``, with the run's parameters and the time: a later run of the same
+    trajectory to that time starts there instead (:func:`load_waypoint`)."""
+    x, v = sim.state
+    _savez(path, x=x, v=v, t=float(sim.time), trajectory=_trajectory(sim.params))
+
+
+def _trajectory(params) -> str:
+    return json.dumps(params.to_dict(), sort_keys=True)
+
+
+def _savez(path: Path, **arrays) -> None:
+    """``np.savez`` to ``path`` by way of a temporary file beside it (never half a file)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, x=x, v=v, N=sim.params.N, L=sim.params.L)
+            np.savez(fh, **arrays)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def load_waypoint(path: Path | None, params, t: float):
+    """The positions and velocities kept in ``path`` (:func:`save_waypoint`) if they are
+    the state at time ``t`` of the run from the paper's start under ``params``, else
+    None (no file, another run or another time)."""
+    if path is None or not Path(path).exists():
+        return None
+    try:
+        with np.load(path) as z:
+            if float(z["t"]) != t or str(z["trajectory"]) != _trajectory(params):
+                return None
+            return np.array(z["x"]), np.array(z["v"])
+    except (OSError, ValueError, KeyError):
+        return None
 
 
 def atlas_point(mu: float, nu: float, N: int, rho: float = by_key("density").default_for(
@@ -57,7 +90,8 @@ def atlas_point(mu: float, nu: float, N: int, rho: float = by_key("density").def
                 density: bool = True, warm: bool = False, warm_from: str | None = None,
                 save_state: str | None = None, mu_law: str = "constant",
                 nu_law: str = "constant", drag: str = "0", masses: str = "equal",
-                t_min: float = 0.0, t_from: float = 0.0) -> dict:
+                t_min: float = 0.0, t_from: float = 0.0,
+                waypoint: str | None = None) -> dict:
     """One measurement of the atlas.
 
     Parameters
@@ -92,6 +126,14 @@ def atlas_point(mu: float, nu: float, N: int, rho: float = by_key("density").def
         value did not last to the late check of its last level
         (:func:`grainpipe.atlas.run.run_asymptotic`, ``late_retry``). The result has
         ``t_from``. Given only where nonzero; not with ``warm``.
+    waypoint : path, optional
+        With ``t_from``: the state of this run at ``t_from`` (:func:`save_waypoint`,
+        kept there by its late check, :func:`late_point`, or by an earlier measurement
+        from ``t_from``); the run starts there if it is this run's state at that time
+        (the same state the run to ``t_from`` reaches, bitwise), else runs there and
+        keeps it. Not part of the point's store key; the result has
+        ``from_waypoint: True`` where it was used (``wall_s`` then leaves out the run
+        to ``t_from``).
 
     Returns
     -------
@@ -128,14 +170,20 @@ def atlas_point(mu: float, nu: float, N: int, rho: float = by_key("density").def
         sim, start = _start(params, N, seed, warm, warm_from)
         resume = None
     wall0 = time.perf_counter()
+    kept = load_waypoint(waypoint, params, t_from) if t_from > 0 and resume is None \
+        else None
     try:
-        if resume is None:  # the run to t_from or t_min, saved on the way
+        if kept is not None:  # the state at t_from, kept by a run of this trajectory
+            sim = Simulation.from_state(params, *kept)
+        elif resume is None:  # the run to t_from or t_min, saved on the way
             target = t_from if t_from > 0 else t_min
             while sim.time < target:
                 sim.run(min(sim.time + 0.05 * target, target))
                 if checkpoints is not None:
                     checkpoints.offer(sim, lambda: ({"phase": "pre", "start": start}, {}))
             if t_from > 0:
+                if waypoint is not None:
+                    save_waypoint(Path(waypoint), sim)
                 sim = Simulation.from_state(params, *sim.state)
         wall_pre = time.perf_counter() - wall0
         r = run_experiment(params, "auto", t_run, waves=waves, density=density, sim=sim,
@@ -159,6 +207,8 @@ def atlas_point(mu: float, nu: float, N: int, rho: float = by_key("density").def
     out["t_transient"] = steady_at
     if t_from > 0:
         out["t_from"] = float(t_from)
+    if kept is not None:
+        out["from_waypoint"] = True
     return out
 
 
@@ -190,7 +240,7 @@ def late_point(mu: float, nu: float, N: int, seed: int, t_end: float, window: fl
                g: float = by_key("gravity").default, t_c: float = by_key("t_c").default,
                tc_rule: str = "elastic", mu_law: str = "constant",
                nu_law: str = "constant", drag: str = "0", masses: str = "equal",
-               checkpoint: str | None = None) -> dict:
+               checkpoint: str | None = None, waypoint: str | None = None) -> dict:
     """The atlas's late check of a site: the run of one of its points continued from the
     same start to ``t_end``, its flow rate -<v> / sqrt(g / rho) averaged over consecutive
     windows of ``window`` time units (sampled every 2.5), so that the value measured
@@ -200,7 +250,10 @@ def late_point(mu: float, nu: float, N: int, seed: int, t_end: float, window: fl
     ``checkpoint``: the stem of its checkpoints (:class:`grainpipe.resume.Checkpoints`,
     saved between windows every 10 minutes, removed at the end; not part of the point's
     store key): interrupted and run again, it goes on from the last one, to the same
-    windows.
+    windows. ``waypoint``: where to keep its state at ``t_end / 2``
+    (:func:`save_waypoint`), from which the site's measurement again from there
+    (:func:`atlas_point`, ``t_from``) starts instead of running there itself; not part
+    of the key either.
 
     Returns
     -------
@@ -234,6 +287,8 @@ def late_point(mu: float, nu: float, N: int, seed: int, t_end: float, window: fl
         for _ in range(len(flows), round(t_end / window)):
             s = sim.sample(window / per, per)
             flows.append(float(-s.momentum.mean() / N / unit))
+            if waypoint is not None and sim.time == t_end / 2:
+                save_waypoint(Path(waypoint), sim)
             if ck is not None:
                 ck.offer(sim, lambda: ({"phase": "late", "flows": flows,
                                         "wall_s": time.perf_counter() - t0}, {}))

@@ -475,7 +475,7 @@ def _last_late(levels: dict, verdict: dict, pending: dict, store: Path,
         sites.append(s_)
     if not sites:
         return {}
-    pts = [_late_point(s_, levels[s_][-1], last_late, physics, seed) for s_ in sites]
+    pts = [_late_point(s_, levels[s_][-1], last_late, physics, seed, store) for s_ in sites]
     entries = _late_runs(pts, store, desc, run, shared, collapse_t_c)
     out = {}
     for s_, pt, e in zip(sites, pts, entries, strict=True):
@@ -504,15 +504,19 @@ def _last_late(levels: dict, verdict: dict, pending: dict, store: Path,
 
 
 def _late_point(site: tuple[float, float], level: dict, last_late: tuple[float, float, int],
-                physics, seed: int) -> dict:
+                physics, seed: int, store: Path) -> dict:
     """The late point (:func:`grainpipe.atlas.points.late_point`) of a level (``grains``,
-    ``t_c``) of ``site``: its first start run to ``last_late``'s t_end."""
+    ``t_c``) of ``site``: its first start run to ``last_late``'s t_end, keeping its state
+    at t_end / 2 (``waypoint``, in ``store/late/states``) for the measurement again from
+    there (:func:`_late_retry`)."""
     t_end, window, _ = last_late
     phys = {k: v for k, v in (physics(*site) if physics else {}).items() if k != "t_min"}
     tc = level.get("t_c")
-    return {"mu": site[0], "nu": site[1], "N": level["grains"],
-            "seed": point_seed(seed, *site), "t_end": t_end, "window": window,
-            **({"t_c": float(tc)} if tc is not None else {}), **phys}
+    pt = {"mu": site[0], "nu": site[1], "N": level["grains"],
+          "seed": point_seed(seed, *site), "t_end": t_end, "window": window,
+          **({"t_c": float(tc)} if tc is not None else {}), **phys}
+    pt["waypoint"] = str(Path(store) / "late" / "states" / f"{point_key(pt)}.waypoint.npz")
+    return pt
 
 
 def _late_runs(pts: list[dict], store: Path, desc: str, run: dict,
@@ -567,17 +571,22 @@ def _late_retry(levels: dict, verdict: dict, pending: dict, lasting: dict, store
                           **common, **phys, **({"t_c": float(tc)} if tc is not None else {}),
                           "t_from": t_from}
                     pt["save_state"] = str(state_path(store, point_key(pt)))
+                    if k == 0:  # the late check's run: its state at t_from
+                        pt["waypoint"] = _late_point(s_, {"grains": N, "t_c": tc}, last_late,
+                                                     physics, seed, store)["waypoint"]
                     points.append(pt)
                     owner.append((s_, i))
+        # doubling on: each new level's late check, first (its state at t_from serves the
+        # level's first start)
+        on = [s_ for s_ in step if s_ in out]
+        late_pts = [_late_point(s_, {"grains": step[s_][0][0], "t_c": step[s_][0][1]},
+                                last_late, physics, seed, store) for s_ in on]
+        late_of = dict(zip(on, _late_runs(late_pts, store, desc, run, shared, collapse_t_c)
+                           if on else [], strict=True))
         entries = _measure(points, store, desc=f"{desc} measured again from t = {t_from:g}",
                            longer_t_therm=longer_t_therm, shared=shared,
                            warm_of=lambda p: False, desc_of=f"{desc} from t = {t_from:g}",
                            run=run)
-        on = [s_ for s_ in step if s_ in out]  # doubling on: each new level's late check
-        late_pts = [_late_point(s_, {"grains": step[s_][0][0], "t_c": step[s_][0][1]},
-                                last_late, physics, seed) for s_ in on]
-        late_of = dict(zip(on, _late_runs(late_pts, store, desc, run, shared, collapse_t_c)
-                           if on else [], strict=True))
         nxt = {}
         for s_ in step:
             first = s_ not in out
@@ -1349,7 +1358,8 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
                 {"N": lv["N"], "starts": len(lv.get("seed_flow_rates") or [None])}
                 for lv in (p.get("levels") or [])[-2:]]
             retry_work += sum(r["N"] * r["starts"] * lr["t_from"] for r in runs)
-            retry_work += (lr.get("pending_late_N") or 0) * 2 * lr["t_from"]
+            # the late check to 2 t_from, whose state at t_from serves the first start
+            retry_work += (lr.get("pending_late_N") or 0) * lr["t_from"]
             continue
         nexts.append(N)
         c = _next_level_cost(p, seeds)
