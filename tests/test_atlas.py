@@ -63,6 +63,65 @@ def test_the_asymptotic_rule():
     assert not A.mixed_states(_r(16000, 400.0, q=91.5), 100.0, 0.01)  # one start
 
 
+def test_a_ladder_ends_where_n_max_cannot_hold_ten_waves():
+    # (0.95, 0.95)'s diagonal ensembles: N_w 48784, 44660, 40248 at 4000-16000 (rate 0.90)
+    ladder = [_r(4000, 48784.0), _r(8000, 44660.0), _r(16000, 40248.0)]
+    far = A.out_of_reach(ladder, 131072)
+    assert far["N_last"] == 128000 and far["rate"] == pytest.approx(0.9012, abs=1e-4)
+    assert far["projected"] == pytest.approx(40248.0 * 0.9012 ** 3, rel=1e-3)
+    assert A.out_of_reach([_r(1000, 1e6), *ladder], 131072) == far  # the last three
+    # reachable: falling fast enough, N_w below N_max / 10 at one of the three (as (0.2,
+    # 0.5): 594, 3.5e5 at 4000 and 8000, then 401 at 16000, asymptotic at 32000), a larger
+    # N_max; not judged: fewer than three levels, N_w not finite, no doubling left
+    assert A.out_of_reach([*ladder[:2], _r(16000, 1500.0)], 131072) is None
+    assert A.out_of_reach([_r(2000, 1464.0), _r(4000, 594.0), _r(8000, 345946.0)],
+                          131072) is None
+    assert A.out_of_reach([_r(4000, 48784.0), _r(8000, 12000.0), _r(16000, 40248.0)],
+                          131072) is None
+    assert A.out_of_reach(ladder, 1_100_000) is None
+    assert A.out_of_reach(ladder[1:], 131072) is None
+    assert A.out_of_reach([_r(4000, math.inf), *ladder[1:]], 131072) is None
+    assert A.out_of_reach([dict(r, grains=8 * r["grains"]) for r in ladder], 131072) is None
+    # a growing N_w counts as constant: 16000 * 8 < 10 * 20000
+    grows = [_r(4000, 15000.0), _r(8000, 14000.0), _r(16000, 20000.0)]
+    assert A.out_of_reach(grows, 131072)["rate"] == 1.0
+    # at the edge: 16000 * 8 = 128000 holds 10 N_w = 128000 exactly
+    assert A.out_of_reach([_r(4000, 14000.0), _r(8000, 12800.0), _r(16000, 12800.0)],
+                          131072) is None
+
+
+def test_a_ladder_out_of_reach_of_n_max_ends_as_a_lower_bound(tmp_path, monkeypatch):
+    from grainpipe.atlas import run as atlas_run
+
+    Ns = []
+    nw_of = {(0.95, 0.95): lambda N: 45000.0, (0.3, 0.95): lambda N: 8.0e6 / N}
+
+    def fake_run_points(func, points, store, compute=True, **kw):
+        Ns.extend((p["mu"], p["N"], compute) for p in points)
+        return [{"point": p, "ok": False, "missing": True}
+                if not compute and (p["mu"], p["N"]) != (0.95, 8000) else
+                {"point": p, "ok": True, "result": {
+            "grains": p["N"], "steady": True, "grains_per_wave": nw_of[(p["mu"], p["nu"])](
+                p["N"]), "grains_per_wave_err": 10.0, "flow_rate": 9.4,
+            "flow_rate_err": 0.01, "t_c": 1e-9, "t_therm": 50.0}} for p in points]
+
+    monkeypatch.setattr(atlas_run, "run_points", fake_run_points)
+    res = atlas_run.run_asymptotic(list(nw_of), tmp_path, N0=1000, N_max=16000, t_run=10.0,
+                                   t_therm_max=500.0, target_rel_err=None, warm=False)
+    stuck = res[(0.95, 0.95)]
+    # out of reach at 4000: its next level only from the store (8000 is stored, 16000 not)
+    assert [r["grains"] for r in stuck["levels"]] == [1000, 2000, 4000, 8000]
+    assert [c for mu, N, c in Ns if mu == 0.95] == [True, True, True, False, False]
+    assert not stuck["converged"] and stuck["pending_N"] is None
+    assert stuck["reason"] == (
+        "N_max = 16000 out of reach: 10 N_w above it at N = 2000, 4000, 8000 (N_w 4.5e+04, "
+        "4.5e+04, 4.5e+04), and above N = 16000 there with N_w falling at its last "
+        "doubling's rate (1.00) to 4.5e+04")
+    # N_w falling as 1 / N (8000 at N = 1000, ... 500 at 16000, which holds 10 N_w)
+    falling = res[(0.3, 0.95)]
+    assert [r["grains"] for r in falling["levels"]] == [1000, 2000, 4000, 8000, 16000]
+
+
 def test_power_law_fit_recovers_a_known_exponent():
     rng = np.random.default_rng(3)
     x = np.array([0.15, 0.1, 0.05, 0.03, 0.02, 0.01])

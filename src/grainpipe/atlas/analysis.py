@@ -113,6 +113,39 @@ def asymptotic(prev: dict | None, cur: dict, rho: float | None = None,
     return True, ""
 
 
+def out_of_reach(levels: Sequence[dict], N_max: float) -> dict | None:
+    """Whether the rule's ``N >= 10 N_w`` (:func:`asymptotic`) cannot be met by
+    ``N_max``: N_w above ``N_max / 10`` at each of a ladder's last three levels (N / 4,
+    N / 2, N), and still above ``N / 10`` at the last N the ladder may reach
+    (``N 2^k <= N_max``) if it fell from N on at its last doubling's rate
+    (``N_w(N) / N_w(N / 2)``; a growing N_w counts as constant). Three levels, because
+    at one or two N_w can lie far above its later value (fewer than one wave in the
+    system: (0.2, 0.5) had 3.5e5 at N = 8000, 401 at 16000). Returns ``{"N_last",
+    "projected", "rate"}`` if out of reach, else None (also with fewer than three levels,
+    N_w not finite at any of them, or ``2 N > N_max``)."""
+    if len(levels) < 3:
+        return None
+    nws = []
+    for r in levels[-3:]:
+        try:
+            nws.append(float(r.get("grains_per_wave")))
+        except (TypeError, ValueError):
+            return None
+    if not all(math.isfinite(x) and WAVES_PER_SYSTEM * x > N_max for x in nws):
+        return None
+    N = levels[-1]["grains"]
+    k = 0
+    while N * 2 ** (k + 1) <= N_max:
+        k += 1
+    if k == 0:
+        return None
+    rate = min(nws[-1] / nws[-2], 1.0)
+    projected = nws[-1] * rate ** k
+    if N * 2 ** k >= WAVES_PER_SYSTEM * projected:
+        return None
+    return {"N_last": int(N * 2 ** k), "projected": float(projected), "rate": float(rate)}
+
+
 def start_scatter(levels: Sequence[dict], z: float = Z_SAME, rho: float | None = None,
                   g: float | None = None) -> int | None:
     """Whether a single-start ladder's values scatter between its starts instead of

@@ -304,6 +304,7 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
     last_key: dict[tuple[float, float], str | None] = dict.fromkeys(sites)
     n_seeds = {s: max(1, int(seeds(*s))) if seeds else 1 for s in sites}
     scattered: dict[tuple[float, float], dict] = {}
+    far_of: dict[tuple[float, float], str] = {}  # out of reach of N_max: why
 
     def warm_site(s: tuple[float, float]) -> bool:  # its next N starts from its last state
         return n_seeds[s] == 1 and (warm is True or (warm is not False and s in warm))
@@ -331,10 +332,18 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                 points.append(pt)
                 owner.append((mu, nu))
         Ns = sorted({p["N"] for p in points})
-        entries = _measure(points, store, desc=f"{desc} N={'/'.join(map(str, Ns))}",
+        entries = [None] * len(points)
+        for stored in (False, True):  # a site out of reach of N_max: only a stored level
+            idx = [i for i, s_ in enumerate(owner) if (s_ in far_of) == stored]
+            if not idx:
+                continue
+            pts = [points[i] for i in idx]
+            got = _measure(pts, store, desc=f"{desc} N={'/'.join(map(str, Ns))}",
                            longer_t_therm=longer_t_therm, shared=shared,
                            warm_of=lambda p: warm_site((p["mu"], p["nu"])), desc_of=desc,
-                           run=run)
+                           run={**run, "compute": False} if stored else run)
+            for i, q, e in zip(idx, pts, got, strict=True):
+                points[i], entries[i] = q, e
         of_site: dict[tuple[float, float], list] = {s: [] for s in active}
         for s_, pt, e in zip(owner, points, entries, strict=True):
             of_site[s_].append((pt, e))
@@ -342,6 +351,9 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
         for mu, nu in active:
             pts, es = zip(*of_site[(mu, nu)], strict=True)
             pt, N = pts[0], pts[0]["N"]
+            if (mu, nu) in far_of and any(e.get("missing") for e in es):
+                verdict[(mu, nu)] = (False, far_of.pop((mu, nu)))
+                continue
             if any(e.get("missing") for e in es):
                 verdict[(mu, nu)] = (False, f"not computed yet at N = {N}")
                 pending[(mu, nu)] = N
@@ -361,6 +373,7 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
             r = _level(pts, es)
             levels[(mu, nu)].append(r)
             last_key[(mu, nu)] = point_key(pt)
+            far_of.pop((mu, nu), None)
             if scatter_seeds > 1 and n_seeds[(mu, nu)] == 1 and not warm_site((mu, nu)):
                 n_from = A.start_scatter(levels[(mu, nu)], z=scatter_z, rho=RHO, g=G)
                 if n_from is not None:
@@ -376,10 +389,21 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                     and prev["grains"] < scattered[(mu, nu)]["from_N"]:
                 prev = None  # the rule compares two ensembles
             ok, why = A.asymptotic(prev, r, rho=RHO, g=G)
+            far = None if ok or prev is None else A.out_of_reach(levels[(mu, nu)], N_max)
             if ok:
                 verdict[(mu, nu)] = (True, "")
             elif 2 * N > N_max:
                 verdict[(mu, nu)] = (False, f"N_max = {N_max} reached: {why}")
+            elif far is not None:  # ends here unless its next level is stored
+                last = levels[(mu, nu)][-3:]
+                N_of[(mu, nu)] = 2 * N
+                still.append((mu, nu))
+                far_of[(mu, nu)] = (
+                    f"N_max = {N_max} out of reach: 10 N_w above it at N = "
+                    + ", ".join(str(x["grains"]) for x in last) + " (N_w "
+                    + ", ".join(f"{x['grains_per_wave']:.3g}" for x in last)
+                    + f"), and above N = {far['N_last']} there with N_w falling at its last "
+                    f"doubling's rate ({far['rate']:.2f}) to {far['projected']:.3g}")
             else:
                 N_of[(mu, nu)] = 2 * N
                 still.append((mu, nu))
