@@ -30,6 +30,9 @@ Z_LATE = 3.0
 FREE_FALL = ONE_SHOCK
 #: "N at least 10 N_w"
 WAVES_PER_SYSTEM = 10.0
+#: the levels in a row whose N_w must lie above N_max / 10 for a ladder to be out of
+#: reach of N_max (:func:`out_of_reach`)
+REACH_LEVELS = 3
 
 
 def free_fall(flow_rate: float | None, N: int, rho: float, g: float) -> float:
@@ -113,25 +116,29 @@ def asymptotic(prev: dict | None, cur: dict, rho: float | None = None,
     return True, ""
 
 
-def out_of_reach(levels: Sequence[dict], N_max: float) -> dict | None:
+def out_of_reach(levels: Sequence[dict], N_max: float,
+                 n_levels: int | None = None) -> dict | None:
     """Whether the rule's ``N >= 10 N_w`` (:func:`asymptotic`) cannot be met by
-    ``N_max``: N_w above ``N_max / 10`` at each of a ladder's last three levels (N / 4,
-    N / 2, N), and still above ``N / 10`` at the last N the ladder may reach
-    (``N 2^k <= N_max``) if it fell from N on at its last doubling's rate
-    (``N_w(N) / N_w(N / 2)``; a growing N_w counts as constant). Three levels, because
-    at one or two N_w can lie far above its later value (fewer than one wave in the
-    system: (0.2, 0.5) had 3.5e5 at N = 8000, 401 at 16000). Returns ``{"N_last",
-    "projected", "rate"}`` if out of reach, else None (also with fewer than three levels,
-    N_w not finite at any of them, or ``2 N > N_max``)."""
-    if len(levels) < 3:
+    ``N_max``: N_w above ``N_max / 10`` at each of a ladder's last ``n_levels`` levels
+    (:data:`REACH_LEVELS`, 3: N / 4, N / 2, N), and still above ``N / 10`` at the last N
+    the ladder may reach (``N 2^k <= N_max``) if it fell from N on at its last
+    doubling's rate (``N_w(N) / N_w(N / 2)``; a growing N_w counts as constant). Three
+    levels, because at one or two N_w can lie far above its later value (fewer than one
+    wave in the system: (0.2, 0.5) had 594 at N = 4000, 3.5e5 at 8000, 401 at 16000;
+    ``validation/reach_rule.py``). Returns ``{"N_last", "projected", "rate"}`` if out of
+    reach, else None (also with fewer levels, N_w not finite at any of them, or ``2 N >
+    N_max``)."""
+    n = REACH_LEVELS if n_levels is None else n_levels
+    if len(levels) < max(n, 2):
         return None
     nws = []
-    for r in levels[-3:]:
+    for r in levels[-max(n, 2):]:
         try:
             nws.append(float(r.get("grains_per_wave")))
         except (TypeError, ValueError):
             return None
-    if not all(math.isfinite(x) and WAVES_PER_SYSTEM * x > N_max for x in nws):
+    if not all(math.isfinite(x) for x in nws) or not all(
+            WAVES_PER_SYSTEM * x > N_max for x in nws[len(nws) - n:]):
         return None
     N = levels[-1]["grains"]
     k = 0
