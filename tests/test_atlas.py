@@ -1429,6 +1429,21 @@ def test_the_late_checks_read_their_threshold_when_called(monkeypatch):
     monkeypatch.setattr(A, "Z_LATE", 2.5)
     assert not A.late_check(early, 0.001, t, flat, 1e5)["lasts"]
     assert not A.retry_lasts(early, 0.001, late)["lasts"]
+    # and their error estimate (LATE_ERROR): windows correlated over several give a
+    # larger error with "correlated" (grainpipe.stats.mean_with_error)
+    t = [5000.0 * (k + 1) for k in range(400)]  # 200 late windows, an AR(1) of 0.8: the
+    x, e = np.zeros(400), np.random.default_rng(2).standard_normal(400)  # error of their
+    for k in range(1, 400):  # mean sqrt((1 + 0.8) / (1 - 0.8)) = 3 times the naive one
+        x[k] = 0.8 * x[k - 1] + e[k]
+    slow = list(8.87 + 0.001 * x)
+    naive = A.late_check(8.87, 0.001, t, slow, 2e6)
+    monkeypatch.setattr(A, "LATE_ERROR", "correlated")
+    corr = A.late_check(8.87, 0.001, t, slow, 2e6)
+    assert corr["late"] == naive["late"] and corr["late_err"] > 2 * naive["late_err"]
+    assert corr["halves_z"] < naive["halves_z"]
+    monkeypatch.setattr(A, "LATE_ERROR", "blocked")
+    with pytest.raises(ValueError, match="'naive' or 'correlated'"):
+        A.late_check(8.87, 0.001, t, slow, 2e6)
 
 
 def test_a_site_whose_first_value_does_not_last_is_measured_from_later(tmp_path, monkeypatch):

@@ -12,7 +12,9 @@ reopens more sites, a larger one accepts more. For each ``z`` this reports how m
 are asymptotic, ended or not computed yet (their points at that threshold are not in the
 store: the atlas run with that threshold would compute them), which sites differ from
 the atlas's own ``z = 3``, and, for every site asymptotic under both, how far apart the
-two values are in combined errors. It also shows the distribution of the stored checks'
+two values are in combined errors; and the same at the atlas's threshold with the late
+windows' error from their statistical inefficiency (``LATE_ERROR = "correlated"``; the
+atlas takes the windows as independent). It also shows the distribution of the stored checks'
 own z values: how many sites sit near any threshold.
 
 Usage::
@@ -50,14 +52,15 @@ def _state(p: dict) -> str:
     return "not computed" if p["reason"].startswith("not computed") else "ended"
 
 
-def plane_at(z: float, store: Path) -> dict:
-    """The stored-only plane with the late threshold ``z``, by site."""
-    saved = A.Z_LATE
-    A.Z_LATE = z
+def plane_at(z: float, store: Path, error: str = "naive") -> dict:
+    """The stored-only plane with the late threshold ``z`` and the late windows' error
+    estimate ``error`` (:data:`grainpipe.atlas.analysis.LATE_ERROR`), by site."""
+    saved = A.Z_LATE, A.LATE_ERROR
+    A.Z_LATE, A.LATE_ERROR = z, error
     try:
         pl = compute_plane(MODES["full"], store, compute=False)["plane"]
     finally:
-        A.Z_LATE = saved
+        A.Z_LATE, A.LATE_ERROR = saved
     return {(p["mu"], p["nu"]): p for p in pl}
 
 
@@ -65,8 +68,10 @@ def run(args) -> dict:
     store = Path(args.store) / "points" / "full" / "plane"
     ref_z = A.Z_LATE
     zs = sorted(set(args.z) | {ref_z})
-    planes = {z: plane_at(z, store) for z in zs}
-    ref = planes[ref_z]
+    planes = {str(z): plane_at(z, store) for z in zs}
+    ref = planes[str(ref_z)]
+    # the atlas's threshold with the windows' correlation in their error
+    planes[f"{ref_z:g} (correlated)"] = plane_at(ref_z, store, "correlated")
     # the checks as the store holds them (at the atlas's threshold: the checks a site
     # needs at another one may not have been run)
     checks = {key: [{"mu": s[0], "nu": s[1], "z": float(p[key]["z"]),
@@ -85,7 +90,7 @@ def run(args) -> dict:
                   _study.apart(pl[s], ref[s], "grains_per_wave")) for s in both
                  if pl[s]["flow_rate"] != ref[s]["flow_rate"]]
         rows.append({
-            "z": str(z), **{k: sum(v == k for v in states.values())
+            "z": z, **{k: sum(v == k for v in states.values())
                             for k in ("asymptotic", "ended", "not computed")},
             "changed": changed, "both_asymptotic": len(both),
             "different_values": len(moved),
@@ -100,6 +105,12 @@ def run(args) -> dict:
             "settings": {"store": str(store), "z": [str(z) for z in zs],
                          "reference_z": str(ref_z)},
             "thresholds": rows, "checks": checks}
+
+
+def _label(z: str) -> str:
+    if z.endswith("(correlated)"):
+        return f"z = {z.split()[0]},\ncorrelated\nerrors"
+    return f"z = {float(z):g}" if math.isfinite(float(z)) else "no late rule"
 
 
 def plot(data: dict, out: str) -> None:
@@ -124,17 +135,17 @@ def plot(data: dict, out: str) -> None:
     ax.set_title("the late checks' own z (vertical: thresholds; black: the atlas's)",
                  fontsize=9)
     ax.legend(fontsize=7, loc="upper left")
-    x = np.arange(len(zs))
+    x = np.arange(len(data["thresholds"]))
     for j, k in enumerate(("asymptotic", "ended", "not computed")):
         n = [r[k] for r in data["thresholds"]]
         ax2.bar(x + (j - 1) * 0.27, n, 0.27, color=f"C{j + 3}", label=k)
         for xi, ni in zip(x + (j - 1) * 0.27, n, strict=True):
             ax2.text(xi, ni, str(ni), ha="center", va="bottom", fontsize=7)
-    ax2.set_xticks(x, [f"z = {z:g}" if math.isfinite(z) else "no late rule" for z in zs])
+    ax2.set_xticks(x, [_label(r["z"]) for r in data["thresholds"]], fontsize=7)
     ax2.set_yscale("log")
     ax2.set_ylabel("plane sites (of 361)")
     ax2.set_title("the plane at each threshold, from the store", fontsize=9)
-    ax2.legend(fontsize=7)
+    ax2.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.2))
     fig.tight_layout()
     fig.savefig(out + ".png", dpi=150)
     plt.close(fig)

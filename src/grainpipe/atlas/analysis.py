@@ -24,6 +24,12 @@ Z_SAME = 2.0
 #: a site's early value "did not last" when the late one differs by more than this many
 #: combined standard errors (the drift test's own level, grainpipe.steady.Z_MAX)
 Z_LATE = 3.0
+#: how a late check's windows give the error of their mean (:func:`late_check`):
+#: ``"naive"``, their scatter over the square root of their number (the atlas's: the
+#: windows, 1e4 time units each in the last check, are taken as independent), or
+#: ``"correlated"``, :func:`grainpipe.stats.mean_with_error` (the statistical
+#: inefficiency of the window series; replayed by ``validation/late_rule.py``)
+LATE_ERROR = "naive"
 #: a level is in free fall through one shock when its free-fall ratio is at least this
 #: (:data:`grainpipe.freefall.ONE_SHOCK`; where the flow rate has a limit of large N, R
 #: falls as N^(-1/2))
@@ -290,7 +296,7 @@ def late_check(early: float, early_err: float, t: Sequence[float], flow: Sequenc
     w = f[t > t_end / 2]
     if w.size < 2:
         raise ValueError(f"late_check needs 2 or more windows after t_end / 2, got {w.size}")
-    late, late_err = float(w.mean()), float(w.std(ddof=1) / math.sqrt(w.size))
+    late, late_err = float(w.mean()), _late_err(w)
     ok_err = early_err is not None and math.isfinite(early_err)
     z = abs(late - early) / math.hypot(early_err, late_err) if ok_err else math.nan
     lasts = bool(z <= Z_LATE) if ok_err else None
@@ -299,13 +305,24 @@ def late_check(early: float, early_err: float, t: Sequence[float], flow: Sequenc
     halves_z = math.nan
     if a.size > 1 and b.size > 1:
         d = abs(a.mean() - b.mean())
-        e = math.hypot(a.std(ddof=1) / math.sqrt(a.size), b.std(ddof=1) / math.sqrt(b.size))
+        e = math.hypot(_late_err(a), _late_err(b))
         halves_z = d / e if e > 0 else (0.0 if d == 0 else math.inf)
     return {"early": float(early), "early_err": float(early_err) if ok_err else math.nan,
             "late": late, "late_err": late_err, "z": z, "rel": (late - early) / early,
             "lasts": lasts, "t_min": float(t_end / 2) if lasts is False else 0.0,
             "t_end": float(t_end), "late_halves": [float(a.mean()), float(b.mean())],
             "halves_z": float(halves_z)}
+
+
+def _late_err(w: np.ndarray) -> float:
+    """The error of the mean of late windows ``w`` (:data:`LATE_ERROR`, read now)."""
+    if LATE_ERROR == "correlated":
+        from ..stats import mean_with_error
+
+        return float(mean_with_error(w).err)
+    if LATE_ERROR != "naive":
+        raise ValueError(f"LATE_ERROR = {LATE_ERROR!r}: 'naive' or 'correlated'")
+    return float(w.std(ddof=1) / math.sqrt(w.size))
 
 
 def retry_lasts(value: float, value_err: float, check: dict) -> dict:
