@@ -1076,8 +1076,67 @@ def test_a_value_that_did_not_last_is_measured_again_from_the_late_state(tmp_pat
     # and 400 grains, each run to t = 500 (600 s), and (0.15, 0.3)'s late check of 800
     # grains to t = 1000, whose state at 500 serves its one start (800 s): 700 s
     assert ("2 to be measured again from the late state (the last two levels, or the next "
-            "one and its late check where the rule failed there, every start from "
-            "t = 500; the runs there about 12 minutes on 2 worker(s)") in text
+            "one and its late check where the rule failed there, or still moving, every "
+            "start from t = 500; the runs there about 12 minutes on 2 worker(s)") in text
+
+
+def test_a_value_still_moving_is_measured_again_later_against_a_longer_late_check(
+        tmp_path, monkeypatch):
+    from grainpipe.atlas import run as atlas_run
+
+    calls, missing = [], set()
+    site = (0.25, 0.3)
+
+    def fake_run_points(func, points, store, compute=True, **kw):
+        out = []
+        for p in points:
+            calls.append(p)
+            if not compute and p.get("t_end") in missing:
+                out.append({"point": p, "ok": False, "missing": True})
+                continue
+            if "t_end" in p:  # the late runs: climbing to t = 1000, flat at 8 after
+                t = [100.0 * (k + 1) for k in range(round(p["t_end"] / 100))]
+                f = [5.0 if x <= 500 else 5.0 + (x - 500) / 100 if x <= 1000 else
+                     8.0 + 0.01 * (-1) ** (x // 100) for x in t]
+                out.append({"point": p, "ok": True, "result": {"t": t, "flow": f}})
+                continue
+            F = {0.0: 5.0, 500.0: 7.0, 1000.0: 8.0}[p.get("t_from", 0.0)]
+            out.append({"point": p, "ok": True, "result": {
+                "grains": p["N"], "steady": True, "grains_per_wave": 10.0,
+                "grains_per_wave_err": 0.1, "flow_rate": F, "flow_rate_err": 0.05,
+                "t_c": 1e-9, "t_therm": 50.0}})
+        return out
+
+    monkeypatch.setattr(atlas_run, "run_points", fake_run_points)
+    kw = {"N0": 200, "N_max": 800, "t_run": 10.0, "t_therm_max": 500.0,
+          "target_rel_err": None, "warm": False, "last_late": (1000.0, 100.0, 400)}
+    one = atlas_run.run_asymptotic([site], tmp_path, late_retry=True, **kw)[site]
+    assert not one["converged"] and "still moving (its late windows' halves" in one["reason"]
+    calls.clear()
+    two = atlas_run.run_asymptotic([site], tmp_path, late_retry=2, **kw)[site]
+    assert two["converged"], two["reason"]
+    # the second stage: the last level's late check to 2000, then both levels from 1000
+    assert [(p["N"], p.get("t_end")) for p in calls if "t_end" in p] == [
+        (400, 1000.0), (400, 2000.0)]
+    assert sorted((p["N"], p["t_from"]) for p in calls if "t_from" in p) == [
+        (200, 500.0), (200, 1000.0), (400, 500.0), (400, 1000.0)]
+    r = two["late_retry"]
+    assert r["t_from"] == 1000.0 and r["lasts"] and r["late"] == pytest.approx(8.0, abs=0.01)
+    assert r["check"]["t_end"] == 2000.0
+    assert [e["t_from"] for e in r["earlier"]] == [500.0] and not r["earlier"][0]["lasts"]
+    assert r["before"].startswith("did not last: F = 5 at N = 400") and \
+        "measured again from t = 500 at N = 400: still moving" in r["before"]
+    assert [lv["flow_rate"] for lv in two["levels"]] == [8.0, 8.0]
+    # before its longer late check is computed the site waits for it
+    missing.add(2000.0)
+    wait = atlas_run.run_asymptotic([site], tmp_path, late_retry=2, compute=False,
+                                    **kw)[site]
+    assert wait["pending_N"] == 400 and not wait["converged"]
+    assert wait["reason"].startswith("not computed yet at N = 400 (its late check to "
+                                     "t = 2000; did not last")
+    lr = wait["late_retry"]
+    assert lr["pending_late_N"] == 400 and lr["t_from"] == 1000.0
+    assert lr["pending_runs"] == [{"N": 200, "starts": 1}, {"N": 400, "starts": 1}]
 
 
 def test_slow_corner_lattices_at_large_n_are_flagged_as_possible_plateaus():

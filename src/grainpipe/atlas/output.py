@@ -471,16 +471,18 @@ def _retry_lines(failed: list[dict]) -> list[str]:
     tried = [p for p in failed if "late_retry" in p]
     if not tried:
         return []
-    t_from = tried[0]["late_retry"]["t_from"]
+    t_from = " or ".join(f"{t:g}" for t in sorted({p["late_retry"]["t_from"]
+                                                   for p in tried}))
     ok = [p for p in tried if p["converged"]]
     wait = [p for p in tried if p["late_retry"].get("pending")]
     rest = [p for p in tried if p not in ok and p not in wait]
     S = [f"Measured again from the late state ({len(tried)} of them: their last two levels, "
-         f"every start, each a fresh run from its own state at t = {t_from:g}, N doubling "
+         f"every start, each a fresh run from its own state at t = {t_from}, N doubling "
          f"on from there where the rule fails, each new level judged against its own late "
          f"check; asymptotic if they pass the rule and the first start's value is the "
          f"late one, within {Z_LATE:g} combined errors, whose two halves agree within as "
-         f"many):"]
+         f"many; a value still moving measured again from the late check's end, against "
+         f"one twice as long):"]
     if ok:
         S.append(f"{len(ok)} asymptotic (" + ", ".join(
             f"({p['mu']}, {p['nu']}) F = {_f(p['flow_rate'], p['flow_rate_err'])}, "

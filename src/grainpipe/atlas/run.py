@@ -102,9 +102,10 @@ class AtlasMode:
     #: ``last_late``). None: none
     last_late_check: tuple[float, float, int] | None = None
     #: a cold site whose value did not last to ``last_late_check`` is measured again at
-    #: its last two levels from the late check's half-way time (:func:`run_asymptotic`,
-    #: ``late_retry``)
-    late_retry: bool = False
+    #: its last two levels from the late check's half-way time, and again from twice
+    #: that with a late check twice as long where it still moved, up to this many
+    #: stages (:func:`run_asymptotic`, ``late_retry``; True: one, False: none)
+    late_retry: int = 0
     #: the late check of every cut and plane site, ``(t_end, window)``
     #: (:func:`run_asymptotic`, ``late``); None: none
     late_check: tuple[float, float] | None = None
@@ -156,7 +157,7 @@ MODES = {
         plane_grid=tuple(np.round(np.arange(0.05, 0.951, 0.05), 2)),
         collapse_t_c=(1e-8, 1e-7), diagonal_seeds=8, scatter_seeds=4,
         late_check=(1e5, 5000.0), longer_t_therm=(8e5,),
-        last_late_check=(1e6, 1e4, 16000), late_retry=True),
+        last_late_check=(1e6, 1e4, 16000), late_retry=2),
 }
 
 
@@ -182,7 +183,7 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                    scatter_z: float = A.Z_SAME, by_site: bool = False,
                    longer_t_therm: tuple[float, ...] = (),
                    last_late: tuple[float, float, int] | None = None,
-                   late_retry: bool = False) -> dict:
+                   late_retry: int = 0) -> dict:
     """The asymptotic limit at each ``(mu, nu)`` site: N doubles from ``N0`` at fixed
     density, each doubling warm-started from two copies of the previous steady state
     (sites in ``warm``, or all if it is True; the others start from the paper's start),
@@ -218,9 +219,14 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
     first start's value is the late check's, which no longer moves
     (:func:`grainpipe.atlas.analysis.retry_lasts`). Where the rule fails, N doubles on
     from ``t_end / 2`` up to ``N_max`` (every start; each new level has its own late
-    check, against which its first start's value is judged). Otherwise ``reason`` says
-    why. Its levels are the new ones; ``late_retry`` has the judgement, the values
-    before and (``doubled``) the late checks of the levels added.
+    check, against which its first start's value is judged). A site that passes the rule
+    but whose value is not the late one (still moving) goes on, with ``late_retry`` an
+    integer above 1, to the next stage: its last level's late check to twice ``t_end``,
+    then its last two levels measured again from ``t_end``, and so on for up to
+    ``late_retry`` stages (True: one). Otherwise ``reason`` says why. Its levels are the
+    new ones; ``late_retry`` has the judgement of its last stage, the values before,
+    (``doubled``) the late checks of the levels added and (``earlier``) the stages
+    before.
 
     ``seeds(mu, nu)``, if given, is how many independent starts a site is measured from
     at each N (the first keeps the single run's seed and store key; replica k the seed
@@ -413,7 +419,8 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                if last_late else {})
     retried = (_late_retry(levels, verdict, pending, lasting, store, last_late, physics,
                            seed, desc, common, longer_t_therm, shared,
-                           {s for s in sites if warm_site(s)}, run, N_max, collapse_t_c)
+                           {s for s in sites if warm_site(s)}, run, N_max, collapse_t_c,
+                           int(late_retry))
                if last_late and late_retry else {})
     out = {s: {"levels": levels[s], "converged": verdict[s][0], "reason": verdict[s][1],
                "pending_N": pending.get(s),
@@ -568,23 +575,91 @@ def _late_runs(pts: list[dict], store: Path, desc: str, run: dict,
 def _late_retry(levels: dict, verdict: dict, pending: dict, lasting: dict, store: Path,
                 last_late: tuple[float, float, int], physics, seed: int, desc: str,
                 common: dict, longer_t_therm, shared: tuple[Path, ...], warm: set, run: dict,
-                N_max: float = math.inf, collapse_t_c: tuple[float, ...] = ()) -> dict:
+                N_max: float = math.inf, collapse_t_c: tuple[float, ...] = (),
+                stages: int = 1) -> dict:
     """The sites whose last value did not last (:func:`_last_late`) measured again from
     ``t_from = t_end / 2`` (:func:`run_asymptotic`, ``late_retry``): their last two
     levels, every start, each a fresh run from its own start's state at ``t_from``; the
     rule on those, and the first start's value against the late check's
     (:func:`A.retry_lasts`). Where the rule fails, N doubles on from ``t_from`` (every
     start, and the new level's own late check, against which its first start's value is
-    judged) up to ``N_max``. Updates ``levels``, ``verdict`` and ``pending``; returns the
-    retries by site (``doubled``: the levels added beyond the last two)."""
-    t_end = last_late[0]
-    t_from = t_end / 2
+    judged) up to ``N_max``. A site still moving (the rule passed, the value not the
+    late one) goes on to the next of ``stages``: t_end doubled (its last level's late
+    check run to it first), the last two levels measured again from the new ``t_end /
+    2``. Updates ``levels``, ``verdict`` and ``pending``; returns the retries by site
+    (its last stage's; ``doubled``: the levels added beyond the last two; ``earlier``:
+    the stages before)."""
     sites = [s_ for s_, c in lasting.items() if c.get("lasts") is False and s_ not in warm
              and len(levels[s_]) >= 2]
     out: dict = {}
+    check_of = {s_: lasting[s_] for s_ in sites}
+    for j in range(max(1, stages)):
+        ll = (last_late[0] * 2 ** j, *last_late[1:])
+        if j > 0:  # the late check of each last level to the longer t_end
+            sites = _stage_checks(sites, ll, levels, verdict, pending, store, physics, seed,
+                                  desc, run, shared, collapse_t_c, check_of, out)
+        moving = _retry_stage(sites, ll, levels, verdict, pending, check_of, store, physics,
+                              seed, desc, common, longer_t_therm, shared, run, N_max,
+                              collapse_t_c, out)
+        sites = moving
+    return out
+
+
+def _stage_checks(sites: list, last_late: tuple[float, float, int], levels: dict,
+                  verdict: dict, pending: dict, store: Path, physics, seed: int, desc: str,
+                  run: dict, shared: tuple[Path, ...], collapse_t_c: tuple[float, ...],
+                  check_of: dict, out: dict) -> list:
+    """The late check to ``last_late``'s t_end of the last level of each site whose
+    value still moved at the stage before (:func:`_late_retry`): into ``check_of``, the
+    stage before's judgement into ``out[site]["earlier"]``. Returns the sites whose check
+    is computed; the others wait for it (``verdict``, ``pending``) or failed."""
+    t_end = last_late[0]
+    pts = [_late_point(s_, levels[s_][-1], last_late, physics, seed, store) for s_ in sites]
+    entries = _late_runs(pts, store, desc, run, shared, collapse_t_c) if pts else []
+    ready = []
+    for s_, pt, e in zip(sites, pts, entries, strict=True):
+        before = out[s_]
+        out[s_] = {"t_from": t_end / 2, "before": verdict[s_][1],
+                   "before_levels": [{"N": r["grains"], "flow_rate": r.get("flow_rate"),
+                                      "grains_per_wave": r.get("grains_per_wave")}
+                                     for r in levels[s_][-2:]],
+                   "earlier": [*before.pop("earlier", []), before]}
+        if e.get("missing"):
+            verdict[s_] = (False, f"not computed yet at N = {pt['N']} (its late check to "
+                                  f"t = {t_end:g}; {verdict[s_][1]})")
+            pending[s_] = pt["N"]
+            out[s_] |= {"pending": True, "pending_late_N": pt["N"], "pending_runs": [
+                {"N": r["grains"], "starts": len(r.get("seed_flow_rates") or [None])}
+                for r in levels[s_][-2:]]}
+            continue
+        if not e.get("ok"):
+            verdict[s_] = (False, f"{verdict[s_][1]}; its late check to t = {t_end:g} "
+                                  f"failed: {e.get('error')}")
+            out[s_]["error"] = str(e.get("error"))
+            continue
+        value, err = _first_start(levels[s_][-1])
+        res = e["result"]
+        check_of[s_] = A.late_check(value, err, res["t"], res["flow"], t_end)
+        out[s_]["check"] = {k: v for k, v in check_of[s_].items() if k != "t_min"}
+        ready.append(s_)
+    return ready
+
+
+def _retry_stage(sites: list, last_late: tuple[float, float, int], levels: dict,
+                 verdict: dict, pending: dict, check_of: dict, store: Path, physics,
+                 seed: int, desc: str, common: dict, longer_t_therm,
+                 shared: tuple[Path, ...], run: dict, N_max: float,
+                 collapse_t_c: tuple[float, ...], out: dict) -> list:
+    """One stage of :func:`_late_retry`: ``sites`` measured again from ``last_late``'s
+    ``t_end / 2``, each judged against its late check ``check_of[site]``, doubling on
+    where the rule fails. Returns the sites still moving."""
+    t_end = last_late[0]
+    t_from = t_end / 2
+    moving = []
     # per site, the levels to measure from t_from in this round: (grains, t_c, starts)
     step = {s_: [(r["grains"], r.get("t_c"), len(r.get("seed_flow_rates") or [None]))
                  for r in levels[s_][-2:]] for s_ in sites}
+    firsts = set(sites)
     while step:
         points, owner = [], []
         for s_, specs in step.items():
@@ -602,7 +677,7 @@ def _late_retry(levels: dict, verdict: dict, pending: dict, lasting: dict, store
                     owner.append((s_, i))
         # doubling on: each new level's late check, first (its state at t_from serves the
         # level's first start)
-        on = [s_ for s_ in step if s_ in out]
+        on = [s_ for s_ in step if s_ not in firsts]
         late_pts = [_late_point(s_, {"grains": step[s_][0][0], "t_c": step[s_][0][1]},
                                 last_late, physics, seed, store) for s_ in on]
         late_of = dict(zip(on, _late_runs(late_pts, store, desc, run, shared, collapse_t_c)
@@ -613,12 +688,14 @@ def _late_retry(levels: dict, verdict: dict, pending: dict, lasting: dict, store
                            run=run)
         nxt = {}
         for s_ in step:
-            first = s_ not in out
-            info = out.setdefault(s_, {
-                "t_from": t_from, "before": verdict[s_][1],
-                "before_levels": [{"N": r["grains"], "flow_rate": r.get("flow_rate"),
-                                   "grains_per_wave": r.get("grains_per_wave")}
-                                  for r in levels[s_][-2:]]})
+            first = s_ in firsts
+            if first:
+                out.setdefault(s_, {
+                    "t_from": t_from, "before": verdict[s_][1],
+                    "before_levels": [{"N": r["grains"], "flow_rate": r.get("flow_rate"),
+                                       "grains_per_wave": r.get("grains_per_wave")}
+                                      for r in levels[s_][-2:]]})
+            info = out[s_]
             before = info["before"]
             mine = [(i, pt, e) for (o, i), pt, e in zip(owner, points, entries, strict=True)
                     if o == s_]
@@ -648,7 +725,7 @@ def _late_retry(levels: dict, verdict: dict, pending: dict, lasting: dict, store
             prev, cur = levels[s_][-2], levels[s_][-1]
             value, err = _first_start(cur)
             if first:
-                check = lasting[s_]
+                check = check_of[s_]
             else:
                 res = late_of[s_]["result"]
                 check = A.late_check(value, err, res["t"], res["flow"], t_end)
@@ -672,8 +749,10 @@ def _late_retry(levels: dict, verdict: dict, pending: dict, lasting: dict, store
                          f"{c['late']:.3g} ± {c['late_err']:.2g}")
                 verdict[s_] = (False, f"{before}; measured again from t = {t_from:g} at "
                                       f"N = {N}: still moving ({moved})")
+                moving.append(s_)
         step = nxt
-    return out
+        firsts = set()
+    return moving
 
 
 def _late_with_longer_t_c(pts: list[dict], run, collapse_t_c: tuple[float, ...],
@@ -1367,7 +1446,7 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
     worker, no number of workers finishes sooner)."""
     done = sum(bool(p.get("converged")) for p in points)
     pending, nexts, cost, cost_hi, unknown, late, late_grains = 0, [], 0.0, 0.0, 0, 0, 0
-    retry, retry_work = 0, 0.0
+    retry, retry_work, retry_from = 0, 0.0, set()
     dearest: list[tuple[float, str]] = []
     for p in points:
         N = p.get("pending_N")
@@ -1387,6 +1466,7 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
             retry_work += sum(r["N"] * r["starts"] * lr["t_from"] for r in runs)
             # the late check to 2 t_from, whose state at t_from serves the first start
             retry_work += (lr.get("pending_late_N") or 0) * lr["t_from"]
+            retry_from.add(lr["t_from"])
             continue
         nexts.append(N)
         c = _next_level_cost(p, seeds)
@@ -1425,8 +1505,9 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
                   "and time unit" if late_rate else "not in this estimate")
         waits = ("; ".join(filter(None, [waits, (
             f"{retry} to be measured again from the late state (the last two levels, or "
-            f"the next one and its late check where the rule failed there, every start "
-            f"from t = {mode.last_late_check[0] / 2:g}; {priced})")])))
+            f"the next one and its late check where the rule failed there, or still moving, "
+            f"every start from t = {' or '.join(f'{t:g}' for t in sorted(retry_from))}; "
+            f"{priced})")])))
     if not nexts:
         return f"{head}, {waits}"
     span = (f"N = {min(nexts)}" if min(nexts) == max(nexts)
