@@ -37,6 +37,14 @@ def _r(N, nw, q=5.0, steady=True, e=0.01):
             "flow_rate": q, "flow_rate_err": e * q, "steady": steady}
 
 
+def _entry(p, F, nw=10.0):
+    """A fake executor entry of an atlas point ``p``: steady, flow rate ``F``, N_w ``nw``."""
+    return {"point": p, "ok": True, "result": {
+        "grains": p["N"], "steady": True, "grains_per_wave": nw,
+        "grains_per_wave_err": 0.01 * nw, "flow_rate": F, "flow_rate_err": 0.05,
+        "t_c": 1e-9, "t_therm": 50.0}}
+
+
 def test_the_asymptotic_rule():
     assert A.asymptotic(_r(500, 40.0), _r(1000, 40.5)) == (True, "")
     ok, why = A.asymptotic(_r(500, 40.0), _r(1000, 60.0))
@@ -970,10 +978,7 @@ def test_a_value_that_did_not_last_is_measured_again_from_the_late_state(tmp_pat
                 # and then no more, (0.05, 0.3) from 200 to 400 and back at 800
                 F = late + 0.5 * ((site, p["N"]) in (((0.15, 0.3), 200), ((0.05, 0.3), 400)))
                 F += 0.02 * (p["seed"] == point_seed(2, *site))  # the second start
-            out.append({"point": p, "ok": True, "result": {
-                "grains": p["N"], "steady": True, "grains_per_wave": 10.0,
-                "grains_per_wave_err": 0.1, "flow_rate": F, "flow_rate_err": 0.05,
-                "t_c": 1e-9, "t_therm": 50.0}})
+            out.append(_entry(p, F))
         return out
 
     monkeypatch.setattr(atlas_run, "run_points", fake_run_points)
@@ -1101,10 +1106,7 @@ def test_a_value_still_moving_is_measured_again_later_against_a_longer_late_chec
                 out.append({"point": p, "ok": True, "result": {"t": t, "flow": f}})
                 continue
             F = {0.0: 5.0, 500.0: 7.0, 1000.0: 8.0}[p.get("t_from", 0.0)]
-            out.append({"point": p, "ok": True, "result": {
-                "grains": p["N"], "steady": True, "grains_per_wave": 10.0,
-                "grains_per_wave_err": 0.1, "flow_rate": F, "flow_rate_err": 0.05,
-                "t_c": 1e-9, "t_therm": 50.0}})
+            out.append(_entry(p, F))
         return out
 
     monkeypatch.setattr(atlas_run, "run_points", fake_run_points)
