@@ -1141,6 +1141,31 @@ def test_a_value_still_moving_is_measured_again_later_against_a_longer_late_chec
     assert lr["pending_runs"] == [{"N": 200, "starts": 1}, {"N": 400, "starts": 1}]
 
 
+def test_atlas_md_names_the_ended_sites_by_why():
+    from grainpipe.atlas.output import _ended_lines
+
+    def p(mu, nu, reason, converged=False, pending=None):
+        return {"mu": mu, "nu": nu, "reason": reason, "converged": converged,
+                "pending_N": pending}
+
+    pts = [p(0.05, 0.1, "N_max = 131072 reached: not steady within the budget"),
+           p(0.05, 0.2, "N_max = 131072 reached: not steady within the budget"),
+           p(0.1, 0.4, "N_max = 131072 reached: N_w changed between N / 2 and N"),
+           p(0.95, 0.95, "N_max = 131072 out of reach: 10 N_w above it at N = 4000"),
+           p(0.3, 0.35, "did not last: F = 15.4; measured again from t = 500000 at N = "
+                        "16000: still moving (F = 16.3)"),
+           p(0.3, 0.4, "", converged=True),
+           p(0.2, 0.3, "not computed yet at N = 64000", pending=64000)]
+    line, = _ended_lines(pts)
+    assert line == (
+        "Ended short of the rule, 5 sites: 3 at N_max, N_w a lower bound (not steady "
+        "within the budget: (0.05, 0.1), (0.05, 0.2); N_w changed between N / 2 and N: "
+        "(0.1, 0.4)); 1 out of reach of N_max, N_w a lower bound ((0.95, 0.95): 10 N_w "
+        "above it at N = 4000); 1 for other reasons ((0.3, 0.35): measured again from "
+        "t = 500000 at N = 16000: still moving (F = 16.3)).")
+    assert _ended_lines(pts[5:]) == []
+
+
 def test_slow_corner_lattices_at_large_n_are_flagged_as_possible_plateaus():
     from grainpipe.atlas.output import _plateau_lines
 

@@ -406,6 +406,43 @@ def _scatter_lines(pl: list[dict]) -> list[str]:
                        *map(row, sc)])]
 
 
+def _ended_lines(points: list[dict]) -> list[str]:
+    """ATLAS.md's sentence on the plane's sites that ended short of the rule, by why:
+    at N_max (N_w a lower bound; by the rule's reason there), out of reach of N_max
+    (:func:`grainpipe.atlas.analysis.out_of_reach`), and otherwise (the reason's first
+    clause; the whole reason is in atlas.json)."""
+    ended = [p for p in points if not p["converged"] and not _pending(p)]
+    if not ended:
+        return []
+    at_max: dict[str, list[dict]] = {}
+    far, other = [], []
+    for p in ended:
+        r = p.get("reason") or ""
+        if r.startswith("N_max") and " reached: " in r.split(";")[0]:
+            at_max.setdefault(r.split(" reached: ", 1)[1], []).append(p)
+        elif r.startswith("N_max") and " out of reach" in r.split(":")[0]:
+            far.append(p)
+        else:
+            other.append(p)
+
+    def sites(ps):
+        return ", ".join(f"({p['mu']}, {p['nu']})" for p in ps)
+
+    parts = []
+    n_max = sum(len(v) for v in at_max.values())
+    if n_max:
+        parts.append(f"{n_max} at N_max, N_w a lower bound (" + "; ".join(
+            f"{why}: {sites(ps)}" for why, ps in sorted(at_max.items(),
+                                                      key=lambda kv: -len(kv[1]))) + ")")
+    if far:
+        parts.append(f"{len(far)} out of reach of N_max, N_w a lower bound (" + "; ".join(
+            f"({p['mu']}, {p['nu']}): {p['reason'].split(': ', 1)[1]}" for p in far) + ")")
+    if other:
+        parts.append(f"{len(other)} for other reasons (" + "; ".join(
+            f"({p['mu']}, {p['nu']}): {p['reason'].split('; ')[-1]}" for p in other) + ")")
+    return [f"Ended short of the rule, {len(ended)} sites: " + "; ".join(parts) + "."]
+
+
 def _late_lines(points: list[dict]) -> list[str]:
     """ATLAS.md's sentences on the late check of a part's sites (``late`` of each point:
     :func:`grainpipe.atlas.analysis.late_check`)."""
@@ -842,6 +879,7 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
                   + (f" (the starts differ by {min(ratio):.0f}-{max(ratio):.0f} times a "
                      "run's own error)" if ratio else "")
                   + f"; {n_conv} of them asymptotic by the rule applied to the means."]
+        P += _ended_lines(pl)
         P += _scatter_lines(pl)
         P += _late_lines(pl)
         diag = [p for p in pl if not p["converged"] and math.isclose(p["mu"], p["nu"])
