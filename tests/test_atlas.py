@@ -1085,6 +1085,38 @@ def test_a_value_that_did_not_last_is_measured_again_from_the_late_state(tmp_pat
             "start from t = 500; the runs there about 12 minutes on 2 worker(s)") in text
 
 
+def test_a_retry_doubling_on_starts_its_first_start_from_its_late_check_s_state(tmp_path):
+    # real points, too short to pass the rule: the retry doubles to 400, whose late check
+    # runs first and keeps its state at t_from
+    import json
+
+    from grainpipe.atlas import run as atlas_run
+
+    site = (0.3, 0.85)
+    levels = {site: [{"grains": N, "flow_rate": 6.0, "flow_rate_err": 0.1,
+                      "grains_per_wave": 44.0, "grains_per_wave_err": 1.0, "steady": True}
+                     for N in (100, 200)]}
+    verdict, pending = {site: (False, "did not last: (made up)")}, {}
+    lasting = {site: {"lasts": False, "late": 6.0, "late_err": 0.1, "halves_z": 0.0}}
+    run = {"workers": 1, "client": None, "progress": False, "accept_old": False,
+           "compute": True, "tally": None}
+    common = {"t_run": 40.0, "t_therm_max": 200.0, "target_rel_err": None}
+    out = atlas_run._late_retry(levels, verdict, pending, lasting, tmp_path,
+                                (400.0, 50.0, 100), None, 1, "test", common, (), (), set(),
+                                run, N_max=400)
+    assert [r["grains"] for r in levels[site]] == [100, 200, 400]
+    assert [d["N"] for d in out[site]["doubled"]] == [400]
+    assert "; measured again from t = 200: N_max = 400 reached: " in verdict[site][1]
+    firsts = {json.loads(f.read_text())["point"]["N"]: json.loads(f.read_text())["result"]
+              for f in tmp_path.glob("mu0.3_nu0.85_N*.json")
+              if json.loads(f.read_text())["point"].get("waypoint")}
+    # the first start at 400 started from its late check's state at 200; the ones at 100
+    # and 200 (no late check of theirs ran here) ran there themselves and kept it
+    assert firsts[400].get("from_waypoint") is True
+    assert "from_waypoint" not in firsts[100] and "from_waypoint" not in firsts[200]
+    assert len(list((tmp_path / "late" / "states").glob("*.waypoint.npz"))) == 3
+
+
 def test_a_value_still_moving_is_measured_again_later_against_a_longer_late_check(
         tmp_path, monkeypatch):
     from grainpipe.atlas import run as atlas_run
