@@ -1101,9 +1101,9 @@ def test_a_retry_doubling_on_starts_its_first_start_from_its_late_check_s_state(
     run = {"workers": 1, "client": None, "progress": False, "accept_old": False,
            "compute": True, "tally": None}
     common = {"t_run": 40.0, "t_therm_max": 200.0, "target_rel_err": None}
-    out = atlas_run._late_retry(levels, verdict, pending, lasting, tmp_path,
-                                (400.0, 50.0, 100), None, 1, "test", common, (), (), set(),
-                                run, N_max=400)
+    ctx = atlas_run._Late(tmp_path, None, 1, "test", run, common=common, N_max=400)
+    out = atlas_run._late_retry(levels, verdict, pending, lasting, (400.0, 50.0, 100), ctx,
+                                set())
     assert [r["grains"] for r in levels[site]] == [100, 200, 400]
     assert [d["N"] for d in out[site]["doubled"]] == [400]
     assert "; measured again from t = 200: N_max = 400 reached: " in verdict[site][1]

@@ -417,10 +417,10 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
     lasting = (_last_late(levels, verdict, pending, store, last_late, physics, seed, desc,
                           run, shared, collapse_t_c)
                if last_late else {})
-    retried = (_late_retry(levels, verdict, pending, lasting, store, last_late, physics,
-                           seed, desc, common, longer_t_therm, shared,
-                           {s for s in sites if warm_site(s)}, run, N_max, collapse_t_c,
-                           int(late_retry))
+    retried = (_late_retry(levels, verdict, pending, lasting, last_late,
+                           _Late(store, physics, seed, desc, run, shared, collapse_t_c, common,
+                                 tuple(longer_t_therm), N_max),
+                           {s for s in sites if warm_site(s)}, int(late_retry))
                if last_late and late_retry else {})
     out = {s: {"levels": levels[s], "converged": verdict[s][0], "reason": verdict[s][1],
                "pending_N": pending.get(s),
@@ -506,8 +506,9 @@ def _last_late(levels: dict, verdict: dict, pending: dict, store: Path,
         sites.append(s_)
     if not sites:
         return {}
-    pts = [_late_point(s_, levels[s_][-1], last_late, physics, seed, store) for s_ in sites]
-    entries = _late_runs(pts, store, desc, run, shared, collapse_t_c)
+    ctx = _Late(store, physics, seed, desc, run, shared, collapse_t_c)
+    pts = [_late_point(s_, levels[s_][-1], last_late, ctx) for s_ in sites]
+    entries = _late_runs(pts, ctx)
     out = {}
     for s_, pt, e in zip(sites, pts, entries, strict=True):
         N = pt["N"]
@@ -534,48 +535,67 @@ def _last_late(levels: dict, verdict: dict, pending: dict, store: Path,
     return out
 
 
+@dataclass(frozen=True)
+class _Late:
+    """What the late checks and the measurements again from the late state of a ladder
+    run with (:func:`run_asymptotic`'s arguments)."""
+    store: Path
+    physics: object
+    seed: int
+    desc: str
+    run: dict
+    shared: tuple[Path, ...] = ()
+    collapse_t_c: tuple[float, ...] = ()
+    common: dict = field(default_factory=dict)
+    longer_t_therm: tuple[float, ...] = ()
+    N_max: float = math.inf
+
+
 def _late_point(site: tuple[float, float], level: dict, last_late: tuple[float, float, int],
-                physics, seed: int, store: Path) -> dict:
+                ctx: _Late) -> dict:
     """The late point (:func:`grainpipe.atlas.points.late_point`) of a level (``grains``,
     ``t_c``) of ``site``: its first start run to ``last_late``'s t_end, keeping its state
     at t_end / 2 (``waypoint``, in ``store/late/states``) for the measurement again from
     there (:func:`_late_retry`)."""
     t_end, window, _ = last_late
-    phys = {k: v for k, v in (physics(*site) if physics else {}).items() if k != "t_min"}
     tc = level.get("t_c")
     pt = {"mu": site[0], "nu": site[1], "N": level["grains"],
-          "seed": point_seed(seed, *site), "t_end": t_end, "window": window,
-          **({"t_c": float(tc)} if tc is not None else {}), **phys}
-    pt["waypoint"] = str(Path(store) / "late" / "states" / f"{point_key(pt)}.waypoint.npz")
+          "seed": point_seed(ctx.seed, *site), "t_end": t_end, "window": window,
+          **({"t_c": float(tc)} if tc is not None else {}), **_phys(ctx.physics, site)}
+    pt["waypoint"] = str(Path(ctx.store) / "late" / "states"
+                         / f"{point_key(pt)}.waypoint.npz")
     return pt
 
 
-def _late_runs(pts: list[dict], store: Path, desc: str, run: dict,
-               shared: tuple[Path, ...], collapse_t_c: tuple[float, ...]) -> list[dict]:
+def _phys(physics, site: tuple[float, float]) -> dict:
+    """A site's physics keys (:meth:`AtlasMode.point_physics`) but ``t_min``: the late
+    runs and the measurements from the late state start from the paper's start."""
+    return {k: v for k, v in (physics(*site) if physics else {}).items() if k != "t_min"}
+
+
+def _late_runs(pts: list[dict], ctx: _Late) -> list[dict]:
     """The entries of the late points ``pts`` in ``store/late`` (copied from the
     ``shared`` stores' where they hold them), a CollapseError run again with a longer
     t_c (:func:`_late_with_longer_t_c`; ``pts`` updated in place)."""
-    folder = Path(store) / "late"
+    folder = Path(ctx.store) / "late"
+    shared = tuple(Path(o) / "late" for o in ctx.shared)
     _late_checkpoints(pts, folder)
-    if run["compute"] and shared:  # the cuts and the plane share sites
-        _adopt(pts, make_dir(folder, "the atlas point store"),
-               tuple(Path(o) / "late" for o in shared), lambda p: False)
+    if ctx.run["compute"] and shared:  # the cuts and the plane share sites
+        _adopt(pts, make_dir(folder, "the atlas point store"), shared, lambda p: False)
 
     def checks(batch):
-        entries = run_points(late_point, batch, folder, desc=f"{desc} last late check",
-                             cost=lambda p: p["N"] * _slowness(p["mu"], p["nu"]), **run)
-        if shared and not run["compute"]:
-            _read_shared(batch, entries, folder, tuple(Path(o) / "late" for o in shared),
-                         lambda p: False, run.get("tally"))
+        entries = run_points(late_point, batch, folder, desc=f"{ctx.desc} last late check",
+                             cost=lambda p: p["N"] * _slowness(p["mu"], p["nu"]), **ctx.run)
+        if shared and not ctx.run["compute"]:
+            _read_shared(batch, entries, folder, shared, lambda p: False,
+                         ctx.run.get("tally"))
         return entries
 
-    return _late_with_longer_t_c(pts, checks, collapse_t_c, folder)
+    return _late_with_longer_t_c(pts, checks, ctx.collapse_t_c, folder)
 
 
-def _late_retry(levels: dict, verdict: dict, pending: dict, lasting: dict, store: Path,
-                last_late: tuple[float, float, int], physics, seed: int, desc: str,
-                common: dict, longer_t_therm, shared: tuple[Path, ...], warm: set, run: dict,
-                N_max: float = math.inf, collapse_t_c: tuple[float, ...] = (),
+def _late_retry(levels: dict, verdict: dict, pending: dict, lasting: dict,
+                last_late: tuple[float, float, int], ctx: _Late, warm: set,
                 stages: int = 1) -> dict:
     """The sites whose last value did not last (:func:`_last_late`) measured again from
     ``t_from = t_end / 2`` (:func:`run_asymptotic`, ``late_retry``): their last two
@@ -596,26 +616,21 @@ def _late_retry(levels: dict, verdict: dict, pending: dict, lasting: dict, store
     for j in range(max(1, stages)):
         ll = (last_late[0] * 2 ** j, *last_late[1:])
         if j > 0:  # the late check of each last level to the longer t_end
-            sites = _stage_checks(sites, ll, levels, verdict, pending, store, physics, seed,
-                                  desc, run, shared, collapse_t_c, check_of, out)
-        moving = _retry_stage(sites, ll, levels, verdict, pending, check_of, store, physics,
-                              seed, desc, common, longer_t_therm, shared, run, N_max,
-                              collapse_t_c, out)
-        sites = moving
+            sites = _stage_checks(sites, ll, levels, verdict, pending, check_of, ctx, out)
+        sites = _retry_stage(sites, ll, levels, verdict, pending, check_of, ctx, out)
     return out
 
 
 def _stage_checks(sites: list, last_late: tuple[float, float, int], levels: dict,
-                  verdict: dict, pending: dict, store: Path, physics, seed: int, desc: str,
-                  run: dict, shared: tuple[Path, ...], collapse_t_c: tuple[float, ...],
-                  check_of: dict, out: dict) -> list:
+                  verdict: dict, pending: dict, check_of: dict, ctx: _Late,
+                  out: dict) -> list:
     """The late check to ``last_late``'s t_end of the last level of each site whose
     value still moved at the stage before (:func:`_late_retry`): into ``check_of``, the
     stage before's judgement into ``out[site]["earlier"]``. Returns the sites whose check
     is computed; the others wait for it (``verdict``, ``pending``) or failed."""
     t_end = last_late[0]
-    pts = [_late_point(s_, levels[s_][-1], last_late, physics, seed, store) for s_ in sites]
-    entries = _late_runs(pts, store, desc, run, shared, collapse_t_c) if pts else []
+    pts = [_late_point(s_, levels[s_][-1], last_late, ctx) for s_ in sites]
+    entries = _late_runs(pts, ctx) if pts else []
     ready = []
     for s_, pt, e in zip(sites, pts, entries, strict=True):
         before = out[s_]
@@ -646,10 +661,8 @@ def _stage_checks(sites: list, last_late: tuple[float, float, int], levels: dict
 
 
 def _retry_stage(sites: list, last_late: tuple[float, float, int], levels: dict,
-                 verdict: dict, pending: dict, check_of: dict, store: Path, physics,
-                 seed: int, desc: str, common: dict, longer_t_therm,
-                 shared: tuple[Path, ...], run: dict, N_max: float,
-                 collapse_t_c: tuple[float, ...], out: dict) -> list:
+                 verdict: dict, pending: dict, check_of: dict, ctx: _Late,
+                 out: dict) -> list:
     """One stage of :func:`_late_retry`: ``sites`` measured again from ``last_late``'s
     ``t_end / 2``, each judged against its late check ``check_of[site]``, doubling on
     where the rule fails. Returns the sites still moving."""
@@ -663,29 +676,29 @@ def _retry_stage(sites: list, last_late: tuple[float, float, int], levels: dict,
     while step:
         points, owner = [], []
         for s_, specs in step.items():
-            phys = {k: v for k, v in (physics(*s_) if physics else {}).items() if k != "t_min"}
+            phys = _phys(ctx.physics, s_)
             for i, (N, tc, starts) in enumerate(specs):
                 for k in range(starts):
-                    pt = {"mu": s_[0], "nu": s_[1], "N": N, "seed": point_seed(seed + k, *s_),
-                          **common, **phys, **({"t_c": float(tc)} if tc is not None else {}),
-                          "t_from": t_from}
-                    pt["save_state"] = str(state_path(store, point_key(pt)))
+                    pt = {"mu": s_[0], "nu": s_[1], "N": N,
+                          "seed": point_seed(ctx.seed + k, *s_), **ctx.common, **phys,
+                          **({"t_c": float(tc)} if tc is not None else {}), "t_from": t_from}
+                    pt["save_state"] = str(state_path(ctx.store, point_key(pt)))
                     if k == 0:  # the late check's run: its state at t_from
                         pt["waypoint"] = _late_point(s_, {"grains": N, "t_c": tc}, last_late,
-                                                     physics, seed, store)["waypoint"]
+                                                     ctx)["waypoint"]
                     points.append(pt)
                     owner.append((s_, i))
         # doubling on: each new level's late check, first (its state at t_from serves the
         # level's first start)
         on = [s_ for s_ in step if s_ not in firsts]
         late_pts = [_late_point(s_, {"grains": step[s_][0][0], "t_c": step[s_][0][1]},
-                                last_late, physics, seed, store) for s_ in on]
-        late_of = dict(zip(on, _late_runs(late_pts, store, desc, run, shared, collapse_t_c)
-                           if on else [], strict=True))
-        entries = _measure(points, store, desc=f"{desc} measured again from t = {t_from:g}",
-                           longer_t_therm=longer_t_therm, shared=shared,
-                           warm_of=lambda p: False, desc_of=f"{desc} from t = {t_from:g}",
-                           run=run)
+                                last_late, ctx) for s_ in on]
+        late_of = dict(zip(on, _late_runs(late_pts, ctx) if on else [], strict=True))
+        entries = _measure(points, ctx.store,
+                           desc=f"{ctx.desc} measured again from t = {t_from:g}",
+                           longer_t_therm=ctx.longer_t_therm, shared=ctx.shared,
+                           warm_of=lambda p: False, desc_of=f"{ctx.desc} from t = {t_from:g}",
+                           run=ctx.run)
         nxt = {}
         for s_ in step:
             first = s_ in firsts
@@ -737,11 +750,11 @@ def _retry_stage(sites: list, last_late: tuple[float, float, int], levels: dict,
             N = cur["grains"]
             if ok and c["lasts"]:
                 verdict[s_] = (True, "")
-            elif not ok and 2 * N <= N_max:
+            elif not ok and 2 * N <= ctx.N_max:
                 nxt[s_] = [(2 * N, cur.get("t_c"), step[s_][-1][2])]
             elif not ok:
                 verdict[s_] = (False, f"{before}; measured again from t = {t_from:g}: "
-                                      f"N_max = {N_max:g} reached: {why}")
+                                      f"N_max = {ctx.N_max:g} reached: {why}")
             else:
                 moved = (f"its late windows' halves {c['halves_z']:.1f} errors apart"
                          if not c["halves_z"] <= A.Z_LATE else
