@@ -435,12 +435,18 @@ def _ended_lines(points: list[dict]) -> list[str]:
             f"{why}: {sites(ps)}" for why, ps in sorted(at_max.items(),
                                                       key=lambda kv: -len(kv[1]))) + ")")
     if far:
-        parts.append(f"{len(far)} out of reach of N_max, N_w a lower bound (" + "; ".join(
-            f"({p['mu']}, {p['nu']}): {p['reason'].split(': ', 1)[1]}" for p in far) + ")")
+        parts.append(_group("out of reach of N_max, N_w a lower bound", far,
+                            lambda p: ": " + p["reason"].split(": ", 1)[1], "; "))
     if other:
-        parts.append(f"{len(other)} for other reasons (" + "; ".join(
-            f"({p['mu']}, {p['nu']}): {p['reason'].split('; ')[-1]}" for p in other) + ")")
+        parts.append(_group("for other reasons", other,
+                            lambda p: ": " + p["reason"].split("; ")[-1], "; "))
     return [f"Ended short of the rule, {len(ended)} sites: " + "; ".join(parts) + "."]
+
+
+def _group(label: str, points: list[dict], each, sep: str = ", ") -> str:
+    """``"n label ((mu, nu)each(p), ...)"``: a group of sites in an ATLAS.md sentence."""
+    return (f"{len(points)} {label} ("
+            + sep.join(f"({p['mu']}, {p['nu']}){each(p)}" for p in points) + ")")
 
 
 def _late_lines(points: list[dict]) -> list[str]:
@@ -521,16 +527,13 @@ def _retry_lines(failed: list[dict]) -> list[str]:
          f"many; a value still moving measured again from the late check's end, against "
          f"one twice as long):"]
     if ok:
-        S.append(f"{len(ok)} asymptotic (" + ", ".join(
-            f"({p['mu']}, {p['nu']}) F = {_f(p['flow_rate'], p['flow_rate_err'])}, "
-            f"N_w = {_f(p['grains_per_wave'], p['grains_per_wave_err'])} at N = {p['N']}"
-            for p in ok) + ")")
+        S.append(_group("asymptotic", ok, lambda p: (
+            f" F = {_f(p['flow_rate'], p['flow_rate_err'])}, N_w = "
+            f"{_f(p['grains_per_wave'], p['grains_per_wave_err'])} at N = {p['N']}")))
     if rest:
-        S.append(f"{len(rest)} not (" + ", ".join(
-            f"({p['mu']}, {p['nu']}): {p['reason'].split('; ')[-1]}" for p in rest) + ")")
+        S.append(_group("not", rest, lambda p: ": " + p["reason"].split("; ")[-1]))
     if wait:
-        S.append(f"{len(wait)} not computed yet (" + ", ".join(
-            f"({p['mu']}, {p['nu']}) at N = {p['pending_N']}" for p in wait) + ")")
+        S.append(_group("not computed yet", wait, lambda p: f" at N = {p['pending_N']}"))
     return ["", S[0] + " " + "; ".join(S[1:]) + "."]
 
 
