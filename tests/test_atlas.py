@@ -1115,6 +1115,8 @@ def test_a_retry_doubling_on_starts_its_first_start_from_its_late_check_s_state(
     assert firsts[400].get("from_waypoint") is True
     assert "from_waypoint" not in firsts[100] and "from_waypoint" not in firsts[200]
     assert len(list((tmp_path / "late" / "states").glob("*.waypoint.npz"))) == 3
+    # and the late check kept its end, for a longer one to go on from
+    assert len(list((tmp_path / "late" / "states").glob("*.end.sim.npz"))) == 1
 
 
 def test_a_value_still_moving_is_measured_again_later_against_a_longer_late_check(

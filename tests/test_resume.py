@@ -246,6 +246,42 @@ def test_a_late_point_s_checkpoint_is_no_part_of_its_key():
 
     pt = {"mu": 0.2, "nu": 0.4, "N": 100, "seed": 1, "t_end": 1e5, "window": 5000.0}
     assert point_key(pt | {"checkpoint": "/somewhere/states/x"}) == point_key(pt)
+    assert point_key(pt | {"extend": "/a/x.end", "waypoint": "/a/x.npz"}) == point_key(pt)
+
+
+def test_a_longer_late_run_goes_on_from_the_end_of_a_shorter_one(tmp_path, monkeypatch):
+    from grainpipe.atlas.points import late_point, load_waypoint
+
+    kw = {"mu": 0.25, "nu": 0.4, "N": 100, "seed": 3, "window": 100.0}
+    ref = late_point(**kw, t_end=2000.0)
+    stem = str(tmp_path / "x.end")
+    short = late_point(**kw, t_end=1000.0, extend=stem)
+    assert short["flow"] == ref["flow"][:10]
+    assert R.in_flight(tmp_path) == []  # a kept end is not a run in flight
+    loads = []
+    real_load = Simulation.load
+    monkeypatch.setattr(Simulation, "load",
+                        classmethod(lambda cls, p: loads.append(p) or real_load(p)))
+    wp = tmp_path / "x.waypoint.npz"
+    long = late_point(**kw, t_end=2000.0, extend=stem, waypoint=str(wp))
+    assert loads == [tmp_path / "x.end.sim.npz"]  # it went on from the shorter one's end
+    assert long["t"] == ref["t"] and long["flow"] == ref["flow"]
+    assert long["events"] == ref["events"]
+    # its waypoint at t_end / 2 is the shorter run's end, which it started from
+    params = Params(N=100, mu=0.25, nu=0.4, rho=100.0, g=0.01, seed=3)
+    x, v = load_waypoint(wp, params, 1000.0)
+    x0, v0 = Simulation(params).run(1000.0).state
+    assert np.array_equal(x, x0) and np.array_equal(v, v0)
+    # a shorter run again neither goes on from the longer end nor cuts it short
+    assert late_point(**kw, t_end=1000.0, extend=stem)["flow"] == ref["flow"][:10]
+    end = R.Checkpoints(stem, {"late": True, **kw, "rho": 100.0, "g": 0.01, "t_c": 1e-9,
+                               "tc_rule": "elastic", "mu_law": "constant",
+                               "nu_law": "constant", "drag": "0", "masses": "equal"}).load()
+    assert end is not None and len(end[1]["flows"]) == 20
+    # another window is another trajectory's record: not gone on from
+    loads.clear()
+    late_point(**(kw | {"window": 200.0}), t_end=2000.0, extend=stem)
+    assert loads == []
 
 
 def test_the_checkpoints_in_flight_are_listed_and_said(tmp_path):

@@ -120,7 +120,8 @@ class Checkpoints:
 
 
 def in_flight(root: str | os.PathLike) -> list[dict]:
-    """The runs with a checkpoint anywhere under ``root``: for each (oldest first) its
+    """The runs with a checkpoint anywhere under ``root`` (not the kept ends of finished
+    late runs, :func:`grainpipe.atlas.points.late_point`): for each (oldest first) its
     ``identity``, ``phase``, simulated ``time``, ``wall_s`` of work it keeps (where its
     state records it), the ``saved`` time (seconds since the epoch) and ``path`` (the
     stem). Files that cannot be read are left out; nothing is checked against a run."""
@@ -130,6 +131,8 @@ def in_flight(root: str | os.PathLike) -> list[dict]:
             with np.load(f, allow_pickle=False) as z:
                 meta = json.loads(str(z["meta"]))
             state = meta["state"]
+            if state.get("phase") == "late end":  # a finished run's end, kept to go on from
+                continue
             out.append({"identity": meta["identity"], "phase": state.get("phase"),
                         "time": float(meta["time"]), "wall_s": state.get("wall_s"),
                         "saved": f.stat().st_mtime,

@@ -39,7 +39,7 @@ def make_dir(path: str | os.PathLike, what: str) -> Path:
 
 #: arguments of a point that say where its files are, not what it computes: left out of its
 #: key and of the comparison with the stored point, so that a moved store still resumes
-LOCATION_KEYS = ("warm_from", "save_state", "checkpoint", "waypoint")
+LOCATION_KEYS = ("warm_from", "save_state", "checkpoint", "waypoint", "extend")
 
 
 def _parameters(point: dict[str, Any]) -> dict[str, Any]:

@@ -240,7 +240,8 @@ def late_point(mu: float, nu: float, N: int, seed: int, t_end: float, window: fl
                g: float = by_key("gravity").default, t_c: float = by_key("t_c").default,
                tc_rule: str = "elastic", mu_law: str = "constant",
                nu_law: str = "constant", drag: str = "0", masses: str = "equal",
-               checkpoint: str | None = None, waypoint: str | None = None) -> dict:
+               checkpoint: str | None = None, waypoint: str | None = None,
+               extend: str | None = None) -> dict:
     """The atlas's late check of a site: the run of one of its points continued from the
     same start to ``t_end``, its flow rate -<v> / sqrt(g / rho) averaged over consecutive
     windows of ``window`` time units (sampled every 2.5), so that the value measured
@@ -253,7 +254,11 @@ def late_point(mu: float, nu: float, N: int, seed: int, t_end: float, window: fl
     windows. ``waypoint``: where to keep its state at ``t_end / 2``
     (:func:`save_waypoint`), from which the site's measurement again from there
     (:func:`atlas_point`, ``t_from``) starts instead of running there itself; not part
-    of the key either.
+    of the key either. ``extend``: the stem of an exact checkpoint of this trajectory's
+    longest late run so far (:class:`grainpipe.resume.Checkpoints`, phase ``"late
+    end"``; the same start and window, any ``t_end``): a run to a later ``t_end`` goes
+    on from it (its windows so far taken from it), bitwise the run from the start, and
+    the run that ends latest keeps its end there; not part of the key.
 
     Returns
     -------
@@ -267,13 +272,19 @@ def late_point(mu: float, nu: float, N: int, seed: int, t_end: float, window: fl
 
     p = Params(N=N, mu=mu, nu=nu, rho=rho, g=g, seed=seed, t_c=t_c, tc_rule=tc_rule,
                mu_law=mu_law, nu_law=nu_law, drag=drag, masses=masses)
+    run = {"late": True, "mu": mu, "nu": nu, "N": N, "seed": seed, "window": window,
+           "rho": rho, "g": g, "t_c": t_c, "tc_rule": tc_rule, "mu_law": mu_law,
+           "nu_law": nu_law, "drag": drag, "masses": masses}
+    n_windows = round(t_end / window)
     ck = loaded = None
     if checkpoint is not None:
-        ck = Checkpoints(checkpoint, {
-            "late": True, "mu": mu, "nu": nu, "N": N, "seed": seed, "t_end": t_end,
-            "window": window, "rho": rho, "g": g, "t_c": t_c, "tc_rule": tc_rule,
-            "mu_law": mu_law, "nu_law": nu_law, "drag": drag, "masses": masses})
+        ck = Checkpoints(checkpoint, {**run, "t_end": t_end})
         loaded = ck.load()
+    ends = Checkpoints(extend, run) if extend is not None else None
+    end = ends.load() if ends is not None else None
+    longer = end is not None and len(end[1]["flows"]) > n_windows  # not to be cut short
+    if loaded is None and end is not None and not longer:
+        loaded = end  # this trajectory's longest late run so far: go on from its end
     t0 = time.perf_counter()
     if loaded is not None:
         sim, saved, _ = loaded
@@ -283,12 +294,16 @@ def late_point(mu: float, nu: float, N: int, seed: int, t_end: float, window: fl
         sim, flows = Simulation(p), []
     unit = math.sqrt(p.g / p.rho)
     per = max(1, round(window / 2.5))
+    def keep_waypoint() -> None:
+        if waypoint is not None and sim.time == t_end / 2:
+            save_waypoint(Path(waypoint), sim)
+
+    keep_waypoint()  # (a run gone on from a shorter one's end may start there)
     try:
-        for _ in range(len(flows), round(t_end / window)):
+        for _ in range(len(flows), n_windows):
             s = sim.sample(window / per, per)
             flows.append(float(-s.momentum.mean() / N / unit))
-            if waypoint is not None and sim.time == t_end / 2:
-                save_waypoint(Path(waypoint), sim)
+            keep_waypoint()
             if ck is not None:
                 ck.offer(sim, lambda: ({"phase": "late", "flows": flows,
                                         "wall_s": time.perf_counter() - t0}, {}))
@@ -296,6 +311,9 @@ def late_point(mu: float, nu: float, N: int, seed: int, t_end: float, window: fl
         if ck is not None:
             ck.discard()
         raise
+    if ends is not None and not longer:
+        ends.save(sim, {"phase": "late end", "flows": flows,
+                        "wall_s": time.perf_counter() - t0})
     if ck is not None:
         ck.discard()
     return {"t": [window * (k + 1) for k in range(len(flows))], "flow": flows,

@@ -556,14 +556,17 @@ def _late_point(site: tuple[float, float], level: dict, last_late: tuple[float, 
     """The late point (:func:`grainpipe.atlas.points.late_point`) of a level (``grains``,
     ``t_c``) of ``site``: its first start run to ``last_late``'s t_end, keeping its state
     at t_end / 2 (``waypoint``, in ``store/late/states``) for the measurement again from
-    there (:func:`_late_retry`)."""
+    there (:func:`_late_retry`), and its end (``extend``, one for every t_end of the
+    same start and window), from which a longer late check of it goes on."""
     t_end, window, _ = last_late
     tc = level.get("t_c")
     pt = {"mu": site[0], "nu": site[1], "N": level["grains"],
           "seed": point_seed(ctx.seed, *site), "t_end": t_end, "window": window,
           **({"t_c": float(tc)} if tc is not None else {}), **_phys(ctx.physics, site)}
-    pt["waypoint"] = str(Path(ctx.store) / "late" / "states"
-                         / f"{point_key(pt)}.waypoint.npz")
+    states = Path(ctx.store) / "late" / "states"
+    pt["waypoint"] = str(states / f"{point_key(pt)}.waypoint.npz")
+    trajectory = point_key({k: v for k, v in pt.items() if k != "t_end"})
+    pt["extend"] = str(states / f"{trajectory}.end")
     return pt
 
 
