@@ -1896,6 +1896,25 @@ def test_ladders_by_site_start_with_the_dearest_by_their_stored_wall_times(tmp_p
     ratio = np.median([16.0 / atlas_run._slowness(0.3, 0.5),
                        8.0 / atlas_run._slowness(0.5, 0.6)])
     assert cost[(0.05, 0.9)] == pytest.approx(atlas_run._slowness(0.05, 0.9) * ratio)
+    # a site waiting for its late check, and one for its measurement from the late state,
+    # priced by their runs at the stored late checks' rate (a check of 100 grains to
+    # t = 1000 took 2 s: 2e-5 s a grain and time unit)
+    import json
+    (tmp_path / "late").mkdir()
+    (tmp_path / "late" / "a.json").write_text(json.dumps(
+        {"ok": True, "point": {"N": 100, "t_end": 1000.0}, "result": {"wall_s": 2.0}}))
+    stored[(0.2, 0.3)] = {"levels": [{"grains": 400, "wall_s": 1.0}], "pending_N": 400,
+                          "converged": False, "last_late": {"N": 400, "pending": True}}
+    stored[(0.1, 0.6)] = {"levels": [{"grains": 400, "wall_s": 1.0}], "pending_N": 800,
+                          "converged": False, "late_retry": {
+                              "pending": True, "t_from": 500.0, "pending_late_N": 800,
+                              "pending_runs": [{"N": 800, "starts": 2}]}}
+    late = dict(ladder, last_late=(1000.0, 100.0, 400))
+    cost = atlas_run._ladder_costs(list(stored), tmp_path, late)
+    assert cost[(0.2, 0.3)] == pytest.approx(400 * 1000.0 * 2e-5)
+    assert cost[(0.1, 0.6)] == pytest.approx((800 * 2 * 500.0 + 800 * 500.0) * 2e-5)
+    assert cost[(0.3, 0.5)] == pytest.approx(2e-3 * 8000)  # the others as before
+    del stored[(0.2, 0.3)], stored[(0.1, 0.6)]
     # where nothing is stored, the model's order (its starts times its slowness)
     for s in stored:
         stored[s] = {"levels": [], "pending_N": 1000, "converged": False}

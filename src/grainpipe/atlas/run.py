@@ -723,8 +723,11 @@ def _retry_stage(sites: list, last_late: tuple[float, float, int], levels: dict,
                                       f"from t = {t_from:g}: {before})")
                 pending[s_] = missing
                 info["pending"] = True  # and what is left: the runs to t_from, a late run
-                info["pending_runs"] = [{"N": N, "starts": n} for N, _, n in step[s_]]
-                info["pending_late_N"] = None if first else step[s_][0][0]
+                left = [pt["N"] for _, pt, e in mine if e.get("missing")]
+                info["pending_runs"] = [{"N": N, "starts": left.count(N)}
+                                        for N in sorted(set(left))]
+                info["pending_late_N"] = (step[s_][0][0] if not first
+                                          and late_of[s_].get("missing") else None)
                 continue
             bad = next(((pt["N"], e) for _, pt, e in mine if not e.get("ok")), None)
             if bad is None and not first and not late_of[s_].get("ok"):
@@ -888,11 +891,17 @@ def _ladder_costs(sites: list, store: Path, ladder: dict) -> dict:
         return max(1, int(seeds(*s))) * _slowness(*s)
     read = {k: v for k, v in ladder.items() if k != "desc"}
     stored = run_asymptotic(sites, store, workers=1, compute=False, desc="costs", **read)
+    folders = (Path(store), *(Path(o) for o in ladder.get("shared") or ()))
+    rate = _late_rate(ladder.get("last_late"), folders)
     known: dict = {}
     for s in sites:
         r = stored.get(s) or {}
         if not r.get("pending_N"):
             known[s] = 0.0 if r.get("levels") else None
+            continue
+        work = _late_work(r, ladder.get("last_late"))
+        if work is not None:  # a late run, or runs to t_from: priced as late checks are
+            known[s] = work * rate if rate else None
             continue
         c = _next_level_cost({**r, "mu": s[0], "nu": s[1]}, seeds)
         known[s] = c[1] if c else None
@@ -1413,7 +1422,8 @@ def plane_outlook(mode: AtlasMode, store: Path, workers: int) -> str | None:
         return None
     points = compute_plane(mode, plane, compute=False)["plane"]
     return _outlook(points, partial(_diagonal_seeds, mode.diagonal_seeds), mode,
-                    workers, "plane sites", _late_rate(mode, (plane, Path(store) / "cuts")))
+                    workers, "plane sites",
+                    _late_rate(mode.last_late_check, (plane, Path(store) / "cuts")))
 
 
 def cuts_outlook(mode: AtlasMode, store: Path, workers: int) -> str | None:
@@ -1426,18 +1436,20 @@ def cuts_outlook(mode: AtlasMode, store: Path, workers: int) -> str | None:
     found = compute_cuts(mode, cuts, workers=1, compute=False)["cuts"]
     points = list({(p["mu"], p["nu"]): p for c in found for p in c["points"]}.values())
     return _outlook(points, lambda mu, nu: 1, mode, workers, "cut sites",
-                    _late_rate(mode, (cuts, Path(store) / "plane")))
+                    _late_rate(mode.last_late_check, (cuts, Path(store) / "plane")))
 
 
-def _late_rate(mode: AtlasMode, folders: tuple[Path, ...]) -> float | None:
-    """The median wall time (s) per grain and time unit of the late checks to the mode's
-    ``last_late_check`` t_end stored under ``folders`` (their ``late`` subfolders), None if
-    there is none. Measured, because a level's own wall time is a poor guide: it samples
-    waves and snapshots, which a late check, recording the flow rate only, does not (its
-    time unit cost 2-13 times less in the twentieth session's seven late checks)."""
-    if not mode.last_late_check:
+def _late_rate(last_late: tuple[float, float, int] | None,
+               folders: tuple[Path, ...]) -> float | None:
+    """The median wall time (s) per grain and time unit of the late checks to
+    ``last_late``'s t_end (a mode's ``last_late_check``) stored under ``folders`` (their
+    ``late`` subfolders), None if there is none. Measured, because a level's own wall
+    time is a poor guide: it samples waves and snapshots, which a late check, recording
+    the flow rate only, does not (its time unit cost 2-13 times less in the twentieth
+    session's seven late checks)."""
+    if not last_late:
         return None
-    t_end = mode.last_late_check[0]
+    t_end = last_late[0]
     rates = []
     for folder in folders:
         for f in sorted((Path(folder) / "late").glob("*.json")):
@@ -1449,6 +1461,21 @@ def _late_rate(mode: AtlasMode, folders: tuple[Path, ...]) -> float | None:
             except (OSError, ValueError, KeyError, TypeError):
                 continue
     return float(np.median(rates)) if rates else None
+
+
+def _late_work(p: dict, last_late: tuple[float, float, int] | None) -> float | None:
+    """The grains times time units still to run for a site (``p``: a ladder's result
+    or its atlas.json point) that waits for its last level's late check (a run to
+    ``last_late``'s t_end) or for its measurement from the late state (each start of
+    its levels to run to ``t_from``, and a late check's run from there to ``2 t_from``,
+    whose state at ``t_from`` serves the first start); None for any other site."""
+    if (p.get("last_late") or {}).get("pending") and last_late:
+        return float(p["last_late"].get("N") or p["pending_N"]) * last_late[0]
+    lr = p.get("late_retry") or {}
+    if not lr.get("pending"):
+        return None
+    return (sum(r["N"] * r["starts"] * lr["t_from"] for r in lr.get("pending_runs") or ())
+            + (lr.get("pending_late_N") or 0) * lr["t_from"])
 
 
 def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
@@ -1469,20 +1496,15 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
         if p.get("converged") or not N:
             continue
         pending += 1
+        work = _late_work(p, mode.last_late_check)
         if (p.get("last_late") or {}).get("pending"):
             late += 1  # a run to t_end from one start, not a level
             late_grains += int(p["last_late"].get("N") or N)
             continue
-        if (p.get("late_retry") or {}).get("pending"):
-            retry += 1  # levels again, each start first run to t_from, and a late run
-            lr = p["late_retry"]
-            runs = lr.get("pending_runs") or [
-                {"N": lv["N"], "starts": len(lv.get("seed_flow_rates") or [None])}
-                for lv in (p.get("levels") or [])[-2:]]
-            retry_work += sum(r["N"] * r["starts"] * lr["t_from"] for r in runs)
-            # the late check to 2 t_from, whose state at t_from serves the first start
-            retry_work += (lr.get("pending_late_N") or 0) * lr["t_from"]
-            retry_from.add(lr["t_from"])
+        if work is not None:
+            retry += 1
+            retry_work += work
+            retry_from.add(p["late_retry"]["t_from"])
             continue
         nexts.append(N)
         c = _next_level_cost(p, seeds)
