@@ -230,9 +230,9 @@ def _add_atlas(sub) -> None:
                         "beside it; ATLAS.md says how many points are missing)")
     p.add_argument("--n-max", type=int, default=None, metavar="N",
                    help="the largest N a ladder doubles to (default: the mode's, 8000 "
-                        "quick, 131072 full): the sites that ended at a smaller one, their "
-                        "N_w a lower bound, double on from their stored levels (for a "
-                        "cluster); the stored points serve any N_max")
+                        "quick, 131072 full): the sites that ended at a smaller one, or "
+                        "out of reach of it, their N_w a lower bound, double on from their "
+                        "stored levels (for a cluster); the stored points serve any N_max")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     phys = p.add_argument_group("physics beyond the paper's model, at every point "
                                 "(docs/physics.md; default: the paper's)")

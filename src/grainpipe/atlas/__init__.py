@@ -46,8 +46,10 @@ def atlas_mode(mode: str | AtlasMode, *, N_max: int | None = None) -> AtlasMode:
     """A mode by name (or as given), with its largest N replaced by ``N_max`` if given.
 
     The ladders double N from the mode's first N until asymptotic or until the next N
-    would exceed ``N_max``; a larger ``N_max`` lets the sites that ended at the mode's
-    own N_max (their N_w a lower bound) double on from their stored levels (a cluster's
+    would exceed ``N_max`` (or N_max is out of their reach,
+    :func:`grainpipe.atlas.analysis.out_of_reach`); a larger ``N_max`` lets the sites
+    that ended at or short of the mode's own N_max (their N_w a lower bound) double on
+    from their stored levels (a cluster's
     run), a smaller one reports the store as it stood at that N. The stored points are
     the same either way: N_max is not part of a point's key.
     """
@@ -117,7 +119,7 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
     """Compute (or resume) the atlas into ``out``; returns the paths written by part.
 
     ``N_max`` replaces the mode's largest N (:func:`atlas_mode`): the sites that ended
-    at the mode's own N_max double on from their stored levels.
+    at the mode's own N_max, or out of its reach, double on from their stored levels.
 
     ``compute=False`` computes nothing: the figures, data, ``atlas.json`` and
     ``ATLAS.md`` are written from the points stored so far (a partial report of a long
