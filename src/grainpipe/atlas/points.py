@@ -42,12 +42,12 @@ def _save_state(path: Path, sim) -> None:
     _savez(path, x=x, v=v, N=sim.params.N, L=sim.params.L)
 
 
-def save_waypoint(path: Path, sim) -> None:
+def save_waypoint(path: str | os.PathLike, sim) -> None:
     """Keep the state of ``sim`` (run from the paper's start) at its present time in
     ``path``, with the run's parameters and the time: a later run of the same
     trajectory to that time starts there instead (:func:`load_waypoint`)."""
     x, v = sim.state
-    _savez(path, x=x, v=v, t=float(sim.time), trajectory=_trajectory(sim.params))
+    _savez(Path(path), x=x, v=v, t=float(sim.time), trajectory=_trajectory(sim.params))
 
 
 def _trajectory(params) -> str:
@@ -67,7 +67,8 @@ def _savez(path: Path, **arrays) -> None:
             os.unlink(tmp)
 
 
-def load_waypoint(path: Path | None, params, t: float):
+def load_waypoint(path: str | os.PathLike | None, params,
+                  t: float) -> tuple[np.ndarray, np.ndarray] | None:
     """The positions and velocities kept in ``path`` (:func:`save_waypoint`) if they are
     the state at time ``t`` of the run from the paper's start under ``params``, else
     None (no file, another run or another time)."""
