@@ -6,10 +6,10 @@ and the point store keys it.
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
-import tempfile
 import time
 from pathlib import Path
 
@@ -55,16 +55,14 @@ def _trajectory(params) -> str:
 
 
 def _savez(path: Path, **arrays) -> None:
-    """``np.savez`` to ``path`` by way of a temporary file beside it (never half a file)."""
+    """``np.savez`` to ``path`` atomically (:func:`grainpipe.files.write_bytes_atomic`:
+    never half a file)."""
+    from ..files import write_bytes_atomic
+
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **arrays)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    write_bytes_atomic(path, buf.getvalue(), what="atlas state")
 
 
 def load_waypoint(path: str | os.PathLike | None, params,
