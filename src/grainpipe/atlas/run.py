@@ -414,12 +414,10 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                 N_of[(mu, nu)] = 2 * N
                 still.append((mu, nu))
         active = still
-    lasting = (_last_late(levels, verdict, pending, store, last_late, physics, seed, desc,
-                          run, shared, collapse_t_c)
-               if last_late else {})
-    retried = (_late_retry(levels, verdict, pending, lasting, last_late,
-                           _Late(store, physics, seed, desc, run, shared, collapse_t_c, common,
-                                 tuple(longer_t_therm), N_max),
+    ctx = _Late(store, physics, seed, desc, run, shared, collapse_t_c, common,
+                tuple(longer_t_therm), N_max)
+    lasting = _last_late(levels, verdict, pending, last_late, ctx) if last_late else {}
+    retried = (_late_retry(levels, verdict, pending, lasting, last_late, ctx,
                            {s for s in sites if warm_site(s)}, int(late_retry))
                if last_late and late_retry else {})
     out = {s: {"levels": levels[s], "converged": verdict[s][0], "reason": verdict[s][1],
@@ -484,16 +482,14 @@ def _measure(points: list[dict], store: Path, *, desc: str, longer_t_therm, shar
     return entries
 
 
-def _last_late(levels: dict, verdict: dict, pending: dict, store: Path,
-               last_late: tuple[float, float, int], physics, seed: int, desc: str,
-               run: dict, shared: tuple[Path, ...] = (),
-               collapse_t_c: tuple[float, ...] = ()) -> dict:
+def _last_late(levels: dict, verdict: dict, pending: dict,
+               last_late: tuple[float, float, int], ctx: _Late) -> dict:
     """The late check of the sites found asymptotic in a lattice at large N
     (:func:`run_asymptotic`, ``last_late``); updates ``verdict`` and ``pending`` where the
     value does not last or the check is not computed yet. Returns the checks by site.
 
     A check whose run ends in a CollapseError is run again with the next longer TC
-    duration of ``collapse_t_c`` (as the first late check and the points are), its
+    duration of ``ctx.collapse_t_c`` (as the first late check and the points are), its
     ``t_c`` in the check; the value it judges keeps the level's."""
     t_end, _, from_N = last_late
     sites = []
@@ -506,7 +502,6 @@ def _last_late(levels: dict, verdict: dict, pending: dict, store: Path,
         sites.append(s_)
     if not sites:
         return {}
-    ctx = _Late(store, physics, seed, desc, run, shared, collapse_t_c)
     pts = [_late_point(s_, levels[s_][-1], last_late, ctx) for s_ in sites]
     entries = _late_runs(pts, ctx)
     out = {}
@@ -637,18 +632,14 @@ def _stage_checks(sites: list, last_late: tuple[float, float, int], levels: dict
     ready = []
     for s_, pt, e in zip(sites, pts, entries, strict=True):
         before = out[s_]
-        out[s_] = {"t_from": t_end / 2, "before": verdict[s_][1],
-                   "before_levels": [{"N": r["grains"], "flow_rate": r.get("flow_rate"),
-                                      "grains_per_wave": r.get("grains_per_wave")}
-                                     for r in levels[s_][-2:]],
+        out[s_] = {**_retry_info(t_end / 2, verdict[s_][1], levels[s_]),
                    "earlier": [*before.pop("earlier", []), before]}
         if e.get("missing"):
             verdict[s_] = (False, f"not computed yet at N = {pt['N']} (its late check to "
                                   f"t = {t_end:g}; {verdict[s_][1]})")
             pending[s_] = pt["N"]
             out[s_] |= {"pending": True, "pending_late_N": pt["N"], "pending_runs": [
-                {"N": r["grains"], "starts": len(r.get("seed_flow_rates") or [None])}
-                for r in levels[s_][-2:]]}
+                {"N": r["grains"], "starts": _starts(r)} for r in levels[s_][-2:]]}
             continue
         if not e.get("ok"):
             verdict[s_] = (False, f"{verdict[s_][1]}; its late check to t = {t_end:g} "
@@ -663,6 +654,20 @@ def _stage_checks(sites: list, last_late: tuple[float, float, int], levels: dict
     return ready
 
 
+def _retry_info(t_from: float, before: str, levels: list[dict]) -> dict:
+    """The record a measurement again from ``t_from`` starts with (``late_retry``): the
+    site's reason before it and its last two levels' values."""
+    return {"t_from": t_from, "before": before,
+            "before_levels": [{"N": r["grains"], "flow_rate": r.get("flow_rate"),
+                               "grains_per_wave": r.get("grains_per_wave")}
+                              for r in levels[-2:]]}
+
+
+def _starts(level: dict) -> int:
+    """How many starts a level (:func:`_level`) was measured from."""
+    return len(level.get("seed_flow_rates") or [None])
+
+
 def _retry_stage(sites: list, last_late: tuple[float, float, int], levels: dict,
                  verdict: dict, pending: dict, check_of: dict, ctx: _Late,
                  out: dict) -> list:
@@ -673,8 +678,8 @@ def _retry_stage(sites: list, last_late: tuple[float, float, int], levels: dict,
     t_from = t_end / 2
     moving = []
     # per site, the levels to measure from t_from in this round: (grains, t_c, starts)
-    step = {s_: [(r["grains"], r.get("t_c"), len(r.get("seed_flow_rates") or [None]))
-                 for r in levels[s_][-2:]] for s_ in sites}
+    step = {s_: [(r["grains"], r.get("t_c"), _starts(r)) for r in levels[s_][-2:]]
+            for s_ in sites}
     firsts = set(sites)
     while step:
         points, owner = [], []
@@ -706,11 +711,7 @@ def _retry_stage(sites: list, last_late: tuple[float, float, int], levels: dict,
         for s_ in step:
             first = s_ in firsts
             if first:
-                out.setdefault(s_, {
-                    "t_from": t_from, "before": verdict[s_][1],
-                    "before_levels": [{"N": r["grains"], "flow_rate": r.get("flow_rate"),
-                                       "grains_per_wave": r.get("grains_per_wave")}
-                                      for r in levels[s_][-2:]]})
+                out.setdefault(s_, _retry_info(t_from, verdict[s_][1], levels[s_]))
             info = out[s_]
             before = info["before"]
             mine = [(i, pt, e) for (o, i), pt, e in zip(owner, points, entries, strict=True)
