@@ -7,9 +7,7 @@ import os
 import shutil
 import subprocess
 import sys
-import time
 import uuid
-from pathlib import Path
 
 import pytest
 
@@ -233,32 +231,6 @@ def test_a_result_half_written_by_a_killed_run_is_cleared(tmp_path):
 
 def _square(x):
     return {"y": x * x}
-
-
-def _recorded(i, wait, folder):
-    Path(folder, f"{i}_{os.getpid()}").touch()
-    time.sleep(wait)
-    return {"i": i}
-
-
-def test_an_idle_worker_runs_a_running_batch_again_and_its_first_outcome_counts(tmp_path):
-    from grainpipe.executor import _run_pool
-
-    jobs = [{"i": 0, "wait": 1.5, "folder": str(tmp_path)},
-            {"i": 1, "wait": 0.1, "folder": str(tmp_path)}]
-    for help_idle, runs in ((False, 1), (True, 2)):
-        for f in tmp_path.iterdir():
-            f.unlink()
-        done: list = []
-        _run_pool(2, _recorded, jobs, [0, 1], lambda i, o, done=done: done.append((i, o)),
-                  lambda i: True, help_idle=help_idle)
-        assert sorted(i for i, _ in done) == [0, 1]  # each batch's outcome once
-        assert all(o["ok"] and o["result"] == {"i": i} for i, o in done)
-        # the slow one ran in a second worker too once the fast one had ended
-        calls = [f.name.split("_") for f in tmp_path.iterdir()]
-        assert sum(c[0] == "0" for c in calls) == runs
-        assert sum(c[0] == "1" for c in calls) == 1
-        assert len({pid for i, pid in calls if i == "0"}) == runs
 
 
 # ---------------------------------------------------------------------------- memory

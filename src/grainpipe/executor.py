@@ -293,21 +293,13 @@ def _wait_for_others(func, points, theirs, store, claims, entries, finish, bar,
             time.sleep(0.5)
 
 
-def _run_pool(workers, func, points, todo, finish, claimed, help_idle: bool = False) -> None:
+def _run_pool(workers, func, points, todo, finish, claimed) -> None:
     """Local processes, at most two batches per worker in flight (their points claimed
     when they are submitted); on an interrupt the running points are abandoned (they were
-    not finished, so nothing is lost) and the workers stopped.
-
-    ``help_idle``: once nothing is left to submit, a worker that would be idle runs a
-    batch still running in another one again, the longest-running first (for calls that
-    share their work through the store's claims, as a site's ladder does: the two
-    processes split its points, each waiting for the other's); the first to finish is
-    the batch's outcome, the other's is dropped."""
+    not finished, so nothing is lost) and the workers stopped."""
     pool = ProcessPoolExecutor(max_workers=workers, initializer=_die_with_parent)
     queue = _batches(list(todo), points)
     pending: dict = {}
-    helped: set[int] = set()  # batches (by their first index) run twice
-    ended: set[int] = set()
     try:
         try:
             while queue or pending:
@@ -318,22 +310,10 @@ def _run_pool(workers, func, points, todo, finish, claimed, help_idle: bool = Fa
                         pending[fut] = mine
                 if not pending:
                     break
-                while help_idle and not queue and len(pending) < workers:
-                    again = next((b for b in pending.values() if b[0] not in helped
-                                  and b[0] not in ended), None)
-                    if again is None:
-                        break
-                    helped.add(again[0])
-                    pending[pool.submit(_call_batch, func, [points[i] for i in again])] = \
-                        list(again)
                 done, _ = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
                 for fut in done:
                     result = fut.result()
-                    batch = pending.pop(fut)
-                    if batch[0] in ended:  # the other run of a batch run twice
-                        continue
-                    ended.add(batch[0])
-                    for i, outcome in zip(batch, result, strict=True):
+                    for i, outcome in zip(pending.pop(fut), result, strict=True):
                         finish(i, outcome)
                 check_interrupt()
         except BrokenProcessPool:  # from a result, or from a submit after a worker died

@@ -837,10 +837,7 @@ def _by_site(sites: list, store: Path, workers: int, progress: bool, tally: dict
     """:func:`run_asymptotic` with each site's ladder in one worker of a local pool (the
     executor's), the sites expected to cost most submitted first (:func:`_ladder_costs`:
     by their stored levels' wall times, else many starts, small mu, large nu), so that a
-    resumed run does not start its longest ladder last. Once every ladder has started, a
-    worker that would be idle runs a running one again (the dearest first): the two
-    split its points through the store's claims, each waiting for the other's, and give
-    the same result (the first to end is kept)."""
+    resumed run does not start its longest ladder last."""
     import threading
 
     from .._progress import bar as progress_bar
@@ -873,7 +870,7 @@ def _by_site(sites: list, store: Path, workers: int, progress: bool, tally: dict
 
     threading.Thread(target=beat, daemon=True).start()
     try:
-        _run_pool(workers, _one_ladder, jobs, order, finish, lambda i: True, help_idle=True)
+        _run_pool(workers, _one_ladder, jobs, order, finish, lambda i: True)
     finally:
         stop.set()
         bar.close()
