@@ -14,7 +14,7 @@ import os
 import pickle
 import shutil
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import partial
 from pathlib import Path
 
@@ -295,11 +295,18 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
             "client": client, "progress": progress, "accept_old": accept_old, "extra": extra,
             "warm": warm, "compute": compute, "tally": tally, "collapse_t_c": collapse_t_c,
             "seeds": seeds, "shared": shared}
+    run = {"workers": workers, "client": client, "progress": progress,
+           "accept_old": accept_old, "compute": compute, "tally": tally}
+    common = {"t_run": t_run, "t_therm_max": t_therm_max, "target_rel_err": target_rel_err,
+              **(extra or {})}
+    ctx = _Late(store, physics, seed, desc, run, shared, collapse_t_c, common,
+                tuple(longer_t_therm), N_max)
     checks: dict[tuple[float, float], dict] = {}
     if late is not None:
-        checks = _late_checks(sites, store, late, physics, desc, args)
+        checks = _late_checks(sites, late, args, ctx)
         if any(c.get("t_min") for c in checks.values()):
             physics = _starting_later(physics, checks)
+            ctx = replace(ctx, physics=physics)
     levels: dict[tuple[float, float], list[dict]] = {s: [] for s in sites}
     verdict: dict[tuple[float, float], tuple[bool, str]] = {}
     pending: dict[tuple[float, float], int] = {}
@@ -316,11 +323,7 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
         return n_seeds[s] == 1 and (warm is True or (warm is not False and s in warm))
 
     default_tc = by_key("t_c").default
-    run = {"workers": workers, "client": client, "progress": progress,
-           "accept_old": accept_old, "compute": compute, "tally": tally}
     active = list(sites)
-    common = {"t_run": t_run, "t_therm_max": t_therm_max, "target_rel_err": target_rel_err,
-              **(extra or {})}
     while active:
         points, owner = [], []
         for mu, nu in active:
@@ -414,8 +417,6 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
                 N_of[(mu, nu)] = 2 * N
                 still.append((mu, nu))
         active = still
-    ctx = _Late(store, physics, seed, desc, run, shared, collapse_t_c, common,
-                tuple(longer_t_therm), N_max)
     lasting = _last_late(levels, verdict, pending, last_late, ctx) if last_late else {}
     retried = (_late_retry(levels, verdict, pending, lasting, last_late, ctx,
                            {s for s in sites if warm_site(s)}, int(late_retry))
@@ -571,10 +572,11 @@ def _phys(physics, site: tuple[float, float]) -> dict:
     return {k: v for k, v in (physics(*site) if physics else {}).items() if k != "t_min"}
 
 
-def _late_runs(pts: list[dict], ctx: _Late) -> list[dict]:
+def _late_runs(pts: list[dict], ctx: _Late, what: str = "last late check") -> list[dict]:
     """The entries of the late points ``pts`` in ``store/late`` (copied from the
     ``shared`` stores' where they hold them), a CollapseError run again with a longer
-    t_c (:func:`_late_with_longer_t_c`; ``pts`` updated in place)."""
+    t_c (:func:`_late_with_longer_t_c`; ``pts`` updated in place); ``what`` names them
+    on the progress bar."""
     folder = Path(ctx.store) / "late"
     shared = tuple(Path(o) / "late" for o in ctx.shared)
     _late_checkpoints(pts, folder)
@@ -582,7 +584,7 @@ def _late_runs(pts: list[dict], ctx: _Late) -> list[dict]:
         _adopt(pts, make_dir(folder, "the atlas point store"), shared, lambda p: False)
 
     def checks(batch):
-        entries = run_points(late_point, batch, folder, desc=f"{ctx.desc} last late check",
+        entries = run_points(late_point, batch, folder, desc=f"{ctx.desc} {what}",
                              cost=lambda p: p["N"] * _slowness(p["mu"], p["nu"]), **ctx.run)
         if shared and not ctx.run["compute"]:
             _read_shared(batch, entries, folder, shared, lambda p: False,
@@ -1017,35 +1019,18 @@ def _first_start(r: dict) -> tuple[float, float]:
     return r["flow_rate"], math.nan if err is None else err
 
 
-def _late_checks(sites, store: Path, late: tuple[float, float], physics, desc: str,
-                 args: dict) -> dict:
+def _late_checks(sites, late: tuple[float, float], args: dict, ctx: _Late) -> dict:
     """The late check of every site (:func:`run_asymptotic`, ``late``): its first level
-    (the ladder's own points: computed here or read from the store) and the late run of
-    its first start."""
+    (the ladder's own points, ``args``: computed here or read from the store) and the
+    late run of its first start (:func:`_late_point`, :func:`_late_runs`)."""
     t_end, window = late
-    first = run_asymptotic(sites, store, N_max=args["N0"], physics=physics,
-                           desc=f"{desc} (first points)", **args)
-    pts, owner = [], []
-    for s_ in sites:
-        lv = first[s_]["levels"]
-        if not lv:
-            continue
-        tc = lv[0].get("t_c")
-        pts.append({"mu": s_[0], "nu": s_[1], "N": args["N0"],
-                    "seed": point_seed(args["seed"], *s_), "t_end": t_end, "window": window,
-                    **({"t_c": float(tc)} if tc is not None else {}),
-                    **(physics(*s_) if physics else {})})
-        owner.append(s_)
-    _late_checkpoints(pts, Path(store) / "late")
-
-    def run(batch):
-        return run_points(late_point, batch, Path(store) / "late", workers=args["workers"],
-                          client=args["client"], progress=args["progress"],
-                          desc=f"{desc} late check", accept_old=args["accept_old"],
-                          cost=lambda p: _slowness(p["mu"], p["nu"]),
-                          compute=args["compute"], tally=args["tally"])
-
-    entries = _late_with_longer_t_c(pts, run, args["collapse_t_c"], Path(store) / "late")
+    N0 = args["N0"]
+    first = run_asymptotic(sites, ctx.store, N_max=N0, physics=ctx.physics,
+                           desc=f"{ctx.desc} (first points)", **args)
+    owner = [s_ for s_ in sites if first[s_]["levels"]]
+    pts = [_late_point(s_, first[s_]["levels"][0], (t_end, window, N0), ctx)
+           for s_ in owner]
+    entries = _late_runs(pts, ctx, "late check")
     checks = {}
     for s_, e, pt in zip(owner, entries, pts, strict=True):
         if not e.get("ok"):
