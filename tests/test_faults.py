@@ -7,7 +7,9 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 import uuid
+from pathlib import Path
 
 import pytest
 
@@ -231,6 +233,50 @@ def test_a_result_half_written_by_a_killed_run_is_cleared(tmp_path):
 
 def _square(x):
     return {"y": x * x}
+
+
+def _offered(i, folder):
+    Path(folder, f"{i}.started").touch()
+    if i == 0:  # ends only once the last point has started: only a helper can start it
+        for _ in range(600):
+            if Path(folder, "3.started").exists():
+                break
+            time.sleep(0.05)
+    return {"i": i, "pid": os.getpid()}
+
+
+def test_a_helper_takes_the_last_offered_points_and_the_run_reads_them(tmp_path):
+    import multiprocessing
+
+    from grainpipe.executor import help_with_offers, offering, run_points
+
+    offers, store, marks = (tmp_path / d for d in ("offers", "store", "marks"))
+    offers.mkdir()
+    marks.mkdir()
+    helper = multiprocessing.get_context("fork").Process(target=help_with_offers,
+                                                         args=(offers, 0.05))
+    helper.start()
+    points = [{"i": i, "folder": str(marks)} for i in range(4)]
+    tally: dict = {}
+    try:
+        with offering(offers):
+            entries = run_points(_offered, points, store, workers=1, progress=False,
+                                 tally=tally)
+    finally:
+        (offers / "done").touch()
+        helper.join(timeout=30)
+    assert helper.exitcode == 0
+    assert [e["result"]["i"] for e in entries] == [0, 1, 2, 3]
+    pids = [e["result"]["pid"] for e in entries]
+    assert pids[0] == os.getpid() and pids[3] == helper.pid  # it took the last one
+    assert tally["computed"] == 4 and tally["stored"] == 0  # as without a helper
+    journal = (store / "journal.txt").read_text()
+    assert f" {helper.pid} " in journal and f" {os.getpid()} " in journal
+    assert not list(offers.glob("*.offer")) and not list(store.glob("*.lock"))
+    # without an offers folder nothing is offered: the run computes every point itself
+    again = run_points(_offered, [dict(p, folder=str(tmp_path)) for p in points[1:]],
+                       tmp_path / "alone", workers=1, progress=False)
+    assert {e["result"]["pid"] for e in again} == {os.getpid()}
 
 
 # ---------------------------------------------------------------------------- memory

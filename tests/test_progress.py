@@ -106,7 +106,7 @@ def test_a_long_point_shows_in_the_log_before_it_ends(monkeypatch, tmp_path, cap
     assert "slow:" in seen[0] and "0/1" in seen[0]
 
 
-def _slow_ladder(site, store, ladder):
+def _slow_ladder(site, store, ladder, offers=None):
     time.sleep(0.4)
     return {"site": {"mu": site[0]}, "tally": {}}
 

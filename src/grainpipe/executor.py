@@ -253,12 +253,13 @@ def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | o
         if client is not None:
             _run_dask(client, func, points, todo, finish, claimed)
         elif workers == 1 or len(todo) <= 1:
-            for batch in _batches(todo, points):
-                mine = [i for i in batch if claimed(i)]
-                outcomes = _call_batch(func, [points[i] for i in mine])
-                for i, outcome in zip(mine, outcomes, strict=True):
-                    finish(i, outcome)
-                check_interrupt()
+            with _offer(func, store, [points[i] for i in todo], accept_old):
+                for batch in _batches(todo, points):
+                    mine = [i for i in batch if claimed(i)]
+                    outcomes = _call_batch(func, [points[i] for i in mine])
+                    for i, outcome in zip(mine, outcomes, strict=True):
+                        finish(i, outcome)
+                    check_interrupt()
         else:
             _run_pool(workers, func, points, todo, finish, claimed)
         _wait_for_others(func, points, theirs, store, claims, entries, finish, bar,
@@ -268,6 +269,111 @@ def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | o
         claims.release_all()
         bar.close()
     return [entries[i] for i in range(len(points))]
+
+
+#: where this process offers the points of a run in it (:func:`offering`), or None
+_OFFERS: list = [None]
+
+
+@contextlib.contextmanager
+def offering(folder: str | os.PathLike | None):
+    """While in the block, a :func:`run_points` computing in this process (one worker)
+    offers the points it has still to compute in ``folder``, to helpers in other
+    processes (:func:`help_with_offers`): they take the last ones, the run the first
+    ones, the store's claims splitting them (the run waits for the points a helper took
+    and reads them from the store). The results are the same; so is the run's tally
+    (points computed counts them all)."""
+    before, _OFFERS[0] = _OFFERS[0], None if folder is None else os.fspath(folder)
+    try:
+        yield
+    finally:
+        _OFFERS[0] = before
+
+
+@contextlib.contextmanager
+def _offer(func: Callable, store, points: list[dict], accept_old: bool):
+    """The offer of ``points`` (:func:`offering`) while the block runs, if there is
+    more than one and an offers folder is set."""
+    import pickle
+    from pathlib import Path
+
+    if _OFFERS[0] is None or len(points) < 2:
+        yield
+        return
+    from .files import write_bytes_atomic
+
+    path = Path(_OFFERS[0]) / f"{os.getpid()}-{id(points)}.offer"
+    write_bytes_atomic(path, pickle.dumps({"func": func, "store": os.fspath(store),
+                                           "points": points, "accept_old": accept_old,
+                                           "pid": os.getpid()}), what="an offer of points")
+    try:
+        yield
+    finally:
+        path.unlink(missing_ok=True)
+
+
+def help_with_offers(folder: str | os.PathLike, poll: float = 0.5) -> int:
+    """Compute points offered in ``folder`` (:func:`offering`) until the file
+    ``folder/done`` exists: each time the last one of an offer that nobody has claimed
+    or stored yet, saved to its store as its run would. Returns how many were computed
+    here."""
+    import pickle
+    import time
+    from pathlib import Path
+
+    folder = Path(folder)
+    done = 0
+    while not (folder / "done").exists():
+        took = False
+        for path in sorted(folder.glob("*.offer")):
+            try:
+                offer = pickle.loads(path.read_bytes())
+                os.kill(offer["pid"], 0)
+            except (OSError, EOFError, pickle.UnpicklingError):
+                continue  # gone meanwhile, or its run's process is
+            if _help_one(offer):
+                took = True
+                done += 1
+                break
+        check_interrupt()
+        if not took:
+            time.sleep(poll)
+    return done
+
+
+def _help_one(offer: dict) -> bool:
+    """Compute the last point of ``offer`` not claimed or stored yet; False if none."""
+    from pathlib import Path
+
+    store, accept_old = Path(offer["store"]), offer["accept_old"]
+    claims = Claims(store)
+
+    def free(point: dict) -> bool:  # claimed here, and not stored meanwhile
+        if load_result(store, point, accept_old=accept_old) is not None \
+                or not claims.take(point):
+            return False
+        if load_result(store, point, accept_old=accept_old) is not None:
+            claims.release(point)
+            return False
+        return True
+
+    point = next((q for q in reversed(offer["points"]) if free(q)), None)
+    if point is None:
+        return False
+    stop = threading.Event()
+
+    def beat():
+        while not stop.wait(Claims.HEARTBEAT):
+            claims.heartbeat()
+
+    threading.Thread(target=beat, daemon=True).start()
+    try:
+        save_result(store, point, _call(offer["func"], point))
+        claims.note(point)
+    finally:
+        stop.set()
+        claims.release_all()
+    return True
 
 
 def _wait_for_others(func, points, theirs, store, claims, entries, finish, bar,

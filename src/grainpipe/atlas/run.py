@@ -826,12 +826,20 @@ def _add_tally(into: dict, other: dict) -> None:
             into[k] = into.get(k, 0) + v
 
 
-def _one_ladder(site: tuple[float, float], store: Path, ladder: dict) -> dict:
+def _one_ladder(site: tuple[float, float] | None, store: Path, ladder: dict,
+                offers: str | None = None) -> dict:
     """One site's :func:`run_asymptotic` in this process (a worker of :func:`_by_site`),
-    with its tally."""
+    with its tally, offering the points of its levels to the helpers in ``offers``
+    (:func:`grainpipe.executor.offering`); ``site`` None: a helper, computing offered
+    points until every ladder has ended (:func:`grainpipe.executor.help_with_offers`)."""
+    from ..executor import help_with_offers, offering
+
+    if site is None:
+        return {"helped": help_with_offers(offers)}
     tally: dict = {}
-    return {"site": run_asymptotic([site], store, workers=1, tally=tally, **ladder)[site],
-            "tally": tally}
+    with offering(offers):
+        result = run_asymptotic([site], store, workers=1, tally=tally, **ladder)[site]
+    return {"site": result, "tally": tally}
 
 
 def _by_site(sites: list, store: Path, workers: int, progress: bool, tally: dict | None,
@@ -839,7 +847,10 @@ def _by_site(sites: list, store: Path, workers: int, progress: bool, tally: dict
     """:func:`run_asymptotic` with each site's ladder in one worker of a local pool (the
     executor's), the sites expected to cost most submitted first (:func:`_ladder_costs`:
     by their stored levels' wall times, else many starts, small mu, large nu), so that a
-    resumed run does not start its longest ladder last."""
+    resumed run does not start its longest ladder last. Once every ladder has started, a
+    worker that would be idle helps the running ones with their levels' points
+    (:func:`_one_ladder`): the same points, the same results and tally."""
+    import tempfile
     import threading
 
     from .._progress import bar as progress_bar
@@ -849,8 +860,12 @@ def _by_site(sites: list, store: Path, workers: int, progress: bool, tally: dict
     from ..store import Claims
 
     cost = _ladder_costs(sites, store, ladder)
-    jobs = [{"site": s, "store": store, "ladder": ladder} for s in sites]
-    order = sorted(range(len(sites)), key=lambda i: -cost[sites[i]])
+    offers = tempfile.mkdtemp(prefix="grainpipe-offers-")
+    jobs = [{"site": s, "store": store, "ladder": ladder, "offers": offers} for s in sites]
+    # the helpers last: a worker takes one only once every ladder has started
+    jobs += [{"site": None, "store": store, "ladder": {}, "offers": offers}] * (workers - 1)
+    order = [*sorted(range(len(sites)), key=lambda i: -cost[sites[i]]),
+             *range(len(sites), len(jobs))]
     out: dict = {}
     bar = progress_bar(total=len(sites), desc=f"{ladder['desc']} (sites)", unit="site",
                        progress=progress)
@@ -859,10 +874,14 @@ def _by_site(sites: list, store: Path, workers: int, progress: bool, tally: dict
         if not outcome.get("ok"):
             raise GrainpipeError(f"the ladder of site {sites[i]} failed: "
                                  f"{outcome.get('error')}\n{outcome.get('traceback', '')}")
+        if i >= len(sites):  # a helper
+            return
         out[sites[i]] = outcome["result"]["site"]
         if tally is not None:
             _add_tally(tally, outcome["result"]["tally"])
         bar.update(1)
+        if len(out) == len(sites):  # the helpers stop
+            Path(offers, "done").touch()
 
     stop = threading.Event()
 
@@ -876,6 +895,7 @@ def _by_site(sites: list, store: Path, workers: int, progress: bool, tally: dict
     finally:
         stop.set()
         bar.close()
+        shutil.rmtree(offers, ignore_errors=True)
     return {s: out[s] for s in sites}
 
 
