@@ -1119,6 +1119,83 @@ def test_a_retry_doubling_on_starts_its_first_start_from_its_late_check_s_state(
     assert len(list((tmp_path / "late" / "states").glob("*.end.sim.npz"))) == 1
 
 
+def test_a_helper_measures_a_doubled_level_s_other_starts_while_its_late_check_runs(
+        tmp_path, monkeypatch):
+    # as above, two starts a level, once alone and once with a helper process: while the
+    # late check of the level doubled to 400 runs, its second start is offered ahead, and
+    # the helper measures it; the same levels, the same tally
+    import multiprocessing
+    import time
+
+    from grainpipe.atlas import run as atlas_run
+    from grainpipe.executor import help_with_offers, offering
+    from grainpipe.store import load_result
+
+    site = (0.3, 0.85)
+    common = {"t_run": 40.0, "t_therm_max": 200.0, "target_rel_err": None}
+
+    def retry(store, helper=None):
+        levels = {site: [{"grains": N, "flow_rate": 6.0, "flow_rate_err": 0.1,
+                          "seed_flow_rates": [6.0, 6.0], "seed_flow_rate_errs": [0.1, 0.1],
+                          "grains_per_wave": 44.0, "grains_per_wave_err": 1.0,
+                          "steady": True} for N in (100, 200)]}
+        verdict = {site: (False, "did not last: (made up)")}
+        lasting = {site: {"lasts": False, "late": 6.0, "late_err": 0.1, "halves_z": 0.0}}
+        tally: dict = {}
+        run = {"workers": 1, "client": None, "progress": False, "accept_old": False,
+               "compute": True, "tally": tally}
+        ctx = atlas_run._Late(store, None, 1, "test", run, common=common, N_max=400)
+        with offering(helper):
+            out = atlas_run._late_retry(levels, verdict, {}, lasting, (400.0, 50.0, 100),
+                                        ctx, set())
+        return levels, verdict, out, tally
+
+    alone = retry(tmp_path / "alone")
+    assert [r["grains"] for r in alone[0][site]] == [100, 200, 400]
+    offers = tmp_path / "offers"
+    offers.mkdir()
+    store = tmp_path / "helped"
+    second = {}  # the doubled level's second start (the last of the level's points)
+
+    def slow_late_point(**pt):  # ends only once the helper has stored that start
+        out = late_point(**pt)
+        if pt["N"] == 400:
+            for _ in range(600):
+                if second and load_result(store, second["pt"]) is not None:
+                    break
+                time.sleep(0.05)
+        return out
+
+    late_point = atlas_run.late_point
+    points = atlas_run._retry_points
+
+    def keep(step, last_late, ctx):
+        pts, owner = points(step, last_late, ctx)
+        if any(p["N"] == 400 for p in pts):
+            second["pt"] = pts[-1]
+        return pts, owner
+    monkeypatch.setattr(atlas_run, "late_point", slow_late_point)
+    monkeypatch.setattr(atlas_run, "_retry_points", keep)
+    helper = multiprocessing.get_context("fork").Process(target=help_with_offers,
+                                                         args=(offers, 0.05))
+    helper.start()
+    try:
+        helped = retry(store, offers)
+    finally:
+        (offers / "done").touch()
+        helper.join(timeout=30)
+    assert helper.exitcode == 0
+    assert _without_wall([x[site] for x in helped[:3]]) == _without_wall(
+        [x[site] for x in alone[:3]])
+    t_alone, t_helped = alone[3], helped[3]
+    assert t_helped["computed"] == t_alone["computed"] > 0
+    assert t_helped.get("stored", 0) == t_alone.get("stored", 0)
+    journal = [line.split() for line in (store / "journal.txt").read_text().splitlines()]
+    by = {key: pid for key, _, pid, _ in journal}
+    from grainpipe.store import point_key
+    assert by[point_key(second["pt"])] == str(helper.pid)
+
+
 def test_a_value_still_moving_is_measured_again_later_against_a_longer_late_check(
         tmp_path, monkeypatch):
     from grainpipe.atlas import run as atlas_run

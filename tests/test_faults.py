@@ -279,6 +279,44 @@ def test_a_helper_takes_the_last_offered_points_and_the_run_reads_them(tmp_path)
     assert {e["result"]["pid"] for e in again} == {os.getpid()}
 
 
+def _pid_of(i):
+    return {"i": i, "pid": os.getpid()}
+
+
+def test_points_offered_ahead_count_as_computed_by_the_run_that_asks_for_them(tmp_path):
+    import multiprocessing
+
+    from grainpipe.executor import help_with_offers, offer, offering, run_points
+    from grainpipe.store import load_result
+
+    offers, store = tmp_path / "offers", tmp_path / "store"
+    offers.mkdir()
+    points = [{"i": i} for i in range(3)]
+    helper = multiprocessing.get_context("fork").Process(target=help_with_offers,
+                                                         args=(offers, 0.05))
+    helper.start()
+    tally: dict = {}
+    try:
+        with offering(offers):
+            with offer(_pid_of, store, points):  # while this process does something else
+                for _ in range(600):
+                    if all(load_result(store, p) for p in points):
+                        break
+                    time.sleep(0.05)
+            entries = run_points(_pid_of, points, store, workers=1, progress=False,
+                                 tally=tally)
+    finally:
+        (offers / "done").touch()
+        helper.join(timeout=30)
+    assert helper.exitcode == 0
+    assert [e["result"]["pid"] for e in entries] == [helper.pid] * 3
+    # computed in this run (by its helper), not read from an earlier one
+    assert tally["computed"] == 3 and tally["stored"] == 0 and not tally["files"]
+    later: dict = {}  # a later run (not offering) reads them
+    run_points(_pid_of, points, store, workers=1, progress=False, tally=later)
+    assert later["stored"] == 3 and later["computed"] == 0
+
+
 # ---------------------------------------------------------------------------- memory
 def test_a_system_that_cannot_fit_is_refused_with_its_estimate(capsys):
     from grainpipe import ParameterError

@@ -194,11 +194,15 @@ def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | o
     elif old:
         warn_old_versions({str(store): old}, accept_old, stacklevel=3)
     if tally is not None:
-        tally["stored"] = tally.get("stored", 0) + len(entries)
+        helped = {i for i in entries if _by_helper(points[i], store)}  # (offer)
+        read = [i for i in entries if i not in helped]
+        tally["stored"] = tally.get("stored", 0) + len(read)
         tally.setdefault("files", set()).update(
-            str(result_path(store, points[i])) for i in entries)
+            str(result_path(store, points[i])) for i in read)
         key = "computed" if compute else "missing"
         tally[key] = tally.get(key, 0) + len(todo)
+        if helped:
+            tally["computed"] = tally.get("computed", 0) + len(helped)
     if not compute:
         for i in todo:
             entries[i] = {"point": points[i], "ok": False, "missing": True,
@@ -253,7 +257,8 @@ def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | o
         if client is not None:
             _run_dask(client, func, points, todo, finish, claimed)
         elif workers == 1 or len(todo) <= 1:
-            with _offer(func, store, [points[i] for i in todo], accept_old):
+            with offer(func, store, [points[i] for i in todo] if len(todo) > 1 else [],
+                       accept_old):
                 for batch in _batches(todo, points):
                     mine = [i for i in batch if claimed(i)]
                     outcomes = _call_batch(func, [points[i] for i in mine])
@@ -291,13 +296,18 @@ def offering(folder: str | os.PathLike | None):
 
 
 @contextlib.contextmanager
-def _offer(func: Callable, store, points: list[dict], accept_old: bool):
-    """The offer of ``points`` (:func:`offering`) while the block runs, if there is
-    more than one and an offers folder is set."""
+def offer(func: Callable, store: str | os.PathLike, points: list[dict],
+          accept_old: bool = False):
+    """Offer ``points`` (of ``func``, to be stored in ``store``) to the helpers of
+    :func:`offering` while the block runs, if this process is offering.
+    :func:`run_points` offers the points it computes (two or more); a caller may also
+    offer those it will ask for next while it computes something else: a
+    :func:`run_points` then counts those a helper computed meanwhile as computed, not
+    read, so that its tally does not depend on who computed them."""
     import pickle
     from pathlib import Path
 
-    if _OFFERS[0] is None or len(points) < 2:
+    if _OFFERS[0] is None or not points:
         yield
         return
     from .files import write_bytes_atomic
@@ -331,7 +341,7 @@ def help_with_offers(folder: str | os.PathLike, poll: float = 0.5) -> int:
                 os.kill(offer["pid"], 0)
             except (OSError, EOFError, pickle.UnpicklingError):
                 continue  # gone meanwhile, or its run's process is
-            if _help_one(offer):
+            if _help_one(offer, folder):
                 took = True
                 done += 1
                 break
@@ -341,11 +351,34 @@ def help_with_offers(folder: str | os.PathLike, poll: float = 0.5) -> int:
     return done
 
 
-def _help_one(offer: dict) -> bool:
-    """Compute the last point of ``offer`` not claimed or stored yet; False if none."""
+def _helped(point: dict, folder: str | os.PathLike | None = None):
+    """The file that marks ``point`` as computed by a helper of this offers folder (its
+    text: the store)."""
+    from pathlib import Path
+
+    from .store import point_key
+
+    return Path(folder or _OFFERS[0]) / "helped" / point_key(point)
+
+
+def _by_helper(point: dict, store) -> bool:
+    """Whether a helper of this process's offers folder computed ``point`` into
+    ``store``."""
+    if _OFFERS[0] is None:
+        return False
+    try:
+        return _helped(point).read_text() == os.fspath(store)
+    except OSError:
+        return False
+
+
+def _help_one(offer: dict, folder) -> bool:
+    """Compute the last point of ``offer`` not claimed or stored yet (marked as a
+    helper's in the offers ``folder``); False if none."""
     from pathlib import Path
 
     store, accept_old = Path(offer["store"]), offer["accept_old"]
+    store.mkdir(parents=True, exist_ok=True)
     claims = Claims(store)
 
     def free(point: dict) -> bool:  # claimed here, and not stored meanwhile
@@ -370,6 +403,9 @@ def _help_one(offer: dict) -> bool:
     try:
         save_result(store, point, _call(offer["func"], point))
         claims.note(point)
+        mark = _helped(point, folder)
+        mark.parent.mkdir(exist_ok=True)
+        mark.write_text(os.fspath(store))
     finally:
         stop.set()
         claims.release_all()

@@ -14,6 +14,7 @@ import os
 import pickle
 import shutil
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from functools import partial
 from pathlib import Path
@@ -630,7 +631,11 @@ def _stage_checks(sites: list, last_late: tuple[float, float, int], levels: dict
     is computed; the others wait for it (``verdict``, ``pending``) or failed."""
     t_end = last_late[0]
     pts = [_late_point(s_, levels[s_][-1], last_late, ctx) for s_ in sites]
-    entries = _late_runs(pts, ctx) if pts else []
+    # the measurements from t_end / 2 that follow, offered to an idle worker meanwhile
+    after, _ = _retry_points({s_: [(r["grains"], r.get("t_c"), _starts(r))
+                                   for r in levels[s_][-2:]] for s_ in sites}, last_late, ctx)
+    with _ahead(after, ctx):
+        entries = _late_runs(pts, ctx) if pts else []
     ready = []
     for s_, pt, e in zip(sites, pts, entries, strict=True):
         before = out[s_]
@@ -684,26 +689,14 @@ def _retry_stage(sites: list, last_late: tuple[float, float, int], levels: dict,
             for s_ in sites}
     firsts = set(sites)
     while step:
-        points, owner = [], []
-        for s_, specs in step.items():
-            phys = _phys(ctx.physics, s_)
-            for i, (N, tc, starts) in enumerate(specs):
-                for k in range(starts):
-                    pt = {"mu": s_[0], "nu": s_[1], "N": N,
-                          "seed": point_seed(ctx.seed + k, *s_), **ctx.common, **phys,
-                          **({"t_c": float(tc)} if tc is not None else {}), "t_from": t_from}
-                    pt["save_state"] = str(state_path(ctx.store, point_key(pt)))
-                    if k == 0:  # the late check's run: its state at t_from
-                        pt["waypoint"] = _late_point(s_, {"grains": N, "t_c": tc}, last_late,
-                                                     ctx)["waypoint"]
-                    points.append(pt)
-                    owner.append((s_, i))
+        points, owner = _retry_points(step, last_late, ctx)
         # doubling on: each new level's late check, first (its state at t_from serves the
-        # level's first start)
+        # level's first start; the other starts are offered to an idle worker meanwhile)
         on = [s_ for s_ in step if s_ not in firsts]
         late_pts = [_late_point(s_, {"grains": step[s_][0][0], "t_c": step[s_][0][1]},
                                 last_late, ctx) for s_ in on]
-        late_of = dict(zip(on, _late_runs(late_pts, ctx) if on else [], strict=True))
+        with _ahead(points if on else [], ctx):
+            late_of = dict(zip(on, _late_runs(late_pts, ctx) if on else [], strict=True))
         entries = _measure(points, ctx.store,
                            desc=f"{ctx.desc} measured again from t = {t_from:g}",
                            longer_t_therm=ctx.longer_t_therm, shared=ctx.shared,
@@ -775,6 +768,50 @@ def _retry_stage(sites: list, last_late: tuple[float, float, int], levels: dict,
         step = nxt
         firsts = set()
     return moving
+
+
+def _retry_points(step: dict, last_late: tuple[float, float, int],
+                  ctx: _Late) -> tuple[list[dict], list]:
+    """The points of a measurement again from ``last_late``'s ``t_end / 2``
+    (:func:`_retry_stage`): for each site of ``step`` (``site -> [(grains, t_c,
+    starts), ...]``), every start of each of its levels, and their owners ``(site,
+    level index)``. A level's first start is its late check's run, whose state at
+    ``t_end / 2`` (``waypoint``) it starts from."""
+    t_from = last_late[0] / 2
+    points, owner = [], []
+    for s_, specs in step.items():
+        phys = _phys(ctx.physics, s_)
+        for i, (N, tc, starts) in enumerate(specs):
+            for k in range(starts):
+                pt = {"mu": s_[0], "nu": s_[1], "N": N,
+                      "seed": point_seed(ctx.seed + k, *s_), **ctx.common, **phys,
+                      **({"t_c": float(tc)} if tc is not None else {}), "t_from": t_from}
+                pt["save_state"] = str(state_path(ctx.store, point_key(pt)))
+                if k == 0:
+                    pt["waypoint"] = _late_point(s_, {"grains": N, "t_c": tc}, last_late,
+                                                 ctx)["waypoint"]
+                points.append(pt)
+                owner.append((s_, i))
+    return points, owner
+
+
+@contextmanager
+def _ahead(points: list[dict], ctx: _Late):
+    """While the block runs (a late check), offer ``points`` (:func:`_retry_points`,
+    asked for next) to an idle worker (:func:`grainpipe.executor.offer`): those not
+    stored yet or in a shared store, and not waiting for a waypoint that the block's
+    check is to write (a first start would run there again)."""
+    from ..executor import offer
+
+    if not points or not ctx.run["compute"]:
+        yield
+        return
+    if ctx.shared:
+        _adopt(points, ctx.store, ctx.shared, lambda p: False)
+    free = [p for p in points if load_result(ctx.store, p) is None
+            and ("waypoint" not in p or Path(p["waypoint"]).exists())]
+    with offer(atlas_point, ctx.store, free, ctx.run["accept_old"]):
+        yield
 
 
 def _late_with_longer_t_c(pts: list[dict], run, collapse_t_c: tuple[float, ...],
@@ -852,10 +889,11 @@ def _by_site(sites: list, store: Path, workers: int, progress: bool, tally: dict
     (:func:`_one_ladder`): the same points, the same results and tally."""
     import tempfile
     import threading
+    import warnings
 
     from .._progress import bar as progress_bar
     from .._progress import tick
-    from ..errors import GrainpipeError
+    from ..errors import GrainpipeError, GrainpipeWarning
     from ..executor import _run_pool
     from ..store import Claims
 
@@ -871,11 +909,14 @@ def _by_site(sites: list, store: Path, workers: int, progress: bool, tally: dict
                        progress=progress)
 
     def finish(i: int, outcome: dict) -> None:
+        if i >= len(sites):  # a helper: the ladders compute what it left
+            if not outcome.get("ok"):
+                warnings.warn(f"a worker helping the ladders stopped: "
+                              f"{outcome.get('error')}", GrainpipeWarning, stacklevel=2)
+            return
         if not outcome.get("ok"):
             raise GrainpipeError(f"the ladder of site {sites[i]} failed: "
                                  f"{outcome.get('error')}\n{outcome.get('traceback', '')}")
-        if i >= len(sites):  # a helper
-            return
         out[sites[i]] = outcome["result"]["site"]
         if tally is not None:
             _add_tally(tally, outcome["result"]["tally"])
