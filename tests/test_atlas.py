@@ -1061,9 +1061,15 @@ def test_a_value_that_did_not_last_is_measured_again_from_the_late_state(tmp_pat
     assert "(0.05, 0.3): measured again from t = 500: N_max = 800 reached: the flow " in md
     # a report before the retry is computed: the site waits for it, and the outlook says so
     missing |= {(0.2, 0.3), ((0.15, 0.3), 800)}
+    # (0.2, 0.3)'s late check at 400 kept its state at t_from: its first start there
+    # starts from it
+    Path(late_wp[(0.2, 400)]).parent.mkdir(parents=True, exist_ok=True)
+    Path(late_wp[(0.2, 400)]).touch()
     res = atlas_run.run_asymptotic(sites, tmp_path, late_retry=True, compute=False, **kw)
     wait = res[(0.2, 0.3)]
     assert wait["pending_N"] == 200 and not wait["converged"]
+    assert wait["late_retry"]["pending_runs"] == [
+        {"N": 200, "starts": 2}, {"N": 400, "starts": 2, "from_waypoint": 1}]
     assert wait["reason"].startswith("not computed yet at N = 200 (measured again from "
                                      "t = 500: did not last")
     assert [r["flow_rate"] for r in wait["levels"]] == [6.0, 5.0, 5.0]  # as before
@@ -1078,11 +1084,12 @@ def test_a_value_that_did_not_last_is_measured_again_from_the_late_state(tmp_pat
     text = atlas_run._outlook([atlas_run._json_point(*s_, res[s_]) for s_ in sites],
                               lambda mu, nu: 1, mode, 2, "sites", late_rate=1e-3)
     # at 1 ms per grain and time unit, on 2 workers: (0.2, 0.3)'s 2 levels of 2 starts, 200
-    # and 400 grains, each run to t = 500 (600 s), and (0.15, 0.3)'s late check of 800
-    # grains to t = 1000, whose state at 500 serves its one start (800 s): 700 s
+    # and 400 grains, each run to t = 500 but the first at 400 (400 s), and (0.15, 0.3)'s
+    # late check of 800 grains to t = 1000, whose state at 500 serves its one start
+    # (800 s): 600 s
     assert ("2 to be measured again from the late state (the last two levels, or the next "
             "one and its late check where the rule failed there, or still moving, every "
-            "start from t = 500; the runs there about 12 minutes on 2 worker(s)") in text
+            "start from t = 500; the runs there about 10 minutes on 2 worker(s)") in text
 
 
 def test_a_retry_doubling_on_starts_its_first_start_from_its_late_check_s_state(tmp_path):
@@ -1990,6 +1997,9 @@ def test_ladders_by_site_start_with_the_dearest_by_their_stored_wall_times(tmp_p
     cost = atlas_run._ladder_costs(list(stored), tmp_path, late)
     assert cost[(0.2, 0.3)] == pytest.approx(400 * 1000.0 * 2e-5)
     assert cost[(0.1, 0.6)] == pytest.approx((800 * 2 * 500.0 + 800 * 500.0) * 2e-5)
+    stored[(0.1, 0.6)]["late_retry"]["pending_runs"][0]["from_waypoint"] = 1
+    cost = atlas_run._ladder_costs(list(stored), tmp_path, late)  # one start from there
+    assert cost[(0.1, 0.6)] == pytest.approx((800 * 1 * 500.0 + 800 * 500.0) * 2e-5)
     assert cost[(0.3, 0.5)] == pytest.approx(2e-3 * 8000)  # the others as before
     del stored[(0.2, 0.3)], stored[(0.1, 0.6)]
     # where nothing is stored, the model's order (its starts times its slowness)

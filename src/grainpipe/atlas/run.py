@@ -720,7 +720,12 @@ def _retry_stage(sites: list, last_late: tuple[float, float, int], levels: dict,
                 pending[s_] = missing
                 info["pending"] = True  # and what is left: the runs to t_from, a late run
                 left = [pt["N"] for _, pt, e in mine if e.get("missing")]
-                info["pending_runs"] = [{"N": N, "starts": left.count(N)}
+                # (a first start whose late check kept its state at t_from starts there)
+                served = [pt["N"] for _, pt, e in mine if e.get("missing")
+                          and pt.get("waypoint") and Path(pt["waypoint"]).exists()]
+                info["pending_runs"] = [{"N": N, "starts": left.count(N),
+                                         **({"from_waypoint": served.count(N)}
+                                            if N in served else {})}
                                         for N in sorted(set(left))]
                 info["pending_late_N"] = (step[s_][0][0] if not first
                                           and late_of[s_].get("missing") else None)
@@ -1511,14 +1516,16 @@ def _late_work(p: dict, last_late: tuple[float, float, int] | None) -> float | N
     """The grains times time units still to run for a site (``p``: a ladder's result
     or its atlas.json point) that waits for its last level's late check (a run to
     ``last_late``'s t_end) or for its measurement from the late state (each start of
-    its levels to run to ``t_from``, and a late check's run from there to ``2 t_from``,
-    whose state at ``t_from`` serves the first start); None for any other site."""
+    its levels to run to ``t_from`` but a first start whose late check kept its state
+    there, and a late check's run from there to ``2 t_from``, whose state at ``t_from``
+    serves the first start); None for any other site."""
     if (p.get("last_late") or {}).get("pending") and last_late:
         return float(p["last_late"].get("N") or p["pending_N"]) * last_late[0]
     lr = p.get("late_retry") or {}
     if not lr.get("pending"):
         return None
-    return (sum(r["N"] * r["starts"] * lr["t_from"] for r in lr.get("pending_runs") or ())
+    return (sum(r["N"] * (r["starts"] - r.get("from_waypoint", 0)) * lr["t_from"]
+                for r in lr.get("pending_runs") or ())
             + (lr.get("pending_late_N") or 0) * lr["t_from"])
 
 
