@@ -283,7 +283,8 @@ def _pid_of(i):
     return {"i": i, "pid": os.getpid()}
 
 
-def test_points_offered_ahead_count_as_computed_by_the_run_that_asks_for_them(tmp_path):
+def test_points_offered_ahead_count_as_computed_by_the_run_that_asks_for_them(tmp_path,
+                                                                              monkeypatch):
     import multiprocessing
 
     from grainpipe.executor import help_with_offers, offer, offering, run_points
@@ -303,7 +304,8 @@ def test_points_offered_ahead_count_as_computed_by_the_run_that_asks_for_them(tm
                     if all(load_result(store, p) for p in points):
                         break
                     time.sleep(0.05)
-            entries = run_points(_pid_of, points, store, workers=1, progress=False,
+            monkeypatch.chdir(tmp_path)  # (the same store, named otherwise)
+            entries = run_points(_pid_of, points, "store", workers=1, progress=False,
                                  tally=tally)
     finally:
         (offers / "done").touch()

@@ -366,8 +366,10 @@ def _by_helper(point: dict, store) -> bool:
     ``store``."""
     if _OFFERS[0] is None:
         return False
+    from pathlib import Path
+
     try:
-        return _helped(point).read_text() == os.fspath(store)
+        return _helped(point).read_text() == os.fspath(Path(store).resolve())
     except OSError:
         return False
 
@@ -401,11 +403,11 @@ def _help_one(offer: dict, folder) -> bool:
 
     threading.Thread(target=beat, daemon=True).start()
     try:
+        mark = _helped(point, folder)  # before its result: a run reading it sees both
+        mark.parent.mkdir(exist_ok=True)
+        mark.write_text(os.fspath(store.resolve()))
         save_result(store, point, _call(offer["func"], point))
         claims.note(point)
-        mark = _helped(point, folder)
-        mark.parent.mkdir(exist_ok=True)
-        mark.write_text(os.fspath(store))
     finally:
         stop.set()
         claims.release_all()
