@@ -2050,3 +2050,27 @@ def test_ladders_by_site_fall_back_to_rounds_for_arguments_a_worker_cannot_get(
                                    t_run=10.0, t_therm_max=None, target_rel_err=None,
                                    workers=2, seeds=lambda mu, nu: 1, by_site=True)
     assert len(seen) == 2 and all("boom" in r["reason"] for r in res.values())
+
+
+def test_the_report_says_how_much_computing_its_stored_points_took(tmp_path):
+    from grainpipe.atlas import output
+    from grainpipe.store import save_result, stored_wall_time
+
+    cuts, plane = tmp_path / "cuts", tmp_path / "plane"
+    for d in (cuts, plane / "late"):
+        d.mkdir(parents=True)
+    save_result(cuts, {"mu": 0.3, "nu": 0.9, "N": 100}, {"ok": True,
+                                                          "result": {"wall_s": 3600.0}})
+    save_result(plane, {"mu": 0.3, "nu": 0.9, "N": 100},  # a copy of the cuts' point
+                {"ok": True, "result": {"wall_s": 3600.0}, "adopted_from": str(cuts)})
+    save_result(plane / "late", {"mu": 0.2, "nu": 0.3, "N": 400, "t_end": 1e6},
+                {"ok": True, "result": {"wall_s": 1800.0}})
+    save_result(plane, {"mu": 0.1, "nu": 0.3, "N": 100}, {"ok": False, "error": "x"})
+    compute = {"cuts": stored_wall_time(cuts), "plane": stored_wall_time(plane)}
+    assert compute == {"cuts": {"points": 1, "wall_s": 3600.0},
+                       "plane": {"points": 1, "wall_s": 1800.0}}
+    md = output.write_atlas_md({"cuts": [], "transition": [], "plane": [],
+                                "compute": compute}, tmp_path / "ATLAS.md", "tiny",
+                               {}).read_text()
+    assert "Computing behind this report, in all runs: at least 1.5 core-hours" in md
+    assert "cuts 1.0 h (1 points), plane 0.5 h (1 points)." in md

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import zlib
 from pathlib import Path
@@ -117,6 +118,26 @@ def save_result(store: Path, point: dict, outcome: dict) -> dict:
     if outcome.get("ok"):
         entry["result"] = decode_floats(entry["result"])
     return entry
+
+
+def stored_wall_time(folder: str | os.PathLike) -> dict[str, float]:
+    """The computing a point store (and the stores below it) holds: ``{"points": n,
+    "wall_s": s}``, the successful results computed there and the sum of their wall
+    times (``result["wall_s"]``, s; one core each), leaving out those copied from
+    another store (``adopted_from``) and results without a wall time."""
+    n, total = 0, 0.0
+    for path in Path(folder).rglob("*.json"):
+        try:
+            entry = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        if not isinstance(entry, dict) or "point" not in entry or entry.get("adopted_from"):
+            continue
+        wall = (entry.get("result") or {}).get("wall_s") if entry.get("ok") else None
+        if isinstance(wall, (int, float)) and math.isfinite(wall):
+            n += 1
+            total += float(wall)
+    return {"points": n, "wall_s": total}
 
 
 class Claims:

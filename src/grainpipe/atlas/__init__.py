@@ -27,7 +27,7 @@ from pathlib import Path
 from ..errors import ParameterError
 from ..executor import warn_old_versions
 from ..files import check_writable, write_netcdf_atomic, write_text_atomic
-from ..store import make_dir
+from ..store import make_dir, stored_wall_time
 from .run import (
     MODES,
     PARTS,
@@ -166,6 +166,7 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
         if here:
             timings[part] = time.perf_counter() - t0
         warn_old_versions(tally.pop("old", {}), accept_old)
+    data["compute"] = {part: stored_wall_time(store / part) for part in PARTS}
     if tally.get("missing") or not compute:
         # distinct files: the cuts and the plane share points, levels reread theirs
         files = tally.get("files")

@@ -976,8 +976,24 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
           "mu = 0.01 the gas and the flocculent flow are only 1.15 apart in that ratio, so "
           "there the regime is uncertain (docs/waves.md).",
           "", "Wall time per part computed in this run (s): " + (", ".join(
-              f"{k} {v:.0f}" for k, v in timings.items()) or "none"), ""]
+              f"{k} {v:.0f}" for k, v in timings.items()) or "none"),
+          *_compute_lines(data.get("compute")), ""]
     return write_text_atomic(path, "\n".join(L), what="report")
+
+
+def _compute_lines(compute: dict | None) -> list[str]:
+    """ATLAS.md's line on the computing behind the report: each part's stored points
+    and the sum of their wall times (:func:`grainpipe.store.stored_wall_time`)."""
+    if not compute:
+        return []
+    total = sum(c["wall_s"] for c in compute.values())
+    return ["", f"Computing behind this report, in all runs: at least {total / 3600:.1f} "
+                "core-hours (the sum of the stored points' wall times, each on one core; "
+                "copies between parts counted once; not in it: the part of a run before "
+                "a resume that its result leaves out, work lost to interruptions): "
+                + ", ".join(
+                    f"{part} {c['wall_s'] / 3600:.1f} h ({c['points']} points)"
+                    for part, c in compute.items()) + "."]
 
 
 def _above_lines(decisions: list[dict]) -> list[str]:
