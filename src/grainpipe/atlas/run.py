@@ -804,8 +804,8 @@ def _retry_points(step: dict, last_late: tuple[float, float, int],
 def _ahead(points: list[dict], ctx: _Late):
     """While the block runs (a late check), offer ``points`` (:func:`_retry_points`,
     asked for next) to an idle worker (:func:`grainpipe.executor.offer`): those not
-    stored yet or in a shared store, and not waiting for a waypoint that the block's
-    check is to write (a first start would run there again)."""
+    stored yet (those a shared store holds are copied first), but a first start whose
+    waypoint the block's check is still to write (it would run there again)."""
     from ..executor import offer
 
     if not points or not ctx.run["compute"]:
