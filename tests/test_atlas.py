@@ -3,6 +3,7 @@ not the pixels)."""
 
 import json
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -2074,3 +2075,24 @@ def test_the_report_says_how_much_computing_its_stored_points_took(tmp_path):
                                {}).read_text()
     assert "Computing behind this report, in all runs: at least 1.5 core-hours" in md
     assert "cuts 1.0 h (1 points), plane 0.5 h (1 points)." in md
+
+
+def test_ladders_by_site_clear_the_offers_folders_of_runs_that_are_gone(tmp_path,
+                                                                        monkeypatch):
+    import subprocess
+    import sys
+    import tempfile
+
+    from grainpipe.atlas import run as atlas_run
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True).stdout.strip()
+    gone = tmp_path / f"grainpipe-offers-{dead}-abc"
+    alive = tmp_path / f"grainpipe-offers-{os.getpid()}-abc"
+    other = tmp_path / "grainpipe-offers-x-abc"
+    for d in (gone, alive, other):
+        d.mkdir()
+    (gone / "1-2.offer").write_bytes(b"")
+    atlas_run._clear_old_offers()
+    assert not gone.exists() and alive.exists() and other.exists()

@@ -903,7 +903,8 @@ def _by_site(sites: list, store: Path, workers: int, progress: bool, tally: dict
     from ..store import Claims
 
     cost = _ladder_costs(sites, store, ladder)
-    offers = tempfile.mkdtemp(prefix="grainpipe-offers-")
+    _clear_old_offers()
+    offers = tempfile.mkdtemp(prefix=f"grainpipe-offers-{os.getpid()}-")
     jobs = [{"site": s, "store": store, "ladder": ladder, "offers": offers} for s in sites]
     # the helpers last: a worker takes one only once every ladder has started
     jobs += [{"site": None, "store": store, "ladder": {}, "offers": offers}] * (workers - 1)
@@ -943,6 +944,22 @@ def _by_site(sites: list, store: Path, workers: int, progress: bool, tally: dict
         bar.close()
         shutil.rmtree(offers, ignore_errors=True)
     return {s: out[s] for s in sites}
+
+
+def _clear_old_offers() -> None:
+    """Remove the offers folders (:func:`_by_site`) of runs whose process is gone (killed
+    before it could remove its own)."""
+    import tempfile
+
+    for folder in Path(tempfile.gettempdir()).glob("grainpipe-offers-*-*"):
+        try:
+            os.kill(int(folder.name.split("-")[2]), 0)
+        except ValueError:
+            continue
+        except ProcessLookupError:
+            shutil.rmtree(folder, ignore_errors=True)
+        except OSError:
+            continue
 
 
 def _ladder_costs(sites: list, store: Path, ladder: dict) -> dict:
