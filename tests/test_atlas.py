@@ -2073,8 +2073,8 @@ def test_the_report_says_how_much_computing_its_stored_points_took(tmp_path):
     md = output.write_atlas_md({"cuts": [], "transition": [], "plane": [],
                                 "compute": compute}, tmp_path / "ATLAS.md", "tiny",
                                {}).read_text()
-    assert "Computing behind this report, in all runs: at least 1.5 core-hours" in md
-    assert "cuts 1.0 h (1 points), plane 0.5 h (1 points)." in md
+    assert "Computing behind this report, in all runs: at least 1.5 hours of one core" in md
+    assert "cuts 1.0 hours (1 point), plane 30 minutes (1 point)." in md
 
 
 def test_ladders_by_site_clear_the_offers_folders_of_runs_that_are_gone(tmp_path,

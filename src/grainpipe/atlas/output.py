@@ -15,7 +15,7 @@ from ..report import fmt_value as _f
 from ..schema import by_key
 from ..summary import encode_floats
 from . import analysis as A
-from .run import VELOCITY_UNIT
+from .run import VELOCITY_UNIT, fmt_duration
 
 __all__ = ["datasets", "figures", "write_atlas_json", "write_atlas_md"]
 
@@ -987,13 +987,13 @@ def _compute_lines(compute: dict | None) -> list[str]:
     if not compute:
         return []
     total = sum(c["wall_s"] for c in compute.values())
-    return ["", f"Computing behind this report, in all runs: at least {total / 3600:.1f} "
-                "core-hours (the sum of the stored points' wall times, each on one core; "
+    return ["", f"Computing behind this report, in all runs: at least {fmt_duration(total)} "
+                "of one core (the sum of the stored points' wall times, each on one core; "
                 "copies between parts counted once; not in it: the part of a run before "
                 "a resume that its result leaves out, work lost to interruptions): "
-                + ", ".join(
-                    f"{part} {c['wall_s'] / 3600:.1f} h ({c['points']} points)"
-                    for part, c in compute.items()) + "."]
+                + ", ".join(f"{part} {fmt_duration(c['wall_s'])} ({c['points']} "
+                            f"point{'' if c['points'] == 1 else 's'})"
+                            for part, c in compute.items()) + "."]
 
 
 def _above_lines(decisions: list[dict]) -> list[str]:
