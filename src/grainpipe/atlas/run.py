@@ -220,8 +220,11 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
     first start's value is the late check's, which no longer moves
     (:func:`grainpipe.atlas.analysis.retry_lasts`). Where the rule fails, N doubles on
     from ``t_end / 2`` up to ``N_max`` (every start; each new level has its own late
-    check, against which its first start's value is judged). A site that passes the rule
-    but whose value is not the late one (still moving) goes on, with ``late_retry`` an
+    check, against which its first start's value is judged); where the last of its
+    levels ends in a CollapseError it is measured again with the next TC duration of
+    ``collapse_t_c``, with its own late check at it, as a level doubled on. A site that
+    passes the rule but whose value is not the late one (still moving) goes on, with
+    ``late_retry`` an
     integer above 1, to the next stage: its last level's late check to twice ``t_end``,
     then its last two levels measured again from ``t_end``, and so on for up to
     ``late_retry`` stages (True: one). Otherwise ``reason`` says why. Its levels are the
@@ -604,12 +607,13 @@ def _late_retry(levels: dict, verdict: dict, pending: dict, lasting: dict,
     rule on those, and the first start's value against the late check's
     (:func:`A.retry_lasts`). Where the rule fails, N doubles on from ``t_from`` (every
     start, and the new level's own late check, against which its first start's value is
-    judged) up to ``N_max``. A site still moving (the rule passed, the value not the
-    late one) goes on to the next of ``stages``: t_end doubled (its last level's late
-    check run to it first), the last two levels measured again from the new ``t_end /
-    2``. Updates ``levels``, ``verdict`` and ``pending``; returns the retries by site
-    (its last stage's; ``doubled``: the levels added beyond the last two; ``earlier``:
-    the stages before)."""
+    judged) up to ``N_max``; a last level that collapses is measured again so with the
+    next longer t_c of ``ctx.collapse_t_c`` (``longer_t_c``). A site still moving (the
+    rule passed, the value not the late one) goes on to the next of ``stages``: t_end
+    doubled (its last level's late check run to it first), the last two levels measured
+    again from the new ``t_end / 2``. Updates ``levels``, ``verdict`` and ``pending``;
+    returns the retries by site (its last stage's; ``doubled``: the levels added beyond
+    the last two; ``earlier``: the stages before)."""
     sites = [s_ for s_, c in lasting.items() if c.get("lasts") is False and s_ not in warm
              and len(levels[s_]) >= 2]
     out: dict = {}
@@ -731,6 +735,17 @@ def _retry_stage(sites: list, last_late: tuple[float, float, int], levels: dict,
                                           and late_of[s_].get("missing") else None)
                 continue
             bad = next(((pt["N"], e) for _, pt, e in mine if not e.get("ok")), None)
+            longer = _after_collapse(bad, step[s_], mine, ctx.collapse_t_c)
+            if longer is not None:  # its last level again with a longer t_c, and its own
+                # late check, as a level doubled on (as a ladder's level would be)
+                last = len(step[s_]) - 1
+                kept = [_level([pt for j, pt, _ in mine if j == i],
+                               [e for j, _, e in mine if j == i]) for i in range(last)]
+                levels[s_] = (levels[s_][:-2] if first else levels[s_]) + kept
+                nxt[s_] = [(step[s_][last][0], longer, step[s_][last][2])]
+                info.setdefault("longer_t_c", []).append({"N": step[s_][last][0],
+                                                          "t_c": longer})
+                continue
             if bad is None and not first and not late_of[s_].get("ok"):
                 bad = (step[s_][0][0], {"error": f"its late check: "
                                                  f"{late_of[s_].get('error')}"})
@@ -773,6 +788,23 @@ def _retry_stage(sites: list, last_late: tuple[float, float, int], levels: dict,
         step = nxt
         firsts = set()
     return moving
+
+
+def _after_collapse(bad: tuple | None, specs: list, mine: list,
+                    collapse_t_c: tuple[float, ...]) -> float | None:
+    """The TC duration to measure a site's last level of a measurement from the late
+    state again with (:func:`_retry_stage`): the next of ``collapse_t_c`` above the
+    level's where a start of that level, and of it only, ended in a CollapseError
+    (``bad``: the first failed ``(N, entry)``; ``specs``: the step's levels, ``mine``:
+    their ``(level index, point, entry)``); else None."""
+    if bad is None or not str(bad[1].get("error", "")).startswith("CollapseError"):
+        return None
+    last = len(specs) - 1
+    if any(not e.get("ok") for j, _, e in mine if j != last):
+        return None
+    tc = specs[last][1]
+    longer = [t for t in collapse_t_c if t > (by_key("t_c").default if tc is None else tc)]
+    return longer[0] if longer else None
 
 
 def _retry_points(step: dict, last_late: tuple[float, float, int],
