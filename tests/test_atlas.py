@@ -1926,8 +1926,15 @@ def test_the_plane_outlook_is_read_from_the_store(tmp_path, monkeypatch):
     (store / "plane" / "late" / "c.json.tmp").write_text("{")  # unfinished: not read
     assert plane_outlook(mode, store, 2).endswith(
         "1 waits for the late check of its last level (a run to t = 1e+06 each, about "
-        "11 minutes on 2 worker(s), at the median wall time per grain and time unit of the "
-        "stored late checks)")
+        "11 minutes on 2 worker(s), at each site's own late checks' wall time per grain "
+        "and time unit, or the median of all stored where it has none)")
+    # the waiting site's own late check at a smaller N, three times dearer a grain and
+    # time unit (6e-8 s): its rate prices it, 3840 s, on 2 workers 32 minutes
+    own = {"ok": True, "point": {"mu": 0.05, "nu": 0.5, "N": 16000, "t_end": 1e6},
+           "result": {"wall_s": 960.0}}
+    (store / "plane" / "late" / "d.json").write_text(json.dumps(own))
+    assert "(a run to t = 1e+06 each, about 32 minutes on 2 worker(s)" in plane_outlook(
+        mode, store, 2)
     points[5]["converged"] = True
     assert plane_outlook(mode, store, 2).endswith("none left to compute")
 

@@ -1016,7 +1016,7 @@ def _ladder_costs(sites: list, store: Path, ladder: dict) -> dict:
             continue
         work = _late_work(r, ladder.get("last_late"))
         if work is not None:  # a late run, or runs to t_from: priced as late checks are
-            known[s] = work * rate if rate else None
+            known[s] = work * rate(s) if rate else None
             continue
         c = _next_level_cost({**r, "mu": s[0], "nu": s[1]}, seeds)
         known[s] = c[1] if c else None
@@ -1537,28 +1537,51 @@ def cuts_outlook(mode: AtlasMode, store: Path, workers: int) -> str | None:
                     _late_rate(mode.last_late_check, (cuts, Path(store) / "plane")))
 
 
+@dataclass(frozen=True)
+class LateRates:
+    """Wall time (s) per grain and time unit of the stored late checks
+    (:func:`_late_rate`): ``by_site``, the median of each site's own checks; called
+    with a site, its own rate, else the median over all checks (``median``)."""
+
+    median: float
+    by_site: dict = field(default_factory=dict)
+
+    def __call__(self, site) -> float:
+        return self.by_site.get(tuple(site), self.median)
+
+
 def _late_rate(last_late: tuple[float, float, int] | None,
-               folders: tuple[Path, ...]) -> float | None:
-    """The median wall time (s) per grain and time unit of the late checks to
-    ``last_late``'s t_end (a mode's ``last_late_check``) stored under ``folders`` (their
-    ``late`` subfolders), None if there is none. Measured, because a level's own wall
-    time is a poor guide: it samples waves and snapshots, which a late check, recording
-    the flow rate only, does not (its time unit cost 2-13 times less in the twentieth
-    session's seven late checks)."""
+               folders: tuple[Path, ...]) -> LateRates | None:
+    """The wall time (s) per grain and time unit of the late checks to ``last_late``'s
+    t_end (a mode's ``last_late_check``) stored under ``folders`` (their ``late``
+    subfolders), by site (:class:`LateRates`: a site's own checks', else the median of
+    all), None if there is none. By site, because it varies: 6e-9 to 9e-8 s over the
+    full plane's late checks, with the collisions per grain and time unit. Measured,
+    because a level's own wall time is a poor guide: it samples waves and snapshots,
+    which a late check, recording the flow rate only, does not (its time unit cost 2-13
+    times less in the twentieth session's seven late checks)."""
     if not last_late:
         return None
     t_end = last_late[0]
-    rates = []
+    rates: list[float] = []
+    by_site: dict = {}
     for folder in folders:
         for f in sorted((Path(folder) / "late").glob("*.json")):
             try:
                 doc = json.loads(f.read_text())
-                point, wall = doc["point"], doc["result"]["wall_s"]
-                if doc.get("ok") and point["t_end"] == t_end and wall > 0:
-                    rates.append(wall / point["N"] / t_end)
-            except (OSError, ValueError, KeyError, TypeError):
+                point, wall = doc["point"], float(doc["result"]["wall_s"])
+                ok = bool(doc.get("ok")) and point["t_end"] == t_end and wall > 0
+                rate = wall / point["N"] / t_end
+            except (OSError, ValueError, KeyError, TypeError, ZeroDivisionError):
                 continue
-    return float(np.median(rates)) if rates else None
+            if ok:
+                rates.append(rate)
+                if "mu" in point and "nu" in point:
+                    by_site.setdefault((point["mu"], point["nu"]), []).append(rate)
+    if not rates:
+        return None
+    return LateRates(float(np.median(rates)),
+                     {s_: float(np.median(r)) for s_, r in by_site.items()})
 
 
 def _late_work(p: dict, last_late: tuple[float, float, int] | None) -> float | None:
@@ -1579,17 +1602,20 @@ def _late_work(p: dict, last_late: tuple[float, float, int] | None) -> float | N
 
 
 def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
-             what: str, late_rate: float | None = None) -> str:
+             what: str, late_rate=None) -> str:
     """The sites still doubling among ``points`` (atlas.json points), their next level's
     N and its wall time (:func:`plane_outlook`); ``seeds(mu, nu)``: a level's starts
     where the scatter rule did not switch the site; ``late_rate``: the wall time per
-    grain and time unit of a late check (:func:`_late_rate`), which prices the sites
-    waiting for theirs (None: they are counted, not priced). The three dearest next
+    grain and time unit of a late check (:func:`_late_rate`'s, by site, or one number),
+    which prices the sites waiting for theirs or for their measurement from the late
+    state (None: they are counted, not priced). The three dearest next
     levels are named with their cost on one worker (where a site's ladder runs in one
     worker, no number of workers finishes sooner)."""
     done = sum(bool(p.get("converged")) for p in points)
-    pending, nexts, cost, cost_hi, unknown, late, late_grains = 0, [], 0.0, 0.0, 0, 0, 0
-    retry, retry_work, retry_from = 0, 0.0, set()
+    pending, nexts, cost, cost_hi, unknown, late, late_s = 0, [], 0.0, 0.0, 0, 0, 0.0
+    retry, retry_s, retry_from = 0, 0.0, set()
+    rate = (late_rate if callable(late_rate) or late_rate is None
+            else lambda site: late_rate)
     dearest: list[tuple[float, str]] = []
     for p in points:
         N = p.get("pending_N")
@@ -1597,13 +1623,14 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
             continue
         pending += 1
         work = _late_work(p, mode.last_late_check)
+        site_rate = rate((p["mu"], p["nu"])) if rate else None
         if (p.get("last_late") or {}).get("pending"):
             late += 1  # a run to t_end from one start, not a level
-            late_grains += int(p["last_late"].get("N") or N)
+            late_s += (work or 0.0) * (site_rate or 0.0)
             continue
         if work is not None:
             retry += 1
-            retry_work += work
+            retry_s += work * (site_rate or 0.0)
             retry_from.add(p["late_retry"]["t_from"])
             continue
         nexts.append(N)
@@ -1627,20 +1654,20 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
     waits = ""
     if late and mode.last_late_check:
         t_end = mode.last_late_check[0]
-        if late_rate:
-            took = fmt_duration(late_rate * late_grains * t_end / max(workers, 1))
+        if rate:
+            took = fmt_duration(late_s / max(workers, 1))
             priced = (f"{'' if took.startswith('under') else 'about '}{took} on {workers} "
-                      f"worker(s), at the median wall time per grain and time unit of the "
-                      f"stored late checks")
+                      f"worker(s), at each site's own late checks' wall time per grain and "
+                      f"time unit, or the median of all stored where it has none")
         else:
             priced = "not in this estimate"
         waits = (f"{late} wait{'s' if one else ''} for the late check of "
                  f"{'its' if one else 'their'} last level (a run to t = {t_end:g} each, "
                  f"{priced})")
     if retry:
-        priced = (f"the runs there about {fmt_duration(late_rate * retry_work / max(workers, 1))}"
-                  f" on {workers} worker(s) at the stored late checks' wall time per grain "
-                  "and time unit" if late_rate else "not in this estimate")
+        priced = (f"the runs there about {fmt_duration(retry_s / max(workers, 1))} on "
+                  f"{workers} worker(s) at the sites' late checks' wall time per grain and "
+                  "time unit" if rate else "not in this estimate")
         waits = ("; ".join(filter(None, [waits, (
             f"{retry} to be measured again from the late state (the last two levels, or "
             f"the next one and its late check where the rule failed there, or still moving, "
