@@ -22,7 +22,7 @@ from ._version import __version__
 from .errors import GrainpipeError, GrainpipeWarning, ParameterError
 from .interrupt import check as check_interrupt
 from .interrupt import requested as interrupt_requested
-from .store import Claims, load_result, make_dir, result_path, save_result
+from .store import Claims, load_result, make_dir, point_key, result_path, save_result
 
 __all__ = ["batch_size", "dask_client", "run_points", "warn_old_versions"]
 
@@ -355,8 +355,6 @@ def _helped(point: dict, folder: str | os.PathLike | None = None):
     """The file that marks ``point`` as computed by a helper of this offers folder (its
     text: the store)."""
     from pathlib import Path
-
-    from .store import point_key
 
     return Path(folder or _OFFERS[0]) / "helped" / point_key(point)
 

@@ -294,13 +294,11 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
             pass
         else:
             return _by_site(sites, store, n_workers, progress, tally, ladder)
-    args = {"N0": N0, "t_run": t_run, "t_therm_max": t_therm_max,
-            "target_rel_err": target_rel_err, "seed": seed, "workers": workers,
-            "client": client, "progress": progress, "accept_old": accept_old, "extra": extra,
-            "warm": warm, "compute": compute, "tally": tally, "collapse_t_c": collapse_t_c,
-            "seeds": seeds, "shared": shared}
     run = {"workers": workers, "client": client, "progress": progress,
            "accept_old": accept_old, "compute": compute, "tally": tally}
+    args = {"N0": N0, "t_run": t_run, "t_therm_max": t_therm_max,
+            "target_rel_err": target_rel_err, "seed": seed, "extra": extra, "warm": warm,
+            "collapse_t_c": collapse_t_c, "seeds": seeds, "shared": shared, **run}
     common = {"t_run": t_run, "t_therm_max": t_therm_max, "target_rel_err": target_rel_err,
               **(extra or {})}
     ctx = _Late(store, physics, seed, desc, run, shared, collapse_t_c, common,
@@ -374,9 +372,9 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
             bad = next((e for e in es if not e.get("ok")), None)
             if bad is not None:
                 tc = pt.get("t_c", default_tc)
-                longer = [t for t in collapse_t_c if t > tc]
-                if str(bad.get("error", "")).startswith("CollapseError") and longer:
-                    tc_of[(mu, nu)] = longer[0]
+                longer = _next_t_c(bad, tc, collapse_t_c)
+                if longer is not None:
+                    tc_of[(mu, nu)] = longer
                     still.append((mu, nu))
                     continue
                 verdict[(mu, nu)] = (False, f"failed at N = {N}"
@@ -739,9 +737,8 @@ def _retry_stage(sites: list, last_late: tuple[float, float, int], levels: dict,
             if longer is not None:  # its last level again with a longer t_c, and its own
                 # late check, as a level doubled on (as a ladder's level would be)
                 last = len(step[s_]) - 1
-                kept = [_level([pt for j, pt, _ in mine if j == i],
-                               [e for j, _, e in mine if j == i]) for i in range(last)]
-                levels[s_] = (levels[s_][:-2] if first else levels[s_]) + kept
+                levels[s_] = (levels[s_][:-2] if first else levels[s_]) + _levels_of(mine,
+                                                                                     last)
                 nxt[s_] = [(step[s_][last][0], longer, step[s_][last][2])]
                 info.setdefault("longer_t_c", []).append({"N": step[s_][last][0],
                                                           "t_c": longer})
@@ -754,9 +751,8 @@ def _retry_stage(sites: list, last_late: tuple[float, float, int], levels: dict,
                                       f"at N = {bad[0]}: {bad[1].get('error')}")
                 info["error"] = str(bad[1].get("error"))
                 continue
-            new = [_level([pt for j, pt, _ in mine if j == i], [e for j, _, e in mine if j == i])
-                   for i in range(len(step[s_]))]
-            levels[s_] = (levels[s_][:-2] if first else levels[s_]) + new
+            levels[s_] = ((levels[s_][:-2] if first else levels[s_])
+                          + _levels_of(mine, len(step[s_])))
             prev, cur = levels[s_][-2], levels[s_][-1]
             value, err = _first_start(cur)
             if first:
@@ -790,6 +786,13 @@ def _retry_stage(sites: list, last_late: tuple[float, float, int], levels: dict,
     return moving
 
 
+def _levels_of(mine: list, n: int) -> list[dict]:
+    """The first ``n`` levels (:func:`_level`) of a site's ``(level index, point,
+    entry)`` triples in a step of :func:`_retry_stage`."""
+    return [_level([pt for j, pt, _ in mine if j == i], [e for j, _, e in mine if j == i])
+            for i in range(n)]
+
+
 def _after_collapse(bad: tuple | None, specs: list, mine: list,
                     collapse_t_c: tuple[float, ...]) -> float | None:
     """The TC duration to measure a site's last level of a measurement from the late
@@ -797,14 +800,21 @@ def _after_collapse(bad: tuple | None, specs: list, mine: list,
     level's where a start of that level, and of it only, ended in a CollapseError
     (``bad``: the first failed ``(N, entry)``; ``specs``: the step's levels, ``mine``:
     their ``(level index, point, entry)``); else None."""
-    if bad is None or not str(bad[1].get("error", "")).startswith("CollapseError"):
-        return None
     last = len(specs) - 1
-    if any(not e.get("ok") for j, _, e in mine if j != last):
+    if bad is None or any(not e.get("ok") for j, _, e in mine if j != last):
         return None
-    tc = specs[last][1]
-    longer = [t for t in collapse_t_c if t > (by_key("t_c").default if tc is None else tc)]
-    return longer[0] if longer else None
+    return _next_t_c(bad[1], specs[last][1], collapse_t_c)
+
+
+def _next_t_c(entry: dict, tc: float | None,
+              collapse_t_c: tuple[float, ...]) -> float | None:
+    """The TC duration a point that failed (``entry``) with ``tc`` (None: the default)
+    is measured again with: where it ended in a CollapseError, the first of
+    ``collapse_t_c`` above ``tc``; else None."""
+    if not str(entry.get("error", "")).startswith("CollapseError"):
+        return None
+    tc = by_key("t_c").default if tc is None else tc
+    return next((t for t in collapse_t_c if t > tc), None)
 
 
 def _retry_points(step: dict, last_late: tuple[float, float, int],
