@@ -59,3 +59,35 @@ def test_the_numba_cache_guard_flushes_when_a_kernel_module_changes(tmp_path):
     src.write_text("x = 2\n")  # a kernel module changed
     assert G.refresh([mod]) and flushed == [1, 1]
     assert (tmp_path / G.STAMP).read_text().strip() == G._digest([mod])
+
+
+#: the atlas subpackage's modules, each importing only from those before it
+ATLAS = ("modes", "analysis", "points", "levels", "late", "outlook", "ladder", "run", "output",
+         "__init__")
+
+
+def _atlas_imports(module: str) -> set[str]:
+    """The atlas modules ``module`` imports (``from .x import``, ``from . import x``)."""
+    src = (Path(grainpipe.__file__).parent / "atlas" / f"{module}.py").read_text()
+    out = set()
+    for node in ast.walk(ast.parse(src)):
+        if isinstance(node, ast.ImportFrom) and node.level == 1:
+            out |= {node.module} if node.module else {a.name for a in node.names}
+    return out
+
+
+def test_the_atlas_modules_import_one_way():
+    files = {p.stem for p in (Path(grainpipe.__file__).parent / "atlas").glob("*.py")}
+    assert files == set(ATLAS), files ^ set(ATLAS)  # a new module takes its place here
+    for i, module in enumerate(ATLAS):
+        later = _atlas_imports(module) - set(ATLAS[:i])
+        assert not later, f"atlas.{module} imports {sorted(later)}, which come after it"
+
+
+def test_the_atlas_import_check_sees_an_import_against_the_flow(tmp_path, monkeypatch):
+    fake = tmp_path / "grainpipe"
+    (fake / "atlas").mkdir(parents=True)
+    (fake / "__init__.py").write_text("")
+    (fake / "atlas" / "modes.py").write_text("from . import run\nfrom .ladder import x\n")
+    monkeypatch.setattr(grainpipe, "__file__", str(fake / "__init__.py"))
+    assert _atlas_imports("modes") == {"run", "ladder"}

@@ -11,7 +11,13 @@ import pytest
 
 from grainpipe.atlas import AtlasMode, run_atlas
 from grainpipe.atlas import analysis as A
+from grainpipe.atlas import ladder as atlas_ladder
+from grainpipe.atlas import late as atlas_late
+from grainpipe.atlas import levels as atlas_levels
+from grainpipe.atlas import outlook as atlas_outlook
+from grainpipe.atlas import run as atlas_run
 from grainpipe.errors import ParameterError
+from grainpipe.store import point_seed
 
 TINY = AtlasMode(
     "tiny", cuts={"nu_to_1": (0.3, (0.85, 0.9, 0.95)), "mu_to_0": (0.85, (0.3, 0.2)),
@@ -23,6 +29,14 @@ TINY = AtlasMode(
     regularisation_t_c=(1e-10, 1e-6), regularisation_t_run=60.0, map_grid=(0.3, 0.7),
     map_N=100, map_t_c=(1e-10, 1e-6), warm_check=(("nu_to_1", 0.9),),
     plane_grid=(0.3, 0.6), plane_N0=100, diagonal_seeds=2, late_check=(400.0, 100.0))
+
+
+def _patch(monkeypatch, name: str, value) -> None:
+    """``name`` (``run_points``, ``atlas_point``) replaced by ``value`` in every atlas
+    module that computes points with it."""
+    for module in (atlas_levels, atlas_late, atlas_ladder, atlas_run):
+        if hasattr(module, name):
+            monkeypatch.setattr(module, name, value)
 
 
 # ---------------------------------------------------------------------------- judgements
@@ -100,7 +114,6 @@ def test_a_ladder_ends_where_n_max_cannot_hold_ten_waves():
 
 
 def test_a_ladder_out_of_reach_of_n_max_ends_as_a_lower_bound(tmp_path, monkeypatch):
-    from grainpipe.atlas import run as atlas_run
 
     Ns = []
     nw_of = {(0.95, 0.95): lambda N: 45000.0, (0.3, 0.95): lambda N: 8.0e6 / N}
@@ -114,8 +127,8 @@ def test_a_ladder_out_of_reach_of_n_max_ends_as_a_lower_bound(tmp_path, monkeypa
                 p["N"]), "grains_per_wave_err": 10.0, "flow_rate": 9.4,
             "flow_rate_err": 0.01, "t_c": 1e-9, "t_therm": 50.0}} for p in points]
 
-    monkeypatch.setattr(atlas_run, "run_points", fake_run_points)
-    res = atlas_run.run_asymptotic(list(nw_of), tmp_path, N0=1000, N_max=16000, t_run=10.0,
+    _patch(monkeypatch, "run_points", fake_run_points)
+    res = atlas_ladder.run_asymptotic(list(nw_of), tmp_path, N0=1000, N_max=16000, t_run=10.0,
                                    t_therm_max=500.0, target_rel_err=None, warm=False)
     stuck = res[(0.95, 0.95)]
     # out of reach at 4000: its next level only from the store (8000 is stored, 16000 not)
@@ -441,11 +454,10 @@ def _no_figures(monkeypatch):
 
 
 def test_atlas_resumes_without_recomputing(atlas, monkeypatch):
-    import grainpipe.atlas.run as R
 
     out, _ = atlas
     calls = []
-    real = R.run_points
+    real = atlas_run.run_points
 
     def counting(func, points, store, **kw):
         entries = real(func, points, store, **kw)
@@ -455,8 +467,8 @@ def test_atlas_resumes_without_recomputing(atlas, monkeypatch):
     def fail(**kw):  # nothing may be computed again
         raise AssertionError("a finished point was recomputed")
 
-    monkeypatch.setattr(R, "run_points", counting)
-    monkeypatch.setattr(R, "atlas_point", fail)
+    _patch(monkeypatch, "run_points", counting)
+    _patch(monkeypatch, "atlas_point", fail)
     _no_figures(monkeypatch)  # (the points, not the figures)
     run_atlas(out, TINY, workers=1, log=lambda m: None)
     assert sum(calls) > 0
@@ -464,12 +476,11 @@ def test_atlas_resumes_without_recomputing(atlas, monkeypatch):
 
 def test_a_partial_report_computes_nothing_and_says_what_is_missing(atlas, tmp_path,
                                                                      monkeypatch):
-    import grainpipe.atlas.run as R
 
     def fail(**kw):
         raise AssertionError("--stored-only computed a point")
 
-    monkeypatch.setattr(R, "atlas_point", fail)
+    _patch(monkeypatch, "atlas_point", fail)
     empty = tmp_path / "empty"
     said = []
     run_atlas(empty, TINY, workers=1, log=said.append, compute=False)
@@ -541,7 +552,6 @@ def test_atlas_physics_reaches_every_point_under_its_own_key(tmp_path, monkeypat
     from dataclasses import replace
 
     from grainpipe.atlas import check_physics
-    from grainpipe.atlas import run as atlas_run
     from grainpipe.atlas.points import atlas_point
     from grainpipe.store import point_key
 
@@ -557,7 +567,7 @@ def test_atlas_physics_reaches_every_point_under_its_own_key(tmp_path, monkeypat
                                         "grains_per_wave": 10.0, "steady": True}}
                 for _ in points]
 
-    monkeypatch.setattr(atlas_run, "run_points", fake_run_points)
+    _patch(monkeypatch, "run_points", fake_run_points)
     mode = replace(TINY, map_grid=(), regularisation_t_c=(1e-10,), regularisation_v0=(0.1,),
                    regularisation_drag=(1e-3,))
     run_atlas(tmp_path, mode, parts=("regularisation",), workers=1, log=lambda m: None,
@@ -643,13 +653,12 @@ def test_a_late_check_keeps_its_state_at_t_from_for_the_measurement_from_there(t
 def test_n_max_lets_the_ladders_go_on_from_the_stored_points(atlas, tmp_path, monkeypatch):
     import shutil
 
-    import grainpipe.atlas.run as R
 
     def fail(**kw):
         raise AssertionError("a report from the stored points computed a point")
 
     out, _ = atlas
-    monkeypatch.setattr(R, "atlas_point", fail)
+    _patch(monkeypatch, "atlas_point", fail)
     _no_figures(monkeypatch)
     before = json.loads((out / "atlas.json").read_text())
     capped = [p for c in before["cuts"] for p in c["points"]
@@ -719,7 +728,6 @@ def test_the_estimate_covers_the_parts_asked_for():
 
 def test_a_collapsed_point_is_measured_again_with_a_longer_tc(tmp_path, monkeypatch):
     from grainpipe.atlas import output
-    from grainpipe.atlas import run as atlas_run
     from grainpipe.store import point_key
 
     calls = []
@@ -741,9 +749,9 @@ def test_a_collapsed_point_is_measured_again_with_a_longer_tc(tmp_path, monkeypa
                     "flow_rate_err": 0.1}})
         return out
 
-    monkeypatch.setattr(atlas_run, "run_points", fake_run_points)
+    _patch(monkeypatch, "run_points", fake_run_points)
     sites = [(0.2, 0.65), (0.1, 0.6), (0.3, 0.85)]
-    res = atlas_run.run_asymptotic(sites, tmp_path, N0=100, N_max=800, t_run=10.0,
+    res = atlas_ladder.run_asymptotic(sites, tmp_path, N0=100, N_max=800, t_run=10.0,
                                    t_therm_max=None, target_rel_err=None, warm=True,
                                    collapse_t_c=(1e-8, 1e-7))
     slow, lost, fast = (res[s] for s in sites)
@@ -769,14 +777,13 @@ def test_a_collapsed_point_is_measured_again_with_a_longer_tc(tmp_path, monkeypa
     assert "(0.2, 0.65) from N = 200 with t_c = 1e-08" in line
     assert "(0.3, 0.85)" not in line and "(0.1, 0.6)" not in line
     # without a ladder a CollapseError ends the site at once
-    res = atlas_run.run_asymptotic([(0.1, 0.6)], tmp_path, N0=100, N_max=800, t_run=10.0,
+    res = atlas_ladder.run_asymptotic([(0.1, 0.6)], tmp_path, N0=100, N_max=800, t_run=10.0,
                                    t_therm_max=None, target_rel_err=None)
     assert res[(0.1, 0.6)]["reason"] == "failed at N = 200: CollapseError: collapse"
 
 
 def test_a_point_not_steady_within_its_budget_is_measured_again_with_a_longer_one(
         tmp_path, monkeypatch):
-    from grainpipe.atlas import run as atlas_run
 
     calls, missing = [], set()
 
@@ -796,11 +803,11 @@ def test_a_point_not_steady_within_its_budget_is_measured_again_with_a_longer_on
                 "flow_rate_err": 0.1}})
         return out
 
-    monkeypatch.setattr(atlas_run, "run_points", fake_run_points)
+    _patch(monkeypatch, "run_points", fake_run_points)
     sites = [(0.2, 0.3), (0.1, 0.6)]
     kw = {"N0": 100, "N_max": 800, "t_run": 10.0, "t_therm_max": 500.0,
           "target_rel_err": None, "warm": False}
-    res = atlas_run.run_asymptotic(sites, tmp_path, longer_t_therm=(2000.0, 1000.0), **kw)
+    res = atlas_ladder.run_asymptotic(sites, tmp_path, longer_t_therm=(2000.0, 1000.0), **kw)
     settles, never = res[(0.2, 0.3)], res[(0.1, 0.6)]
     # the shorter of the longer budgets first; the site's next N begins at 500 again
     assert [(p["N"], p["t_therm_max"]) for p in calls if p["mu"] == 0.2] == [
@@ -820,18 +827,17 @@ def test_a_point_not_steady_within_its_budget_is_measured_again_with_a_longer_on
     assert "(0.2, 0.3) at N = 200; (0.1, 0.6) at N = 200 (not steady)." in line
     # without longer budgets the unsteady level stands and the ladder doubles on
     calls.clear()
-    atlas_run.run_asymptotic(sites, tmp_path, **kw)
+    atlas_ladder.run_asymptotic(sites, tmp_path, **kw)
     assert {p["t_therm_max"] for p in calls} == {500.0}
     # a longer budget's point not computed yet leaves its site pending at that N
     missing.add((0.2, 200, 1000.0))
-    res = atlas_run.run_asymptotic(sites, tmp_path, longer_t_therm=(1000.0,),
+    res = atlas_ladder.run_asymptotic(sites, tmp_path, longer_t_therm=(1000.0,),
                                    compute=False, **kw)
     assert res[(0.2, 0.3)]["pending_N"] == 200 and not res[(0.2, 0.3)]["converged"]
 
 
 def test_a_lattice_called_asymptotic_at_large_n_must_last_to_the_late_check(
         tmp_path, monkeypatch):
-    from grainpipe.atlas import run as atlas_run
 
     calls, missing = [], set()
 
@@ -856,11 +862,11 @@ def test_a_lattice_called_asymptotic_at_large_n_must_last_to_the_late_check(
                 "flow_rate_err": 0.05 * F}})
         return out
 
-    monkeypatch.setattr(atlas_run, "run_points", fake_run_points)
+    _patch(monkeypatch, "run_points", fake_run_points)
     sites = [(0.2, 0.3), (0.1, 0.6), (0.3, 0.6)]
     kw = {"N0": 100, "N_max": 800, "t_run": 10.0, "t_therm_max": 500.0,
           "target_rel_err": None, "warm": False, "last_late": (1000.0, 100.0, 400)}
-    res = atlas_run.run_asymptotic(sites, tmp_path, **kw)
+    res = atlas_ladder.run_asymptotic(sites, tmp_path, **kw)
     climbs, lasts = res[(0.2, 0.3)], res[(0.1, 0.6)]
     # both asymptotic by the rule at N = 400 (200 against 400), then the late check
     late = [p for p in calls if "t_end" in p]
@@ -881,11 +887,11 @@ def test_a_lattice_called_asymptotic_at_large_n_must_last_to_the_late_check(
         assert (open_ in md.split("## Still open")[1]) is said
     # below from_N no check; without last_late none
     calls.clear()
-    atlas_run.run_asymptotic(sites, tmp_path, **(kw | {"last_late": (1000.0, 100.0, 800)}))
+    atlas_ladder.run_asymptotic(sites, tmp_path, **(kw | {"last_late": (1000.0, 100.0, 800)}))
     assert not [p for p in calls if "t_end" in p]
     # a late check not computed yet leaves its site pending at its N
     missing.add((0.1, 0.6))
-    res = atlas_run.run_asymptotic(sites, tmp_path, compute=False, **kw)
+    res = atlas_ladder.run_asymptotic(sites, tmp_path, compute=False, **kw)
     assert res[(0.1, 0.6)]["pending_N"] == 400 and not res[(0.1, 0.6)]["converged"]
     assert "its late check to t = 1000" in res[(0.1, 0.6)]["reason"]
     assert res[(0.1, 0.6)]["last_late"] == {"N": 400, "pending": True}
@@ -900,14 +906,13 @@ def test_a_lattice_called_asymptotic_at_large_n_must_last_to_the_late_check(
     save_result(other / "late", pt, {"ok": True, "result": {"t": t, "flow": [5.0] * 10}})
     assert __version__ in (other / "late" / f"{point_key(pt)}.json").read_text()
     before = sorted(tmp_path.rglob("*"))
-    res = atlas_run.run_asymptotic(sites, tmp_path, compute=False, shared=(other,), **kw)
+    res = atlas_ladder.run_asymptotic(sites, tmp_path, compute=False, shared=(other,), **kw)
     assert res[(0.1, 0.6)]["converged"] and res[(0.1, 0.6)]["last_late"]["lasts"] is True
     assert sorted(tmp_path.rglob("*")) == before
 
 
 def test_a_last_late_check_that_collapses_is_run_again_with_a_longer_t_c(tmp_path,
                                                                          monkeypatch):
-    from grainpipe.atlas import run as atlas_run
 
     late = []
 
@@ -929,18 +934,18 @@ def test_a_last_late_check_that_collapses_is_run_again_with_a_longer_t_c(tmp_pat
                 "flow_rate_err": 0.25}})
         return out
 
-    monkeypatch.setattr(atlas_run, "run_points", fake_run_points)
+    _patch(monkeypatch, "run_points", fake_run_points)
     kw = {"N0": 100, "N_max": 800, "t_run": 10.0, "t_therm_max": 500.0,
           "target_rel_err": None, "warm": False, "last_late": (1000.0, 100.0, 400)}
     sites = [(0.2, 0.3), (0.1, 0.6)]
-    res = atlas_run.run_asymptotic(sites, tmp_path, collapse_t_c=(1e-8, 1e-7), **kw)
+    res = atlas_ladder.run_asymptotic(sites, tmp_path, collapse_t_c=(1e-8, 1e-7), **kw)
     assert late == [(0.2, None), (0.1, None), (0.2, 1e-8), (0.1, 1e-8), (0.2, 1e-7)]
     for s_, tc in (((0.1, 0.6), 1e-8), ((0.2, 0.3), 1e-7)):
         assert res[s_]["converged"] and res[s_]["last_late"]["lasts"] is True
         assert res[s_]["last_late"]["t_c"] == tc  # the check's, not the level's
     # without longer durations the collapse ends the site, as before
     late.clear()
-    res = atlas_run.run_asymptotic(sites, tmp_path, **kw)
+    res = atlas_ladder.run_asymptotic(sites, tmp_path, **kw)
     assert late == [(0.2, None), (0.1, None)]
     assert res[(0.1, 0.6)]["reason"].startswith("the late check at N = 400 failed: "
                                                 "CollapseError")
@@ -948,7 +953,6 @@ def test_a_last_late_check_that_collapses_is_run_again_with_a_longer_t_c(tmp_pat
 
 def test_a_value_that_did_not_last_is_measured_again_from_the_late_state(tmp_path,
                                                                           monkeypatch):
-    from grainpipe.atlas import run as atlas_run
     from grainpipe.store import point_seed
 
     calls, missing = [], set()
@@ -982,16 +986,16 @@ def test_a_value_that_did_not_last_is_measured_again_from_the_late_state(tmp_pat
             out.append(_entry(p, F))
         return out
 
-    monkeypatch.setattr(atlas_run, "run_points", fake_run_points)
+    _patch(monkeypatch, "run_points", fake_run_points)
     sites = list(late_of)
     kw = {"N0": 100, "N_max": 800, "t_run": 10.0, "t_therm_max": 500.0,
           "target_rel_err": None, "warm": False, "last_late": (1000.0, 100.0, 400),
           "seeds": lambda mu, nu: 2 if mu == 0.2 else 1}
-    before = atlas_run.run_asymptotic(sites, tmp_path, **kw)
+    before = atlas_ladder.run_asymptotic(sites, tmp_path, **kw)
     assert not [p for p in calls if "t_from" in p]  # no retry unless asked for
     assert before[(0.2, 0.3)]["reason"].startswith("did not last")
     calls.clear()
-    res = atlas_run.run_asymptotic(sites, tmp_path, late_retry=True, **kw)
+    res = atlas_ladder.run_asymptotic(sites, tmp_path, late_retry=True, **kw)
     again = [p for p in calls if "t_from" in p]
     # the last two levels of each site that did not last, every start, from t_end / 2,
     # with the level's t_c and the ladder's own settings; not (0.1, 0.3), which lasted
@@ -1066,7 +1070,7 @@ def test_a_value_that_did_not_last_is_measured_again_from_the_late_state(tmp_pat
     # starts from it
     Path(late_wp[(0.2, 400)]).parent.mkdir(parents=True, exist_ok=True)
     Path(late_wp[(0.2, 400)]).touch()
-    res = atlas_run.run_asymptotic(sites, tmp_path, late_retry=True, compute=False, **kw)
+    res = atlas_ladder.run_asymptotic(sites, tmp_path, late_retry=True, compute=False, **kw)
     wait = res[(0.2, 0.3)]
     assert wait["pending_N"] == 200 and not wait["converged"]
     assert wait["late_retry"]["pending_runs"] == [
@@ -1082,7 +1086,7 @@ def test_a_value_that_did_not_last_is_measured_again_from_the_late_state(tmp_pat
     assert wait["late_retry"]["pending_runs"] == [{"N": 800, "starts": 1}]
     assert wait["late_retry"]["pending_late_N"] == 800
     mode = AtlasMode("tiny", last_late_check=(1000.0, 100.0, 400), late_retry=True)
-    text = atlas_run._outlook([atlas_run._json_point(*s_, res[s_]) for s_ in sites],
+    text = atlas_outlook._outlook([atlas_run._json_point(*s_, res[s_]) for s_ in sites],
                               lambda mu, nu: 1, mode, 2, "sites", late_rate=1e-3)
     # at 1 ms per grain and time unit, on 2 workers: (0.2, 0.3)'s 2 levels of 2 starts, 200
     # and 400 grains, each run to t = 500 but the first at 400 (400 s), and (0.15, 0.3)'s
@@ -1098,7 +1102,6 @@ def test_a_retry_doubling_on_starts_its_first_start_from_its_late_check_s_state(
     # runs first and keeps its state at t_from
     import json
 
-    from grainpipe.atlas import run as atlas_run
 
     site = (0.3, 0.85)
     levels = {site: [{"grains": N, "flow_rate": 6.0, "flow_rate_err": 0.1,
@@ -1109,8 +1112,8 @@ def test_a_retry_doubling_on_starts_its_first_start_from_its_late_check_s_state(
     run = {"workers": 1, "client": None, "progress": False, "accept_old": False,
            "compute": True, "tally": None}
     common = {"t_run": 40.0, "t_therm_max": 200.0, "target_rel_err": None}
-    ctx = atlas_run._Late(tmp_path, None, 1, "test", run, common=common, N_max=400)
-    out = atlas_run._late_retry(levels, verdict, pending, lasting, (400.0, 50.0, 100), ctx,
+    ctx = atlas_late._Late(tmp_path, None, 1, "test", run, common=common, N_max=400)
+    out = atlas_late._late_retry(levels, verdict, pending, lasting, (400.0, 50.0, 100), ctx,
                                 set())
     assert [r["grains"] for r in levels[site]] == [100, 200, 400]
     assert [d["N"] for d in out[site]["doubled"]] == [400]
@@ -1135,7 +1138,6 @@ def test_a_helper_measures_a_doubled_level_s_other_starts_while_its_late_check_r
     import multiprocessing
     import time
 
-    from grainpipe.atlas import run as atlas_run
     from grainpipe.executor import help_with_offers, offering
     from grainpipe.store import load_result
 
@@ -1152,9 +1154,9 @@ def test_a_helper_measures_a_doubled_level_s_other_starts_while_its_late_check_r
         tally: dict = {}
         run = {"workers": 1, "client": None, "progress": False, "accept_old": False,
                "compute": True, "tally": tally}
-        ctx = atlas_run._Late(store, None, 1, "test", run, common=common, N_max=400)
+        ctx = atlas_late._Late(store, None, 1, "test", run, common=common, N_max=400)
         with offering(helper):
-            out = atlas_run._late_retry(levels, verdict, {}, lasting, (400.0, 50.0, 100),
+            out = atlas_late._late_retry(levels, verdict, {}, lasting, (400.0, 50.0, 100),
                                         ctx, set())
         return levels, verdict, out, tally
 
@@ -1174,16 +1176,16 @@ def test_a_helper_measures_a_doubled_level_s_other_starts_while_its_late_check_r
                 time.sleep(0.05)
         return out
 
-    late_point = atlas_run.late_point
-    points = atlas_run._retry_points
+    late_point = atlas_late.late_point
+    points = atlas_late._retry_points
 
     def keep(step, last_late, ctx):
         pts, owner = points(step, last_late, ctx)
         if any(p["N"] == 400 for p in pts):
             second["pt"] = pts[-1]
         return pts, owner
-    monkeypatch.setattr(atlas_run, "late_point", slow_late_point)
-    monkeypatch.setattr(atlas_run, "_retry_points", keep)
+    monkeypatch.setattr(atlas_late, "late_point", slow_late_point)
+    monkeypatch.setattr(atlas_late, "_retry_points", keep)
     helper = multiprocessing.get_context("fork").Process(target=help_with_offers,
                                                          args=(offers, 0.05))
     helper.start()
@@ -1209,7 +1211,6 @@ def test_a_collapse_measured_again_from_the_late_state_goes_on_with_a_longer_t_c
     # (0.1, 0.6) in the full plane: its level measured again from t = 5e5 collapsed; as a
     # ladder's level would, it is measured again with the next TC duration, with its
     # own late check at that t_c, as a level doubled on
-    from grainpipe.atlas import run as atlas_run
 
     calls = []
     site = (0.15, 0.3)
@@ -1232,11 +1233,11 @@ def test_a_collapse_measured_again_from_the_late_state_goes_on_with_a_longer_t_c
             out.append(e)
         return out
 
-    monkeypatch.setattr(atlas_run, "run_points", fake_run_points)
+    _patch(monkeypatch, "run_points", fake_run_points)
     kw = {"N0": 100, "N_max": 800, "t_run": 10.0, "t_therm_max": 500.0,
           "target_rel_err": None, "warm": False, "last_late": (1000.0, 100.0, 400),
           "late_retry": True}
-    res = atlas_run.run_asymptotic([site], tmp_path, collapse_t_c=(1e-8,), **kw)[site]
+    res = atlas_ladder.run_asymptotic([site], tmp_path, collapse_t_c=(1e-8,), **kw)[site]
     assert res["converged"], res["reason"]
     assert [(r["grains"], r["t_c"]) for r in res["levels"]] == [
         (100, 1e-9), (200, 1e-9), (400, 1e-8)]
@@ -1249,7 +1250,7 @@ def test_a_collapse_measured_again_from_the_late_state_goes_on_with_a_longer_t_c
     assert [d["N"] for d in r["doubled"]] == [400]
     # without a longer TC duration the collapse ends the site, as before
     calls.clear()
-    res = atlas_run.run_asymptotic([site], tmp_path, **kw)[site]
+    res = atlas_ladder.run_asymptotic([site], tmp_path, **kw)[site]
     assert not res["converged"]
     assert res["reason"].endswith("measured again from t = 500, failed at N = 400: "
                                   "CollapseError: inelastic collapse at t=700")
@@ -1257,7 +1258,6 @@ def test_a_collapse_measured_again_from_the_late_state_goes_on_with_a_longer_t_c
 
 def test_a_value_still_moving_is_measured_again_later_against_a_longer_late_check(
         tmp_path, monkeypatch):
-    from grainpipe.atlas import run as atlas_run
 
     calls, missing = [], set()
     site = (0.25, 0.3)
@@ -1279,13 +1279,13 @@ def test_a_value_still_moving_is_measured_again_later_against_a_longer_late_chec
             out.append(_entry(p, F))
         return out
 
-    monkeypatch.setattr(atlas_run, "run_points", fake_run_points)
+    _patch(monkeypatch, "run_points", fake_run_points)
     kw = {"N0": 200, "N_max": 800, "t_run": 10.0, "t_therm_max": 500.0,
           "target_rel_err": None, "warm": False, "last_late": (1000.0, 100.0, 400)}
-    one = atlas_run.run_asymptotic([site], tmp_path, late_retry=True, **kw)[site]
+    one = atlas_ladder.run_asymptotic([site], tmp_path, late_retry=True, **kw)[site]
     assert not one["converged"] and "still moving (its late windows' halves" in one["reason"]
     calls.clear()
-    two = atlas_run.run_asymptotic([site], tmp_path, late_retry=2, **kw)[site]
+    two = atlas_ladder.run_asymptotic([site], tmp_path, late_retry=2, **kw)[site]
     assert two["converged"], two["reason"]
     # the second stage: the last level's late check to 2000, then both levels from 1000
     assert [(p["N"], p.get("t_end")) for p in calls if "t_end" in p] == [
@@ -1301,7 +1301,7 @@ def test_a_value_still_moving_is_measured_again_later_against_a_longer_late_chec
     assert [lv["flow_rate"] for lv in two["levels"]] == [8.0, 8.0]
     # before its longer late check is computed the site waits for it
     missing.add(2000.0)
-    wait = atlas_run.run_asymptotic([site], tmp_path, late_retry=2, compute=False,
+    wait = atlas_ladder.run_asymptotic([site], tmp_path, late_retry=2, compute=False,
                                     **kw)[site]
     assert wait["pending_N"] == 400 and not wait["converged"]
     assert wait["reason"].startswith("not computed yet at N = 400 (its late check to "
@@ -1461,7 +1461,6 @@ def test_a_site_whose_runs_remember_their_start_converges_over_starts(tmp_path,
     """A run's value set by its start (seed and N) with a tiny error of its own: from one
     start the rule never passes; from 8 starts their means agree within the scatter."""
     from grainpipe.atlas import output
-    from grainpipe.atlas import run as atlas_run
     from grainpipe.store import point_key, point_seed
 
     calls = []
@@ -1477,9 +1476,9 @@ def test_a_site_whose_runs_remember_their_start_converges_over_starts(tmp_path,
                 "flow_rate_err": 1e-4}})
         return out
 
-    monkeypatch.setattr(atlas_run, "run_points", fake_run_points)
+    _patch(monkeypatch, "run_points", fake_run_points)
     sites = [(0.3, 0.3), (0.4, 0.4)]
-    res = atlas_run.run_asymptotic(sites, tmp_path, N0=100, N_max=1600, t_run=10.0,
+    res = atlas_ladder.run_asymptotic(sites, tmp_path, N0=100, N_max=1600, t_run=10.0,
                                    t_therm_max=None, target_rel_err=None, warm=True,
                                    seeds=lambda mu, nu: 8 if mu == 0.3 else 1)
     many, one = res[(0.3, 0.3)], res[(0.4, 0.4)]
@@ -1550,7 +1549,6 @@ def test_a_site_whose_starts_scatter_is_measured_from_several_from_then_on(tmp_p
     never passes on one start; the scatter rule switches the site to 4 starts from its
     first level, whose means agree (their errors from the scatter)."""
     from grainpipe.atlas import output
-    from grainpipe.atlas import run as atlas_run
     from grainpipe.store import point_seed
 
     k_of = {point_seed(1 + k, 0.5, 0.6): k for k in range(4)}
@@ -1569,17 +1567,17 @@ def test_a_site_whose_starts_scatter_is_measured_from_several_from_then_on(tmp_p
                 "flow_rate": 2.6 + 0.05 * sign, "flow_rate_err": 1e-4}})
         return out
 
-    monkeypatch.setattr(atlas_run, "run_points", fake_run_points)
+    _patch(monkeypatch, "run_points", fake_run_points)
     kw = dict(N0=100, N_max=1600, t_run=10.0, t_therm_max=None, target_rel_err=None,
               warm=False)
-    one = atlas_run.run_asymptotic([(0.5, 0.6)], tmp_path / "a", **kw)[(0.5, 0.6)]
+    one = atlas_ladder.run_asymptotic([(0.5, 0.6)], tmp_path / "a", **kw)[(0.5, 0.6)]
     assert not one["converged"] and "scatter" not in one
     assert [r["grains"] for r in one["levels"]] == [100, 200, 400, 800, 1600]
-    warm = atlas_run.run_asymptotic([(0.5, 0.6)], tmp_path / "w", scatter_seeds=4,
+    warm = atlas_ladder.run_asymptotic([(0.5, 0.6)], tmp_path / "w", scatter_seeds=4,
                                     **dict(kw, warm=True))[(0.5, 0.6)]
     assert "scatter" not in warm  # a warm level continues the last: not another start
     calls.clear()
-    res = atlas_run.run_asymptotic([(0.5, 0.6)], tmp_path / "b", scatter_seeds=4,
+    res = atlas_ladder.run_asymptotic([(0.5, 0.6)], tmp_path / "b", scatter_seeds=4,
                                    **kw)[(0.5, 0.6)]
     assert res["scatter"] == {"trigger_N": 400, "from_N": 100, "seeds": 4}
     assert res["converged"] and [r["grains"] for r in res["levels"]] == [100, 200]
@@ -1605,7 +1603,7 @@ def test_a_site_whose_starts_scatter_is_measured_from_several_from_then_on(tmp_p
     # N_w = 15: the first level is too small to judge, the ensembles begin at N = 200,
     # and the first of them is not compared with the single start below it
     nw0[0] = 15.0
-    res = atlas_run.run_asymptotic([(0.5, 0.6)], tmp_path / "c", scatter_seeds=4,
+    res = atlas_ladder.run_asymptotic([(0.5, 0.6)], tmp_path / "c", scatter_seeds=4,
                                    **kw)[(0.5, 0.6)]
     assert res["scatter"] == {"trigger_N": 800, "from_N": 200, "seeds": 4}
     assert res["converged"] and [r["grains"] for r in res["levels"]] == [100, 200, 400]
@@ -1704,7 +1702,6 @@ def test_the_late_checks_read_their_threshold_when_called(monkeypatch):
 
 def test_a_site_whose_first_value_does_not_last_is_measured_from_later(tmp_path, monkeypatch):
     from grainpipe.atlas import output
-    from grainpipe.atlas import run as atlas_run
 
     calls = []
 
@@ -1726,9 +1723,9 @@ def test_a_site_whose_first_value_does_not_last_is_measured_from_later(tmp_path,
                 else 100.0, "t_c": 1e-9}})
         return out
 
-    monkeypatch.setattr(atlas_run, "run_points", fake_run_points)
+    _patch(monkeypatch, "run_points", fake_run_points)
     sites = [(0.95, 0.95), (0.3, 0.6)]
-    res = atlas_run.run_asymptotic(sites, tmp_path, N0=100, N_max=400, t_run=10.0,
+    res = atlas_ladder.run_asymptotic(sites, tmp_path, N0=100, N_max=400, t_run=10.0,
                                    t_therm_max=None, target_rel_err=None, warm=False,
                                    late=(1000.0, 100.0))
     slow, fast = res[(0.95, 0.95)], res[(0.3, 0.6)]
@@ -1753,7 +1750,6 @@ def test_a_point_another_part_computed_is_copied_not_computed_again(tmp_path, mo
     """The cuts and the plane share cold starts (the same key is the same computation):
     ``shared`` copies them, with their states; a warm site's level only with its state,
     and never an entry of another version or a failure."""
-    from grainpipe.atlas import run as atlas_run
     from grainpipe.atlas.points import state_path
     from grainpipe.store import load_result, point_key, save_result
 
@@ -1780,16 +1776,16 @@ def test_a_point_another_part_computed_is_copied_not_computed_again(tmp_path, mo
             out.append(e)
         return out
 
-    monkeypatch.setattr(atlas_run, "run_points", fake_run_points)
+    _patch(monkeypatch, "run_points", fake_run_points)
     plane, cuts = tmp_path / "plane", tmp_path / "cuts"
     ladder = {"N0": 100, "N_max": 200, "t_run": 10.0, "t_therm_max": None,
               "target_rel_err": None}
     a, b, c = (0.1, 0.5), (0.2, 0.5), (0.3, 0.9)
-    first = atlas_run.run_asymptotic([a, b, c], plane, warm=False, **ladder)
+    first = atlas_ladder.run_asymptotic([a, b, c], plane, warm=False, **ladder)
     assert len(computed) == 6
     # b's states are gone (as in a repository's copy of the store), c's entry is old
     for N in (100, 200):
-        pt = {"mu": 0.2, "nu": 0.5, "N": N, "seed": atlas_run.point_seed(1, 0.2, 0.5),
+        pt = {"mu": 0.2, "nu": 0.5, "N": N, "seed": point_seed(1, 0.2, 0.5),
               "t_run": 10.0, "t_therm_max": None, "target_rel_err": None}
         state_path(plane, point_key(pt)).unlink()
     old = next(plane.glob("mu0.3_nu0.9_N100_*.json"))
@@ -1798,7 +1794,7 @@ def test_a_point_another_part_computed_is_copied_not_computed_again(tmp_path, mo
     computed.clear()
     # computing nothing, a report reads there what the run would adopt, and copies nothing
     tally: dict = {}
-    seen = atlas_run.run_asymptotic([a, b, c], cuts, warm={b}, shared=(plane,),
+    seen = atlas_ladder.run_asymptotic([a, b, c], cuts, warm={b}, shared=(plane,),
                                     compute=False, tally=tally, **ladder)
     assert seen[a]["levels"] == first[a]["levels"] and seen[a]["pending_N"] is None
     assert seen[b]["pending_N"] == 100 and seen[c]["pending_N"] == 100
@@ -1807,7 +1803,7 @@ def test_a_point_another_part_computed_is_copied_not_computed_again(tmp_path, mo
     # the adopted entries (a at both N) are counted by their files in the store holding them
     assert len(files) == 2 and all(str(plane) in f for f in files)
     assert not list(cuts.rglob("*"))
-    res = atlas_run.run_asymptotic([a, b, c], cuts, warm={b}, shared=(plane,), **ladder)
+    res = atlas_ladder.run_asymptotic([a, b, c], cuts, warm={b}, shared=(plane,), **ladder)
     # a: both levels copied (with their states); b, warm: not without its state; c: old
     assert sorted(computed) == [("cuts", 0.2, 100), ("cuts", 0.2, 200), ("cuts", 0.3, 100)]
     assert res[a]["levels"] == first[a]["levels"]
@@ -1817,7 +1813,7 @@ def test_a_point_another_part_computed_is_copied_not_computed_again(tmp_path, mo
     assert len(list((cuts / "states").glob("mu0.1_nu0.5_*.npz"))) == 2
     # without shared stores nothing is copied
     computed.clear()
-    atlas_run.run_asymptotic([a], tmp_path / "alone", warm=False, **ladder)
+    atlas_ladder.run_asymptotic([a], tmp_path / "alone", warm=False, **ladder)
     assert len(computed) == 2
 
 
@@ -1854,7 +1850,6 @@ def test_the_cuts_figure_marks_unconverged_points_and_other_regularisations_in_b
 
 def test_the_plane_outlook_is_read_from_the_store(tmp_path, monkeypatch):
     from grainpipe.atlas import MODES, estimate_cost, plane_outlook, point_store
-    from grainpipe.atlas import run as atlas_run
 
     mode = MODES["full"]
     store = point_store(tmp_path / "out", mode)
@@ -1943,7 +1938,6 @@ def test_a_resumed_estimate_counts_only_what_is_left(atlas, tmp_path, monkeypatc
     import shutil
 
     from grainpipe.atlas import PARTS, estimate_cost, point_store
-    from grainpipe.atlas import run as atlas_run
 
     out, _ = atlas
     shutil.copytree(out / "points", tmp_path / "points")
@@ -2009,7 +2003,6 @@ def test_ladders_by_site_on_a_pool_are_the_ladders_of_rounds(tmp_path):
 
 def test_ladders_by_site_start_with_the_dearest_by_their_stored_wall_times(tmp_path,
                                                                            monkeypatch):
-    from grainpipe.atlas import run as atlas_run
 
     # a: two stored levels, next 8000 (rate 1e-3 s per grain and start, the last 2e-3);
     # b: ended; c: nothing stored, slow by the model; d: scatter-switched to 4 starts
@@ -2028,17 +2021,17 @@ def test_ladders_by_site_start_with_the_dearest_by_their_stored_wall_times(tmp_p
     def fake(sites, store, **kw):
         read.append(kw["compute"])
         return {s: stored[s] for s in sites}
-    monkeypatch.setattr(atlas_run, "run_asymptotic", fake)
+    monkeypatch.setattr(atlas_ladder, "run_asymptotic", fake)
     ladder = {"seeds": lambda mu, nu: 1, "desc": "plane", "N0": 1000}
-    cost = atlas_run._ladder_costs(list(stored), tmp_path, ladder)
+    cost = atlas_ladder._ladder_costs(list(stored), tmp_path, ladder)
     assert read == [False]  # it reads the store, computes nothing
     assert cost[(0.3, 0.5)] == pytest.approx(2e-3 * 8000)
     assert cost[(0.1, 0.9)] == 0.0
     assert cost[(0.5, 0.6)] == pytest.approx(1e-3 * 2000 * 4)
     # the unknown site in seconds by the median ratio of cost to the model over the others
-    ratio = np.median([16.0 / atlas_run._slowness(0.3, 0.5),
-                       8.0 / atlas_run._slowness(0.5, 0.6)])
-    assert cost[(0.05, 0.9)] == pytest.approx(atlas_run._slowness(0.05, 0.9) * ratio)
+    ratio = np.median([16.0 / atlas_levels._slowness(0.3, 0.5),
+                       8.0 / atlas_levels._slowness(0.5, 0.6)])
+    assert cost[(0.05, 0.9)] == pytest.approx(atlas_levels._slowness(0.05, 0.9) * ratio)
     # a site waiting for its late check, and one for its measurement from the late state,
     # priced by their runs at the stored late checks' rate (a check of 100 grains to
     # t = 1000 took 2 s: 2e-5 s a grain and time unit)
@@ -2053,11 +2046,11 @@ def test_ladders_by_site_start_with_the_dearest_by_their_stored_wall_times(tmp_p
                               "pending": True, "t_from": 500.0, "pending_late_N": 800,
                               "pending_runs": [{"N": 800, "starts": 2}]}}
     late = dict(ladder, last_late=(1000.0, 100.0, 400))
-    cost = atlas_run._ladder_costs(list(stored), tmp_path, late)
+    cost = atlas_ladder._ladder_costs(list(stored), tmp_path, late)
     assert cost[(0.2, 0.3)] == pytest.approx(400 * 1000.0 * 2e-5)
     assert cost[(0.1, 0.6)] == pytest.approx((800 * 2 * 500.0 + 800 * 500.0) * 2e-5)
     stored[(0.1, 0.6)]["late_retry"]["pending_runs"][0]["from_waypoint"] = 1
-    cost = atlas_run._ladder_costs(list(stored), tmp_path, late)  # one start from there
+    cost = atlas_ladder._ladder_costs(list(stored), tmp_path, late)  # one start from there
     assert cost[(0.1, 0.6)] == pytest.approx((800 * 1 * 500.0 + 800 * 500.0) * 2e-5)
     assert cost[(0.3, 0.5)] == pytest.approx(2e-3 * 8000)  # the others as before
     del stored[(0.2, 0.3)], stored[(0.1, 0.6)]
@@ -2065,12 +2058,11 @@ def test_ladders_by_site_start_with_the_dearest_by_their_stored_wall_times(tmp_p
     for s in stored:
         stored[s] = {"levels": [], "pending_N": 1000, "converged": False}
     many = {"seeds": lambda mu, nu: 4 if mu == 0.5 else 1, "desc": "plane"}
-    cost = atlas_run._ladder_costs(list(stored), tmp_path, many)
-    assert cost == {s: (4 if s[0] == 0.5 else 1) * atlas_run._slowness(*s) for s in stored}
+    cost = atlas_ladder._ladder_costs(list(stored), tmp_path, many)
+    assert cost == {s: (4 if s[0] == 0.5 else 1) * atlas_levels._slowness(*s) for s in stored}
 
 
 def test_the_next_level_is_priced_by_its_collisions_not_a_paused_wall_time():
-    from grainpipe.atlas import run as atlas_run
 
     one = lambda mu, nu: 1  # noqa: E731
     # the last level's wall time is 50 times its collisions at the site's rate per
@@ -2079,33 +2071,32 @@ def test_the_next_level_is_priced_by_its_collisions_not_a_paused_wall_time():
               {"N": 2000, "wall_s": 2.0, "events": 2 * 10 ** 6},
               {"N": 4000, "wall_s": 400.0, "events": 8 * 10 ** 6}]
     p = {"mu": 0.25, "nu": 0.4, "levels": levels, "pending_N": 8000}
-    median, last = atlas_run._next_level_cost(p, one)
+    median, last = atlas_outlook._next_level_cost(p, one)
     assert median == pytest.approx(1e-3 * 8000)  # the median of 1e-3, 1e-3, 0.1 s/grain
     assert last == pytest.approx(8e6 * 1e-6 / 4000 * 8000)  # 2e-3 s a grain: longer runs
     # without collisions stored, the wall time as before
     bare = [{k: v for k, v in lv.items() if k != "events"} for lv in levels]
-    assert atlas_run._next_level_cost(dict(p, levels=bare), one)[1] == pytest.approx(
+    assert atlas_outlook._next_level_cost(dict(p, levels=bare), one)[1] == pytest.approx(
         0.1 * 8000)
     # from several starts: per start, and the next level's starts
     four = {"mu": 0.25, "nu": 0.4, "levels": levels, "pending_N": 8000,
             "scatter": {"seeds": 4, "from_N": 4000}}
-    median4, last4 = atlas_run._next_level_cost(four, one)
+    median4, last4 = atlas_outlook._next_level_cost(four, one)
     # 4 starts measured N = 4000: 5e-4 s a grain and start, below the median 1e-3
     assert median4 == last4 == pytest.approx(1e-3 * 8000 * 4)
 
 
 def test_ladders_by_site_fall_back_to_rounds_for_arguments_a_worker_cannot_get(
         tmp_path, monkeypatch):
-    from grainpipe.atlas import run as atlas_run
 
-    monkeypatch.setattr(atlas_run, "_by_site", lambda *a, **k: pytest.fail("by site"))
+    monkeypatch.setattr(atlas_ladder, "_by_site", lambda *a, **k: pytest.fail("by site"))
     seen = []
 
     def fake_run_points(func, points, store, **kw):
         seen.extend(points)
         return [{"point": p, "ok": False, "error": "boom"} for p in points]
-    monkeypatch.setattr(atlas_run, "run_points", fake_run_points)
-    res = atlas_run.run_asymptotic([(0.1, 0.5), (0.2, 0.5)], tmp_path, N0=100, N_max=200,
+    _patch(monkeypatch, "run_points", fake_run_points)
+    res = atlas_ladder.run_asymptotic([(0.1, 0.5), (0.2, 0.5)], tmp_path, N0=100, N_max=200,
                                    t_run=10.0, t_therm_max=None, target_rel_err=None,
                                    workers=2, seeds=lambda mu, nu: 1, by_site=True)
     assert len(seen) == 2 and all("boom" in r["reason"] for r in res.values())
@@ -2141,7 +2132,6 @@ def test_ladders_by_site_clear_the_offers_folders_of_runs_that_are_gone(tmp_path
     import sys
     import tempfile
 
-    from grainpipe.atlas import run as atlas_run
 
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
@@ -2152,5 +2142,5 @@ def test_ladders_by_site_clear_the_offers_folders_of_runs_that_are_gone(tmp_path
     for d in (gone, alive, other):
         d.mkdir()
     (gone / "1-2.offer").write_bytes(b"")
-    atlas_run._clear_old_offers()
+    atlas_ladder._clear_old_offers()
     assert not gone.exists() and alive.exists() and other.exists()

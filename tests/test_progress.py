@@ -112,15 +112,15 @@ def _slow_ladder(site, store, ladder, offers=None):
 
 
 def test_ladders_by_site_show_in_the_log_while_they_run(monkeypatch, tmp_path, capsys):
-    from grainpipe.atlas import run
+    from grainpipe.atlas import ladder
     from grainpipe.store import Claims
 
     monkeypatch.setenv("GRAINPIPE_PROGRESS_INTERVAL", "0.1")
     monkeypatch.setattr(Claims, "HEARTBEAT", 0.05)
-    monkeypatch.setattr(run, "_one_ladder", _slow_ladder)  # (the forked worker's too)
-    monkeypatch.setattr(run, "_ladder_costs", lambda sites, store, ladder: {
+    monkeypatch.setattr(ladder, "_one_ladder", _slow_ladder)  # (the forked worker's too)
+    monkeypatch.setattr(ladder, "_ladder_costs", lambda sites, store, ladder: {
         s: 1.0 for s in sites})
-    out = run._by_site([(0.3, 0.5)], tmp_path, 1, True, None, {"desc": "plane"})
+    out = ladder._by_site([(0.3, 0.5)], tmp_path, 1, True, None, {"desc": "plane"})
     assert out == {(0.3, 0.5): {"mu": 0.3}}
     err = capsys.readouterr().err
     assert "plane (sites):" in err and "0/1" in err  # a line before the ladder ended

@@ -170,7 +170,7 @@ def longer_t_c(t_c: float | None) -> float | None:
     >>> longer_t_c(None), longer_t_c(1e-8), longer_t_c(1e-7)
     (1e-08, 1e-07, None)
     """
-    from grainpipe.atlas.run import MODES
+    from grainpipe.atlas.modes import MODES
     from grainpipe.schema import by_key
 
     now = t_c or by_key("t_c").default

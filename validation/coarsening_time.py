@@ -43,7 +43,7 @@ from _study import grains_arg, pyplot, replot_or_run, run_all, sites_arg
 from free_fall import job, one
 
 from grainpipe.atlas.analysis import fit_power_law
-from grainpipe.atlas.run import RHO, G
+from grainpipe.atlas.modes import RHO, G
 
 THRESHOLDS = (0.8, 0.9, 0.95)
 

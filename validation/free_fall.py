@@ -44,7 +44,8 @@ from pathlib import Path
 import numpy as np
 from _study import grains_arg, longer_t_c, pyplot, replot_or_run, run_all, sites_arg, watch
 
-from grainpipe.atlas.run import MODES, RHO, G, compute_plane  # the plane's rho and g
+from grainpipe.atlas.modes import MODES, RHO, G  # the plane's rho and g
+from grainpipe.atlas.run import compute_plane
 from grainpipe.files import write_text_atomic
 from grainpipe.schema import by_key
 from grainpipe.store import point_seed

@@ -38,7 +38,8 @@ import _study
 
 from grainpipe import __version__
 from grainpipe.atlas import analysis as A
-from grainpipe.atlas.run import MODES, compute_plane
+from grainpipe.atlas.modes import MODES
+from grainpipe.atlas.run import compute_plane
 
 #: the stored checks whose z the threshold judges: (key of a plane entry, label)
 CHECKS = (("late", "first value vs late check to 1e5"),

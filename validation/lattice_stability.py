@@ -57,7 +57,7 @@ from _study import (
 )
 
 from grainpipe.atlas.analysis import fit_power_law
-from grainpipe.atlas.run import MODES, RHO, G
+from grainpipe.atlas.modes import MODES, RHO, G
 from grainpipe.files import write_text_atomic
 from grainpipe.store import point_seed
 

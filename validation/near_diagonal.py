@@ -36,8 +36,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _study
 
 from grainpipe import __version__
+from grainpipe.atlas.modes import MODES
 from grainpipe.atlas.points import atlas_point
-from grainpipe.atlas.run import MODES
 
 #: (mu, nu): three distances above the diagonal at mu = 0.5 and 0.8, the plane's
 #: unconverged (0.65, 0.75) and (0.9, 0.95), and the paper's Fig. 2 point (0.3, 0.85)

@@ -36,8 +36,8 @@ import numpy as np
 
 from grainpipe import __version__
 from grainpipe.atlas.analysis import late_check
+from grainpipe.atlas.modes import MODES
 from grainpipe.atlas.points import late_point
-from grainpipe.atlas.run import MODES
 from grainpipe.executor import run_points
 from grainpipe.files import write_text_atomic
 from grainpipe.store import point_seed

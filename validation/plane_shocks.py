@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 from _study import pyplot, replot_or_run, run_all
 
-from grainpipe.atlas.run import RHO, G  # the plane's density and gravity
+from grainpipe.atlas.modes import RHO, G  # the plane's density and gravity
 from grainpipe.files import write_text_atomic
 
 GAPS = (0.002, 0.005, 0.01, 0.02, 0.05)
@@ -47,7 +47,8 @@ def points() -> list[dict]:
     """The plane's asymptotic flocculent points above the diagonal (converged, finite
     N_w), read from the full atlas's store through
     :func:`grainpipe.atlas.run.compute_plane`."""
-    from grainpipe.atlas.run import MODES, compute_plane
+    from grainpipe.atlas.modes import MODES
+    from grainpipe.atlas.run import compute_plane
     from grainpipe.store import point_seed
 
     mode = MODES["full"]

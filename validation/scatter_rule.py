@@ -32,7 +32,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _study
 
 from grainpipe import __version__
-from grainpipe.atlas.run import MODES, compute_plane
+from grainpipe.atlas.modes import MODES
+from grainpipe.atlas.run import compute_plane
 
 
 def run(args) -> dict:

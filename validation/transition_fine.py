@@ -15,8 +15,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from grainpipe.atlas.modes import MODES
 from grainpipe.atlas.points import atlas_point
-from grainpipe.atlas.run import MODES
 from grainpipe.executor import run_points
 from grainpipe.store import point_seed
 

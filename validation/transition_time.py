@@ -34,7 +34,7 @@ import numpy as np
 
 from grainpipe import Params, Simulation, __version__
 from grainpipe.atlas.analysis import fit_power_law
-from grainpipe.atlas.run import MODES
+from grainpipe.atlas.modes import MODES
 from grainpipe.density import ColdFlow, DensityField
 from grainpipe.files import write_text_atomic
 from grainpipe.store import point_seed

@@ -15,6 +15,13 @@ Parts (each resumable, each saved as ``DIR/atlas_PART.nc`` with its figure):
 
 ``DIR/atlas.json``, ``DIR/ATLAS.md`` and ``DIR/REPORT.html`` (the same, with the figures
 embedded) hold every result; docs/atlas.md the definitions.
+
+Modules, each importing only from those before it: ``modes`` (the quick and full
+sizes), ``analysis`` (the judgements: asymptotic, late check, transition), ``points``
+(one measurement), ``levels`` (a batch of a ladder's points), ``late`` (the late checks
+and the measurements again from the late state), ``outlook`` (what is left, priced),
+``ladder`` (:func:`~grainpipe.atlas.ladder.run_asymptotic`, by rounds or by site),
+``run`` (the parts), ``output`` (figures, ATLAS.md), and this one (:func:`run_atlas`).
 """
 
 from __future__ import annotations
@@ -28,15 +35,8 @@ from ..errors import ParameterError
 from ..executor import warn_old_versions
 from ..files import check_writable, write_netcdf_atomic, write_text_atomic
 from ..store import make_dir, stored_wall_time
-from .run import (
-    MODES,
-    PARTS,
-    AtlasMode,
-    estimate_cost,
-    part_builders,
-    plane_outlook,
-    point_store,
-)
+from .modes import MODES, PARTS, AtlasMode, point_store
+from .run import estimate_cost, part_builders, plane_outlook
 
 __all__ = ["MODES", "PARTS", "AtlasMode", "atlas_mode", "check_physics", "estimate_cost",
            "plane_outlook", "point_store", "run_atlas"]

@@ -327,7 +327,7 @@ def _late_err(w: np.ndarray) -> float:
 
 def retry_lasts(value: float, value_err: float, check: dict) -> dict:
     """Whether a site's value measured again from the late check's ``t_end / 2``
-    (:func:`grainpipe.atlas.run.run_asymptotic`, ``late_retry``) is the late value that
+    (:func:`grainpipe.atlas.ladder.run_asymptotic`, ``late_retry``) is the late value that
     lasts: within :data:`Z_LATE` combined errors of the late windows' mean (``check``:
     :func:`late_check` of its first value), and the late windows' two halves within
     :data:`Z_LATE` of each other (``halves_z``: the late value no longer moves). A

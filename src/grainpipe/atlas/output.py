@@ -15,7 +15,8 @@ from ..report import fmt_value as _f
 from ..schema import by_key
 from ..summary import encode_floats
 from . import analysis as A
-from .run import VELOCITY_UNIT, fmt_duration
+from .modes import VELOCITY_UNIT
+from .outlook import fmt_duration
 
 __all__ = ["datasets", "figures", "write_atlas_json", "write_atlas_md"]
 
@@ -508,7 +509,7 @@ def _free_fall_lines(points: list[dict]) -> list[str]:
 
 def _retry_lines(failed: list[dict]) -> list[str]:
     """ATLAS.md on the sites whose value did not last, measured again from the late state
-    (:func:`grainpipe.atlas.run.run_asymptotic`, ``late_retry``)."""
+    (:func:`grainpipe.atlas.ladder.run_asymptotic`, ``late_retry``)."""
     from .analysis import Z_LATE
 
     tried = [p for p in failed if "late_retry" in p]
@@ -548,7 +549,7 @@ def _plateau_lines(points: list[dict]) -> list[str]:
     below :data:`grainpipe.atlas.analysis.FREE_FALL`) at large N, where a drift test over
     a window cannot see a coarsening whose shocks merge tens of thousands of time units
     apart: which passed the late check of their last level
-    (:func:`grainpipe.atlas.run.run_asymptotic`, ``last_late``), which did not last, and
+    (:func:`grainpipe.atlas.ladder.run_asymptotic`, ``last_late``), which did not last, and
     (in a mode without that check) which slow-corner ones were never checked."""
     from .analysis import FREE_FALL, Z_LATE
 
@@ -598,7 +599,7 @@ def _plateau_lines(points: list[dict]) -> list[str]:
 
 def _longer_tc(points: list[dict]) -> list[str]:
     """ATLAS.md lines naming the points measured with a TC duration longer than the
-    default after a CollapseError (:func:`grainpipe.atlas.run.run_asymptotic`)."""
+    default after a CollapseError (:func:`grainpipe.atlas.ladder.run_asymptotic`)."""
     default = by_key("t_c").default
     named = []
     for p in points:
@@ -617,7 +618,7 @@ def _longer_tc(points: list[dict]) -> list[str]:
 
 def _longer_therm(points: list[dict]) -> list[str]:
     """ATLAS.md lines naming the levels measured again with a longer thermalization budget
-    (:func:`grainpipe.atlas.run.run_asymptotic`, ``longer_t_therm``), and whether that
+    (:func:`grainpipe.atlas.ladder.run_asymptotic`, ``longer_t_therm``), and whether that
     made them steady."""
     named, n, steady = [], 0, 0
     for p in points:

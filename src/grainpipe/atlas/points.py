@@ -123,7 +123,7 @@ def atlas_point(mu: float, nu: float, N: int, rho: float = by_key("density").def
         the state reached there (its clock, and so its thermalization budget and
         ``t_therm``, counted from ``t_from``): the measurement again of a site whose
         value did not last to the late check of its last level
-        (:func:`grainpipe.atlas.run.run_asymptotic`, ``late_retry``). The result has
+        (:func:`grainpipe.atlas.ladder.run_asymptotic`, ``late_retry``). The result has
         ``t_from``. Given only where nonzero; not with ``warm``.
     waypoint : path, optional
         With ``t_from``: the state of this run at ``t_from`` (:func:`save_waypoint`,
