@@ -706,6 +706,83 @@ def test_cli_atlas_bad_input(capsys):
     assert "N_max (--n-max) must be an integer >= 1000 (the full mode's first N), got 0" in err
 
 
+def test_cli_atlas_site_input(capsys, tmp_path):
+    from grainpipe.cli import main
+
+    out = tmp_path / "nothing"
+    for argv in (["--site", "0.1"], ["--site", "0.1,x"], ["--full", "--site", "0.12,0.6"],
+                 ["--site", "0.1,0.6"], ["--full", "--site", "0.1,0.6", "--part", "warm"]):
+        with pytest.raises(SystemExit) as info:
+            main(["atlas", "--out", str(out), "--quiet", *argv])
+        assert info.value.code == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 5 and not any("Traceback" in e for e in err)
+    assert "argument --site: expected MU,NU (two numbers), got '0.1'" in err[0]
+    assert "got '0.1,x'" in err[1]
+    assert ("site (0.12, 0.6) is not a site of the full mode's cuts or plane; allowed: the "
+            "plane's grid: mu and nu in 0.05, 0.1, ..., 0.95; the cuts': (0.3, 0.85)") in err[2]
+    assert "site (0.1, 0.6) is not a site of the quick mode's cuts; allowed: the cuts': " \
+        "(0.3, 0.85), (0.3, 0.9)" in err[3]
+    assert "the parts asked for (warm) have none" in err[4]
+    assert not out.exists()  # nothing written before the input is checked
+
+
+def test_sites_are_picked_on_the_mode_s_ladders():
+    from grainpipe.atlas import MODES, parts_with, pick_sites
+
+    full = MODES["full"]
+    # as typed (0.1 + 0.2 is not 0.3), each once, in the order given
+    assert pick_sites(full, [(0.1 + 0.2, 0.5), (0.05, 0.95), (0.3, 0.5)], PARTS_ALL) == (
+        (0.3, 0.5), (0.05, 0.95))
+    assert pick_sites(full, [(0.3, 0.99)], ("cuts",)) == ((0.3, 0.99),)
+    with pytest.raises(ParameterError, match=r"site \(0.3, 0.99\) is not a site of the "
+                                             r"full mode's plane; allowed: the plane's grid"):
+        pick_sites(full, [(0.3, 0.99)], ("plane",))
+    # the parts computed: the ladder parts that hold a site picked
+    assert parts_with(full, PARTS_ALL, ((0.05, 0.95),)) == ("plane",)
+    assert parts_with(full, PARTS_ALL, ((0.3, 0.5),)) == ("cuts", "plane")
+    assert parts_with(full, ("plane", "transition"), ((0.3, 0.5),)) == ("plane",)
+    assert parts_with(full, PARTS_ALL, None) == PARTS_ALL
+
+
+def test_a_run_at_one_site_computes_its_ladder_only(tmp_path):
+    from grainpipe.store import stored_wall_time
+
+    out = tmp_path / "one"
+    said = []
+    run_atlas(out, TINY, workers=1, log=said.append, parts=("plane", "transition"),
+              sites=[(0.3, 0.6)])
+    assert "atlas: plane (tiny; only at (0.3, 0.6))" in said
+    assert "atlas: transition (tiny, from the points stored so far)" in said
+    stored = {(d["point"]["mu"], d["point"]["nu"])
+              for f in (out / "points" / "tiny" / "plane").glob("*.json")
+              for d in [json.loads(f.read_text())]}
+    assert stored == {(0.3, 0.6)}
+    assert not any((out / "points" / "tiny").glob("transition/*.json"))
+    assert stored_wall_time(out / "points" / "tiny" / "plane")["points"] > 0
+    data = json.loads((out / "atlas.json").read_text())
+    by_site = {(p["mu"], p["nu"]): p for p in data["plane"]}
+    assert by_site[(0.3, 0.6)]["levels"] and by_site[(0.3, 0.6)]["N"] >= TINY.plane_N0
+    assert all(not p["levels"] and p["reason"].startswith("not computed yet")
+               for s, p in by_site.items() if s != (0.3, 0.6))
+    assert data["partial"]["computed_sites"] == [[0.3, 0.6]]
+    assert json.loads((out / "atlas_parts.json").read_text()) == ["plane"]
+    assert ("this run computed the part plane at the site (0.3, 0.6) only (`--site`)"
+            in (out / "ATLAS.md").read_text())
+    # a cut site: its ladder and its other regularisations, nothing of the other sites
+    run_atlas(out, TINY, workers=1, log=said.append, parts=("cuts",), sites=[(0.3, 0.9)])
+    cuts = [json.loads(f.read_text())["point"]
+            for f in (out / "points" / "tiny" / "cuts").glob("*.json")]
+    assert {(q["mu"], q["nu"]) for q in cuts} == {(0.3, 0.9)}
+    assert {q.get("tc_rule") for q in cuts} >= {None, "mu"}  # the ladder's, the study's
+    data = json.loads((out / "atlas.json").read_text())
+    row = next(q for q in data["cuts"][0]["points"] if q["nu"] == 0.9)
+    assert row["levels"] and all(e is None for e in row["regularisation"]["error"])
+
+
+PARTS_ALL = ("cuts", "transition", "regularisation", "warm", "plane")
+
+
 def test_the_estimate_covers_the_parts_asked_for():
     from grainpipe.atlas import MODES, estimate_cost
 

@@ -48,6 +48,16 @@ def _real_or_auto(text: str):
             from None
 
 
+def _site(text: str) -> tuple[float, float]:
+    """An atlas site ``MU,NU`` (``--site``)."""
+    try:
+        mu, nu = (float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected MU,NU (two numbers), got {text!r}") \
+            from None
+    return mu, nu
+
+
 _TYPES = {"real": float, "int": int, "str": str, "range": str, "real|auto": _real_or_auto}
 
 
@@ -233,6 +243,11 @@ def _add_atlas(sub) -> None:
                         "quick, 131072 full): the sites that ended at a smaller one, or "
                         "out of reach of it, their N_w a lower bound, double on from their "
                         "stored levels (for a cluster); the stored points serve any N_max")
+    p.add_argument("--site", action="append", dest="sites", type=_site, metavar="MU,NU",
+                   help="compute only the ladders at these sites (repeatable): those of "
+                        "the cuts and the plane (of --part) that hold one, e.g. to take "
+                        "the sites that ended at N_max on with --n-max; every other point "
+                        "is read from the store, and the report covers all")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     phys = p.add_argument_group("physics beyond the paper's model, at every point "
                                 "(docs/physics.md; default: the paper's)")
@@ -388,7 +403,16 @@ def _cmd_reproduce(args: argparse.Namespace, only=None) -> int:
 
 
 def _cmd_atlas(args: argparse.Namespace) -> int:
-    from .atlas import PARTS, atlas_mode, check_physics, estimate_cost, point_store, run_atlas
+    from .atlas import (
+        PARTS,
+        atlas_mode,
+        check_physics,
+        estimate_cost,
+        parts_with,
+        pick_sites,
+        point_store,
+        run_atlas,
+    )
     from .executor import dask_client
 
     for name in ("workers", "dask_local"):
@@ -399,15 +423,18 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
     physics = {k: getattr(args, k) for k in ("mu_law", "nu_law", "drag", "masses")}
     check_physics(physics)  # (bad input before the estimate)
     mode = atlas_mode(args.mode, N_max=args.n_max)
+    parts = tuple(args.parts or PARTS)
+    sites = pick_sites(mode, args.sites, parts) if args.sites else None
+    parts = parts_with(mode, parts, sites)
     if args.stored_only:
         sys.stderr.write("grainpipe: atlas: the report from the points stored so far "
                          "(computing nothing)\n")
     else:
-        sys.stderr.write(estimate_cost(mode, workers, tuple(args.parts or PARTS),
-                                       store=point_store(args.out, mode)) + "\n")
+        sys.stderr.write(estimate_cost(mode, workers, parts, store=point_store(args.out, mode),
+                                       only=sites) + "\n")
     try:
         with dask_client(args.scheduler, args.dask_local) as client:
-            written = run_atlas(args.out, mode, parts=tuple(args.parts or PARTS),
+            written = run_atlas(args.out, mode, parts=parts, sites=sites,
                                 workers=args.workers, client=client,
                                 progress=not args.quiet,
                                 log=lambda m: sys.stderr.write(f"grainpipe: {m}\n"),

@@ -35,11 +35,11 @@ from ..errors import ParameterError
 from ..executor import warn_old_versions
 from ..files import check_writable, write_netcdf_atomic, write_text_atomic
 from ..store import make_dir, stored_wall_time
-from .modes import MODES, PARTS, AtlasMode, point_store
+from .modes import MODES, PARTS, AtlasMode, parts_with, pick_sites, point_store
 from .run import estimate_cost, part_builders, plane_outlook
 
 __all__ = ["MODES", "PARTS", "AtlasMode", "atlas_mode", "check_physics", "estimate_cost",
-           "plane_outlook", "point_store", "run_atlas"]
+           "parts_with", "pick_sites", "plane_outlook", "point_store", "run_atlas"]
 
 
 def atlas_mode(mode: str | AtlasMode, *, N_max: int | None = None) -> AtlasMode:
@@ -115,8 +115,13 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
               parts: tuple[str, ...] = PARTS, workers: int | None = None, client=None,
               progress: bool = False, log=print, accept_old: bool = False,
               physics: dict | None = None, compute: bool = True,
-              N_max: int | None = None) -> dict:
+              N_max: int | None = None, sites=None) -> dict:
     """Compute (or resume) the atlas into ``out``; returns the paths written by part.
+
+    ``sites`` (``(mu, nu)`` pairs, :func:`~grainpipe.atlas.modes.pick_sites`): only the
+    ladders at these sites are computed (those of the cuts and the plane among ``parts``
+    that hold one); every other point is read from the store, and the report covers
+    everything stored.
 
     ``N_max`` replaces the mode's largest N (:func:`atlas_mode`): the sites that ended
     at the mode's own N_max, or out of its reach, double on from their stored levels.
@@ -141,6 +146,8 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
         raise ParameterError(f"unknown atlas part(s) {', '.join(sorted(bad))}; allowed: "
                              f"{', '.join(PARTS)}")
     m = replace(m, physics=check_physics(physics))
+    picked = None if sites is None else pick_sites(m, sites, tuple(parts))
+    parts = parts_with(m, tuple(parts), picked)
     out = make_dir(out, "the output directory")
     check_writable(out, "the atlas")  # before anything is computed
     store = point_store(out, m)
@@ -152,7 +159,8 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
 
     if compute:
         _say_in_flight(store, log)
-    builders = part_builders(m, store)
+    builders = part_builders(m, store, picked)
+    at = "; only at " + ", ".join(f"({mu:g}, {nu:g})" for mu, nu in picked) if picked else ""
     data: dict = {}
     timings: dict[str, float] = {}
     # the parts asked for are computed; the others are reported from their stored points
@@ -160,7 +168,7 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
     for part in PARTS:
         here = compute and part in parts
         t0 = time.perf_counter()
-        log(f"atlas: {part} ({m.name})" if here else
+        log(f"atlas: {part} ({m.name}{at})" if here else
             f"atlas: {part} ({m.name}, from the points stored so far)")
         data |= builders[part](run(here))
         if here:
@@ -172,7 +180,9 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
         files = tally.get("files")
         data["partial"] = {"stored": len(files) if files else tally.get("stored", 0),
                            "missing": tally.get("missing", 0),
-                           "computed_parts": [p for p in PARTS if compute and p in parts]}
+                           "computed_parts": [p for p in PARTS if compute and p in parts],
+                           **({"computed_sites": [list(s) for s in picked]}
+                              if picked and compute else {})}
     if not compute and not tally.get("stored"):
         log(f"warning: no point of the {m.name} mode is stored under {store}/ (is this "
             "the run's --out, and its mode --quick or --full?)")

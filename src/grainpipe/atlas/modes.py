@@ -13,7 +13,7 @@ from ..laws import law_at
 from ..schema import by_key
 
 __all__ = ["CUT_AXES", "MODES", "PARTS", "RHO", "VELOCITY_UNIT", "AtlasMode", "G",
-           "point_store"]
+           "ladder_sites", "parts_with", "pick_sites", "point_store"]
 
 #: the density and gravity of the atlas' points (the sweep's)
 RHO = by_key("density").default_for("sweep")
@@ -148,6 +148,8 @@ MODES = {
 
 
 def _sites(mode: AtlasMode) -> list[tuple[str, float, float]]:
+    """The mode's cut sites, ``(cut, mu, nu)``, in each cut's order (a site on two cuts
+    twice)."""
     out = []
     for cut, (fixed, values) in mode.cuts.items():
         fixed_name, _ = CUT_AXES[cut]
@@ -160,6 +162,63 @@ def _sites(mode: AtlasMode) -> list[tuple[str, float, float]]:
 def _diagonal_seeds(n: int, mu: float, nu: float) -> int:
     """The plane's starts per level: ``n`` on the diagonal, one elsewhere."""
     return n if mu == nu else 1
+
+
+def ladder_sites(mode: AtlasMode, part: str) -> list[tuple[float, float]]:
+    """The ``(mu, nu)`` sites of a ladder part (``cuts``: each once; ``plane``: the 19 x
+    19 grid of the full mode), in their order; none for the other parts."""
+    if part == "cuts":
+        return list(dict.fromkeys((mu, nu) for _, mu, nu in _sites(mode)))
+    if part == "plane":
+        return [(float(mu), float(nu)) for mu in mode.plane_grid for nu in mode.plane_grid]
+    return []
+
+
+def pick_sites(mode: AtlasMode, given, parts: tuple[str, ...]) -> tuple[tuple[float, float], ...]:
+    """The sites ``given`` (``(mu, nu)`` pairs, as typed: ``--site``) as the mode's own
+    sites of the ladder parts among ``parts``, each within 1e-9 of one.
+
+    Raises
+    ------
+    ParameterError
+        A site that no ladder part among ``parts`` holds (naming the sites allowed), or
+        no ladder part among ``parts`` at all.
+    """
+    from ..errors import ParameterError
+
+    ladders = [p for p in parts if ladder_sites(mode, p)]
+    if not ladders:
+        raise ParameterError(f"--site picks sites of the ladder parts (cuts, plane) of the "
+                             f"{mode.name} mode; the parts asked for ({', '.join(parts)}) "
+                             "have none")
+    known = list(dict.fromkeys(s for p in ladders for s in ladder_sites(mode, p)))
+    out = []
+    for mu, nu in given:
+        hit = next((s for s in known if abs(s[0] - mu) < 1e-9 and abs(s[1] - nu) < 1e-9),
+                   None)
+        if hit is None:
+            grid = (f"the plane's grid: mu and nu in {min(mode.plane_grid):g}, "
+                    f"{min(mode.plane_grid) + (mode.plane_grid[1] - mode.plane_grid[0]):g}, "
+                    f"..., {max(mode.plane_grid):g}" if "plane" in ladders
+                    and len(mode.plane_grid) > 1 else "")
+            cuts = ("the cuts': " + ", ".join(f"({a:g}, {b:g})" for a, b
+                                              in ladder_sites(mode, "cuts"))
+                    if "cuts" in ladders else "")
+            raise ParameterError(
+                f"site ({mu:g}, {nu:g}) is not a site of the {mode.name} mode's "
+                f"{' or '.join(ladders)}; allowed: {'; '.join(filter(None, [grid, cuts]))}")
+        out.append(hit)
+    return tuple(dict.fromkeys(out))
+
+
+def parts_with(mode: AtlasMode, parts: tuple[str, ...],
+               sites: tuple[tuple[float, float], ...] | None) -> tuple[str, ...]:
+    """The parts among ``parts`` a run computes: all of them, or with ``sites`` picked
+    (:func:`pick_sites`) the ladder parts that hold one of them (the others are reported
+    from their stored points)."""
+    if sites is None:
+        return tuple(parts)
+    return tuple(p for p in parts if set(sites) & set(ladder_sites(mode, p)))
 
 
 def point_store(out: str | Path, mode: AtlasMode) -> Path:

@@ -220,7 +220,11 @@ def _loggable(ax, x, values, *, log_values: bool = True) -> bool:
                 va="center", color="0.4")
         ax.set_xticks([])
         ax.set_yticks([])
-    return bool(ok.any())
+        return False
+    one = np.unique(x[ok])
+    if len(one) == 1:  # one point (a run at one site): not a log range of zero width
+        ax.set_xlim(one[0] / 1.5, one[0] * 1.5)
+    return True
 
 
 def _plain_log_ticks(ax, y: bool = True) -> None:
@@ -716,8 +720,12 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
     partial = data.get("partial")
     if partial and partial.get("missing"):
         done = partial.get("computed_parts") or []
+        at = partial.get("computed_sites")
+        where = (" at the site" + ("s " if len(at) > 1 else " ")
+                 + ", ".join(f"({mu:g}, {nu:g})" for mu, nu in at) + " only (`--site`)"
+                 if at else "")
         how = (f"this run computed the part{'s' if len(done) > 1 else ''} "
-               f"{', '.join(done)} (`--part`), the others are" if done else
+               f"{', '.join(done)}{where or ' (`--part`)'}, the others are" if done else
                "computing nothing (`--stored-only`), it is")
         L += [f"**Partial report**: {how} written from the points stored so far "
               f"({partial['stored']} files in all); {partial['missing']} points the run needs "

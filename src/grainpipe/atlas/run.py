@@ -24,7 +24,17 @@ from ..store import make_dir, point_key, point_seed
 from . import analysis as A
 from .ladder import run_asymptotic
 from .levels import _slowness
-from .modes import CUT_AXES, PARTS, RHO, VELOCITY_UNIT, AtlasMode, G, _diagonal_seeds, _sites
+from .modes import (
+    CUT_AXES,
+    PARTS,
+    RHO,
+    VELOCITY_UNIT,
+    AtlasMode,
+    G,
+    _diagonal_seeds,
+    _sites,
+    ladder_sites,
+)
 from .outlook import _late_rate, _outlook, fmt_duration
 from .points import atlas_point, state_path
 
@@ -83,22 +93,18 @@ def _json_point(mu: float, nu: float, site: dict) -> dict:
     }
 
 
-def compute_cuts(mode: AtlasMode, store: Path, **run) -> dict:
+def compute_cuts(mode: AtlasMode, store: Path, only=None, **run) -> dict:
     """The three divergence cuts: asymptotic points and power-law fits of N_w and of the
-    cold start's thermalization time."""
+    cold start's thermalization time. ``only``: the sites computed (:func:`_split`)."""
     sites = _sites(mode)
-    unique = list(dict.fromkeys((mu, nu) for _, mu, nu in sites))  # cuts share points
+    unique = ladder_sites(mode, "cuts")  # (the cuts share points)
     warm = {(mu, nu) for c, mu, nu in sites if c in mode.warm_cuts}
-    res = run_asymptotic(unique, store, warm=warm, N0=mode.N0,
-                         N_max=mode.N_max, t_run=mode.t_run, t_therm_max=mode.t_therm_max,
-                         target_rel_err=mode.target_rel_err, seed=mode.seed, desc="cuts",
-                         physics=mode.point_physics, collapse_t_c=mode.collapse_t_c,
-                         late=mode.late_check, shared=(Path(store).parent / "plane",),
-                         scatter_seeds=mode.scatter_seeds, by_site=True,
-                         longer_t_therm=mode.longer_t_therm,
-                         last_late=mode.last_late_check, late_retry=mode.late_retry,
-                         **run)
-    reg = _cut_regularisation(mode, store, res, **run)
+    res: dict = {}
+    for part, r in _split(unique, only, run):
+        res |= run_asymptotic(part, store, warm=warm, N0=mode.N0, desc="cuts",
+                              shared=(Path(store).parent / "plane",), **_ladder_args(mode),
+                              **r)
+    reg = _cut_regularisation(mode, store, res, only, **run)
     cuts = []
     for cut, (fixed, _values) in mode.cuts.items():
         fixed_name, _var = CUT_AXES[cut]
@@ -115,7 +121,7 @@ def compute_cuts(mode: AtlasMode, store: Path, **run) -> dict:
     return {"cuts": cuts}
 
 
-def _cut_regularisation(mode: AtlasMode, store: Path, res: dict, **run) -> dict:
+def _cut_regularisation(mode: AtlasMode, store: Path, res: dict, only=None, **run) -> dict:
     """Every cut point at its last N (at most ``cut_regularisation_N``) with the mode's
     other regularisations, cold-started, against the default's result at that N: how its
     flow rate and N_w move, and whether they depend on it
@@ -139,8 +145,14 @@ def _cut_regularisation(mode: AtlasMode, store: Path, res: dict, **run) -> dict:
                "target_rel_err": mode.target_rel_err, **mode.point_physics(mu, nu),
                **t_min(mu, nu)}
               for mu, nu, N, t_c, rule in specs]
-    entries = run_points(atlas_point, points, store, desc="cuts: regularisation",
-                         cost=lambda p: p["N"] * _slowness(p["mu"], p["nu"]), **run)
+    entries: list = [None] * len(points)
+    for part, r in _split(range(len(points)), only, run,
+                          lambda i: (points[i]["mu"], points[i]["nu"])):
+        got = run_points(atlas_point, [points[i] for i in part], store,
+                         desc="cuts: regularisation",
+                         cost=lambda p: p["N"] * _slowness(p["mu"], p["nu"]), **r)
+        for i, e in zip(part, got, strict=True):
+            entries[i] = e
     out: dict = {}
     for (mu, nu, N, t_c, rule), e in zip(specs, entries, strict=True):
         r = e.get("result", {}) if e.get("ok") else {}
@@ -167,24 +179,46 @@ def _cut_regularisation(mode: AtlasMode, store: Path, res: dict, **run) -> dict:
     return out
 
 
-def compute_plane(mode: AtlasMode, store: Path, **run) -> dict:
+def compute_plane(mode: AtlasMode, store: Path, only=None, **run) -> dict:
     """Fig. 3 again with every grid point asymptotic (cold starts at every N: warm ones are
     unsafe in the slow corner), or a lower bound on N_w where the mode's N_max does not
-    suffice; the N used at each point."""
-    sites = [(float(mu), float(nu)) for mu in mode.plane_grid for nu in mode.plane_grid]
+    suffice; the N used at each point. ``only``: the sites computed (:func:`_split`)."""
+    sites = ladder_sites(mode, "plane")
     if not sites:
         return {}
-    res = run_asymptotic(sites, store, warm=False, N0=mode.plane_N0, N_max=mode.N_max,
-                         t_run=mode.t_run, t_therm_max=mode.t_therm_max,
-                         target_rel_err=mode.target_rel_err, seed=mode.seed, desc="plane",
-                         physics=mode.point_physics, collapse_t_c=mode.collapse_t_c,
-                         seeds=partial(_diagonal_seeds, mode.diagonal_seeds),
-                         late=mode.late_check, shared=(Path(store).parent / "cuts",),
-                         scatter_seeds=mode.scatter_seeds, by_site=True,
-                         longer_t_therm=mode.longer_t_therm,
-                         last_late=mode.last_late_check, late_retry=mode.late_retry,
-                         **run)
+    res: dict = {}
+    for part, r in _split(sites, only, run):
+        res |= run_asymptotic(part, store, warm=False, N0=mode.plane_N0, desc="plane",
+                              seeds=partial(_diagonal_seeds, mode.diagonal_seeds),
+                              shared=(Path(store).parent / "cuts",), **_ladder_args(mode),
+                              **r)
     return {"plane": [_json_point(mu, nu, res[(mu, nu)]) for mu, nu in sites]}
+
+
+def _ladder_args(mode: AtlasMode) -> dict:
+    """The :func:`~grainpipe.atlas.ladder.run_asymptotic` arguments of the mode that the
+    cuts and the plane share (each site's ladder in one worker where it can)."""
+    return {"N_max": mode.N_max, "t_run": mode.t_run, "t_therm_max": mode.t_therm_max,
+            "target_rel_err": mode.target_rel_err, "seed": mode.seed,
+            "physics": mode.point_physics, "collapse_t_c": mode.collapse_t_c,
+            "late": mode.late_check, "scatter_seeds": mode.scatter_seeds, "by_site": True,
+            "longer_t_therm": mode.longer_t_therm, "last_late": mode.last_late_check,
+            "late_retry": mode.late_retry}
+
+
+def _split(items: list, only, run: dict, site=lambda item: item) -> list[tuple[list, dict]]:
+    """A part's items (sites, or points: ``site(item)`` their ``(mu, nu)``) with the run
+    each is computed with: those at a site of ``only`` with ``run``, the others read from
+    the store (``compute`` False, no progress bar), so that a run computes the sites
+    picked (``grainpipe atlas --site``) and reports the rest as stored. All with ``run``
+    where ``only`` is None or ``run`` computes nothing."""
+    if only is None or not run.get("compute", True):
+        return [(list(items), run)]
+    read = {**run, "compute": False, "progress": False}
+    picked = set(only)
+    return [(part, r) for part, r in (([x for x in items if site(x) not in picked], read),
+                                       ([x for x in items if site(x) in picked], run))
+            if part]
 
 
 def compute_transition(mode: AtlasMode, store: Path, **run) -> dict:
@@ -365,7 +399,7 @@ def compute_warm_check(mode: AtlasMode, store: Path, cuts_store: Path, **run) ->
     return {"warm_starts": out}
 
 
-def plane_outlook(mode: AtlasMode, store: Path, workers: int) -> str | None:
+def plane_outlook(mode: AtlasMode, store: Path, workers: int, only=None) -> str | None:
     """What the asymptotic plane still costs, from its stored points (``store``: the
     mode's :func:`point_store`): the sites still doubling, the N of their next level and
     its cost, each site's median wall time per grain and start over its stored levels
@@ -373,18 +407,20 @@ def plane_outlook(mode: AtlasMode, store: Path, workers: int) -> str | None:
     cost a thousand times another (a time unit costs what its collisions cost: a free fall
     has few, a state near collapse very many). None if nothing of the plane is stored.
 
+    ``only``: the sites a run computes (``--site``), the others left out.
+
     Computes nothing, and creates nothing in ``store``.
     """
     plane = Path(store) / "plane"
     if not mode.plane_grid or not plane.is_dir() or not any(plane.glob("*.json")):
         return None
-    points = compute_plane(mode, plane, compute=False)["plane"]
+    points = _picked(compute_plane(mode, plane, compute=False)["plane"], only)
     return _outlook(points, partial(_diagonal_seeds, mode.diagonal_seeds), mode,
                     workers, "plane sites",
                     _late_rate(mode.last_late_check, (plane, Path(store) / "cuts")))
 
 
-def cuts_outlook(mode: AtlasMode, store: Path, workers: int) -> str | None:
+def cuts_outlook(mode: AtlasMode, store: Path, workers: int, only=None) -> str | None:
     """:func:`plane_outlook` for the divergence cuts (a site on two cuts counted once; one
     start a level unless the scatter rule switched the site to several). None if nothing
     of the cuts is stored."""
@@ -392,22 +428,29 @@ def cuts_outlook(mode: AtlasMode, store: Path, workers: int) -> str | None:
     if not cuts.is_dir() or not any(cuts.glob("*.json")):
         return None
     found = compute_cuts(mode, cuts, workers=1, compute=False)["cuts"]
-    points = list({(p["mu"], p["nu"]): p for c in found for p in c["points"]}.values())
+    points = _picked(list({(p["mu"], p["nu"]): p for c in found for p in c["points"]}.values()),
+                     only)
     return _outlook(points, lambda mu, nu: 1, mode, workers, "cut sites",
                     _late_rate(mode.last_late_check, (cuts, Path(store) / "plane")))
 
 
-def part_builders(mode: AtlasMode, store: Path) -> dict:
+def _picked(points: list[dict], only) -> list[dict]:
+    """The atlas.json points at the sites of ``only`` (all where it is None)."""
+    return points if only is None else [p for p in points if (p["mu"], p["nu"]) in set(only)]
+
+
+def part_builders(mode: AtlasMode, store: Path, only=None) -> dict:
     """Each part's compute function over the mode's point store ``store``
-    (:func:`point_store`), called with the run's keyword arguments as one dict."""
+    (:func:`point_store`), called with the run's keyword arguments as one dict; ``only``:
+    the ladders' sites computed, the others read from the store (:func:`_split`)."""
     store = Path(store)
     return {
-        "cuts": lambda r: compute_cuts(mode, store / "cuts", **r),
+        "cuts": lambda r: compute_cuts(mode, store / "cuts", only=only, **r),
         "transition": lambda r: compute_transition(mode, store / "transition", **r),
         "regularisation": lambda r: compute_regularisation(mode, store / "regularisation",
                                                            **r),
         "warm": lambda r: compute_warm_check(mode, store / "warm", store / "cuts", **r),
-        "plane": lambda r: compute_plane(mode, store / "plane", **r),
+        "plane": lambda r: compute_plane(mode, store / "plane", only=only, **r),
     }
 
 
@@ -429,7 +472,7 @@ def stored_parts(mode: AtlasMode, store: Path, parts: tuple[str, ...]) -> list[s
 
 
 def estimate_cost(mode: AtlasMode, workers: int, parts: tuple[str, ...] = PARTS,
-                  store: Path | None = None) -> str:
+                  store: Path | None = None, only=None) -> str:
     """One line with a rough estimate of the wall time of ``parts``, printed before the
     atlas starts.
 
@@ -442,10 +485,12 @@ def estimate_cost(mode: AtlasMode, workers: int, parts: tuple[str, ...] = PARTS,
     asymptotic plane (full mode) is not modelled in advance; with ``store`` (the mode's
     :func:`point_store`) holding plane points, the line has :func:`plane_outlook`, and
     the parts whose every point is stored there (:func:`stored_parts`) cost nothing.
+    ``only``: the ladders' sites a run computes (``--site``; ``parts`` then the ladder
+    parts that hold them), the others left out.
     """
     per = 1.4e-6
     therm = 1.4e-8
-    sites = _sites(mode)
+    sites = [s for s in _sites(mode) if only is None or s[1:] in set(only)]
     levels = int(math.log2(mode.N_max / mode.N0)) + 1
     n_trans = len(mode.transition_mus) * (2 * mode.transition_half / mode.transition_step
                                           + 1 + mode.transition_refine)
@@ -470,12 +515,12 @@ def estimate_cost(mode: AtlasMode, workers: int, parts: tuple[str, ...] = PARTS,
         cost["regularisation"] = (reg, reg)
     done = (stored_parts(mode, store, tuple(p for p in PARTS if p in cost))
             if store is not None else [])
-    cut_outlook = (cuts_outlook(mode, store, workers)
+    cut_outlook = (cuts_outlook(mode, store, workers, only)
                    if store is not None and "cuts" in cost and "cuts" not in done else None)
     skip = [*done, *(["cuts"] if cut_outlook else [])]  # (the cuts' ladders tell theirs)
     low = sum(lo for part, (lo, _) in cost.items() if part not in skip) / workers
     high = sum(hi for part, (_, hi) in cost.items() if part not in skip) / workers
-    outlook = (plane_outlook(mode, store, workers)
+    outlook = (plane_outlook(mode, store, workers, only)
                if store is not None and "plane" in parts else None)
     told = [(name, text) for name, text in (("the cuts", cut_outlook),
                                             ("the asymptotic plane", outlook)) if text]
