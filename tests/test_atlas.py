@@ -706,6 +706,22 @@ def test_cli_atlas_bad_input(capsys):
     assert "N_max (--n-max) must be an integer >= 1000 (the full mode's first N), got 0" in err
 
 
+def test_atlas_md_says_how_to_take_the_lower_bounds_on(atlas):
+    out, _ = atlas
+    data = json.loads((out / "atlas.json").read_text())
+    capped = sorted({(p["mu"], p["nu"])
+                     for p in [*(q for c in data["cuts"] for q in c["points"]), *data["plane"]]
+                     if p["reason"].startswith(f"N_max = {TINY.N_max} reached")})
+    assert capped  # the tiny mode's N_max stops some
+    md = (out / "ATLAS.md").read_text()
+    line = next(ln for ln in md.splitlines() if ln.startswith("* Where a point is a lower"))
+    assert f"the {len(capped)} site" in line
+    assert ", ".join(f"({mu:g}, {nu:g})" for mu, nu in capped) in line
+    mu, nu = capped[0]
+    assert (f"`grainpipe atlas --tiny --out DIR --n-max {2 * TINY.N_max} --site {mu:g},{nu:g}`"
+            in line)
+
+
 def test_cli_atlas_site_input(capsys, tmp_path):
     from grainpipe.cli import main
 

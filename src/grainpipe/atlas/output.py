@@ -706,6 +706,28 @@ def write_atlas_json(data: dict, path: Path) -> Path:
                              what="atlas.json")
 
 
+def _lower_bound_line(data: dict, mode: str) -> str:
+    """The "Still open" bullet on the lower bounds: the sites of the cuts and the plane
+    that ended at N_max or out of its reach, and the command that takes them on."""
+    n_max = data.get("N_max")
+    ended = sorted(dict.fromkeys(
+        (p["mu"], p["nu"]) for p in [*(q for c in data.get("cuts", []) for q in c["points"]),
+                                    *data.get("plane", [])]
+        if not p.get("converged") and not p.get("pending_N") and n_max
+        and f"N_max = {n_max} " in str(p.get("reason", ""))))
+    if not ended:
+        return "* Where a point is a lower bound, larger N (the full mode, or a cluster) decides."
+    shown = ", ".join(f"({mu:g}, {nu:g})" for mu, nu in ended)
+    mu, nu = ended[0]
+    return (f"* Where a point is a lower bound, larger N decides: the {len(ended)} site"
+            f"{'s' if len(ended) > 1 else ''} that ended at N_max = {n_max} or out of its "
+            f"reach ({shown}). `grainpipe atlas --{mode} --out DIR --n-max {2 * n_max} "
+            f"--site {mu:g},{nu:g}` (one `--site` a site) takes them on from their stored "
+            "levels; where a site falls freely, a larger N measures the regularisation's "
+            "lattice rather than the model's answer (docs/atlas.md, \"Why the free-fall "
+            "sites end as lower bounds\").")
+
+
 def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
     """``ATLAS.md``: each finding in plain words with its numbers, and what is open."""
     from .analysis import Z_LATE
@@ -943,7 +965,7 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
              if measured else "measured by the full mode's regularisation part; ")
           + "validation/slow_corner.py measures it at (0.2, 0.4) over seeds "
           "(docs/atlas.md).",
-          "* Where a point is a lower bound, larger N (the full mode, or a cluster) decides.",
+          _lower_bound_line(data, mode),
           *(["* Where a site falls freely through one shock, whether it has an asymptotic "
              "regime at all depends on how the shock's inelastic collapse is treated: "
              "the TC model breaks the shock, once the pipe is long enough, into a lattice "
