@@ -1188,6 +1188,9 @@ def test_a_value_that_did_not_last_is_measured_again_from_the_late_state(tmp_pat
     assert ("2 to be measured again from the late state (the last two levels, or the next "
             "one and its late check where the rule failed there, or still moving, every "
             "start from t = 500; the runs there about 10 minutes on 2 worker(s)") in text
+    # the dearest on one worker each: (0.15, 0.3) 800 s, (0.2, 0.3) 400 s
+    assert text.endswith("; the dearest of those (on one worker each): (0.15, 0.3) from "
+                         "t = 500 (13 minutes), (0.2, 0.3) from t = 500 (7 minutes)"), text
 
 
 def test_a_retry_doubling_on_starts_its_first_start_from_its_late_check_s_state(tmp_path):

@@ -123,13 +123,15 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
     which prices the sites waiting for theirs or for their measurement from the late
     state (None: they are counted, not priced). The three dearest next
     levels are named with their cost on one worker (where a site's ladder runs in one
-    worker, no number of workers finishes sooner)."""
+    worker, no number of workers finishes sooner), and so are the three dearest sites
+    waiting for their late work."""
     done = sum(bool(p.get("converged")) for p in points)
     pending, nexts, cost, cost_hi, unknown, late, late_s = 0, [], 0.0, 0.0, 0, 0, 0.0
     retry, retry_s, retry_from = 0, 0.0, set()
     rate = (late_rate if callable(late_rate) or late_rate is None
             else lambda site: late_rate)
     dearest: list[tuple[float, str]] = []
+    dearest_late: list[tuple[float, str]] = []  # (its late work's wall time, the site)
     for p in points:
         N = p.get("pending_N")
         if p.get("converged") or not N:
@@ -140,11 +142,16 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
         if (p.get("last_late") or {}).get("pending"):
             late += 1  # a run to t_end from one start, not a level
             late_s += (work or 0.0) * (site_rate or 0.0)
+            dearest_late.append(((work or 0.0) * (site_rate or 0.0),
+                                 f"({p['mu']:g}, {p['nu']:g}) its late check"))
             continue
         if work is not None:
             retry += 1
             retry_s += work * (site_rate or 0.0)
             retry_from.add(p["late_retry"]["t_from"])
+            dearest_late.append((work * (site_rate or 0.0),
+                                 f"({p['mu']:g}, {p['nu']:g}) from t = "
+                                 f"{p['late_retry']['t_from']:g}"))
             continue
         nexts.append(N)
         c = _next_level_cost(p, seeds)
@@ -186,6 +193,10 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
             f"the next one and its late check where the rule failed there, or still moving, "
             f"every start from t = {' or '.join(f'{t:g}' for t in sorted(retry_from))}; "
             f"{priced})")])))
+    if rate and len(dearest_late) > 1:
+        waits += ("; the dearest of those (on one worker each): "
+                  + ", ".join(f"{name} ({fmt_duration(s)})"
+                              for s, name in sorted(dearest_late, reverse=True)[:3]))
     if not nexts:
         return f"{head}, {waits}"
     span = (f"N = {min(nexts)}" if min(nexts) == max(nexts)
