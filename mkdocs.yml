@@ -16,6 +16,7 @@ nav:
       - Recordings: tutorials/04_recordings.py
       - "A closed pipe: sedimentation": tutorials/05_closed_pipe.py
       - "The slow corner falls freely": tutorials/06_free_fall.py
+      - "The atlas from Python": tutorials/07_atlas.py
   - Guides:
       - The engine: engine.md
       - Physics beyond the paper: physics.md

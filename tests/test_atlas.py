@@ -2090,6 +2090,10 @@ def test_ladders_by_site_on_a_pool_are_the_ladders_of_rounds(tmp_path):
     by_site = compute_plane(mode, tmp_path / "sites", workers=2, tally=t2)["plane"]
     assert len(rounds) == 4 and any(p["levels"] for p in rounds)
     assert _without_wall(by_site) == _without_wall(rounds)
+    # the files each wrote: the same points, in its own store
+    w1, w2 = t1.pop("written"), t2.pop("written")
+    assert {Path(f).name for f in w2} == {Path(f).name for f in w1}
+    assert len(w1) == t1["computed"] and all(Path(f).exists() for f in w1 | w2)
     assert t2 == t1 and t1["computed"] > 0
     # and the store it filled is complete: read back, nothing is missing
     t3 = {}

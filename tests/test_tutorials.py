@@ -5,7 +5,7 @@ show it (``repr``, and ``_repr_html_`` where it has one). The site build (``mkdo
 --strict``, in CI) executes them as Jupyter notebooks at full size.
 
 In-process rather than in a Jupyter kernel: a kernel costs each tutorial about 4 s of
-start-up and imports (six tutorials: a tenth of the suite's budget).
+start-up and imports (seven tutorials: a tenth of the suite's budget).
 """
 
 import ast
@@ -55,8 +55,8 @@ def test_tutorial_runs(path, tmp_path, monkeypatch):
     assert out.getvalue().strip(), "the tutorial printed nothing"
 
 
-def test_there_are_the_six_tutorials():
+def test_there_are_the_seven_tutorials():
     assert [p.stem for p in TUTORIALS] == ["01_first_simulation", "02_density_waves",
                                            "03_sweep", "04_recordings", "05_closed_pipe",
-                                           "06_free_fall"]
+                                           "06_free_fall", "07_atlas"]
     assert os.path.exists(TUTORIALS[0])

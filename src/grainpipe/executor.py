@@ -148,7 +148,7 @@ def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | o
     tally : dict, optional
         Incremented in place: ``"stored"`` (points read from the store; ``"files"``, a
         set, their files, so that a point read by several callers is counted once),
-        ``"computed"``
+        ``"computed"`` (``"written"``: the set of their files)
         and ``"missing"`` (points left uncomputed because ``compute`` is False), and
         ``"old"`` (``{store: {version: count}}``, points stored by another version): with
         a tally the caller says that once (:func:`warn_old_versions`), without one each
@@ -203,6 +203,9 @@ def run_points(func: Callable[..., dict], points: Iterable[dict], store: str | o
         tally[key] = tally.get(key, 0) + len(todo)
         if helped:
             tally["computed"] = tally.get("computed", 0) + len(helped)
+        if compute:
+            tally.setdefault("written", set()).update(
+                str(result_path(store, points[i])) for i in [*todo, *helped])
     if not compute:
         for i in todo:
             entries[i] = {"point": points[i], "ok": False, "missing": True,

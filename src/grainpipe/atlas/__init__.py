@@ -176,8 +176,9 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
         warn_old_versions(tally.pop("old", {}), accept_old)
     data["compute"] = {part: stored_wall_time(store / part) for part in PARTS}
     if tally.get("missing") or not compute:
-        # distinct files: the cuts and the plane share points, levels reread theirs
-        files = tally.get("files")
+        # distinct files (the cuts and the plane share points, levels reread theirs):
+        # those read, and those this run computed
+        files = tally.get("files", set()) | tally.get("written", set())
         data["partial"] = {"stored": len(files) if files else tally.get("stored", 0),
                            "missing": tally.get("missing", 0),
                            "computed_parts": [p for p in PARTS if compute and p in parts],

@@ -439,7 +439,8 @@ def _ladder_costs(sites: list, store: Path, ladder: dict) -> dict:
 
 
 def _add_tally(into: dict, other: dict) -> None:
-    """Add a :func:`grainpipe.executor.run_points` tally (counts, ``"files"``: a set,
+    """Add a :func:`grainpipe.executor.run_points` tally (counts, ``"files"`` and
+    ``"written"``: sets,
     and ``"old"``: ``{store: {version: count}}``) into another."""
     for k, v in other.items():
         if k == "old":
@@ -447,7 +448,7 @@ def _add_tally(into: dict, other: dict) -> None:
                 mine = into.setdefault("old", {}).setdefault(st, {})
                 for ver, n in versions.items():
                     mine[ver] = mine.get(ver, 0) + n
-        elif k == "files":
-            into.setdefault("files", set()).update(v)
+        elif k in ("files", "written"):
+            into.setdefault(k, set()).update(v)
         else:
             into[k] = into.get(k, 0) + v
