@@ -16,6 +16,7 @@
 # %%
 import json
 import os
+import tempfile
 from itertools import pairwise
 from pathlib import Path
 
@@ -37,7 +38,7 @@ N_MAX = 1000 if QUICK else 4000
 # previous level's steady state, end to end, instead of the paper's start.
 
 # %%
-store = Path("tutorial-atlas")
+store = Path(tempfile.mkdtemp())  # a folder of your own for a run you keep
 ladder = run_asymptotic([(0.3, 0.9)], store / "one", N0=250, N_max=N_MAX, t_run=500.0,
                         t_therm_max=2e4, target_rel_err=None, warm=True, workers=1)
 site = ladder[(0.3, 0.9)]
