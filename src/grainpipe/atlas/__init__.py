@@ -115,7 +115,8 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
               parts: tuple[str, ...] = PARTS, workers: int | None = None, client=None,
               progress: bool = False, log=print, accept_old: bool = False,
               physics: dict | None = None, compute: bool = True,
-              N_max: int | None = None, sites=None) -> dict:
+              N_max: int | None = None,
+              sites: list[tuple[float, float]] | None = None) -> dict:
     """Compute (or resume) the atlas into ``out``; returns the paths written by part.
 
     ``sites`` (``(mu, nu)`` pairs, :func:`~grainpipe.atlas.modes.pick_sites`): only the

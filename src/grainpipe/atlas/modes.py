@@ -174,7 +174,8 @@ def ladder_sites(mode: AtlasMode, part: str) -> list[tuple[float, float]]:
     return []
 
 
-def pick_sites(mode: AtlasMode, given, parts: tuple[str, ...]) -> tuple[tuple[float, float], ...]:
+def pick_sites(mode: AtlasMode, given: list[tuple[float, float]],
+               parts: tuple[str, ...]) -> tuple[tuple[float, float], ...]:
     """The sites ``given`` (``(mu, nu)`` pairs, as typed: ``--site``) as the mode's own
     sites of the ladder parts among ``parts``, each within 1e-9 of one.
 

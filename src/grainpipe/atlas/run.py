@@ -399,7 +399,8 @@ def compute_warm_check(mode: AtlasMode, store: Path, cuts_store: Path, **run) ->
     return {"warm_starts": out}
 
 
-def plane_outlook(mode: AtlasMode, store: Path, workers: int, only=None) -> str | None:
+def plane_outlook(mode: AtlasMode, store: Path, workers: int,
+                  only: tuple[tuple[float, float], ...] | None = None) -> str | None:
     """What the asymptotic plane still costs, from its stored points (``store``: the
     mode's :func:`point_store`): the sites still doubling, the N of their next level and
     its cost, each site's median wall time per grain and start over its stored levels
@@ -420,7 +421,8 @@ def plane_outlook(mode: AtlasMode, store: Path, workers: int, only=None) -> str 
                     _late_rate(mode.last_late_check, (plane, Path(store) / "cuts")))
 
 
-def cuts_outlook(mode: AtlasMode, store: Path, workers: int, only=None) -> str | None:
+def cuts_outlook(mode: AtlasMode, store: Path, workers: int,
+                 only: tuple[tuple[float, float], ...] | None = None) -> str | None:
     """:func:`plane_outlook` for the divergence cuts (a site on two cuts counted once; one
     start a level unless the scatter rule switched the site to several). None if nothing
     of the cuts is stored."""
@@ -472,7 +474,8 @@ def stored_parts(mode: AtlasMode, store: Path, parts: tuple[str, ...]) -> list[s
 
 
 def estimate_cost(mode: AtlasMode, workers: int, parts: tuple[str, ...] = PARTS,
-                  store: Path | None = None, only=None) -> str:
+                  store: Path | None = None,
+                  only: tuple[tuple[float, float], ...] | None = None) -> str:
     """One line with a rough estimate of the wall time of ``parts``, printed before the
     atlas starts.
 
