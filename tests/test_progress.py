@@ -29,6 +29,21 @@ def test_a_log_gets_timed_whole_lines_with_the_count_and_eta(monkeypatch):
     assert all("<" in ln for ln in lines)  # elapsed<remaining: the ETA
 
 
+def test_a_log_bar_beside_another_writes_no_cursor_moves(monkeypatch):
+    monkeypatch.setenv("GRAINPIPE_PROGRESS_INTERVAL", "0.05")
+    other = bar(total=3, desc="points", unit="pt", stream=io.StringIO())  # still open
+    out = io.StringIO()
+    b = bar(total=2, desc="plane (sites)", unit="site", stream=out)
+    for _ in range(2):
+        time.sleep(0.08)
+        b.update(1)
+    b.close()
+    other.close()
+    lines = out.getvalue().splitlines()
+    assert "\x1b" not in out.getvalue()
+    assert lines and all(ln.startswith("plane (sites):") for ln in lines), lines
+
+
 def test_a_short_run_writes_nothing_to_a_log(monkeypatch):
     monkeypatch.delenv("GRAINPIPE_PROGRESS_INTERVAL", raising=False)
     out = io.StringIO()

@@ -89,9 +89,11 @@ def bar(*, total: int | None, desc: str, unit: str, progress: bool = True,
         return tqdm(total=total, desc=desc, unit=unit, file=stream, dynamic_ncols=True,
                     **kwargs)
     every = log_interval()
+    # position 0: in a log each bar writes whole lines, never tqdm's cursor moves to the
+    # row below another bar of this process (an escape code and an empty line each)
     return _LogBar(total=total, desc=desc, unit=unit, file=_Lines(stream), ascii=True,
                    ncols=100, mininterval=every, maxinterval=max(every, 10.0), delay=every,
-                   **kwargs)
+                   **{"position": 0, **kwargs})
 
 
 def tick(b: tqdm) -> None:
