@@ -433,10 +433,24 @@ def test_atlas_writes_its_figures_data_and_report(atlas):
             "nu_to_1", "mu_to_0", "mu_to_0_slow"}
     with xr.open_dataset(out / "atlas_plane.nc") as ds:
         assert ds.sizes["point"] == 4 and "free_fall_ratio" in ds
+    # every level of every plane site, and the figure of those that ended
+    plane = json.loads((out / "atlas.json").read_text())["plane"]
+    ended = [p for p in plane if not p["converged"] and p["pending_N"] is None]
+    assert ended and any(len(p["levels"]) > 1 for p in ended)  # the tiny N_max stops some
+    with xr.open_dataset(out / "atlas_ladders.nc") as ds:
+        assert ds.sizes["level"] == sum(len(p["levels"]) for p in plane)
+        assert list(ds["N"].values) == [lv["N"] for p in plane for lv in p["levels"]]
+        assert list(ds["site_ended"].values) == [int(p in ended) for p in plane
+                                                 for _ in p["levels"]]
+    assert (out / "atlas_ladders.png").stat().st_size > 1000
     from test_reproduce import _check_html_offline
 
     page, n = _check_html_offline(out / "REPORT.html")
-    assert n == 4 and "Divergence cuts" in page and "href='atlas_cuts.nc'" in page
+    assert n == 5 and "Divergence cuts" in page and "href='atlas_cuts.nc'" in page
+    # the ladders' figure in the plane's section, after the plane's own
+    section = page[page.index("<h2>The asymptotic plane</h2>"):]
+    assert section.index("alt='atlas_plane'") < section.index("alt='atlas_ladders'") < \
+        section.index("<h2>", 4) and "href='atlas_ladders.nc'" in section
     text = (out / "ATLAS.md").read_text()
     for head in ("## Divergence cuts", "## The transition at mu = nu",
                  "## Dependence on the regularisation", "## Warm starts", "## Still open"):

@@ -369,10 +369,11 @@ def markdown_html(text: str) -> str:
 
 
 def write_html_report(path: Path, title: str, markdown: str,
-                      figures: dict[str, Path]) -> Path:
+                      figures: dict[str, Path | list[Path]]) -> Path:
     """A self-contained HTML page of ``markdown`` with each figure of ``figures``
-    (section heading -> PNG path, its ``.nc`` and ``.pdf`` beside it) embedded after the
-    section it belongs to."""
+    (section heading -> PNG path, or a list of them, each with its ``.nc`` and ``.pdf``
+    beside it) embedded after the heading of the section it belongs to (at the end where
+    there is none); a PNG that does not exist is left out."""
     import base64
     import html
 
@@ -381,15 +382,19 @@ def write_html_report(path: Path, title: str, markdown: str,
            "td,th{border:1px solid #ccc;padding:2px 6px}img{max-width:100%;border:1px solid "
            "#ddd}figcaption{font-size:.85em}")
     body = markdown_html(markdown)
-    for heading, png in figures.items():
-        if not png.exists():
+    for heading, pngs in figures.items():
+        fig = ""
+        for png in [pngs] if isinstance(pngs, Path) else pngs:
+            if not png.exists():
+                continue
+            data = base64.b64encode(png.read_bytes()).decode()
+            links = " · ".join(f"<a href='{p.name}'>{label}</a>" for p, label in
+                               ((png.with_suffix(".nc"), "data (netCDF)"),
+                                (png.with_suffix(".pdf"), "PDF")) if p.exists())
+            fig += (f"<figure><img alt='{png.stem}' src='data:image/png;base64,{data}'>"
+                    f"<figcaption>{links}</figcaption></figure>")
+        if not fig:
             continue
-        data = base64.b64encode(png.read_bytes()).decode()
-        links = " · ".join(f"<a href='{p.name}'>{label}</a>" for p, label in
-                           ((png.with_suffix(".nc"), "data (netCDF)"),
-                            (png.with_suffix(".pdf"), "PDF")) if p.exists())
-        fig = (f"<figure><img alt='{png.stem}' src='data:image/png;base64,{data}'>"
-               f"<figcaption>{links}</figcaption></figure>")
         marker = f"<h2>{_inline(heading)}</h2>"
         body = body.replace(marker, marker + fig, 1) if marker in body else body + fig
     from .files import write_text_atomic

@@ -217,7 +217,8 @@ def run_atlas(out: str | Path, mode: str | AtlasMode = "quick", *,
                                  "The transition at mu = nu": out / "atlas_transition.png",
                                  "Dependence on the regularisation of collapse":
                                      out / "atlas_regularisation.png",
-                                 "The asymptotic plane": out / "atlas_plane.png"})
+                                 "The asymptotic plane": [out / "atlas_plane.png",
+                                                          out / "atlas_ladders.png"]})
     written["report"] = [str(md), str(html)]
     if compute:
         write_text_atomic(out / "atlas_parts.json", json.dumps(sorted(parts)))

@@ -15,7 +15,7 @@ from ..report import fmt_value as _f
 from ..schema import by_key
 from ..summary import encode_floats
 from . import analysis as A
-from .modes import VELOCITY_UNIT
+from .modes import RHO, VELOCITY_UNIT, G
 from .outlook import fmt_duration
 
 __all__ = ["datasets", "figures", "write_atlas_json", "write_atlas_md"]
@@ -55,6 +55,23 @@ def datasets(data: dict) -> dict:
         ds.attrs["description"] = ("the asymptotic plane: each site's last N "
                                    "(grains_per_wave a lower bound where converged = 0)")
         out["plane"] = ds
+        levels = [(p, lv) for p in rows for lv in p.get("levels") or ()]
+        if levels:
+            ds = xr.Dataset({
+                "mu": ("level", [p["mu"] for p, _ in levels]),
+                "nu": ("level", [p["nu"] for p, _ in levels]),
+                **{k: ("level", [_nan(lv.get(k)) for _, lv in levels])
+                   for k in ("N", "flow_rate", "grains_per_wave", "free_fall_ratio", "t_c",
+                             "t_from", "wall_s")},
+                "site_converged": ("level", [int(bool(p["converged"])) for p, _ in levels]),
+                "site_ended": ("level", [int(_ended(p)) for p, _ in levels])})
+            ds["t_from"].attrs["description"] = ("measured from this time on (the late "
+                                                 "state); NaN: from the start")
+            ds.attrs["description"] = (
+                "every level of every plane site's ladder (N doubling at fixed density); "
+                "site_ended = 1: the site ended short of the rule, its last N_w a lower "
+                "bound")
+            out["ladders"] = ds
     if "transition_curves" in data:
         rows = [(c["mu"], c["N"], i) for c in data["transition_curves"]
                 for i in range(len(c["nu"]))]
@@ -117,6 +134,9 @@ def figures(data: dict, out: Path) -> list[str]:
         if data.get("plane"):
             fig = _figure_plane(data["plane"], plt)
             written += save(fig, out / "atlas_plane")
+            if any(_ended(p) and len(p.get("levels") or ()) > 1 for p in data["plane"]):
+                fig = _figure_ladders(data["plane"], plt)
+                written += save(fig, out / "atlas_ladders")
     plt.close("all")
     return written
 
@@ -689,6 +709,53 @@ def _figure_plane(points, plt):
     return fig
 
 
+def _ended(p: dict) -> bool:
+    """Whether a cut or plane point's ladder ended short of the rule (not computing on)."""
+    return not p.get("converged") and not _pending(p) and bool(p.get("levels"))
+
+
+def _figure_ladders(points, plt):
+    """The ladders of the plane sites that ended short of the rule (coloured by their
+    last free-fall ratio R) against those asymptotic at N >= 16000 (grey): the flow rate
+    against N beside one shock's free fall sqrt(g rho N / 2), and N_w beside one wave per
+    system (N_w = N)."""
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    norm = Normalize(0.0, 1.2)
+    cmap = plt.get_cmap("magma")
+    Ns_all = []
+    for p in points:
+        lv = [r for r in p.get("levels") or () if r.get("N")]
+        ended = _ended(p)
+        if len(lv) < 2 or not (ended or (p.get("converged") and lv[-1]["N"] >= 16000)):
+            continue
+        N = np.array([r["N"] for r in lv], float)
+        Ns_all += list(N)
+        style_ = ({"color": cmap(norm(_nan(p.get("free_fall_ratio")))), "lw": 1.0,
+                   "marker": "o", "ms": 2.5, "zorder": 3} if ended else
+                  {"color": "0.75", "lw": 0.7, "zorder": 1})
+        axes[0].plot(N, [_nan(r.get("flow_rate")) for r in lv], **style_)
+        axes[1].plot(N, [_nan(r.get("grains_per_wave")) for r in lv], **style_)
+    xs = np.geomspace(min(Ns_all), max(Ns_all), 20)
+    axes[0].plot(xs, [1.0 / A.free_fall(1.0, n, RHO, G) for n in xs], "k:", lw=1,
+                 label="one shock: sqrt(g rho N / 2)")
+    axes[1].plot(xs, xs, "k:", lw=1, label="one wave per system")
+    for ax, label in zip(axes, ("flow rate", "$N_w$ (a lower bound where ended)"),
+                         strict=True):
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("N")
+        ax.set_ylabel(label)
+        ax.legend(fontsize=7, loc="upper left")
+    axes[0].set_title("plane sites that ended (colour: last R), asymptotic at "
+                      "N >= 16000 (grey)", fontsize=8)
+    fig.colorbar(ScalarMappable(norm, cmap), ax=axes, label="free-fall ratio R at the "
+                 "last N (1: one shock)")
+    return fig
+
+
 # ---------------------------------------------------------------------------- json, md
 def write_atlas_json(data: dict, path: Path) -> Path:
     """``atlas.json``: strict JSON (inf as "inf", NaN as null) of everything computed."""
@@ -900,7 +967,9 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
               + (f"; {rest} with N_w only a lower bound at "
                  f"{'N_max = ' + str(data['N_max']) if data.get('N_max') else 'N_max'} "
                  "or ended short of the rule (as below), "
-                 "marked in the figure" if rest else "") + "."]
+                 "marked in the figure; their ladders, the flow rate and N_w against N "
+                 "beside one shock's free fall, in atlas_ladders.png (data: "
+                 "atlas_ladders.nc)" if rest else "") + "."]
         ens = [p for p in pl if len(p.get("seeds") or ()) > 1 and "scatter" not in p]
         if ens:
             n_conv = sum(bool(p["converged"]) for p in ens)
