@@ -736,6 +736,29 @@ def test_atlas_md_says_how_to_take_the_lower_bounds_on(atlas):
             in line)
 
 
+def test_cli_atlas_stored_only_says_what_is_left(capsys, tmp_path, monkeypatch):
+    from grainpipe.cli import main
+
+    asked = []
+
+    def told(name):
+        def outlook(mode, store, workers, only=None):
+            asked.append((name, mode.name, Path(store).name, only))
+            return f"{name} left"
+        return outlook
+    monkeypatch.setattr(atlas_run, "cuts_outlook", told("cuts"))
+    monkeypatch.setattr(atlas_run, "plane_outlook", told("plane"))
+    monkeypatch.setattr(atlas_run, "compute_plane", lambda *a, **k: {})  # (the report)
+    main(["atlas", "--full", "--out", str(tmp_path / "a"), "--stored-only", "--quiet",
+          "--site", "0.3,0.5", "--workers", "1"])
+    err = capsys.readouterr().err.splitlines()[0]
+    assert err == ("grainpipe: atlas: the report from the points stored so far (computing "
+                   "nothing); what is left, the cuts: cuts left; the asymptotic plane: "
+                   "plane left")
+    assert asked == [("cuts", "full", "full", ((0.3, 0.5),)),
+                     ("plane", "full", "full", ((0.3, 0.5),))]
+
+
 def test_cli_atlas_site_input(capsys, tmp_path):
     from grainpipe.cli import main
 

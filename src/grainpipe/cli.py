@@ -237,7 +237,8 @@ def _add_atlas(sub) -> None:
     p.add_argument("--stored-only", action="store_true",
                    help="compute nothing: write the figures, atlas.json and ATLAS.md from "
                         "the points stored so far (a partial report of a long run, safe "
-                        "beside it; ATLAS.md says how many points are missing)")
+                        "beside it; ATLAS.md says how many points are missing), and say "
+                        "what the cuts and the plane still cost")
     p.add_argument("--n-max", type=int, default=None, metavar="N",
                    help="the largest N a ladder doubles to (default: the mode's, 8000 "
                         "quick, 131072 full): the sites that ended at a smaller one, or "
@@ -427,8 +428,17 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
     sites = pick_sites(mode, args.sites, parts) if args.sites else None
     parts = parts_with(mode, parts, sites)
     if args.stored_only:
+        from .atlas.run import cuts_outlook, plane_outlook
+
+        store = point_store(args.out, mode)
+        left = [f"{name}: {text}" for name, text in (
+            ("the cuts", cuts_outlook(mode, store, workers, sites) if "cuts" in parts
+             else None),
+            ("the asymptotic plane", plane_outlook(mode, store, workers, sites)
+             if "plane" in parts else None)) if text]
         sys.stderr.write("grainpipe: atlas: the report from the points stored so far "
-                         "(computing nothing)\n")
+                         "(computing nothing)"
+                         + ("; what is left, " + "; ".join(left) if left else "") + "\n")
     else:
         sys.stderr.write(estimate_cost(mode, workers, parts, store=point_store(args.out, mode),
                                        only=sites) + "\n")
