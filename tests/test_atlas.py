@@ -1444,6 +1444,25 @@ def test_a_value_still_moving_is_measured_again_later_against_a_longer_late_chec
     assert lr["pending_runs"] == [{"N": 200, "starts": 1}, {"N": 400, "starts": 1}]
 
 
+def test_atlas_md_says_which_ended_sites_fell_freely_before():
+    from grainpipe.atlas.output import _fell_freely_lines
+
+    def site(Rs, **kw):
+        return {"mu": 0.1, "nu": 0.3, "converged": False, "pending_N": None,
+                "free_fall": False, "levels": [{"N": 1000 * 2 ** i, "free_fall_ratio": R}
+                                               for i, R in enumerate(Rs)], **kw}
+    points = [site([0.95, 0.97, 0.4]), site([0.92, 0.5, 0.3, 0.2]),
+              site([0.5, 0.4]),  # ended, never one shock
+              site([0.95, 0.96], converged=True),  # asymptotic
+              site([0.95, 0.5], pending_N=4000),  # still computing
+              site([0.5, 0.95, 0.96], free_fall=True)]  # one shock at its last two N
+    (line,) = _fell_freely_lines(points)
+    assert line.startswith("Of the 4 sites that ended short of the rule, 2 fell freely "
+                           "through one shock (R >= 0.9) at N as large as 1000-2000, no "
+                           "longer at their last N (R = 0.20-0.40 there)")
+    assert _fell_freely_lines(points[2:]) == []
+
+
 def test_atlas_md_names_the_ended_sites_by_why():
     from grainpipe.atlas.output import _ended_lines
 

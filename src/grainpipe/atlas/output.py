@@ -531,6 +531,31 @@ def _free_fall_lines(points: list[dict]) -> list[str]:
             "bounds\")."]
 
 
+def _fell_freely_lines(points: list[dict]) -> list[str]:
+    """ATLAS.md's sentence on the plane sites that ended short of the rule after falling
+    freely through one shock at a smaller N (not at their two largest: those are
+    :func:`_free_fall_lines`'), from their ladders."""
+    fell = []
+    for p in points:
+        if not _ended(p) or p.get("free_fall"):
+            continue
+        one = [lv["N"] for lv in p["levels"] if _nan(lv.get("free_fall_ratio")) >= 0.9]
+        if one:
+            fell.append((p, max(one)))
+    if not fell:
+        return []
+    ended = sum(_ended(p) for p in points)
+    up = [n for _, n in fell]
+    last = [_nan(p["levels"][-1].get("free_fall_ratio")) for p, _ in fell]
+    return [f"Of the {ended} sites that ended short of the rule, {len(fell)} fell freely "
+            f"through one shock (R >= 0.9) at N as large as {min(up)}-{max(up)}, no longer at "
+            f"their last N (R = {min(last):.2f}-{max(last):.2f} there): their flow rate grew "
+            "as one shock's free fall, sqrt(g rho N / 2), as far as one shock lasted, then "
+            "broke into the TC model's lattice of shocks or was not steady within the "
+            "budget; no N reached shows their asymptotic value (atlas_ladders.png; "
+            "docs/atlas.md, \"At large N the answer is the regularisation's\")."]
+
+
 def _retry_lines(failed: list[dict]) -> list[str]:
     """ATLAS.md on the sites whose value did not last, measured again from the late state
     (:func:`grainpipe.atlas.ladder.run_asymptotic`, ``late_retry``)."""
@@ -1000,6 +1025,7 @@ def write_atlas_md(data: dict, path: Path, mode: str, timings: dict) -> Path:
                   f"to {_f(hi['grains_per_wave'])} at ({hi['mu']}, {hi['nu']}), "
                   f"N = {hi['N']}."]
         P += _free_fall_lines(pl)
+        P += _fell_freely_lines(pl)
         P += _plateau_lines(pl)
         P += _longer_tc(pl)
         P += _longer_therm(pl)
