@@ -8,7 +8,7 @@ from __future__ import annotations
 import os
 import pickle
 import shutil
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -161,125 +161,44 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
         if any(c.get("t_min") for c in checks.values()):
             physics = _starting_later(physics, checks)
             ctx = replace(ctx, physics=physics)
-    levels: dict[tuple[float, float], list[dict]] = {s: [] for s in sites}
-    verdict: dict[tuple[float, float], tuple[bool, str]] = {}
-    pending: dict[tuple[float, float], int] = {}
-    # per site: its next N, the TC duration it runs with (None: the default, which
-    # keeps the paper's points' store keys) and the key of its last finished level
-    N_of = dict.fromkeys(sites, N0)
-    tc_of: dict[tuple[float, float], float | None] = dict.fromkeys(sites)
-    last_key: dict[tuple[float, float], str | None] = dict.fromkeys(sites)
-    n_seeds = {s: max(1, int(seeds(*s))) if seeds else 1 for s in sites}
-    scattered: dict[tuple[float, float], dict] = {}
-    far_of: dict[tuple[float, float], str] = {}  # out of reach of N_max: why
-
-    def warm_site(s: tuple[float, float]) -> bool:  # its next N starts from its last state
-        return n_seeds[s] == 1 and (warm is True or (warm is not False and s in warm))
-
-    default_tc = by_key("t_c").default
+    lad = _Rounds(sites, N0, N_max, warm, {s: max(1, int(seeds(*s))) if seeds else 1
+                                           for s in sites}, collapse_t_c, scatter_seeds,
+                  scatter_z)
     active = list(sites)
     while active:
         points, owner = [], []
-        for mu, nu in active:
-            N = N_of[(mu, nu)]
-            S = n_seeds[(mu, nu)]
-            starts_warm = N > N0 and warm_site((mu, nu))
-            phys = physics(mu, nu) if physics else {}
-            tc = {} if tc_of[(mu, nu)] is None else {"t_c": tc_of[(mu, nu)]}
-            for k in range(S):
-                pt = {"mu": mu, "nu": nu, "N": N, "seed": point_seed(seed + k, mu, nu),
-                      **common, **phys, **tc, **({"warm": True} if starts_warm else {})}
-                pt["save_state"] = str(state_path(store, point_key(pt)))
-                if starts_warm:
-                    pt["warm_from"] = str(state_path(store, last_key[(mu, nu)]))
-                points.append(pt)
-                owner.append((mu, nu))
+        for s_ in active:
+            pts = lad.points(s_, store, seed, common, physics)
+            points += pts
+            owner += [s_] * len(pts)
         Ns = sorted({p["N"] for p in points})
         entries = [None] * len(points)
         for stored in (False, True):  # a site out of reach of N_max: only a stored level
-            idx = [i for i, s_ in enumerate(owner) if (s_ in far_of) == stored]
+            idx = [i for i, s_ in enumerate(owner) if (s_ in lad.far_of) == stored]
             if not idx:
                 continue
             pts = [points[i] for i in idx]
             got = _measure(pts, store, desc=f"{desc} N={'/'.join(map(str, Ns))}",
                            longer_t_therm=longer_t_therm, shared=shared,
-                           warm_of=lambda p: warm_site((p["mu"], p["nu"])), desc_of=desc,
-                           run={**run, "compute": False} if stored else run)
+                           warm_of=lambda p: lad.warm_site((p["mu"], p["nu"])),
+                           desc_of=desc, run={**run, "compute": False} if stored else run)
             for i, q, e in zip(idx, pts, got, strict=True):
                 points[i], entries[i] = q, e
-        of_site: dict[tuple[float, float], list] = {s: [] for s in active}
+        of_site: dict[tuple[float, float], list] = {s_: [] for s_ in active}
         for s_, pt, e in zip(owner, points, entries, strict=True):
             of_site[s_].append((pt, e))
-        still = []
-        for mu, nu in active:
-            pts, es = zip(*of_site[(mu, nu)], strict=True)
-            pt, N = pts[0], pts[0]["N"]
-            if (mu, nu) in far_of and any(e.get("missing") for e in es):
-                verdict[(mu, nu)] = (False, far_of.pop((mu, nu)))
-                continue
-            if any(e.get("missing") for e in es):
-                verdict[(mu, nu)] = (False, f"not computed yet at N = {N}")
-                pending[(mu, nu)] = N
-                continue
-            bad = next((e for e in es if not e.get("ok")), None)
-            if bad is not None:
-                tc = pt.get("t_c", default_tc)
-                longer = _next_t_c(bad, tc, collapse_t_c)
-                if longer is not None:
-                    tc_of[(mu, nu)] = longer
-                    still.append((mu, nu))
-                    continue
-                verdict[(mu, nu)] = (False, f"failed at N = {N}"
-                                     + (f" (t_c = {tc:g})" if "t_c" in pt else "")
-                                     + f": {bad.get('error')}")
-                continue
-            r = _level(pts, es)
-            levels[(mu, nu)].append(r)
-            last_key[(mu, nu)] = point_key(pt)
-            far_of.pop((mu, nu), None)
-            if scatter_seeds > 1 and n_seeds[(mu, nu)] == 1 and not warm_site((mu, nu)):
-                n_from = A.start_scatter(levels[(mu, nu)], z=scatter_z, rho=RHO, g=G)
-                if n_from is not None:
-                    scattered[(mu, nu)] = {"trigger_N": N, "from_N": n_from,
-                                           "seeds": scatter_seeds}
-                    n_seeds[(mu, nu)] = scatter_seeds
-                    levels[(mu, nu)] = [x for x in levels[(mu, nu)] if x["grains"] < n_from]
-                    N_of[(mu, nu)] = n_from
-                    still.append((mu, nu))
-                    continue
-            prev = levels[(mu, nu)][-2] if len(levels[(mu, nu)]) > 1 else None
-            if prev is not None and (mu, nu) in scattered \
-                    and prev["grains"] < scattered[(mu, nu)]["from_N"]:
-                prev = None  # the rule compares two ensembles
-            ok, why = A.asymptotic(prev, r, rho=RHO, g=G)
-            far = None if ok or prev is None else A.out_of_reach(levels[(mu, nu)], N_max)
-            if ok:
-                verdict[(mu, nu)] = (True, "")
-            elif 2 * N > N_max:
-                verdict[(mu, nu)] = (False, f"N_max = {N_max} reached: {why}")
-            elif far is not None:  # ends here unless its next level is stored
-                last = levels[(mu, nu)][-3:]
-                N_of[(mu, nu)] = 2 * N
-                still.append((mu, nu))
-                far_of[(mu, nu)] = (
-                    f"N_max = {N_max} out of reach: 10 N_w above it at N = "
-                    + ", ".join(str(x["grains"]) for x in last) + " (N_w "
-                    + ", ".join(f"{x['grains_per_wave']:.3g}" for x in last)
-                    + f"), and above N = {far['N_last']} there with N_w falling at its last "
-                    f"doubling's rate ({far['rate']:.2f}) to {far['projected']:.3g}")
-            else:
-                N_of[(mu, nu)] = 2 * N
-                still.append((mu, nu))
-        active = still
+        active = [s_ for s_ in active if lad.judge(s_, *zip(*of_site[s_], strict=True))]
+    levels, verdict, pending = lad.levels, lad.verdict, lad.pending
     lasting = _last_late(levels, verdict, pending, last_late, ctx) if last_late else {}
     retried = (_late_retry(levels, verdict, pending, lasting, last_late, ctx,
-                           {s for s in sites if warm_site(s)}, int(late_retry))
+                           {s for s in sites if lad.warm_site(s)}, int(late_retry))
                if last_late and late_retry else {})
     out = {s: {"levels": levels[s], "converged": verdict[s][0], "reason": verdict[s][1],
                "pending_N": pending.get(s),
                **({"last_late": lasting[s]} if s in lasting else {}),
                **({"late_retry": retried[s]} if s in retried else {}),
-               **({"scatter": scattered[s]} if s in scattered else {})} for s in sites}
+               **({"scatter": lad.scattered[s]} if s in lad.scattered else {})}
+           for s in sites}
     for s_, c in checks.items():
         if c.get("t_min") and levels[s_]:  # the value measured from t_min
             r = levels[s_][0]
@@ -287,6 +206,122 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
             c["after"] = A.late_check(early, err, c["t"], c["flow"], c["t_end"])
         out[s_]["late"] = {k: v for k, v in c.items() if k not in ("t", "flow")}
     return out
+
+
+@dataclass
+class _Rounds:
+    """The ladders of :func:`run_asymptotic` by rounds: each site's levels so far, its
+    verdict and pending N once it has them, and what its next level is: its N, its TC
+    duration (None: the default, which keeps the paper's points' store keys), the key of
+    its last finished level (a warm start's state), its starts (``n_seeds``, switched by
+    the scatter rule: ``scattered``) and why it is out of reach of N_max (``far_of``: it
+    ends unless its next level is stored)."""
+
+    sites: list
+    N0: int
+    N_max: int
+    warm: bool | set
+    n_seeds: dict
+    collapse_t_c: tuple[float, ...] = ()
+    scatter_seeds: int = 0
+    scatter_z: float = A.Z_SAME
+    levels: dict = field(init=False)
+    verdict: dict = field(init=False, default_factory=dict)
+    pending: dict = field(init=False, default_factory=dict)
+    N_of: dict = field(init=False)
+    tc_of: dict = field(init=False)
+    last_key: dict = field(init=False)
+    scattered: dict = field(init=False, default_factory=dict)
+    far_of: dict = field(init=False, default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.levels = {s: [] for s in self.sites}
+        self.N_of = dict.fromkeys(self.sites, self.N0)
+        self.tc_of = dict.fromkeys(self.sites)
+        self.last_key = dict.fromkeys(self.sites)
+
+    def warm_site(self, s: tuple[float, float]) -> bool:
+        """Whether the site's next N starts from its last state."""
+        return self.n_seeds[s] == 1 and (self.warm is True or (self.warm is not False
+                                                               and s in self.warm))
+
+    def points(self, s: tuple[float, float], store: Path, seed: int, common: dict,
+               physics) -> list[dict]:
+        """The points of the site's next level, one a start."""
+        mu, nu = s
+        N = self.N_of[s]
+        starts_warm = N > self.N0 and self.warm_site(s)
+        phys = physics(mu, nu) if physics else {}
+        tc = {} if self.tc_of[s] is None else {"t_c": self.tc_of[s]}
+        out = []
+        for k in range(self.n_seeds[s]):
+            pt = {"mu": mu, "nu": nu, "N": N, "seed": point_seed(seed + k, mu, nu),
+                  **common, **phys, **tc, **({"warm": True} if starts_warm else {})}
+            pt["save_state"] = str(state_path(store, point_key(pt)))
+            if starts_warm:
+                pt["warm_from"] = str(state_path(store, self.last_key[s]))
+            out.append(pt)
+        return out
+
+    def judge(self, s: tuple[float, float], pts: tuple[dict, ...],
+              es: tuple[dict, ...]) -> bool:
+        """Take the site's level (its points and entries) and judge it; True where the
+        site goes on to another level (the next N, or the same with a longer t_c or more
+        starts)."""
+        N = pts[0]["N"]
+        if any(e.get("missing") for e in es):
+            far = self.far_of.pop(s, None)
+            self.verdict[s] = (False, far or f"not computed yet at N = {N}")
+            if far is None:
+                self.pending[s] = N
+            return False
+        bad = next((e for e in es if not e.get("ok")), None)
+        if bad is not None:
+            tc = pts[0].get("t_c", by_key("t_c").default)
+            longer = _next_t_c(bad, tc, self.collapse_t_c)
+            if longer is not None:
+                self.tc_of[s] = longer
+                return True
+            self.verdict[s] = (False, f"failed at N = {N}"
+                               + (f" (t_c = {tc:g})" if "t_c" in pts[0] else "")
+                               + f": {bad.get('error')}")
+            return False
+        r = _level(list(pts), list(es))
+        levels = self.levels[s]
+        levels.append(r)
+        self.last_key[s] = point_key(pts[0])
+        self.far_of.pop(s, None)
+        if self.scatter_seeds > 1 and self.n_seeds[s] == 1 and not self.warm_site(s):
+            n_from = A.start_scatter(levels, z=self.scatter_z, rho=RHO, g=G)
+            if n_from is not None:
+                self.scattered[s] = {"trigger_N": N, "from_N": n_from,
+                                     "seeds": self.scatter_seeds}
+                self.n_seeds[s] = self.scatter_seeds
+                self.levels[s] = [x for x in levels if x["grains"] < n_from]
+                self.N_of[s] = n_from
+                return True
+        prev = levels[-2] if len(levels) > 1 else None
+        if prev is not None and s in self.scattered \
+                and prev["grains"] < self.scattered[s]["from_N"]:
+            prev = None  # the rule compares two ensembles
+        ok, why = A.asymptotic(prev, r, rho=RHO, g=G)
+        if ok:
+            self.verdict[s] = (True, "")
+            return False
+        if 2 * N > self.N_max:
+            self.verdict[s] = (False, f"N_max = {self.N_max} reached: {why}")
+            return False
+        far = None if prev is None else A.out_of_reach(levels, self.N_max)
+        if far is not None:  # ends here unless its next level is stored
+            last = levels[-3:]
+            self.far_of[s] = (
+                f"N_max = {self.N_max} out of reach: 10 N_w above it at N = "
+                + ", ".join(str(x["grains"]) for x in last) + " (N_w "
+                + ", ".join(f"{x['grains_per_wave']:.3g}" for x in last)
+                + f"), and above N = {far['N_last']} there with N_w falling at its last "
+                f"doubling's rate ({far['rate']:.2f}) to {far['projected']:.3g}")
+        self.N_of[s] = 2 * N
+        return True
 
 
 def _late_checks(sites, late: tuple[float, float], args: dict, ctx: _Late) -> dict:
