@@ -279,24 +279,15 @@ def _retry_stage(sites: list, last_late: tuple[float, float, int], levels: dict,
             before = info["before"]
             mine = [(i, pt, e) for (o, i), pt, e in zip(owner, points, entries, strict=True)
                     if o == s_]
+            late_missing = not first and late_of[s_].get("missing")
             missing = next((pt["N"] for _, pt, e in mine if e.get("missing")), None)
-            if missing is None and not first and late_of[s_].get("missing"):
+            if missing is None and late_missing:
                 missing = step[s_][0][0]
             if missing is not None:
                 verdict[s_] = (False, f"not computed yet at N = {missing} (measured again "
                                       f"from t = {t_from:g}: {before})")
                 pending[s_] = missing
-                info["pending"] = True  # and what is left: the runs to t_from, a late run
-                left = [pt["N"] for _, pt, e in mine if e.get("missing")]
-                # (a first start whose late check kept its state at t_from starts there)
-                served = [pt["N"] for _, pt, e in mine if e.get("missing")
-                          and pt.get("waypoint") and Path(pt["waypoint"]).exists()]
-                info["pending_runs"] = [{"N": N, "starts": left.count(N),
-                                         **({"from_waypoint": served.count(N)}
-                                            if N in served else {})}
-                                        for N in sorted(set(left))]
-                info["pending_late_N"] = (step[s_][0][0] if not first
-                                          and late_of[s_].get("missing") else None)
+                info |= _waiting(mine, step[s_][0][0] if late_missing else None)
                 continue
             bad = next(((pt["N"], e) for _, pt, e in mine if not e.get("ok")), None)
             longer = _after_collapse(bad, step[s_], mine, ctx.collapse_t_c)
@@ -320,36 +311,67 @@ def _retry_stage(sites: list, last_late: tuple[float, float, int], levels: dict,
             levels[s_] = ((levels[s_][:-2] if first else levels[s_])
                           + _levels_of(mine, len(step[s_])))
             prev, cur = levels[s_][-2], levels[s_][-1]
-            value, err = _first_start(cur)
             if first:
                 check = check_of[s_]
             else:
                 res = late_of[s_]["result"]
-                check = A.late_check(value, err, res["t"], res["flow"], t_end)
+                check = A.late_check(*_first_start(cur), res["t"], res["flow"], t_end)
                 info.setdefault("doubled", []).append(
                     {"N": cur["grains"], **{k: v for k, v in check.items() if k != "t_min"}})
-            ok, why = A.asymptotic(prev, cur, rho=RHO, g=G)
-            c = A.retry_lasts(value, err, check)
-            info |= {"rule": ok, "why": why, **c}
-            N = cur["grains"]
-            if ok and c["lasts"]:
-                verdict[s_] = (True, "")
-            elif not ok and 2 * N <= ctx.N_max:
-                nxt[s_] = [(2 * N, cur.get("t_c"), step[s_][-1][2])]
-            elif not ok:
-                verdict[s_] = (False, f"{before}; measured again from t = {t_from:g}: "
-                                      f"N_max = {ctx.N_max:g} reached: {why}")
+            fields, judged, still = _judge_retry(prev, cur, check, before, t_from, ctx.N_max)
+            info |= fields
+            if judged is None:  # the rule failed: doubling on
+                nxt[s_] = [(2 * cur["grains"], cur.get("t_c"), step[s_][-1][2])]
             else:
-                moved = (f"its late windows' halves {c['halves_z']:.1f} errors apart"
-                         if not c["halves_z"] <= A.Z_LATE else
-                         f"F = {c['value']:.3g} ± {c['value_err']:.2g} against the late "
-                         f"{c['late']:.3g} ± {c['late_err']:.2g}")
-                verdict[s_] = (False, f"{before}; measured again from t = {t_from:g} at "
-                                      f"N = {N}: still moving ({moved})")
+                verdict[s_] = judged
+            if still:
                 moving.append(s_)
         step = nxt
         firsts = set()
     return moving
+
+
+def _waiting(mine: list, late_N: int | None) -> dict:
+    """What a site measured again from the late state (:func:`_retry_stage`; ``mine``:
+    its ``(level index, point, entry)`` triples) still waits for, for its record: the
+    starts not computed yet by N, among them those whose late check kept its state at
+    t_from (``from_waypoint``: they start there), and the N of its level's late check
+    not computed yet (``late_N``; None: none)."""
+    left = [pt["N"] for _, pt, e in mine if e.get("missing")]
+    served = [pt["N"] for _, pt, e in mine if e.get("missing")
+              and pt.get("waypoint") and Path(pt["waypoint"]).exists()]
+    return {"pending": True,
+            "pending_runs": [{"N": N, "starts": left.count(N),
+                              **({"from_waypoint": served.count(N)} if N in served else {})}
+                             for N in sorted(set(left))],
+            "pending_late_N": late_N}
+
+
+def _judge_retry(prev: dict, cur: dict, check: dict, before: str, t_from: float,
+                 N_max: float) -> tuple[dict, tuple[bool, str] | None, bool]:
+    """The judgement of a site's last two levels measured again from ``t_from``
+    (:func:`_retry_stage`) against its late check: the rule on them and the first
+    start's value against the late one (:func:`A.retry_lasts`). Returns the record's
+    fields, the verdict (None where the rule failed below ``N_max``: N doubles on) and
+    whether the value is still moving (the rule passed, the value not the late one)."""
+    value, err = _first_start(cur)
+    ok, why = A.asymptotic(prev, cur, rho=RHO, g=G)
+    c = A.retry_lasts(value, err, check)
+    fields = {"rule": ok, "why": why, **c}
+    N = cur["grains"]
+    if ok and c["lasts"]:
+        return fields, (True, ""), False
+    if not ok and 2 * N <= N_max:
+        return fields, None, False
+    if not ok:
+        return fields, (False, f"{before}; measured again from t = {t_from:g}: "
+                               f"N_max = {N_max:g} reached: {why}"), False
+    moved = (f"its late windows' halves {c['halves_z']:.1f} errors apart"
+             if not c["halves_z"] <= A.Z_LATE else
+             f"F = {c['value']:.3g} ± {c['value_err']:.2g} against the late "
+             f"{c['late']:.3g} ± {c['late_err']:.2g}")
+    return fields, (False, f"{before}; measured again from t = {t_from:g} at N = {N}: "
+                           f"still moving ({moved})"), True
 
 
 def _levels_of(mine: list, n: int) -> list[dict]:
