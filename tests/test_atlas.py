@@ -798,12 +798,20 @@ def test_sites_are_picked_on_the_mode_s_ladders():
     assert parts_with(full, PARTS_ALL, None) == PARTS_ALL
 
 
-def test_a_run_at_one_site_computes_its_ladder_only(tmp_path):
+def test_a_run_at_one_site_computes_its_ladder_only(tmp_path, monkeypatch):
+    from dataclasses import replace
+
+    import grainpipe.atlas.output as O
     from grainpipe.store import stored_wall_time
 
     out = tmp_path / "one"
     said = []
-    run_atlas(out, TINY, workers=1, log=said.append, parts=("plane", "transition"),
+    mode = replace(TINY, late_check=None)  # (the sites' ladders, not their late checks)
+    drawn = []
+    real = O.figures
+    monkeypatch.setattr(O, "figures", lambda data, at: drawn.append(1) or (
+        real({"cuts": data["cuts"]}, at) if len(drawn) > 1 else []))  # (the cut figure)
+    run_atlas(out, mode, workers=1, log=said.append, parts=("plane", "transition"),
               sites=[(0.3, 0.6)])
     assert "atlas: plane (tiny; only at (0.3, 0.6))" in said
     assert "atlas: transition (tiny, from the points stored so far)" in said
@@ -823,7 +831,15 @@ def test_a_run_at_one_site_computes_its_ladder_only(tmp_path):
     assert ("this run computed the part plane at the site (0.3, 0.6) only (`--site`)"
             in (out / "ATLAS.md").read_text())
     # a cut site: its ladder and its other regularisations, nothing of the other sites
-    run_atlas(out, TINY, workers=1, log=said.append, parts=("cuts",), sites=[(0.3, 0.9)])
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        run_atlas(out, mode, workers=1, log=said.append, parts=("cuts",),
+                  sites=[(0.3, 0.9)])
+    assert (out / "atlas_cuts.png").exists() and drawn == [1, 1]
+    # a cut of one point computed keeps a log x range of nonzero width
+    assert not [w for w in caught if "identical low and high xlims" in str(w.message)]
     cuts = [json.loads(f.read_text())["point"]
             for f in (out / "points" / "tiny" / "cuts").glob("*.json")]
     assert {(q["mu"], q["nu"]) for q in cuts} == {(0.3, 0.9)}
