@@ -1229,8 +1229,12 @@ def test_a_value_that_did_not_last_is_measured_again_from_the_late_state(tmp_pat
     assert wait["reason"].startswith("not computed yet at N = 800 (measured again from "
                                      "t = 500: did not last")
     assert [r["grains"] for r in wait["levels"]] == [100, 200, 400]
-    assert wait["late_retry"]["pending_runs"] == [{"N": 800, "starts": 1}]
+    # its one start at 800 will start from the state its late check (from t = 0: no
+    # earlier run of that start at 800) keeps at t_from
+    assert wait["late_retry"]["pending_runs"] == [{"N": 800, "starts": 1,
+                                                   "from_waypoint": 1}]
     assert wait["late_retry"]["pending_late_N"] == 800
+    assert wait["late_retry"]["pending_late_from"] == 0.0
     mode = AtlasMode("tiny", last_late_check=(1000.0, 100.0, 400), late_retry=True)
     text = atlas_outlook._outlook([atlas_run._json_point(*s_, res[s_]) for s_ in sites],
                               lambda mu, nu: 1, mode, 2, "sites", late_rate=1e-3)
@@ -1457,7 +1461,21 @@ def test_a_value_still_moving_is_measured_again_later_against_a_longer_late_chec
                                      "t = 2000; did not last")
     lr = wait["late_retry"]
     assert lr["pending_late_N"] == 400 and lr["t_from"] == 1000.0
-    assert lr["pending_runs"] == [{"N": 200, "starts": 1}, {"N": 400, "starts": 1}]
+    # the last level's first start will start from the longer check's state at 1000
+    assert lr["pending_runs"] == [{"N": 200, "starts": 1},
+                                  {"N": 400, "starts": 1, "from_waypoint": 1}]
+    assert lr["pending_late_from"] == 0.0  # (no end of the check to 1000 kept here)
+    ends = {p["extend"] for p in calls if p.get("t_end") == 1000.0}
+    end = Path(f"{ends.pop()}.sim.npz")
+    end.parent.mkdir(parents=True, exist_ok=True)
+    end.touch()  # now it is: the longer check goes on from it
+    wait = atlas_ladder.run_asymptotic([site], tmp_path, late_retry=2, compute=False,
+                                       **kw)[site]
+    assert wait["late_retry"]["pending_late_from"] == 1000.0
+    mode = AtlasMode("tiny", last_late_check=(1000.0, 100.0, 400), late_retry=2)
+    # 400 grains from 1000 to 2000 and the start at 200 to 1000, at 1 ms: 600 s
+    assert atlas_outlook._late_work(atlas_run._json_point(*site, wait),
+                                    mode.last_late_check) == 400 * 1000 + 200 * 1000
 
 
 def test_atlas_md_says_which_ended_sites_fell_freely_before():

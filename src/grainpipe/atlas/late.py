@@ -218,8 +218,12 @@ def _stage_checks(sites: list, last_late: tuple[float, float, int], levels: dict
             verdict[s_] = (False, f"not computed yet at N = {pt['N']} (its late check to "
                                   f"t = {t_end:g}; {verdict[s_][1]})")
             pending[s_] = pt["N"]
-            out[s_] |= {"pending": True, "pending_late_N": pt["N"], "pending_runs": [
-                {"N": r["grains"], "starts": _starts(r)} for r in levels[s_][-2:]]}
+            # (its last level's first start will start from the check's state at t_end / 2)
+            out[s_] |= {"pending": True, "pending_late_N": pt["N"],
+                        "pending_late_from": _late_from(pt),
+                        "pending_runs": [{"N": r["grains"], "starts": _starts(r),
+                                          **({"from_waypoint": 1} if r is levels[s_][-1]
+                                             else {})} for r in levels[s_][-2:]]}
             continue
         if not e.get("ok"):
             verdict[s_] = (False, f"{verdict[s_][1]}; its late check to t = {t_end:g} "
@@ -287,7 +291,7 @@ def _retry_stage(sites: list, last_late: tuple[float, float, int], levels: dict,
                 verdict[s_] = (False, f"not computed yet at N = {missing} (measured again "
                                       f"from t = {t_from:g}: {before})")
                 pending[s_] = missing
-                info |= _waiting(mine, step[s_][0][0] if late_missing else None)
+                info |= _waiting(mine, late_pts[on.index(s_)] if late_missing else None)
                 continue
             bad = next(((pt["N"], e) for _, pt, e in mine if not e.get("ok")), None)
             longer = _after_collapse(bad, step[s_], mine, ctx.collapse_t_c)
@@ -331,20 +335,30 @@ def _retry_stage(sites: list, last_late: tuple[float, float, int], levels: dict,
     return moving
 
 
-def _waiting(mine: list, late_N: int | None) -> dict:
+def _waiting(mine: list, late: dict | None) -> dict:
     """What a site measured again from the late state (:func:`_retry_stage`; ``mine``:
     its ``(level index, point, entry)`` triples) still waits for, for its record: the
-    starts not computed yet by N, among them those whose late check kept its state at
-    t_from (``from_waypoint``: they start there), and the N of its level's late check
-    not computed yet (``late_N``; None: none)."""
+    starts not computed yet by N, among them those that will start from their late
+    check's state at t_from (``from_waypoint``: it is kept, or ``late``, the level's
+    late point not computed yet, will keep it), and that late check's N and the time its
+    run starts from (:func:`_late_from`)."""
     left = [pt["N"] for _, pt, e in mine if e.get("missing")]
-    served = [pt["N"] for _, pt, e in mine if e.get("missing")
-              and pt.get("waypoint") and Path(pt["waypoint"]).exists()]
+    served = [pt["N"] for _, pt, e in mine if e.get("missing") and pt.get("waypoint")
+              and (Path(pt["waypoint"]).exists()
+                   or (late is not None and pt["waypoint"] == late["waypoint"]))]
     return {"pending": True,
             "pending_runs": [{"N": N, "starts": left.count(N),
                               **({"from_waypoint": served.count(N)} if N in served else {})}
                              for N in sorted(set(left))],
-            "pending_late_N": late_N}
+            "pending_late_N": None if late is None else late["N"],
+            **({"pending_late_from": _late_from(late)} if late is not None else {})}
+
+
+def _late_from(pt: dict) -> float:
+    """The time a late point's run (:func:`_late_point`) will start from, to price it:
+    half its t_end where its trajectory's end is kept (``extend``: the check before it
+    ran to there), else 0."""
+    return pt["t_end"] / 2 if Path(f"{pt['extend']}.sim.npz").exists() else 0.0
 
 
 def _judge_retry(prev: dict, cur: dict, check: dict, before: str, t_from: float,

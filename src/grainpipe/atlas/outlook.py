@@ -66,9 +66,10 @@ def _late_work(p: dict, last_late: tuple[float, float, int] | None) -> float | N
     """The grains times time units still to run for a site (``p``: a ladder's result
     or its atlas.json point) that waits for its last level's late check (a run to
     ``last_late``'s t_end) or for its measurement from the late state (each start of
-    its levels to run to ``t_from`` but a first start whose late check kept its state
-    there, and a late check's run from there to ``2 t_from``, whose state at ``t_from``
-    serves the first start); None for any other site."""
+    its levels to run to ``t_from`` but a first start that starts from its late check's
+    state there, and a late check's run to ``2 t_from`` from where it starts,
+    ``pending_late_from``: 0, or ``t_from`` where it goes on from the end of the check
+    before it); None for any other site."""
     if (p.get("last_late") or {}).get("pending") and last_late:
         return float(p["last_late"].get("N") or p["pending_N"]) * last_late[0]
     lr = p.get("late_retry") or {}
@@ -76,7 +77,8 @@ def _late_work(p: dict, last_late: tuple[float, float, int] | None) -> float | N
         return None
     return (sum(r["N"] * (r["starts"] - r.get("from_waypoint", 0)) * lr["t_from"]
                 for r in lr.get("pending_runs") or ())
-            + (lr.get("pending_late_N") or 0) * lr["t_from"])
+            + (lr.get("pending_late_N") or 0)
+            * (2 * lr["t_from"] - lr.get("pending_late_from", lr["t_from"])))
 
 
 def _next_level_cost(p: dict, seeds) -> tuple[float, float] | None:
