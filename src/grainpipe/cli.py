@@ -428,17 +428,12 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
     sites = pick_sites(mode, args.sites, parts) if args.sites else None
     parts = parts_with(mode, parts, sites)
     if args.stored_only:
-        from .atlas.run import cuts_outlook, plane_outlook
+        from .atlas.run import left_outlook
 
-        store = point_store(args.out, mode)
-        left = [f"{name}: {text}" for name, text in (
-            ("the cuts", cuts_outlook(mode, store, workers, sites) if "cuts" in parts
-             else None),
-            ("the asymptotic plane", plane_outlook(mode, store, workers, sites)
-             if "plane" in parts else None)) if text]
+        left = left_outlook(mode, point_store(args.out, mode), workers, parts, sites)
         sys.stderr.write("grainpipe: atlas: the report from the points stored so far "
-                         "(computing nothing)"
-                         + ("; what is left, " + "; ".join(left) if left else "") + "\n")
+                         "(computing nothing)" + (f"; what is left, {left}" if left else "")
+                         + "\n")
     else:
         sys.stderr.write(estimate_cost(mode, workers, parts, store=point_store(args.out, mode),
                                        only=sites) + "\n")

@@ -39,8 +39,8 @@ from .outlook import _late_rate, _outlook, fmt_duration
 from .points import atlas_point, state_path
 
 __all__ = ["compute_cuts", "compute_plane", "compute_regularisation", "compute_transition",
-           "compute_warm_check", "cuts_outlook", "estimate_cost", "part_builders",
-           "plane_outlook", "stored_parts"]
+           "compute_warm_check", "cuts_outlook", "estimate_cost", "left_outlook",
+           "part_builders", "plane_outlook", "stored_parts"]
 
 
 def _json_point(mu: float, nu: float, site: dict) -> dict:
@@ -434,6 +434,18 @@ def cuts_outlook(mode: AtlasMode, store: Path, workers: int,
                      only)
     return _outlook(points, lambda mu, nu: 1, mode, workers, "cut sites",
                     _late_rate(mode.last_late_check, (cuts, Path(store) / "plane")))
+
+
+def left_outlook(mode: AtlasMode, store: Path, workers: int, parts: tuple[str, ...],
+                 only: tuple[tuple[float, float], ...] | None = None) -> str | None:
+    """What the cuts and the plane among ``parts`` still cost (:func:`cuts_outlook`,
+    :func:`plane_outlook`, at the sites of ``only``), for a run that computes nothing;
+    None where neither has stored points."""
+    told = [f"{name}: {text}" for name, text in (
+        ("the cuts", cuts_outlook(mode, store, workers, only) if "cuts" in parts else None),
+        ("the asymptotic plane", plane_outlook(mode, store, workers, only)
+         if "plane" in parts else None)) if text]
+    return "; ".join(told) or None
 
 
 def _picked(points: list[dict], only) -> list[dict]:
