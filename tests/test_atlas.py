@@ -732,8 +732,9 @@ def test_atlas_md_says_how_to_take_the_lower_bounds_on(atlas):
     assert f"the {len(capped)} site" in line
     assert ", ".join(f"({mu:g}, {nu:g})" for mu, nu in capped) in line
     mu, nu = capped[0]
-    assert (f"`grainpipe atlas --tiny --out DIR --n-max {2 * TINY.N_max} --site {mu:g},{nu:g}`"
-            in line)
+    assert (f"`grainpipe atlas --tiny --out DIR --n-max {2 * TINY.N_max}` takes them on "
+            "from their stored levels, with whatever else is left to compute (`--site "
+            f"{mu:g},{nu:g}`, one a site, for some of them only)" in line)
 
 
 def test_cli_atlas_stored_only_says_what_is_left(capsys, tmp_path, monkeypatch):

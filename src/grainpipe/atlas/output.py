@@ -813,9 +813,10 @@ def _lower_bound_line(data: dict, mode: str) -> str:
     mu, nu = ended[0]
     return (f"* Where a point is a lower bound, larger N decides: the {len(ended)} site"
             f"{'s' if len(ended) > 1 else ''} that ended at N_max = {n_max} or out of its "
-            f"reach ({shown}). `grainpipe atlas --{mode} --out DIR --n-max {2 * n_max} "
-            f"--site {mu:g},{nu:g}` (one `--site` a site) takes them on from their stored "
-            "levels; where a site falls freely, a larger N measures the regularisation's "
+            f"reach ({shown}). `grainpipe atlas --{mode} --out DIR --n-max {2 * n_max}` "
+            "takes them on from their stored levels, with whatever else is left to compute "
+            f"(`--site {mu:g},{nu:g}`, one a site, for some of them only); where a site "
+            "falls freely, a larger N measures the regularisation's "
             "lattice rather than the model's answer (docs/atlas.md, \"Why the free-fall "
             "sites end as lower bounds\").")
 
