@@ -1410,6 +1410,62 @@ def test_a_collapse_measured_again_from_the_late_state_goes_on_with_a_longer_t_c
                                   "CollapseError: inelastic collapse at t=700")
 
 
+def test_a_lower_level_that_collapses_from_the_late_state_takes_both_to_a_longer_t_c(
+        tmp_path, monkeypatch):
+    # (0.05, 0.65) in the full plane: the lower of its two levels measured again from
+    # t = 5e5 collapsed; both go on with the next TC duration (a ladder's site keeps a
+    # longer t_c for its larger N), the last with its own late check at it
+    calls = []
+    site = (0.15, 0.3)
+
+    def fake_run_points(func, points, store, compute=True, **kw):
+        out = []
+        for p in points:
+            calls.append(p)
+            if "t_end" in p:  # the late runs: 5 early, 7 after t = 500
+                t = [100.0 * (k + 1) for k in range(10)]
+                out.append({"point": p, "ok": True, "result": {
+                    "t": t, "flow": [5.0] * 5 + [7.0 + 0.01 * (-1) ** k for k in range(5)]}})
+                continue
+            if "t_from" in p and p["N"] == 200 and p.get("t_c", 1e-9) == 1e-9:
+                out.append({"point": p, "ok": False,
+                            "error": "CollapseError: inelastic collapse at t=600"})
+                continue
+            e = _entry(p, 7.0 if "t_from" in p else 6.0 if p["N"] == 100 else 5.0)
+            e["result"]["t_c"] = p.get("t_c", 1e-9)
+            out.append(e)
+        return out
+
+    _patch(monkeypatch, "run_points", fake_run_points)
+    kw = {"N0": 100, "N_max": 800, "t_run": 10.0, "t_therm_max": 500.0,
+          "target_rel_err": None, "warm": False, "last_late": (1000.0, 100.0, 400),
+          "late_retry": True}
+    res = atlas_ladder.run_asymptotic([site], tmp_path, collapse_t_c=(1e-8,), **kw)[site]
+    assert res["converged"], res["reason"]
+    assert [(r["grains"], r["t_c"]) for r in res["levels"]] == [
+        (100, 1e-9), (200, 1e-8), (400, 1e-8)]
+    assert [(p["N"], p.get("t_c")) for p in calls if "t_end" in p] == [
+        (400, 1e-9), (400, 1e-8)]  # the last late check, then the last level's own
+    assert sorted((p["N"], p["t_c"]) for p in calls if "t_from" in p) == [
+        (200, 1e-9), (200, 1e-8), (400, 1e-9), (400, 1e-8)]
+    r = res["late_retry"]
+    assert r["longer_t_c"] == [{"N": 200, "t_c": 1e-8}] and r["rule"] and r["lasts"]
+    assert [d["N"] for d in r["doubled"]] == [400]
+    # before they are computed the site waits for both, and for the last one's check
+    missing = {(200, 1e-8)}
+
+    def reading(func, points, store, compute=True, **kw):
+        got = fake_run_points(func, points, store, compute, **kw)
+        return [{"point": p, "ok": False, "missing": True}
+                if (p["N"], p.get("t_c")) in missing and "t_from" in p else e
+                for p, e in zip(points, got, strict=True)]
+    _patch(monkeypatch, "run_points", reading)
+    wait = atlas_ladder.run_asymptotic([site], tmp_path, collapse_t_c=(1e-8,),
+                                       compute=False, **kw)[site]
+    assert wait["pending_N"] == 200 and not wait["converged"]
+    assert wait["late_retry"]["pending_runs"] == [{"N": 200, "starts": 1}]
+
+
 def test_a_value_still_moving_is_measured_again_later_against_a_longer_late_check(
         tmp_path, monkeypatch):
 

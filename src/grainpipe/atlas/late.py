@@ -265,7 +265,7 @@ def _retry_stage(sites: list, last_late: tuple[float, float, int], levels: dict,
         # doubling on: each new level's late check, first (its state at t_from serves the
         # level's first start; the other starts are offered to an idle worker meanwhile)
         on = [s_ for s_ in step if s_ not in firsts]
-        late_pts = [_late_point(s_, {"grains": step[s_][0][0], "t_c": step[s_][0][1]},
+        late_pts = [_late_point(s_, {"grains": step[s_][-1][0], "t_c": step[s_][-1][1]},
                                 last_late, ctx) for s_ in on]
         with _ahead(points if on else [], ctx):
             late_of = dict(zip(on, _late_runs(late_pts, ctx) if on else [], strict=True))
@@ -286,7 +286,7 @@ def _retry_stage(sites: list, last_late: tuple[float, float, int], levels: dict,
             late_missing = not first and late_of[s_].get("missing")
             missing = next((pt["N"] for _, pt, e in mine if e.get("missing")), None)
             if missing is None and late_missing:
-                missing = step[s_][0][0]
+                missing = step[s_][-1][0]
             if missing is not None:
                 verdict[s_] = (False, f"not computed yet at N = {missing} (measured again "
                                       f"from t = {t_from:g}: {before})")
@@ -294,18 +294,18 @@ def _retry_stage(sites: list, last_late: tuple[float, float, int], levels: dict,
                 info |= _waiting(mine, late_pts[on.index(s_)] if late_missing else None)
                 continue
             bad = next(((pt["N"], e) for _, pt, e in mine if not e.get("ok")), None)
-            longer = _after_collapse(bad, step[s_], mine, ctx.collapse_t_c)
-            if longer is not None:  # its last level again with a longer t_c, and its own
-                # late check, as a level doubled on (as a ladder's level would be)
-                last = len(step[s_]) - 1
-                levels[s_] = (levels[s_][:-2] if first else levels[s_]) + _levels_of(mine,
-                                                                                     last)
-                nxt[s_] = [(step[s_][last][0], longer, step[s_][last][2])]
-                info.setdefault("longer_t_c", []).append({"N": step[s_][last][0],
+            again = _after_collapse(bad, step[s_], mine, ctx.collapse_t_c)
+            if again is not None:  # the level that collapsed and those above it again
+                # with a longer t_c, and the last one's own late check, as levels doubled
+                # on (as a ladder's levels would be)
+                i, longer = again
+                levels[s_] = (levels[s_][:-2] if first else levels[s_]) + _levels_of(mine, i)
+                nxt[s_] = [(N, longer, k) for N, _, k in step[s_][i:]]
+                info.setdefault("longer_t_c", []).append({"N": step[s_][i][0],
                                                           "t_c": longer})
                 continue
             if bad is None and not first and not late_of[s_].get("ok"):
-                bad = (step[s_][0][0], {"error": f"its late check: "
+                bad = (step[s_][-1][0], {"error": f"its late check: "
                                                  f"{late_of[s_].get('error')}"})
             if bad is not None:
                 verdict[s_] = (False, f"{before}; measured again from t = {t_from:g}, failed "
@@ -396,16 +396,20 @@ def _levels_of(mine: list, n: int) -> list[dict]:
 
 
 def _after_collapse(bad: tuple | None, specs: list, mine: list,
-                    collapse_t_c: tuple[float, ...]) -> float | None:
-    """The TC duration to measure a site's last level of a measurement from the late
-    state again with (:func:`_retry_stage`): the next of ``collapse_t_c`` above the
-    level's where a start of that level, and of it only, ended in a CollapseError
-    (``bad``: the first failed ``(N, entry)``; ``specs``: the step's levels, ``mine``:
-    their ``(level index, point, entry)``); else None."""
-    last = len(specs) - 1
-    if bad is None or any(not e.get("ok") for j, _, e in mine if j != last):
+                    collapse_t_c: tuple[float, ...]) -> tuple[int, float] | None:
+    """Which levels of a step of a measurement from the late state to measure again,
+    and with which TC duration (:func:`_retry_stage`): ``(i, t_c)``, the step's levels
+    from ``i`` on with the next of ``collapse_t_c`` above level ``i``'s, where the
+    lowest level with a failed start, ``i``, failed in a CollapseError (a ladder's site
+    keeps a longer t_c for its larger N too; ``bad``: the first failed ``(N, entry)``;
+    ``specs``: the step's levels, ``mine``: their ``(level index, point, entry)``);
+    else None."""
+    if bad is None:
         return None
-    return _next_t_c(bad[1], specs[last][1], collapse_t_c)
+    i = min(j for j, _, e in mine if not e.get("ok"))
+    first = next(e for j, _, e in mine if j == i and not e.get("ok"))
+    longer = _next_t_c(first, specs[i][1], collapse_t_c)
+    return None if longer is None else (i, longer)
 
 
 def _retry_points(step: dict, last_late: tuple[float, float, int],
