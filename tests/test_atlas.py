@@ -1554,6 +1554,20 @@ def test_atlas_md_says_which_ended_sites_fell_freely_before():
     assert _fell_freely_lines(points[2:]) == []
 
 
+def test_a_retried_level_s_value_is_its_first_start_s_or_its_mean(monkeypatch):
+    from grainpipe.atlas.late import _retry_value
+
+    four = {"flow_rate": 26.35, "flow_rate_err": 0.69, "seed_flow_rates": [24.8, 27, 26, 27.6],
+            "seed_flow_rate_errs": [0.14, 0.2, 0.2, 0.2]}
+    one = {"flow_rate": 23.1, "flow_rate_err": 0.4}
+    assert _retry_value(four) == (24.8, 0.14) and _retry_value(one) == (23.1, 0.4)
+    monkeypatch.setattr(A, "RETRY_VALUE", "level")  # (validation/late_rule.py's replay)
+    assert _retry_value(four) == (26.35, 0.69) and _retry_value(one) == (23.1, 0.4)
+    monkeypatch.setattr(A, "RETRY_VALUE", "median")
+    with pytest.raises(ValueError, match="RETRY_VALUE = 'median'"):
+        _retry_value(four)
+
+
 def test_atlas_md_names_the_ended_sites_by_why():
     from grainpipe.atlas.output import _ended_lines
 

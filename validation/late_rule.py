@@ -14,8 +14,10 @@ store: the atlas run with that threshold would compute them), which sites differ
 the atlas's own ``z = 3``, and, for every site asymptotic under both, how far apart the
 two values are in combined errors; and the same at the atlas's threshold with the late
 windows' error from their statistical inefficiency (``LATE_ERROR = "correlated"``; the
-atlas takes the windows as independent). It also shows the distribution of the stored checks'
-own z values: how many sites sit near any threshold.
+atlas takes the windows as independent), and with a level measured again from the late
+state judged by its mean over its starts, with their scatter's error, instead of by its
+first start with that run's own error (``RETRY_VALUE = "level"``). It also shows the
+distribution of the stored checks' own z values: how many sites sit near any threshold.
 
 Usage::
 
@@ -53,15 +55,18 @@ def _state(p: dict) -> str:
     return "not computed" if p["reason"].startswith("not computed") else "ended"
 
 
-def plane_at(z: float, store: Path, error: str = "naive") -> dict:
-    """The stored-only plane with the late threshold ``z`` and the late windows' error
-    estimate ``error`` (:data:`grainpipe.atlas.analysis.LATE_ERROR`), by site."""
-    saved = A.Z_LATE, A.LATE_ERROR
-    A.Z_LATE, A.LATE_ERROR = z, error
+def plane_at(z: float, store: Path, error: str = "naive",
+             value: str = "first start") -> dict:
+    """The stored-only plane with the late threshold ``z``, the late windows' error
+    estimate ``error`` (:data:`grainpipe.atlas.analysis.LATE_ERROR`) and the value of a
+    level measured again from the late state that is judged (``value``:
+    :data:`grainpipe.atlas.analysis.RETRY_VALUE`), by site."""
+    saved = A.Z_LATE, A.LATE_ERROR, A.RETRY_VALUE
+    A.Z_LATE, A.LATE_ERROR, A.RETRY_VALUE = z, error, value
     try:
         pl = compute_plane(MODES["full"], store, compute=False)["plane"]
     finally:
-        A.Z_LATE, A.LATE_ERROR = saved
+        A.Z_LATE, A.LATE_ERROR, A.RETRY_VALUE = saved
     return {(p["mu"], p["nu"]): p for p in pl}
 
 
@@ -73,6 +78,8 @@ def run(args) -> dict:
     ref = planes[str(ref_z)]
     # the atlas's threshold with the windows' correlation in their error
     planes[f"{ref_z:g} (correlated)"] = plane_at(ref_z, store, "correlated")
+    # and with a retried level's mean over its starts judged, not its first start
+    planes[f"{ref_z:g} (level value)"] = plane_at(ref_z, store, value="level")
     # the checks as the store holds them (at the atlas's threshold: the checks a site
     # needs at another one may not have been run)
     checks = {key: [{"mu": s[0], "nu": s[1], "z": float(p[key]["z"]),
@@ -111,6 +118,8 @@ def run(args) -> dict:
 def _label(z: str) -> str:
     if z.endswith("(correlated)"):
         return f"z = {z.split()[0]},\ncorrelated\nerrors"
+    if z.endswith("(level value)"):
+        return f"z = {z.split()[0]},\nlevel's\nvalue"
     return f"z = {float(z):g}" if math.isfinite(float(z)) else "no late rule"
 
 

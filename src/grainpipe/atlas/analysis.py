@@ -30,6 +30,12 @@ Z_LATE = 3.0
 #: ``"correlated"``, :func:`grainpipe.stats.mean_with_error` (the statistical
 #: inefficiency of the window series; replayed by ``validation/late_rule.py``)
 LATE_ERROR = "naive"
+#: which value of a level measured again from the late state is judged against the late
+#: value (:func:`grainpipe.atlas.late._judge_retry`): ``"first start"``, the run the
+#: late check continues, with its own window's error (the atlas's), or ``"level"``, the
+#: level's mean over its starts with the error of their scatter, which holds the flow's
+#: fluctuations slower than one window (replayed by ``validation/late_rule.py``)
+RETRY_VALUE = "first start"
 #: a level is in free fall through one shock when its free-fall ratio is at least this
 #: (:data:`grainpipe.freefall.ONE_SHOCK`; where the flow rate has a limit of large N, R
 #: falls as N^(-1/2))

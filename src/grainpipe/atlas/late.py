@@ -368,7 +368,7 @@ def _judge_retry(prev: dict, cur: dict, check: dict, before: str, t_from: float,
     start's value against the late one (:func:`A.retry_lasts`). Returns the record's
     fields, the verdict (None where the rule failed below ``N_max``: N doubles on) and
     whether the value is still moving (the rule passed, the value not the late one)."""
-    value, err = _first_start(cur)
+    value, err = _retry_value(cur)
     ok, why = A.asymptotic(prev, cur, rho=RHO, g=G)
     c = A.retry_lasts(value, err, check)
     fields = {"rule": ok, "why": why, **c}
@@ -386,6 +386,18 @@ def _judge_retry(prev: dict, cur: dict, check: dict, before: str, t_from: float,
              f"{c['late']:.3g} ± {c['late_err']:.2g}")
     return fields, (False, f"{before}; measured again from t = {t_from:g} at N = {N}: "
                            f"still moving ({moved})"), True
+
+
+def _retry_value(level: dict) -> tuple[float, float]:
+    """The value of a level measured again from the late state that is judged against
+    the late one, and its error (:data:`grainpipe.atlas.analysis.RETRY_VALUE`, read
+    now): its first start's, or with ``"level"`` the level's own where it has several
+    starts."""
+    if A.RETRY_VALUE == "level" and len(level.get("seed_flow_rates") or ()) > 1:
+        return level["flow_rate"], level["flow_rate_err"]
+    if A.RETRY_VALUE not in ("first start", "level"):
+        raise ValueError(f"RETRY_VALUE = {A.RETRY_VALUE!r}: 'first start' or 'level'")
+    return _first_start(level)
 
 
 def _levels_of(mine: list, n: int) -> list[dict]:
