@@ -1560,9 +1560,9 @@ def test_a_retried_level_s_value_is_its_first_start_s_or_its_mean(monkeypatch):
     four = {"flow_rate": 26.35, "flow_rate_err": 0.69, "seed_flow_rates": [24.8, 27, 26, 27.6],
             "seed_flow_rate_errs": [0.14, 0.2, 0.2, 0.2]}
     one = {"flow_rate": 23.1, "flow_rate_err": 0.4}
-    assert _retry_value(four) == (24.8, 0.14) and _retry_value(one) == (23.1, 0.4)
-    monkeypatch.setattr(A, "RETRY_VALUE", "level")  # (validation/late_rule.py's replay)
     assert _retry_value(four) == (26.35, 0.69) and _retry_value(one) == (23.1, 0.4)
+    monkeypatch.setattr(A, "RETRY_VALUE", "first start")  # (validation/late_rule.py's)
+    assert _retry_value(four) == (24.8, 0.14) and _retry_value(one) == (23.1, 0.4)
     monkeypatch.setattr(A, "RETRY_VALUE", "median")
     with pytest.raises(ValueError, match="RETRY_VALUE = 'median'"):
         _retry_value(four)

@@ -15,8 +15,9 @@ the atlas's own ``z = 3``, and, for every site asymptotic under both, how far ap
 two values are in combined errors; and the same at the atlas's threshold with the late
 windows' error from their statistical inefficiency (``LATE_ERROR = "correlated"``; the
 atlas takes the windows as independent), and with a level measured again from the late
-state judged by its mean over its starts, with their scatter's error, instead of by its
-first start with that run's own error (``RETRY_VALUE = "level"``). It also shows the
+state judged by its first start with that run's own error (``RETRY_VALUE = "first
+start"``, the atlas's rule before the thirty-second session) instead of by its mean
+over its starts with their scatter's error. It also shows the
 distribution of the stored checks' own z values: how many sites sit near any threshold.
 
 Usage::
@@ -55,8 +56,7 @@ def _state(p: dict) -> str:
     return "not computed" if p["reason"].startswith("not computed") else "ended"
 
 
-def plane_at(z: float, store: Path, error: str = "naive",
-             value: str = "first start") -> dict:
+def plane_at(z: float, store: Path, error: str = "naive", value: str = "level") -> dict:
     """The stored-only plane with the late threshold ``z``, the late windows' error
     estimate ``error`` (:data:`grainpipe.atlas.analysis.LATE_ERROR`) and the value of a
     level measured again from the late state that is judged (``value``:
@@ -78,8 +78,8 @@ def run(args) -> dict:
     ref = planes[str(ref_z)]
     # the atlas's threshold with the windows' correlation in their error
     planes[f"{ref_z:g} (correlated)"] = plane_at(ref_z, store, "correlated")
-    # and with a retried level's mean over its starts judged, not its first start
-    planes[f"{ref_z:g} (level value)"] = plane_at(ref_z, store, value="level")
+    # and with a retried level's first start judged, not its mean over its starts
+    planes[f"{ref_z:g} (first start)"] = plane_at(ref_z, store, value="first start")
     # the checks as the store holds them (at the atlas's threshold: the checks a site
     # needs at another one may not have been run)
     checks = {key: [{"mu": s[0], "nu": s[1], "z": float(p[key]["z"]),
@@ -118,8 +118,8 @@ def run(args) -> dict:
 def _label(z: str) -> str:
     if z.endswith("(correlated)"):
         return f"z = {z.split()[0]},\ncorrelated\nerrors"
-    if z.endswith("(level value)"):
-        return f"z = {z.split()[0]},\nlevel's\nvalue"
+    if z.endswith("(first start)"):
+        return f"z = {z.split()[0]},\nfirst\nstart"
     return f"z = {float(z):g}" if math.isfinite(float(z)) else "no late rule"
 
 

@@ -31,11 +31,13 @@ Z_LATE = 3.0
 #: inefficiency of the window series; replayed by ``validation/late_rule.py``)
 LATE_ERROR = "naive"
 #: which value of a level measured again from the late state is judged against the late
-#: value (:func:`grainpipe.atlas.late._judge_retry`): ``"first start"``, the run the
-#: late check continues, with its own window's error (the atlas's), or ``"level"``, the
-#: level's mean over its starts with the error of their scatter, which holds the flow's
-#: fluctuations slower than one window (replayed by ``validation/late_rule.py``)
-RETRY_VALUE = "first start"
+#: value (:func:`grainpipe.atlas.late._judge_retry`): ``"level"``, the level's mean over
+#: its starts with the error of their scatter, which holds the flow's fluctuations
+#: slower than one window (the atlas's since the thirty-second session: docs/atlas.md,
+#: "The first start's error in the judgement from the late state"), or ``"first
+#: start"``, the run the late check continues, with its own window's error (2-30 times
+#: too small in the slow corner; replayed by ``validation/late_rule.py``)
+RETRY_VALUE = "level"
 #: a level is in free fall through one shock when its free-fall ratio is at least this
 #: (:data:`grainpipe.freefall.ONE_SHOCK`; where the flow rate has a limit of large N, R
 #: falls as N^(-1/2))
