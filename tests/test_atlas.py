@@ -1360,48 +1360,65 @@ def test_a_helper_measures_a_doubled_level_s_other_starts_while_its_late_check_r
     assert by[point_key(second["pt"])] == str(helper.pid)
 
 
+def _collapsing(calls: list, collapse_N: int):
+    """A fake ``run_points`` for a site measured again from the late state whose level
+    ``collapse_N`` collapses with the default t_c: the late runs 5 early, 7 after
+    t = 500; the points 7 from t_from, else 6 at N = 100 and 5 above; ``calls`` gets
+    every point."""
+    def fake_run_points(func, points, store, compute=True, **kw):
+        out = []
+        for p in points:
+            calls.append(p)
+            if "t_end" in p:
+                t = [100.0 * (k + 1) for k in range(10)]
+                out.append({"point": p, "ok": True, "result": {
+                    "t": t, "flow": [5.0] * 5 + [7.0 + 0.01 * (-1) ** k for k in range(5)]}})
+                continue
+            if "t_from" in p and p["N"] == collapse_N and p.get("t_c", 1e-9) == 1e-9:
+                out.append({"point": p, "ok": False, "error":
+                            f"CollapseError: inelastic collapse at t={collapse_N + 300}"})
+                continue
+            e = _entry(p, 7.0 if "t_from" in p else 6.0 if p["N"] == 100 else 5.0)
+            e["result"]["t_c"] = p.get("t_c", 1e-9)
+            out.append(e)
+        return out
+    return fake_run_points
+
+
+def _with_longer_t_c(tmp_path, monkeypatch, collapse_N: int):
+    """The site (0.15, 0.3) measured again from the late state, its level
+    ``collapse_N`` collapsing with the default t_c (:func:`_collapsing`), with 1e-8 to
+    go on with: asymptotic, that level and those above it at 1e-8, the last one's own
+    late check run at it. Returns the result, the points run and the ladder's
+    arguments."""
+    calls: list = []
+    _patch(monkeypatch, "run_points", _collapsing(calls, collapse_N))
+    kw = {"N0": 100, "N_max": 800, "t_run": 10.0, "t_therm_max": 500.0,
+          "target_rel_err": None, "warm": False, "last_late": (1000.0, 100.0, 400),
+          "late_retry": True}
+    site = (0.15, 0.3)
+    res = atlas_ladder.run_asymptotic([site], tmp_path, collapse_t_c=(1e-8,), **kw)[site]
+    assert res["converged"], res["reason"]
+    assert [(p["N"], p.get("t_c")) for p in calls if "t_end" in p] == [
+        (400, 1e-9), (400, 1e-8)]  # the last late check, then the last level's own
+    r = res["late_retry"]
+    assert r["longer_t_c"] == [{"N": collapse_N, "t_c": 1e-8}] and r["rule"] and r["lasts"]
+    assert [d["N"] for d in r["doubled"]] == [400]
+    return res, calls, kw
+
+
 def test_a_collapse_measured_again_from_the_late_state_goes_on_with_a_longer_t_c(
         tmp_path, monkeypatch):
     # (0.1, 0.6) in the full plane: its level measured again from t = 5e5 collapsed; as a
     # ladder's level would, it is measured again with the next TC duration, with its
     # own late check at that t_c, as a level doubled on
 
-    calls = []
+    res, calls, kw = _with_longer_t_c(tmp_path, monkeypatch, 400)
     site = (0.15, 0.3)
-
-    def fake_run_points(func, points, store, compute=True, **kw):
-        out = []
-        for p in points:
-            calls.append(p)
-            if "t_end" in p:  # the late runs: 5 early, 7 after t = 500
-                t = [100.0 * (k + 1) for k in range(10)]
-                out.append({"point": p, "ok": True, "result": {
-                    "t": t, "flow": [5.0] * 5 + [7.0 + 0.01 * (-1) ** k for k in range(5)]}})
-                continue
-            if "t_from" in p and p["N"] == 400 and p.get("t_c", 1e-9) == 1e-9:
-                out.append({"point": p, "ok": False,
-                            "error": "CollapseError: inelastic collapse at t=700"})
-                continue
-            e = _entry(p, 7.0 if "t_from" in p else 6.0 if p["N"] == 100 else 5.0)
-            e["result"]["t_c"] = p.get("t_c", 1e-9)
-            out.append(e)
-        return out
-
-    _patch(monkeypatch, "run_points", fake_run_points)
-    kw = {"N0": 100, "N_max": 800, "t_run": 10.0, "t_therm_max": 500.0,
-          "target_rel_err": None, "warm": False, "last_late": (1000.0, 100.0, 400),
-          "late_retry": True}
-    res = atlas_ladder.run_asymptotic([site], tmp_path, collapse_t_c=(1e-8,), **kw)[site]
-    assert res["converged"], res["reason"]
     assert [(r["grains"], r["t_c"]) for r in res["levels"]] == [
         (100, 1e-9), (200, 1e-9), (400, 1e-8)]
-    assert [(p["N"], p.get("t_c")) for p in calls if "t_end" in p] == [
-        (400, 1e-9), (400, 1e-8)]  # the last late check, then the new level's own
     assert sorted((p["N"], p["t_c"]) for p in calls if "t_from" in p) == [
         (200, 1e-9), (400, 1e-9), (400, 1e-8)]
-    r = res["late_retry"]
-    assert r["longer_t_c"] == [{"N": 400, "t_c": 1e-8}] and r["rule"] and r["lasts"]
-    assert [d["N"] for d in r["doubled"]] == [400]
     # without a longer TC duration the collapse ends the site, as before
     calls.clear()
     res = atlas_ladder.run_asymptotic([site], tmp_path, **kw)[site]
@@ -1415,42 +1432,13 @@ def test_a_lower_level_that_collapses_from_the_late_state_takes_both_to_a_longer
     # (0.05, 0.65) in the full plane: the lower of its two levels measured again from
     # t = 5e5 collapsed; both go on with the next TC duration (a ladder's site keeps a
     # longer t_c for its larger N), the last with its own late check at it
-    calls = []
+    res, calls, kw = _with_longer_t_c(tmp_path, monkeypatch, 200)
     site = (0.15, 0.3)
-
-    def fake_run_points(func, points, store, compute=True, **kw):
-        out = []
-        for p in points:
-            calls.append(p)
-            if "t_end" in p:  # the late runs: 5 early, 7 after t = 500
-                t = [100.0 * (k + 1) for k in range(10)]
-                out.append({"point": p, "ok": True, "result": {
-                    "t": t, "flow": [5.0] * 5 + [7.0 + 0.01 * (-1) ** k for k in range(5)]}})
-                continue
-            if "t_from" in p and p["N"] == 200 and p.get("t_c", 1e-9) == 1e-9:
-                out.append({"point": p, "ok": False,
-                            "error": "CollapseError: inelastic collapse at t=600"})
-                continue
-            e = _entry(p, 7.0 if "t_from" in p else 6.0 if p["N"] == 100 else 5.0)
-            e["result"]["t_c"] = p.get("t_c", 1e-9)
-            out.append(e)
-        return out
-
-    _patch(monkeypatch, "run_points", fake_run_points)
-    kw = {"N0": 100, "N_max": 800, "t_run": 10.0, "t_therm_max": 500.0,
-          "target_rel_err": None, "warm": False, "last_late": (1000.0, 100.0, 400),
-          "late_retry": True}
-    res = atlas_ladder.run_asymptotic([site], tmp_path, collapse_t_c=(1e-8,), **kw)[site]
-    assert res["converged"], res["reason"]
+    fake_run_points = _collapsing([], 200)
     assert [(r["grains"], r["t_c"]) for r in res["levels"]] == [
         (100, 1e-9), (200, 1e-8), (400, 1e-8)]
-    assert [(p["N"], p.get("t_c")) for p in calls if "t_end" in p] == [
-        (400, 1e-9), (400, 1e-8)]  # the last late check, then the last level's own
     assert sorted((p["N"], p["t_c"]) for p in calls if "t_from" in p) == [
         (200, 1e-9), (200, 1e-8), (400, 1e-9), (400, 1e-8)]
-    r = res["late_retry"]
-    assert r["longer_t_c"] == [{"N": 200, "t_c": 1e-8}] and r["rule"] and r["lasts"]
-    assert [d["N"] for d in r["doubled"]] == [400]
     # before they are computed the site waits for both, and for the last one's check
     missing = {(200, 1e-8)}
 
