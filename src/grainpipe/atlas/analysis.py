@@ -35,7 +35,7 @@ LATE_ERROR = "naive"
 #: its starts with the error of their scatter, which holds the flow's fluctuations
 #: slower than one window (the atlas's since the thirty-second session: docs/atlas.md,
 #: "The first start's error in the judgement from the late state"), or ``"first
-#: start"``, the run the late check continues, with its own window's error (2-30 times
+#: start"``, the run the late check continues, with its own window's error (up to 30 times
 #: too small in the slow corner; replayed by ``validation/late_rule.py``)
 RETRY_VALUE = "level"
 #: a level is in free fall through one shock when its free-fall ratio is at least this
