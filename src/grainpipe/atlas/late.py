@@ -281,6 +281,7 @@ def _retry_stage(sites: list, last_late: tuple[float, float, int], levels: dict,
                 out.setdefault(s_, _retry_info(t_from, verdict[s_][1], levels[s_]))
             info = out[s_]
             before = info["before"]
+            kept = levels[s_][:-2] if first else levels[s_]  # the levels this step adds to
             mine = [(i, pt, e) for (o, i), pt, e in zip(owner, points, entries, strict=True)
                     if o == s_]
             late_missing = not first and late_of[s_].get("missing")
@@ -299,7 +300,7 @@ def _retry_stage(sites: list, last_late: tuple[float, float, int], levels: dict,
                 # with a longer t_c, and the last one's own late check, as levels doubled
                 # on (as a ladder's levels would be)
                 i, longer = again
-                levels[s_] = (levels[s_][:-2] if first else levels[s_]) + _levels_of(mine, i)
+                levels[s_] = kept + _levels_of(mine, i)
                 nxt[s_] = [(N, longer, k) for N, _, k in step[s_][i:]]
                 info.setdefault("longer_t_c", []).append({"N": step[s_][i][0],
                                                           "t_c": longer})
@@ -312,8 +313,7 @@ def _retry_stage(sites: list, last_late: tuple[float, float, int], levels: dict,
                                       f"at N = {bad[0]}: {bad[1].get('error')}")
                 info["error"] = str(bad[1].get("error"))
                 continue
-            levels[s_] = ((levels[s_][:-2] if first else levels[s_])
-                          + _levels_of(mine, len(step[s_])))
+            levels[s_] = kept + _levels_of(mine, len(step[s_]))
             prev, cur = levels[s_][-2], levels[s_][-1]
             if first:
                 check = check_of[s_]
@@ -358,14 +358,17 @@ def _late_from(pt: dict) -> float:
     """The time a late point's run (:func:`_late_point`) will start from, to price it:
     half its t_end where its trajectory's end is kept (``extend``: the check before it
     ran to there), else 0."""
-    return pt["t_end"] / 2 if Path(f"{pt['extend']}.sim.npz").exists() else 0.0
+    from ..resume import Checkpoints
+
+    return pt["t_end"] / 2 if Checkpoints(pt["extend"], {}).sim_path.exists() else 0.0
 
 
 def _judge_retry(prev: dict, cur: dict, check: dict, before: str, t_from: float,
                  N_max: float) -> tuple[dict, tuple[bool, str] | None, bool]:
     """The judgement of a site's last two levels measured again from ``t_from``
-    (:func:`_retry_stage`) against its late check: the rule on them and the first
-    start's value against the late one (:func:`A.retry_lasts`). Returns the record's
+    (:func:`_retry_stage`) against its late check: the rule on them and the last level's
+    value (:func:`_retry_value`) against the late one (:func:`A.retry_lasts`). Returns the
+    record's
     fields, the verdict (None where the rule failed below ``N_max``: N doubles on) and
     whether the value is still moving (the rule passed, the value not the late one)."""
     value, err = _retry_value(cur)

@@ -198,10 +198,9 @@ def pick_sites(mode: AtlasMode, given: list[tuple[float, float]],
         hit = next((s for s in known if abs(s[0] - mu) < 1e-9 and abs(s[1] - nu) < 1e-9),
                    None)
         if hit is None:
-            grid = (f"the plane's grid: mu and nu in {min(mode.plane_grid):g}, "
-                    f"{min(mode.plane_grid) + (mode.plane_grid[1] - mode.plane_grid[0]):g}, "
-                    f"..., {max(mode.plane_grid):g}" if "plane" in ladders
-                    and len(mode.plane_grid) > 1 else "")
+            g = sorted(mode.plane_grid)
+            grid = (f"the plane's grid: mu and nu in {g[0]:g}, {g[1]:g}, ..., {g[-1]:g}"
+                    if "plane" in ladders and len(g) > 1 else "")
             cuts = ("the cuts': " + ", ".join(f"({a:g}, {b:g})" for a, b
                                               in ladder_sites(mode, "cuts"))
                     if "cuts" in ladders else "")

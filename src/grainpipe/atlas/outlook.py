@@ -143,17 +143,17 @@ def _outlook(points: list[dict], seeds, mode: AtlasMode, workers: int,
         site_rate = rate((p["mu"], p["nu"])) if rate else None
         if (p.get("last_late") or {}).get("pending"):
             late += 1  # a run to t_end from one start, not a level
-            late_s += (work or 0.0) * (site_rate or 0.0)
-            dearest_late.append(((work or 0.0) * (site_rate or 0.0),
-                                 f"({p['mu']:g}, {p['nu']:g}) its late check"))
+            s = (work or 0.0) * (site_rate or 0.0)
+            late_s += s
+            dearest_late.append((s, f"({p['mu']:g}, {p['nu']:g}) its late check"))
             continue
         if work is not None:
             retry += 1
-            retry_s += work * (site_rate or 0.0)
+            s = work * (site_rate or 0.0)
+            retry_s += s
             retry_from.add(p["late_retry"]["t_from"])
-            dearest_late.append((work * (site_rate or 0.0),
-                                 f"({p['mu']:g}, {p['nu']:g}) from t = "
-                                 f"{p['late_retry']['t_from']:g}"))
+            dearest_late.append((s, f"({p['mu']:g}, {p['nu']:g}) from t = "
+                                    f"{p['late_retry']['t_from']:g}"))
             continue
         nexts.append(N)
         c = _next_level_cost(p, seeds)

@@ -436,7 +436,7 @@ def _ended_lines(points: list[dict]) -> list[str]:
     at N_max (N_w a lower bound; by the rule's reason there), out of reach of N_max
     (:func:`grainpipe.atlas.analysis.out_of_reach`), and otherwise (the reason's first
     clause; the whole reason is in atlas.json)."""
-    ended = [p for p in points if not p["converged"] and not _pending(p)]
+    ended = [p for p in points if _ended(p)]
     if not ended:
         return []
     at_max: dict[str, list[dict]] = {}
@@ -736,7 +736,7 @@ def _figure_plane(points, plt):
 
 def _ended(p: dict) -> bool:
     """Whether a cut or plane point's ladder ended short of the rule (not computing on)."""
-    return not p.get("converged") and not _pending(p) and bool(p.get("levels"))
+    return not p.get("converged") and not _pending(p)
 
 
 def _figure_ladders(points, plt):
@@ -805,8 +805,7 @@ def _lower_bound_line(data: dict, mode: str) -> str:
     ended = sorted(dict.fromkeys(
         (p["mu"], p["nu"]) for p in [*(q for c in data.get("cuts", []) for q in c["points"]),
                                     *data.get("plane", [])]
-        if not p.get("converged") and not p.get("pending_N") and n_max
-        and f"N_max = {n_max} " in str(p.get("reason", ""))))
+        if _ended(p) and n_max and f"N_max = {n_max} " in str(p.get("reason", ""))))
     if not ended:
         return "* Where a point is a lower bound, larger N (the full mode, or a cluster) decides."
     shown = ", ".join(f"({mu:g}, {nu:g})" for mu, nu in ended)

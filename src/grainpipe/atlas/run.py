@@ -450,7 +450,10 @@ def left_outlook(mode: AtlasMode, store: Path, workers: int, parts: tuple[str, .
 
 def _picked(points: list[dict], only) -> list[dict]:
     """The atlas.json points at the sites of ``only`` (all where it is None)."""
-    return points if only is None else [p for p in points if (p["mu"], p["nu"]) in set(only)]
+    if only is None:
+        return points
+    picked = set(only)
+    return [p for p in points if (p["mu"], p["nu"]) in picked]
 
 
 def part_builders(mode: AtlasMode, store: Path, only=None) -> dict:
@@ -505,7 +508,8 @@ def estimate_cost(mode: AtlasMode, workers: int, parts: tuple[str, ...] = PARTS,
     """
     per = 1.4e-6
     therm = 1.4e-8
-    sites = [s for s in _sites(mode) if only is None or s[1:] in set(only)]
+    picked = None if only is None else set(only)
+    sites = [s for s in _sites(mode) if picked is None or s[1:] in picked]
     levels = int(math.log2(mode.N_max / mode.N0)) + 1
     n_trans = len(mode.transition_mus) * (2 * mode.transition_half / mode.transition_step
                                           + 1 + mode.transition_refine)
