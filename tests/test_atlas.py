@@ -828,6 +828,8 @@ def test_a_run_at_one_site_computes_its_ladder_only(tmp_path, monkeypatch):
     assert all(not p["levels"] and p["reason"].startswith("not computed yet")
                for s, p in by_site.items() if s != (0.3, 0.6))
     assert data["partial"]["computed_sites"] == [[0.3, 0.6]]
+    # the points stored so far count the ones this run computed (here: all of them)
+    assert data["partial"]["stored"] == len(list((out / "points").rglob("*.json"))) > 0
     assert json.loads((out / "atlas_parts.json").read_text()) == ["plane"]
     assert ("this run computed the part plane at the site (0.3, 0.6) only (`--site`)"
             in (out / "ATLAS.md").read_text())
