@@ -1209,6 +1209,9 @@ def test_a_value_that_did_not_last_is_measured_again_from_the_late_state(tmp_pat
            "start, each a fresh run from its own state at t = 500, N doubling on from " \
            "there where the rule fails, each new level judged against its own late " \
            "check;" in md
+    # the report names the value judged by the rule in force (RETRY_VALUE)
+    assert "asymptotic if they pass the rule and the last level's value (the mean over " \
+           "its starts with their scatter's error;" in md
     assert "2 asymptotic ((0.2, 0.3) F = 7.01 ± 0.01, N_w = 10 ± 0" in md
     assert "(0.15, 0.3) F = 7 ± 0.05, N_w = 10 ± 0.1 at N = 800)" in md
     assert "2 not ((0.25, 0.3): measured again from t = 500 at N = 400: still moving" in md

@@ -68,11 +68,12 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
     again at its last two levels, every start of each, from ``t_end / 2`` on (each a
     fresh run from its own start's state there, its budgets counted from there:
     :func:`grainpipe.atlas.points.atlas_point`, ``t_from``), where the late check found
-    the value it kept. It is asymptotic if those two levels pass the rule and their
-    first start's value is the late check's, which no longer moves
+    the value it kept. It is asymptotic if those two levels pass the rule and the
+    last one's value (:func:`grainpipe.atlas.late._retry_value`: the mean over its
+    starts) is the late check's, which no longer moves
     (:func:`grainpipe.atlas.analysis.retry_lasts`). Where the rule fails, N doubles on
     from ``t_end / 2`` up to ``N_max`` (every start; each new level has its own late
-    check, against which its first start's value is judged); where the last of its
+    check, against which its value is judged); where the last of its
     levels ends in a CollapseError it is measured again with the next TC duration of
     ``collapse_t_c``, with its own late check at it, as a level doubled on. A site that
     passes the rule but whose value is not the late one (still moving) goes on, with

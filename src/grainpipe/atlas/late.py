@@ -173,9 +173,9 @@ def _late_retry(levels: dict, verdict: dict, pending: dict, lasting: dict,
     """The sites whose last value did not last (:func:`_last_late`) measured again from
     ``t_from = t_end / 2`` (:func:`run_asymptotic`, ``late_retry``): their last two
     levels, every start, each a fresh run from its own start's state at ``t_from``; the
-    rule on those, and the first start's value against the late check's
-    (:func:`A.retry_lasts`). Where the rule fails, N doubles on from ``t_from`` (every
-    start, and the new level's own late check, against which its first start's value is
+    rule on those, and the last level's value (:func:`_retry_value`) against the late
+    check's (:func:`A.retry_lasts`). Where the rule fails, N doubles on from ``t_from``
+    (every start, and the new level's own late check, against which its value is
     judged) up to ``N_max``; a last level that collapses is measured again so with the
     next longer t_c of ``ctx.collapse_t_c`` (``longer_t_c``). A site still moving (the
     rule passed, the value not the late one) goes on to the next of ``stages``: t_end

@@ -18,6 +18,13 @@ from . import analysis as A
 from .modes import RHO, VELOCITY_UNIT, G
 from .outlook import fmt_duration
 
+# what the measurement again from the late state judges against the late value, by
+# :data:`grainpipe.atlas.analysis.RETRY_VALUE`
+_RETRY_JUDGED = {
+    "level": "the last level's value (the mean over its starts with their scatter's "
+             "error; a one-start level's, that start's with its own)",
+    "first start": "the last level's first start's value (with that run's own error)"}
+
 __all__ = ["datasets", "figures", "write_atlas_json", "write_atlas_md"]
 
 
@@ -572,10 +579,10 @@ def _retry_lines(failed: list[dict]) -> list[str]:
     S = [f"Measured again from the late state ({len(tried)} of them: their last two levels, "
          f"every start, each a fresh run from its own state at t = {t_from}, N doubling "
          f"on from there where the rule fails, each new level judged against its own late "
-         f"check; asymptotic if they pass the rule and the first start's value is the "
-         f"late one, within {Z_LATE:g} combined errors, whose two halves agree within as "
-         f"many; a value still moving measured again from the late check's end, against "
-         f"one twice as long):"]
+         f"check; asymptotic if they pass the rule and {_RETRY_JUDGED[A.RETRY_VALUE]} is "
+         f"the late one, within {Z_LATE:g} combined errors, whose two halves agree within "
+         f"as many; a value still moving measured again from the late check's end, "
+         f"against one twice as long):"]
     if ok:
         S.append(_group("asymptotic", ok, lambda p: (
             f" F = {_f(p['flow_rate'], p['flow_rate_err'])}, N_w = "
