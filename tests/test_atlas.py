@@ -2356,6 +2356,23 @@ def test_ladders_by_site_fall_back_to_rounds_for_arguments_a_worker_cannot_get(
     assert len(seen) == 2 and all("boom" in r["reason"] for r in res.values())
 
 
+def test_one_site_on_two_workers_runs_by_site_with_a_helper(tmp_path, monkeypatch):
+    # (by rounds, a late check of one site ran alone on one of two cores, the points
+    # offered meanwhile taken by no one)
+    calls = []
+    monkeypatch.setattr(atlas_ladder, "_by_site", lambda sites, store, workers, *a:
+                        calls.append((sites, workers)) or {s: {} for s in sites})
+    kw = dict(N0=100, N_max=200, t_run=10.0, t_therm_max=None, target_rel_err=None,
+              by_site=True)  # (no lambda among them: a worker must get them)
+    atlas_ladder.run_asymptotic([(0.1, 0.5)], tmp_path, workers=2, **kw)
+    assert calls == [([(0.1, 0.5)], 2)]
+    seen = []
+    _patch(monkeypatch, "run_points", lambda func, points, store, **k: seen.extend(points)
+           or [{"point": p, "ok": False, "error": "boom"} for p in points])
+    atlas_ladder.run_asymptotic([(0.1, 0.5)], tmp_path, workers=1, **kw)  # one worker
+    assert len(calls) == 1 and len(seen) == 1
+
+
 def test_the_report_says_how_much_computing_its_stored_points_took(tmp_path):
     from grainpipe.atlas import output
     from grainpipe.store import save_result, stored_wall_time

@@ -113,8 +113,9 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
     lasts as long as its slowest point. ``by_site`` (computing on a local pool of more
     than one worker, no ``client``): each site's whole ladder runs in one worker instead,
     the sites expected to cost most first (by their stored wall times where they have
-    levels), so that no worker waits for another's point
-    (a site's starts then run one after another); the same points, the same results.
+    levels), so that no worker waits for another's point, and the workers left without
+    a ladder help the running ones point by point (so one site on two workers keeps both
+    busy, also while its late check runs); the same points, the same results.
     By rounds all the same where an argument cannot be pickled (a lambda).
 
     ``shared``: the stores of the atlas's other parts. A point not in ``store`` that one
@@ -133,7 +134,7 @@ def run_asymptotic(sites: list[tuple[float, float]], store: Path, *, N0: int, N_
     store = make_dir(store, "the atlas point store")
     sites = list(dict.fromkeys(sites))
     n_workers = (os.cpu_count() or 1) if workers is None else workers
-    if by_site and compute and client is None and n_workers > 1 and len(sites) > 1:
+    if by_site and compute and client is None and n_workers > 1 and sites:
         ladder = {"N0": N0, "N_max": N_max, "t_run": t_run, "t_therm_max": t_therm_max,
                   "target_rel_err": target_rel_err, "seed": seed, "accept_old": accept_old,
                   "extra": extra, "warm": warm, "physics": physics,
